@@ -1,0 +1,38 @@
+# Two commands for a fresh machine: `make demo` and `make test` (see README.md).
+PYTHON ?= python3
+VENV ?= .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.sb3_vds-installed
+# Exact versions the tests pass with (torch pinned to the CPU wheel); the library's own requirements
+# in setup.cfg stay ranges.
+CONSTRAINTS := constraints.txt
+export OMP_NUM_THREADS ?= 1
+
+.PHONY: install demo test lint format clean
+
+$(STAMP): setup.cfg pyproject.toml $(CONSTRAINTS)
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -c $(CONSTRAINTS) torch
+	$(PY) -m pip install --quiet -c $(CONSTRAINTS) -e ".[extra,contrib,tests]"
+	touch $(STAMP)
+
+install: $(STAMP)
+
+demo: $(STAMP)
+	$(PY) -m sb3_vds.demo
+
+test: $(STAMP)
+	$(PY) -m pytest -n 2 --durations=15 tests
+
+lint: $(STAMP)
+	$(PY) -m ruff check sb3_vds tests examples benchmarks
+	$(PY) -m ruff format --check sb3_vds tests examples benchmarks
+	$(PY) -m mypy sb3_vds
+
+format: $(STAMP)
+	$(PY) -m ruff format sb3_vds tests examples benchmarks
+	$(PY) -m ruff check --fix sb3_vds tests examples benchmarks
+
+clean:
+	rm -rf $(VENV) build dist *.egg-info .pytest_cache .mypy_cache .ruff_cache
