@@ -1,0 +1,157 @@
+"""``VecGoalCurriculum``: a vec-env wrapper that chooses every training episode's goal through a sampler."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecEnvWrapper, VecNormalize
+from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepReturn
+
+from sb3_vds.goal_sources import CandidateSampler, GoalSource
+from sb3_vds.samplers import GoalSampler, UniformGoalSampler
+
+GOAL_KEYS = ("observation", "achieved_goal", "desired_goal")
+
+
+class _RemoteGoalSource:
+    """Candidate drawing and goal setting for env ``index`` of a multi-process vec env (``env_method``)."""
+
+    def __init__(self, venv: VecEnv, index: int) -> None:
+        self.venv = venv
+        self.index = index
+
+    def sample(self, n: int, seed: int) -> np.ndarray:
+        return np.asarray(self.venv.env_method("sample_goals", n, seed, indices=[self.index])[0])
+
+    def set_goal(self, goal: np.ndarray) -> None:
+        self.venv.env_method("set_goal", goal, indices=[self.index])
+
+
+def check_goal_observation_space(venv: VecEnv) -> None:
+    """Raise a ValueError naming the missing keys unless ``venv`` has goal-conditioned dict observations."""
+    spaces = getattr(venv.observation_space, "spaces", None)
+    if not isinstance(spaces, dict):
+        raise ValueError(
+            f"VecGoalCurriculum needs a goal-conditioned env with Dict observations {list(GOAL_KEYS)}, "
+            f"got {type(venv.observation_space).__name__}."
+        )
+    missing = [key for key in GOAL_KEYS if key not in spaces]
+    if missing:
+        raise ValueError(f"VecGoalCurriculum needs a goal-conditioned env: its Dict observation space lacks {missing}.")
+
+
+class VecGoalCurriculum(VecEnvWrapper):
+    """Choose each training episode's goal among candidates from the env's own goal distribution.
+
+    At every episode start (the first ``reset()`` and SB3's auto-resets inside ``step()``), each starting
+    env draws ``n_candidates`` goals from its own goal distribution, the sampler scores them from the start
+    observation, one goal is drawn with probability proportional to the score, set in the env (so rewards
+    and ``info["is_success"]`` follow it) and written into the observation the algorithm receives. The
+    terminal observation of the finished episode keeps its old goal. With the default
+    :class:`~sb3_vds.samplers.UniformGoalSampler` this is plain HER; a :class:`~sb3_vds.VDSCallback` plugs
+    in the value-disagreement sampler when training starts.
+
+    :param venv: the vec env (``DummyVecEnv``, or ``SubprocVecEnv`` whose envs have ``sample_goals`` and
+        ``set_goal``: the mazes do, other envs get them from :class:`~sb3_vds.CurriculumGoalWrapper`)
+    :param sampler: scores candidates; uniform by default
+    :param n_candidates: N, candidates per episode start (paper: 1000)
+    :param candidate_sampler: ``fn(env, n, rng) -> goals`` for goal envs sb3_vds does not know (``DummyVecEnv``)
+    :param seed: seed of the curriculum's generator; the model's seed replaces it (SB3 calls ``env.seed``)
+    """
+
+    def __init__(
+        self,
+        venv: VecEnv,
+        sampler: GoalSampler | None = None,
+        n_candidates: int = 1000,
+        candidate_sampler: CandidateSampler | None = None,
+        seed: int | None = None,
+    ) -> None:
+        check_goal_observation_space(venv)
+        if n_candidates < 1:
+            raise ValueError(f"n_candidates must be at least 1, got {n_candidates}.")
+        layer: VecEnv = venv
+        while isinstance(layer, VecEnvWrapper):
+            if isinstance(layer, VecNormalize):
+                raise ValueError(
+                    "VecGoalCurriculum must wrap the env before VecNormalize (VecNormalize(VecGoalCurriculum(venv))): "
+                    "it writes raw goals into the observations."
+                )
+            layer = layer.venv
+        super().__init__(venv)
+        self.sampler: GoalSampler = sampler if sampler is not None else UniformGoalSampler()
+        self.n_candidates = n_candidates
+        self._rng = np.random.default_rng(seed)
+        self._sources = self._make_sources(layer, candidate_sampler)
+        #: Every goal the curriculum chose, in order (for analysis; not part of the saved state).
+        self.chosen_goals: list[np.ndarray] = []
+        self._pending_stats: list[dict[str, float]] = []
+
+    def _make_sources(self, base: VecEnv, candidate_sampler: CandidateSampler | None) -> list[Any]:
+        if isinstance(base, DummyVecEnv):
+            return [GoalSource(env, candidate_sampler) for env in base.envs]
+        if candidate_sampler is not None:
+            raise ValueError(
+                f"candidate_sampler= only works with DummyVecEnv; with {type(base).__name__}, pass it to the env wrapper: "
+                "make_vec_env(..., wrapper_class=CurriculumGoalWrapper, wrapper_kwargs=dict(candidate_sampler=fn))."
+            )
+        if not (base.has_attr("sample_goals") and base.has_attr("set_goal")):
+            raise ValueError(
+                f"With {type(base).__name__}, each env must draw candidates and set goals in its own process: build it with "
+                "make_vec_env(env_id, n_envs, vec_env_cls=SubprocVecEnv, wrapper_class=sb3_vds.CurriculumGoalWrapper)."
+            )
+        return [_RemoteGoalSource(base, i) for i in range(base.num_envs)]
+
+    def seed(self, seed: int | None = None) -> Any:
+        """Seed the curriculum's generator (and the wrapped envs), as SB3 does with the model's seed.
+
+        :param seed: the seed; None leaves the curriculum's generator as it is
+        :return: what the wrapped vec env's ``seed`` returns
+        """
+        if seed is not None:
+            # Its own stream, derived from the model's seed: same seed, same goal sequence.
+            self._rng = np.random.default_rng([seed, 0x5653])
+        return self.venv.seed(seed)
+
+    def reset(self) -> VecEnvObs:
+        """Reset all envs and choose every env's goal."""
+        obs = self.venv.reset()
+        self._choose_goals(obs, np.arange(self.num_envs))  # type: ignore[arg-type]
+        return obs
+
+    def step_wait(self) -> VecEnvStepReturn:
+        """Step; envs that auto-reset get their new episode's goal (``terminal_observation`` keeps the old one)."""
+        obs, rewards, dones, infos = self.venv.step_wait()
+        starting = np.flatnonzero(dones)
+        if len(starting) > 0:
+            self._choose_goals(obs, starting)  # type: ignore[arg-type]
+        return obs, rewards, dones, infos
+
+    def _choose_goals(self, obs: dict[str, np.ndarray], indices: np.ndarray) -> None:
+        seeds = self._rng.integers(2**63, size=len(indices))
+        candidates = np.stack([self._sources[i].sample(self.n_candidates, int(seed)) for i, seed in zip(indices, seeds, strict=True)])
+        start_obs = {key: np.asarray(value)[indices] for key, value in obs.items()}
+        chosen = self.sampler.choose(start_obs, candidates, self._rng)
+        goals = candidates[np.arange(len(indices)), chosen]
+        for i, goal in zip(indices, goals, strict=True):
+            self._sources[i].set_goal(goal)
+            obs["desired_goal"][i] = goal
+            self.chosen_goals.append(np.array(goal, copy=True))
+        distances = np.linalg.norm(start_obs["achieved_goal"].reshape(len(indices), -1) - goals.reshape(len(indices), -1), axis=1)
+        for distance in distances:
+            self._pending_stats.append({"goal_distance": float(distance), **self.sampler.last_stats})
+
+    def pop_goal_stats(self) -> list[dict[str, float]]:
+        """Statistics of the goals chosen since the last call (distance from the start, sampler statistics)."""
+        stats, self._pending_stats = self._pending_stats, []
+        return stats
+
+    def get_curriculum_state(self) -> dict[str, Any]:
+        """What a resumed run needs to continue the same goal sequence: the generator state and N."""
+        return {"rng_state": self._rng.bit_generator.state, "n_candidates": self.n_candidates}
+
+    def set_curriculum_state(self, state: dict[str, Any]) -> None:
+        """Restore :meth:`get_curriculum_state`'s output."""
+        self._rng.bit_generator.state = state["rng_state"]
+        self.n_candidates = int(state["n_candidates"])
