@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import io
 import os
+import time
 import zipfile
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -119,6 +120,8 @@ class VDSCallback(BaseCallback):
         self._rng = np.random.default_rng()
         self._attached_to: BaseAlgorithm | None = None
         self._pending_state: dict[str, Any] | None = None
+        #: Wall-clock seconds spent sampling ensemble batches and updating the ensemble.
+        self.update_seconds = 0.0
 
     # Set-up ------------------------------------------------------------------------------------------
 
@@ -167,6 +170,7 @@ class VDSCallback(BaseCallback):
             self._update_budget += gradient_steps * self.updates_per_step
             n_updates = int(self._update_budget)
             self._update_budget -= n_updates
+            start = time.perf_counter()
             for _ in range(n_updates):
                 batch = sample_ensemble_batch(
                     model.replay_buffer,  # type: ignore[arg-type]
@@ -178,6 +182,7 @@ class VDSCallback(BaseCallback):
                 )
                 self._losses.append(self.ensemble.train_step(batch))
             self.n_ensemble_updates += n_updates
+            self.update_seconds += time.perf_counter() - start
         self._log()
 
     def _log(self) -> None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from typing import Any
 
 import numpy as np
@@ -87,6 +88,8 @@ class VecGoalCurriculum(VecEnvWrapper):
         #: Every goal the curriculum chose, in order (for analysis; not part of the saved state).
         self.chosen_goals: list[np.ndarray] = []
         self._pending_stats: list[dict[str, float]] = []
+        #: Wall-clock seconds spent drawing candidates, scoring them and setting goals (IPC included).
+        self.timings = {"candidates": 0.0, "scoring": 0.0, "set_goal": 0.0}
 
     def _make_sources(self, base: VecEnv, candidate_sampler: CandidateSampler | None) -> list[Any]:
         if isinstance(base, DummyVecEnv):
@@ -129,15 +132,21 @@ class VecGoalCurriculum(VecEnvWrapper):
         return obs, rewards, dones, infos
 
     def _choose_goals(self, obs: dict[str, np.ndarray], indices: np.ndarray) -> None:
+        start = time.perf_counter()
         seeds = self._rng.integers(2**63, size=len(indices))
         candidates = np.stack([self._sources[i].sample(self.n_candidates, int(seed)) for i, seed in zip(indices, seeds, strict=True)])
         start_obs = {key: np.asarray(value)[indices] for key, value in obs.items()}
+        sampled = time.perf_counter()
         chosen = self.sampler.choose(start_obs, candidates, self._rng)
         goals = candidates[np.arange(len(indices)), chosen]
+        scored = time.perf_counter()
         for i, goal in zip(indices, goals, strict=True):
             self._sources[i].set_goal(goal)
             obs["desired_goal"][i] = goal
             self.chosen_goals.append(np.array(goal, copy=True))
+        self.timings["candidates"] += sampled - start
+        self.timings["scoring"] += scored - sampled
+        self.timings["set_goal"] += time.perf_counter() - scored
         distances = np.linalg.norm(start_obs["achieved_goal"].reshape(len(indices), -1) - goals.reshape(len(indices), -1), axis=1)
         for distance in distances:
             self._pending_stats.append({"goal_distance": float(distance), **self.sampler.last_stats})

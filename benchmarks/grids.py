@@ -1,0 +1,142 @@
+"""Benchmark grids: which (env, method, seed) runs each comparison of the paper needs.
+
+A run is a set of ``python -m sb3_vds.train`` arguments; its method label spells the combination
+(``ddpg+her``, ``ddpg+her+vds``, ``sac+her+vds``, ``ddpg+vds``, ``ddpg``), with variants in brackets
+(``ddpg+her+vds[f=tanh]``, ``ddpg+her+vds[k=5]``, ``ddpg+her[sb3]``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+
+@dataclass(frozen=True)
+class Run:
+    """One training run of a grid."""
+
+    env: str
+    algo: str = "ddpg"
+    her: bool = True
+    vds: bool = False
+    seed: int = 0
+    timesteps: int = 100_000
+    eval_freq: int = 5_000
+    eval_episodes: int = 100
+    variant: str = ""
+    extra_args: tuple[str, ...] = field(default_factory=tuple)
+
+    @property
+    def method(self) -> str:
+        """The combination, e.g. ``ddpg+her+vds[k=5]``."""
+        label = "+".join([self.algo] + (["her"] if self.her else []) + (["vds"] if self.vds else []))
+        return f"{label}[{self.variant}]" if self.variant else label
+
+    @property
+    def key(self) -> str:
+        """Directory of the run inside its grid: ``<env>/<method>/s<seed>``."""
+        return f"{self.env}/{self.method}/s{self.seed}"
+
+    def train_args(self, log_dir: str) -> list[str]:
+        """Arguments of ``python -m sb3_vds.train`` for this run."""
+        args = [
+            "--env", self.env, "--algo", self.algo, "--sampler", "vds" if self.vds else "uniform",
+            "--seed", str(self.seed), "--timesteps", str(self.timesteps), "--eval-freq", str(self.eval_freq),
+            "--eval-episodes", str(self.eval_episodes), "--log-dir", log_dir, "--resume", "--no-progress-bar",
+            # The buffer never wraps within these budgets, so a budget-sized buffer trains identically to
+            # the paper's 1e6 and keeps checkpoints small.
+            "--buffer-size", str(min(1_000_000, self.timesteps)),
+        ]  # fmt: skip
+        if not self.her:
+            args.append("--no-her")
+        return args + list(self.extra_args)
+
+
+def _pair(env: str, seeds: range, timesteps: int, eval_freq: int = 5_000, algo: str = "ddpg", **kw: object) -> list[Run]:
+    """HER vs HER+VDS for every seed."""
+    return [
+        Run(env, algo=algo, vds=vds, seed=seed, timesteps=timesteps, eval_freq=eval_freq, **kw)  # type: ignore[arg-type]
+        for seed in seeds
+        for vds in (False, True)
+    ]
+
+
+MAZES = ("MazeA-v0", "MazeB-v0", "MazeC-v0")
+HAND_TASKS = (
+    "HandReach-v3",
+    "HandManipulateBlock-v1",
+    "HandManipulateBlockRotateParallel-v1",
+    "HandManipulateBlockRotateXYZ-v1",
+    "HandManipulateBlockRotateZ-v1",
+    "HandManipulateEgg-v1",
+    "HandManipulateEggRotate-v1",
+    "HandManipulatePen-v1",
+    "HandManipulatePenRotate-v1",
+)
+
+GRIDS: dict[str, list[Run]] = {
+    # Issue "stabilisers" / benchmarks item 2: plain SB3 DDPG+HER against the original HER's configuration.
+    "baseline-mazeb": [
+        Run("MazeB-v0", seed=seed, variant=variant, extra_args=("--config", config) if config == "sb3" else ())
+        for seed in range(5)
+        for variant, config in (("sb3", "sb3"), ("", "paper"))
+    ],
+    "baseline-fetchpush": [
+        Run("FetchPush-v4", seed=seed, timesteps=500_000, eval_freq=10_000, variant=variant, extra_args=("--config", config) if config == "sb3" else ())
+        for seed in range(3)
+        for variant, config in (("sb3", "sb3"), ("", "paper"))
+    ],
+    "main-mazes": [run for maze in MAZES for run in _pair(maze, range(5), 100_000)],
+    "main-fetchreach": _pair("FetchReach-v4", range(5), 20_000, eval_freq=2_000),
+    "main-fetchpush": _pair("FetchPush-v4", range(3), 1_000_000, eval_freq=10_000),
+    "sac-mazeb": _pair("MazeB-v0", range(3), 100_000, algo="sac"),
+    # The defaults (f=std, K=3) and f=uniform (plain HER) are the main grid's runs, shared, not rerun.
+    "ablation-f-disagreement": [
+        Run("MazeB-v0", vds=vds, seed=seed, variant=variant, extra_args=args)
+        for seed in range(3)
+        for vds, variant, args in (
+            (False, "", ()),
+            (True, "", ()),
+            *((True, f"f={f}", ("--disagreement", f)) for f in ("var", "tanh", "exp")),
+        )
+    ],
+    "ablation-k-ensemble": [
+        Run(
+            "MazeB-v0",
+            vds=True,
+            seed=seed,
+            variant="" if k == 3 else f"k={k}",
+            extra_args=() if k == 3 else ("--ensemble-size", str(k)),
+        )
+        for seed in range(3)
+        for k in (2, 3, 5, 8)
+    ],
+    "ablation-her-vds": [
+        Run(env, her=her, vds=vds, seed=seed, timesteps=steps, eval_freq=freq)
+        for env, steps, freq in (("MazeB-v0", 100_000, 5_000), ("FetchReach-v4", 20_000, 2_000))
+        for seed in range(3)
+        for her in (False, True)
+        for vds in (False, True)
+    ],
+    "paper-ensemble-mazeb": [
+        Run("MazeB-v0", vds=True, seed=seed, variant="paper-ensemble", extra_args=("--vds-preset", "paper"))
+        for seed in range(3)
+    ],
+    # Short budgets here; the paper's millions of steps are for machines with more cores (--ray-address).
+    "hand-short": [run for task in HAND_TASKS for run in _pair(task, range(1), 50_000, eval_freq=10_000, eval_episodes=20)],
+    "hand-paper": [run for task in HAND_TASKS for run in _pair(task, range(5), 2_000_000, eval_freq=20_000)],
+}
+
+#: Order in which ``--grid all`` runs them on these machines (the fair baseline first).
+DEFAULT_ORDER = (
+    "baseline-mazeb",
+    "main-mazes",
+    "main-fetchreach",
+    "ablation-f-disagreement",
+    "ablation-k-ensemble",
+    "ablation-her-vds",
+    "paper-ensemble-mazeb",
+    "sac-mazeb",
+    "hand-short",
+    "baseline-fetchpush",
+    "main-fetchpush",
+)

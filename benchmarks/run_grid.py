@@ -1,0 +1,169 @@
+"""Run a benchmark grid as separate processes, resumably; collect results into CSV.
+
+    python benchmarks/run_grid.py --grid main-mazes            # two runs at a time on this machine
+    python benchmarks/run_grid.py --grid all --jobs 2          # every grid of DEFAULT_ORDER
+    python benchmarks/run_grid.py --grid hand-paper --ray-address auto   # one Ray task per run
+
+Each run trains with ``python -m sb3_vds.train --resume`` in ``benchmarks/runs/<env>/<method>/s<seed>``
+(checkpoints, TensorBoard; not committed). A finished run copies its ``evaluations.csv`` and
+``summary.json`` to ``benchmarks/results/runs/...`` (committed); finished runs are never redone and an
+interrupted one resumes from its last checkpoint. ``benchmarks/results/<grid>.csv`` holds one row per
+evaluation: env, method, seed, timesteps, success_rate, success_rate_all, mean_return, wall_seconds.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Iterable, Sequence
+from concurrent.futures import ThreadPoolExecutor
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(HERE)
+if ROOT not in sys.path:
+    sys.path.insert(0, ROOT)
+
+from benchmarks.grids import DEFAULT_ORDER, GRIDS, Run  # noqa: E402
+
+RUNS_DIR = os.path.join(HERE, "runs")
+RESULTS_DIR = os.path.join(HERE, "results")
+RESULT_FIELDS = ("env", "method", "seed", "timesteps", "success_rate", "success_rate_all", "mean_return", "wall_seconds")
+
+
+def result_dir(run: Run, results_dir: str = RESULTS_DIR) -> str:
+    """Where a finished run's committed files live."""
+    return os.path.join(results_dir, "runs", run.key)
+
+
+def is_finished(run: Run, results_dir: str = RESULTS_DIR) -> bool:
+    """Whether the run reached its budget (its summary is in the results)."""
+    path = os.path.join(result_dir(run, results_dir), "summary.json")
+    if not os.path.exists(path):
+        return False
+    with open(path) as file:
+        return int(json.load(file)["timesteps"]) >= run.timesteps
+
+
+def run_command(run: Run, runs_dir: str = RUNS_DIR) -> list[str]:
+    """The exact command that trains ``run`` (recorded in its summary and in the report)."""
+    return [sys.executable, "-m", "sb3_vds.train", *run.train_args(os.path.join(runs_dir, run.key))]
+
+
+def execute(run: Run, runs_dir: str = RUNS_DIR, results_dir: str = RESULTS_DIR) -> str:
+    """Train one run to its budget (resuming if it was interrupted) and publish its results.
+
+    :return: a one-line status
+    """
+    if is_finished(run, results_dir):
+        return f"done already: {run.key}"
+    log_dir = os.path.join(runs_dir, run.key)
+    os.makedirs(log_dir, exist_ok=True)
+    command = run_command(run, runs_dir)
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "PYTHONPATH": ROOT}
+    start = time.time()
+    with open(os.path.join(log_dir, "train.log"), "a") as log:
+        status = subprocess.run(command, cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT, check=False)
+    if status.returncode != 0:
+        return f"FAILED ({status.returncode}) {run.key}: see {log_dir}/train.log"
+    target = result_dir(run, results_dir)
+    os.makedirs(target, exist_ok=True)
+    shutil.copy(os.path.join(log_dir, "evaluations.csv"), os.path.join(target, "evaluations.csv"))
+    with open(os.path.join(log_dir, "summary.json")) as file:
+        summary = json.load(file)
+    summary["command"] = " ".join(["python", *command[1:]]).replace(ROOT + os.sep, "")
+    with open(os.path.join(target, "summary.json"), "w") as file:
+        json.dump(summary, file, indent=1)
+    return f"finished {run.key} in {time.time() - start:.0f}s"
+
+
+def collect(grid: str, runs: Iterable[Run], results_dir: str = RESULTS_DIR) -> str:
+    """Write ``<grid>.csv`` from the finished runs' evaluations; return its path."""
+    path = os.path.join(results_dir, f"{grid}.csv")
+    os.makedirs(results_dir, exist_ok=True)
+    with open(path, "w", newline="") as file:
+        writer = csv.DictWriter(file, fieldnames=RESULT_FIELDS)
+        writer.writeheader()
+        for run in runs:
+            evaluations = os.path.join(result_dir(run, results_dir), "evaluations.csv")
+            if not is_finished(run, results_dir):
+                continue
+            with open(evaluations, newline="") as source:
+                for row in csv.DictReader(source):
+                    writer.writerow({"env": run.env, "method": run.method, "seed": run.seed, **row})
+    return path
+
+
+def run_local(runs: Sequence[Run], jobs: int, executor: Callable[[Run], str] = execute) -> list[str]:
+    """Run ``runs`` ``jobs`` at a time in this machine's processes."""
+    with ThreadPoolExecutor(max_workers=jobs) as pool:
+        statuses = []
+        for status in pool.map(executor, runs):
+            print(status, flush=True)
+            statuses.append(status)
+    return statuses
+
+
+def run_ray(runs: Sequence[Run], address: str | None, executor: Callable[[Run], str] = execute) -> list[str]:
+    """Run every run as a Ray task (one CPU each); ``address="local"`` starts Ray in local mode."""
+    import ray
+
+    if address == "local":
+        ray.init(local_mode=True, include_dashboard=False, ignore_reinit_error=True)
+    else:
+        ray.init(address=address, ignore_reinit_error=True)
+    remote = ray.remote(num_cpus=1)(executor)
+    statuses = ray.get([remote.remote(run) for run in runs])
+    for status in statuses:
+        print(status, flush=True)
+    return statuses
+
+
+def unique_runs(grids: Sequence[str]) -> list[Run]:
+    """The runs of ``grids`` in order, each key once (grids share their default runs)."""
+    seen: set[str] = set()
+    runs = []
+    for grid in grids:
+        for run in GRIDS[grid]:
+            if run.key not in seen:
+                seen.add(run.key)
+                runs.append(run)
+    return runs
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point."""
+    parser = argparse.ArgumentParser(description="Run sb3_vds benchmark grids (resumable).")
+    parser.add_argument("--grid", nargs="+", default=["all"], help=f"grids ({', '.join(GRIDS)}) or 'all'")
+    parser.add_argument("--jobs", type=int, default=2, help="runs at a time on this machine")
+    parser.add_argument("--ray-address", default=None, help="run on Ray: 'auto', an address, or 'local' (local mode)")
+    parser.add_argument("--collect-only", action="store_true", help="only rebuild the result CSVs")
+    parser.add_argument("--list", action="store_true", help="print the runs and their state")
+    args = parser.parse_args(argv)
+    grids = list(DEFAULT_ORDER) if args.grid == ["all"] else args.grid
+    unknown = [grid for grid in grids if grid not in GRIDS]
+    if unknown:
+        parser.error(f"unknown grids {unknown}; choose from {list(GRIDS)}")
+    runs = unique_runs(grids)
+    if args.list:
+        for run in runs:
+            print(("done " if is_finished(run) else "todo ") + run.key)
+        return 0
+    if not args.collect_only:
+        todo = [run for run in runs if not is_finished(run)]
+        if args.ray_address:
+            run_ray(todo, args.ray_address)
+        else:
+            run_local(todo, args.jobs)
+    for grid in grids:
+        print("wrote", collect(grid, GRIDS[grid]))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,254 @@
+"""Policies with the original HER's stabilisers, for SB3's DDPG/TD3/SAC and sb3-contrib's TQC.
+
+OpenAI baselines' HER, on which the paper's numbers rest, differs from SB3's DDPG in ways that decide
+whether learning works (reference facts, "DDPG + HER settings of the original"). These policies add them
+without touching SB3's training loops:
+
+- observation and goal normalisation inside the networks (:mod:`sb3_vds.normalization`), the statistics
+  updated from every actor-training batch (HER-relabelled goals included) and shared by actor, critic and
+  their targets (and so by the VDS ensemble, which sees what the actor sees);
+- an action L2 penalty ``action_l2 * mean(a^2)`` on the actor's output before scaling to the action range,
+  added to the actor's gradient at that output (the logged ``train/actor_loss`` does not include it);
+- target Q-values clipped to ``target_q_clip`` (``[-1/(1-gamma), 0]`` for sparse -1/0 rewards); for
+  DDPG/TD3 this equals clipping the TD target, SAC/TQC add their entropy term after the clip;
+- for DDPG/TD3, the original exploration: with probability ``exploration_eps`` a uniformly random action,
+  else the policy's action plus Gaussian noise of ``exploration_sigma`` times the action range, clipped.
+  Only ``predict(..., deterministic=False)`` explores, as SB3 does for rollouts.
+
+Randomness comes from torch's generator, which SB3 seeds from the model's seed.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.type_aliases import PyTorchObs
+from stable_baselines3.sac.policies import SACPolicy
+from stable_baselines3.td3.policies import TD3Policy
+from torch import nn
+
+from sb3_vds.normalization import NormalizedCombinedExtractor, ObsNormalizer
+
+
+class HerStabilizersMixin:
+    """Normalisation, action L2 penalty and target clipping, installed as hooks after the networks exist."""
+
+    actor: nn.Module
+    critic_target: nn.Module
+    observation_space: spaces.Space
+
+    def _her_extractor_kwargs(
+        self, normalize: bool, features_extractor_kwargs: dict[str, Any] | None
+    ) -> tuple[type[NormalizedCombinedExtractor] | None, dict[str, Any] | None]:
+        if not normalize:
+            return None, features_extractor_kwargs
+        if not isinstance(self.observation_space, spaces.Dict):
+            raise TypeError("normalize=True needs Dict observations (a goal-conditioned env).")
+        kwargs = dict(features_extractor_kwargs or {})
+        # One statistics module for every network (actor, critic, targets), as baselines' HER had one o/g normaliser.
+        kwargs["normalizer"] = ObsNormalizer(self.observation_space)
+        return NormalizedCombinedExtractor, kwargs
+
+    def _install_her_stabilizers(self, squashed_mu: bool) -> None:
+        self._squashed_mu = squashed_mu
+        extractor = getattr(self.actor, "features_extractor", None)
+        if isinstance(extractor, NormalizedCombinedExtractor):
+            extractor.register_forward_pre_hook(self._update_normalizer)
+        if self.action_l2 > 0:
+            self.actor.mu.register_forward_hook(self._add_action_l2)  # type: ignore[union-attr]
+        if self.target_q_clip is not None:
+            self.critic_target.register_forward_hook(self._clip_target_q)
+
+    @property
+    def obs_normalizer(self) -> ObsNormalizer | None:
+        """The shared normalisation statistics (None when ``normalize=False``)."""
+        extractor = getattr(self.actor, "features_extractor", None)
+        return extractor.normalizer if isinstance(extractor, NormalizedCombinedExtractor) else None
+
+    def _update_normalizer(self, module: nn.Module, args: tuple[Any, ...]) -> None:
+        # The actor extracts features with gradients, in training mode, only for its own loss: once per
+        # gradient step, on the (relabelled) batch the networks are trained on.
+        if module.training and th.is_grad_enabled():
+            module.normalizer.update(args[0])  # type: ignore[operator]
+
+    def _add_action_l2(self, module: nn.Module, args: tuple[Any, ...], output: th.Tensor) -> None:
+        if not output.requires_grad:
+            return
+        coef = self.action_l2
+
+        def add_penalty_gradient(grad: th.Tensor) -> th.Tensor:
+            # d/d(out) of coef * mean(a^2): a = out for DDPG/TD3 (tanh inside mu), a = tanh(out) for SAC/TQC.
+            if self._squashed_mu:
+                action = th.tanh(output.detach())
+                return grad + coef * 2.0 * action * (1.0 - action**2) / output.numel()
+            return grad + coef * 2.0 * output.detach() / output.numel()
+
+        output.register_hook(add_penalty_gradient)
+
+    def _clip_target_q(self, module: nn.Module, args: tuple[Any, ...], output: Any) -> Any:
+        low, high = self.target_q_clip  # type: ignore[misc]
+        if isinstance(output, tuple):
+            return tuple(q.clamp(low, high) for q in output)
+        return output.clamp(low, high)
+
+    def _her_constructor_parameters(self, data: dict[str, Any]) -> dict[str, Any]:
+        if self.normalize:
+            data["features_extractor_class"] = None
+            data["features_extractor_kwargs"] = {
+                k: v for k, v in (data.get("features_extractor_kwargs") or {}).items() if k != "normalizer"
+            }
+        data.update(normalize=self.normalize, action_l2=self.action_l2, target_q_clip=self.target_q_clip)
+        return data
+
+    action_l2: float
+    target_q_clip: tuple[float, float] | None
+    normalize: bool
+    _squashed_mu: bool
+
+
+class HerTD3Policy(HerStabilizersMixin, TD3Policy):
+    """TD3/DDPG ``MultiInputPolicy`` with the original HER's stabilisers (see the module docstring).
+
+    :param observation_space: observation space (Dict)
+    :param action_space: action space
+    :param lr_schedule: learning-rate schedule
+    :param normalize: normalise observations and goals inside the networks
+    :param action_l2: coefficient of the action L2 penalty (original: 1.0)
+    :param target_q_clip: ``(low, high)`` clip of target Q-values, e.g. ``(-1 / (1 - gamma), 0)``; None: off
+    :param exploration_eps: probability of a uniformly random exploration action (original: 0.3)
+    :param exploration_sigma: std of the Gaussian exploration noise, fraction of the action range (original: 0.2)
+    :param kwargs: the rest of ``TD3Policy``'s arguments (``net_arch``, ``activation_fn``, ...)
+    """
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Box,
+        lr_schedule: Any,
+        normalize: bool = True,
+        action_l2: float = 0.0,
+        target_q_clip: tuple[float, float] | None = None,
+        exploration_eps: float = 0.0,
+        exploration_sigma: float = 0.0,
+        features_extractor_class: Any = None,
+        features_extractor_kwargs: dict[str, Any] | None = None,
+        **kwargs: Any,
+    ) -> None:
+        if not 0.0 <= exploration_eps <= 1.0 or exploration_sigma < 0 or action_l2 < 0:
+            raise ValueError("Need 0 <= exploration_eps <= 1, exploration_sigma >= 0 and action_l2 >= 0.")
+        self.observation_space = observation_space
+        self.normalize = normalize
+        self.action_l2 = action_l2
+        self.target_q_clip = None if target_q_clip is None else (float(target_q_clip[0]), float(target_q_clip[1]))
+        self.exploration_eps = exploration_eps
+        self.exploration_sigma = exploration_sigma
+        her_class, her_kwargs = self._her_extractor_kwargs(normalize, features_extractor_kwargs)
+        super().__init__(
+            observation_space,
+            action_space,
+            lr_schedule,
+            features_extractor_class=her_class or features_extractor_class or _default_extractor(observation_space),
+            features_extractor_kwargs=her_kwargs,
+            **kwargs,
+        )
+        self._install_her_stabilizers(squashed_mu=False)
+
+    def _predict(self, observation: PyTorchObs, deterministic: bool = False) -> th.Tensor:
+        actions = self.actor(observation)
+        if deterministic or (self.exploration_eps == 0 and self.exploration_sigma == 0):
+            return actions
+        # Scaled action space: [-1, 1] is the action range, so max_action is 1 here.
+        noisy = (actions + self.exploration_sigma * th.randn_like(actions)).clamp(-1.0, 1.0)
+        random_actions = th.rand_like(actions) * 2.0 - 1.0
+        take_random = th.rand(actions.shape[0], 1, device=actions.device) < self.exploration_eps
+        return th.where(take_random, random_actions, noisy)
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = self._her_constructor_parameters(super()._get_constructor_parameters())
+        data.update(exploration_eps=self.exploration_eps, exploration_sigma=self.exploration_sigma)
+        return data
+
+
+class HerSACPolicy(HerStabilizersMixin, SACPolicy):
+    """SAC ``MultiInputPolicy`` with normalisation, action L2 penalty and target clipping (no epsilon-random
+    exploration: SAC explores through its own stochastic policy).
+
+    :param observation_space: observation space (Dict)
+    :param action_space: action space
+    :param lr_schedule: learning-rate schedule
+    :param normalize: normalise observations and goals inside the networks
+    :param action_l2: coefficient of the L2 penalty on the squashed mean action
+    :param target_q_clip: ``(low, high)`` clip of target Q-values; None: off
+    :param kwargs: the rest of ``SACPolicy``'s arguments
+    """
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Box,
+        lr_schedule: Any,
+        normalize: bool = True,
+        action_l2: float = 0.0,
+        target_q_clip: tuple[float, float] | None = None,
+        features_extractor_class: Any = None,
+        features_extractor_kwargs: dict[str, Any] | None = None,
+        **kwargs: Any,
+    ) -> None:
+        init_sac_like_policy(
+            self,
+            SACPolicy,
+            observation_space,
+            action_space,
+            lr_schedule,
+            normalize,
+            action_l2,
+            target_q_clip,
+            features_extractor_class,
+            features_extractor_kwargs,
+            kwargs,
+        )
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        return self._her_constructor_parameters(super()._get_constructor_parameters())
+
+
+def _default_extractor(observation_space: spaces.Space) -> Any:
+    from stable_baselines3.common.torch_layers import CombinedExtractor, FlattenExtractor
+
+    return CombinedExtractor if isinstance(observation_space, spaces.Dict) else FlattenExtractor
+
+
+def init_sac_like_policy(
+    policy: Any,
+    base: type,
+    observation_space: spaces.Space,
+    action_space: spaces.Box,
+    lr_schedule: Any,
+    normalize: bool,
+    action_l2: float,
+    target_q_clip: tuple[float, float] | None,
+    features_extractor_class: Any,
+    features_extractor_kwargs: dict[str, Any] | None,
+    kwargs: dict[str, Any],
+) -> None:
+    """Shared constructor of the SAC and TQC variants (same stabilisers, different base class)."""
+    if action_l2 < 0:
+        raise ValueError("action_l2 must be >= 0.")
+    policy.observation_space = observation_space
+    policy.normalize = normalize
+    policy.action_l2 = action_l2
+    policy.target_q_clip = None if target_q_clip is None else (float(target_q_clip[0]), float(target_q_clip[1]))
+    her_class, her_kwargs = policy._her_extractor_kwargs(normalize, features_extractor_kwargs)
+    base.__init__(
+        policy,
+        observation_space,
+        action_space,
+        lr_schedule,
+        features_extractor_class=her_class or features_extractor_class or _default_extractor(observation_space),
+        features_extractor_kwargs=her_kwargs,
+        **kwargs,
+    )
+    policy._install_her_stabilizers(squashed_mu=True)
+

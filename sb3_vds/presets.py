@@ -1,0 +1,141 @@
+"""One-line configurations: the original HER's settings ("paper" preset) and plain SB3's, per algorithm.
+
+``DDPG(env=env, **her_paper_kwargs("ddpg"))`` gives DDPG+HER as OpenAI baselines ran it for the paper
+(reference facts, "DDPG + HER settings of the original"): 3 x 256 networks, learning rate 1e-3, batch 256,
+buffer 1e6, gamma = 1 - 1/T, HER 'future' with k = 4, cycles of one episode per env followed by 40
+gradient steps, Polyak 0.95 once per cycle (SB3: ``tau = 1 - 0.95 ** (1 / 40)`` after every step), and the
+stabilisers of :mod:`sb3_vds.policies`.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from stable_baselines3 import DDPG, SAC, TD3, HerReplayBuffer
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.noise import NormalActionNoise
+
+from sb3_vds.policies import HerSACPolicy, HerTD3Policy
+
+#: Gradient steps per cycle of the original (n_batches) and its per-cycle Polyak coefficient.
+GRADIENT_STEPS_PER_CYCLE = 40
+POLYAK_PER_CYCLE = 0.95
+#: SB3's per-step tau equivalent to one Polyak update of 0.95 per 40-step cycle.
+CYCLE_EQUIVALENT_TAU = 1.0 - POLYAK_PER_CYCLE ** (1.0 / GRADIENT_STEPS_PER_CYCLE)
+
+ALGORITHMS = ("ddpg", "td3", "sac", "tqc")
+
+
+def algorithm_class(algo: str) -> type[BaseAlgorithm]:
+    """The SB3 (or sb3-contrib) class of ``algo`` in :data:`ALGORITHMS`."""
+    algo = algo.lower()
+    if algo == "tqc":
+        try:
+            from sb3_contrib import TQC
+        except ImportError as error:
+            raise ImportError("TQC needs sb3-contrib: pip install 'sb3_vds[contrib]'.") from error
+        return TQC
+    classes: dict[str, type[BaseAlgorithm]] = {"ddpg": DDPG, "td3": TD3, "sac": SAC}
+    if algo not in classes:
+        raise ValueError(f"Unsupported algorithm {algo!r}: VDS supports {list(ALGORITHMS)}.")
+    return classes[algo]
+
+
+def _her_buffer(her: bool) -> dict[str, Any]:
+    if not her:
+        return {}
+    return {
+        "replay_buffer_class": HerReplayBuffer,
+        "replay_buffer_kwargs": {"n_sampled_goal": 4, "goal_selection_strategy": "future"},
+    }
+
+
+def her_paper_kwargs(algo: str = "ddpg", max_episode_steps: int = 50, her: bool = True) -> dict[str, Any]:
+    """Constructor arguments of the original HER's configuration for ``algo``.
+
+    DDPG/TD3 get every stabiliser (normalisation, action L2 1.0, clipped targets, epsilon-random plus
+    Gaussian exploration); SAC/TQC get normalisation and clipped targets (their exploration is their own),
+    with the paper's SAC sizes (learning rate 1e-3, buffer 2e6, batch 1000).
+
+    :param algo: ``"ddpg"``, ``"td3"``, ``"sac"`` or ``"tqc"``
+    :param max_episode_steps: T, the episode length (gamma = 1 - 1/T; one cycle is T steps per env)
+    :param her: use ``HerReplayBuffer`` (else SB3's plain ``DictReplayBuffer``: the "no HER" ablation)
+    :return: keyword arguments for ``Algo(env=env, **kwargs)``, including ``policy``
+    """
+    algo = algo.lower()
+    algorithm_class(algo)
+    gamma = 1.0 - 1.0 / max_episode_steps
+    clip = (-1.0 / (1.0 - gamma), 0.0)
+    common: dict[str, Any] = {
+        "learning_rate": 1e-3,
+        "gamma": gamma,
+        # One cycle: one episode per env (T vec-env steps), then 40 gradient steps.
+        "train_freq": (max_episode_steps, "step"),
+        "gradient_steps": GRADIENT_STEPS_PER_CYCLE,
+        # HER samples only finished episodes; the first cycle fills the buffer.
+        "learning_starts": max_episode_steps,
+        **_her_buffer(her),
+    }
+    if algo in ("ddpg", "td3"):
+        policy_kwargs = {
+            "net_arch": [256, 256, 256],
+            "normalize": True,
+            "action_l2": 1.0,
+            "target_q_clip": clip,
+            "exploration_eps": 0.3,
+            "exploration_sigma": 0.2,
+        }
+        return {
+            "policy": HerTD3Policy,
+            "policy_kwargs": policy_kwargs,
+            "buffer_size": 1_000_000,
+            "batch_size": 256,
+            "tau": CYCLE_EQUIVALENT_TAU,
+            **common,
+        }
+    policy: Any = HerSACPolicy
+    if algo == "tqc":
+        from sb3_vds.contrib import HerTQCPolicy
+
+        policy = HerTQCPolicy
+    return {
+        "policy": policy,
+        "policy_kwargs": {"net_arch": [256, 256, 256], "normalize": True, "target_q_clip": clip},
+        "buffer_size": 2_000_000,
+        "batch_size": 1000,
+        **common,
+    }
+
+
+def sb3_plain_kwargs(algo: str = "ddpg", max_episode_steps: int = 50, her: bool = True, n_actions: int = 2) -> dict[str, Any]:
+    """Plain SB3 with the paper's sizes and schedule but none of the original's stabilisers.
+
+    The configuration "Measured here" in the reference facts: ``MultiInputPolicy`` 3 x 256, batch 256,
+    40 gradient steps per cycle, Gaussian action noise 0.2 (DDPG/TD3), SB3's tau 0.05.
+
+    :param algo: ``"ddpg"``, ``"td3"``, ``"sac"`` or ``"tqc"``
+    :param max_episode_steps: T
+    :param her: use ``HerReplayBuffer``
+    :param n_actions: action dimension (for the Gaussian noise of DDPG/TD3)
+    :return: keyword arguments for ``Algo(env=env, **kwargs)``, including ``policy``
+    """
+    import numpy as np
+
+    algo = algo.lower()
+    algorithm_class(algo)
+    kwargs: dict[str, Any] = {
+        "policy": "MultiInputPolicy",
+        "policy_kwargs": {"net_arch": [256, 256, 256]},
+        "learning_rate": 1e-3,
+        "gamma": 1.0 - 1.0 / max_episode_steps,
+        "buffer_size": 1_000_000,
+        "batch_size": 256,
+        "tau": 0.05,
+        "train_freq": (max_episode_steps, "step"),
+        "gradient_steps": GRADIENT_STEPS_PER_CYCLE,
+        "learning_starts": max_episode_steps,
+        **_her_buffer(her),
+    }
+    if algo in ("ddpg", "td3"):
+        kwargs["action_noise"] = NormalActionNoise(np.zeros(n_actions), 0.2 * np.ones(n_actions))
+    return kwargs

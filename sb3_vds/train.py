@@ -1,0 +1,413 @@
+"""Training CLI: ``python -m sb3_vds.train --env MazeB-v0 --algo ddpg --sampler vds``.
+
+Counts (``--timesteps``, ``--eval-freq``, ``--checkpoint-freq``) are environment steps, whatever the
+number of envs. Evaluation runs on a separate env with the environment's own uniform goal distribution
+(never the curriculum's goals) and writes ``evaluations.csv`` in the log directory; checkpoints (model,
+replay buffer and curriculum state) let ``--resume`` continue an interrupted run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+import shutil
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch as th
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.logger import configure
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
+
+import sb3_vds  # noqa: F401  (registers the mazes)
+from sb3_vds.callback import PAPER_VDS_KWARGS, VDSCallback
+from sb3_vds.goal_sources import CurriculumGoalWrapper
+from sb3_vds.presets import ALGORITHMS, algorithm_class, her_paper_kwargs, sb3_plain_kwargs
+from sb3_vds.samplers import DISAGREEMENT_FUNCTIONS
+from sb3_vds.wrapper import VecGoalCurriculum
+
+
+@dataclass(frozen=True)
+class EnvDefaults:
+    """Per-env defaults of the CLI (the paper's settings; budgets sized for its figures)."""
+
+    timesteps: int
+    max_episode_steps: int
+    eval_freq: int = 5_000
+
+
+#: The paper's environments with their episode length T and a default budget in env steps.
+ENV_DEFAULTS: dict[str, EnvDefaults] = {
+    "MazeA-v0": EnvDefaults(100_000, 50),
+    "MazeB-v0": EnvDefaults(100_000, 50),
+    "MazeC-v0": EnvDefaults(100_000, 50),
+    "FetchReach-v4": EnvDefaults(20_000, 50, 2_000),
+    "FetchPush-v4": EnvDefaults(1_000_000, 50, 10_000),
+    "FetchPickAndPlace-v4": EnvDefaults(1_000_000, 50, 10_000),
+    "FetchSlide-v4": EnvDefaults(1_000_000, 50, 10_000),
+    "HandReach-v3": EnvDefaults(2_000_000, 50, 20_000),
+    "HandManipulateBlock-v1": EnvDefaults(2_000_000, 100, 20_000),
+    "HandManipulateBlockRotateParallel-v1": EnvDefaults(2_000_000, 100, 20_000),
+    "HandManipulateBlockRotateXYZ-v1": EnvDefaults(2_000_000, 100, 20_000),
+    "HandManipulateBlockRotateZ-v1": EnvDefaults(2_000_000, 100, 20_000),
+    "HandManipulateEgg-v1": EnvDefaults(2_000_000, 100, 20_000),
+    "HandManipulateEggRotate-v1": EnvDefaults(2_000_000, 100, 20_000),
+    "HandManipulatePen-v1": EnvDefaults(2_000_000, 100, 20_000),
+    "HandManipulatePenRotate-v1": EnvDefaults(2_000_000, 100, 20_000),
+}
+
+CHECKPOINT_DIR = "checkpoint"
+EVAL_FIELDS = ("timesteps", "success_rate", "success_rate_all", "mean_return", "wall_seconds")
+
+
+def ensure_env_registered(env_id: str) -> None:
+    """Register gymnasium-robotics' envs when a Fetch or Hand id is asked for (the mazes are already)."""
+    if env_id not in gym.registry:
+        import gymnasium_robotics
+
+        gym.register_envs(gymnasium_robotics)
+    if env_id not in gym.registry:
+        raise ValueError(f"Unknown env {env_id!r}; known defaults: {sorted(ENV_DEFAULTS)}.")
+
+
+def episode_steps(env_id: str) -> int:
+    """T of a registered env (from the defaults table, else its spec)."""
+    if env_id in ENV_DEFAULTS:
+        return ENV_DEFAULTS[env_id].max_episode_steps
+    ensure_env_registered(env_id)
+    steps = gym.spec(env_id).max_episode_steps
+    if steps is None:
+        raise ValueError(f"{env_id} has no max_episode_steps; goal envs need a time limit.")
+    return int(steps)
+
+
+def make_train_env(env_id: str, n_envs: int, seed: int, vec_env: str = "dummy") -> VecGoalCurriculum:
+    """The curriculum-wrapped training vec env (subprocesses get :class:`CurriculumGoalWrapper`)."""
+    ensure_env_registered(env_id)
+    if vec_env == "subproc":
+        venv = make_vec_env(env_id, n_envs=n_envs, seed=seed, vec_env_cls=SubprocVecEnv, wrapper_class=CurriculumGoalWrapper)
+    else:
+        venv = make_vec_env(env_id, n_envs=n_envs, seed=seed, vec_env_cls=DummyVecEnv)
+    return VecGoalCurriculum(venv)
+
+
+def evaluate_success(model: BaseAlgorithm, env: VecEnv, n_episodes: int) -> dict[str, float]:
+    """Deterministic episodes on the env's own goal distribution; success is ``is_success`` at the last step.
+
+    For mazes with unreachable cells (MazeC), ``success_rate`` counts only the episodes whose goal is
+    reachable from the start and ``success_rate_all`` counts all of them; elsewhere both are equal.
+
+    :param model: the model
+    :param env: a vec env without curriculum
+    :param n_episodes: number of episodes
+    :return: success_rate, success_rate_all, mean_return
+    """
+    n_envs = env.num_envs
+    quotas = np.array([(n_episodes + i) // n_envs for i in range(n_envs)])
+    done_counts = np.zeros(n_envs, dtype=int)
+    returns = np.zeros(n_envs)
+    successes: list[float] = []
+    reachable: list[bool] = []
+    episode_returns: list[float] = []
+    obs = env.reset()
+    assert isinstance(obs, dict)
+    goals = np.array(obs["desired_goal"], copy=True)
+    checkers = env.get_attr("is_reachable") if env.has_attr("is_reachable") else None
+    while np.any(done_counts < quotas):
+        actions, _ = model.predict(obs, deterministic=True)  # type: ignore[arg-type]
+        obs, rewards, dones, infos = env.step(actions)
+        returns += rewards
+        for i in np.flatnonzero(dones):
+            if done_counts[i] < quotas[i]:
+                successes.append(float(infos[i].get("is_success", 0.0)))
+                episode_returns.append(float(returns[i]))
+                reachable.append(bool(checkers[i](goals[i])) if checkers is not None else True)
+                done_counts[i] += 1
+            returns[i] = 0.0
+            goals[i] = obs["desired_goal"][i]  # type: ignore[index]
+    success = np.array(successes)
+    mask = np.array(reachable)
+    return {
+        "success_rate": float(success[mask].mean()) if mask.any() else 0.0,
+        "success_rate_all": float(success.mean()),
+        "mean_return": float(np.mean(episode_returns)),
+    }
+
+
+class EvalCheckpointCallback(BaseCallback):
+    """Evaluate every ``eval_freq`` env steps into ``evaluations.csv`` and checkpoint every ``checkpoint_freq``.
+
+    :param log_dir: run directory
+    :param eval_env: evaluation vec env (uniform goals)
+    :param eval_freq: env steps between evaluations
+    :param n_eval_episodes: episodes per evaluation
+    :param checkpoint_freq: env steps between checkpoints (0: only at the end)
+    :param vds_callback: the VDS callback whose state goes into checkpoints, if any
+    :param wall_offset: wall-clock seconds of the run before this process (resume)
+    :param run_config: the run's arguments, stored with checkpoints
+    """
+
+    def __init__(
+        self,
+        log_dir: str,
+        eval_env: VecEnv,
+        eval_freq: int,
+        n_eval_episodes: int,
+        checkpoint_freq: int,
+        vds_callback: VDSCallback | None,
+        wall_offset: float = 0.0,
+        run_config: dict[str, Any] | None = None,
+    ) -> None:
+        super().__init__()
+        self.log_dir = log_dir
+        self.eval_env = eval_env
+        self.eval_freq = eval_freq
+        self.n_eval_episodes = n_eval_episodes
+        self.checkpoint_freq = checkpoint_freq
+        self.vds_callback = vds_callback
+        self.wall_offset = wall_offset
+        self.run_config = run_config or {}
+        self.eval_seconds = 0.0
+        self._start = time.perf_counter()
+        self._next_eval = 0
+        self._next_checkpoint = 0
+
+    def wall_seconds(self) -> float:
+        """Training wall-clock so far, evaluation excluded, across resumes."""
+        return self.wall_offset + time.perf_counter() - self._start - self.eval_seconds
+
+    def _on_training_start(self) -> None:
+        self._start = time.perf_counter()
+        steps = self.model.num_timesteps
+        self._next_eval = (steps // self.eval_freq + 1) * self.eval_freq
+        if self.checkpoint_freq > 0:
+            self._next_checkpoint = (steps // self.checkpoint_freq + 1) * self.checkpoint_freq
+
+    def _on_step(self) -> bool:
+        steps = self.model.num_timesteps
+        if steps >= self._next_eval:
+            self.evaluate()
+            self._next_eval += self.eval_freq
+        if self.checkpoint_freq > 0 and steps >= self._next_checkpoint:
+            self.checkpoint()
+            self._next_checkpoint += self.checkpoint_freq
+        return True
+
+    def evaluate(self) -> dict[str, float]:
+        """Run an evaluation now, append it to ``evaluations.csv`` and log it under ``eval/``."""
+        start = time.perf_counter()
+        result = evaluate_success(self.model, self.eval_env, self.n_eval_episodes)
+        self.eval_seconds += time.perf_counter() - start
+        row = {"timesteps": self.model.num_timesteps, **result, "wall_seconds": round(self.wall_seconds(), 2)}
+        path = os.path.join(self.log_dir, "evaluations.csv")
+        new_file = not os.path.exists(path)
+        with open(path, "a", newline="") as file:
+            writer = csv.DictWriter(file, fieldnames=EVAL_FIELDS)
+            if new_file:
+                writer.writeheader()
+            writer.writerow(row)
+        for key, value in result.items():
+            self.logger.record(f"eval/{key}", value)
+        self.logger.dump(self.model.num_timesteps)
+        if self.verbose or self.run_config.get("verbose", 1):
+            print(
+                f"[{self.model.num_timesteps} steps] eval success {result['success_rate']:.2f} "
+                f"(return {result['mean_return']:.1f}, {row['wall_seconds']:.0f}s)",
+                flush=True,
+            )
+        return result
+
+    def checkpoint(self) -> None:
+        """Write model, replay buffer and curriculum state to ``checkpoint/`` (atomically replaced)."""
+        target = os.path.join(self.log_dir, CHECKPOINT_DIR)
+        tmp = target + ".tmp"
+        shutil.rmtree(tmp, ignore_errors=True)
+        os.makedirs(tmp)
+        model_path = os.path.join(tmp, "model.zip")
+        self.model.save(model_path)
+        if self.vds_callback is not None:
+            self.vds_callback.save(model_path)
+        self.model.save_replay_buffer(os.path.join(tmp, "replay_buffer.pkl"))  # type: ignore[attr-defined]
+        meta = {"timesteps": self.model.num_timesteps, "wall_seconds": self.wall_seconds(), "config": self.run_config}
+        with open(os.path.join(tmp, "meta.json"), "w") as file:
+            json.dump(meta, file, indent=1)
+        old = target + ".old"
+        shutil.rmtree(old, ignore_errors=True)
+        if os.path.exists(target):
+            os.rename(target, old)
+        os.rename(tmp, target)
+        shutil.rmtree(old, ignore_errors=True)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The CLI's arguments."""
+    parser = argparse.ArgumentParser(prog="python -m sb3_vds.train", description=__doc__.split("\n")[0])
+    parser.add_argument("--env", default="MazeA-v0", help="gymnasium id (mazes, Fetch -v4, Hand)")
+    parser.add_argument("--algo", default="ddpg", choices=ALGORITHMS)
+    parser.add_argument("--sampler", default="vds", choices=("vds", "uniform"), help="vds: VDSCallback; uniform: plain HER")
+    parser.add_argument("--no-her", action="store_true", help="plain DictReplayBuffer instead of HerReplayBuffer")
+    parser.add_argument("--config", default="paper", choices=("paper", "sb3"), help="paper: original HER settings; sb3: plain SB3")
+    parser.add_argument("--timesteps", type=int, default=None, help="env steps (default: per env, see ENV_DEFAULTS)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--n-envs", type=int, default=2)
+    parser.add_argument("--vec-env", default="dummy", choices=("dummy", "subproc"))
+    parser.add_argument("--log-dir", default=None, help="run directory (default: runs/<env>_<method>_s<seed>)")
+    parser.add_argument("--eval-freq", type=int, default=None, help="env steps between evaluations")
+    parser.add_argument("--eval-episodes", type=int, default=100)
+    parser.add_argument("--eval-envs", type=int, default=10, help="parallel envs of the evaluation")
+    parser.add_argument("--checkpoint-freq", type=int, default=None, help="env steps between checkpoints (default: eval freq)")
+    parser.add_argument("--resume", action="store_true", help="continue from the run directory's last checkpoint")
+    parser.add_argument("--vds-preset", default="default", choices=("default", "paper"), help="paper: PAPER_VDS_KWARGS")
+    parser.add_argument("--ensemble-size", type=int, default=None)
+    parser.add_argument("--n-candidates", type=int, default=None)
+    parser.add_argument("--disagreement", default=None, choices=sorted(DISAGREEMENT_FUNCTIONS))
+    parser.add_argument("--ensemble-hidden", type=int, nargs="+", default=None, help="hidden sizes, e.g. 256 256 256")
+    parser.add_argument("--ensemble-batch", type=int, default=None, help="transitions per member and update")
+    parser.add_argument("--ensemble-updates-per-step", type=float, default=None)
+    parser.add_argument("--buffer-size", type=int, default=None, help="replay buffer size (default: the config's, 1e6)")
+    parser.add_argument("--torch-threads", type=int, default=1)
+    parser.add_argument("--progress-bar", action=argparse.BooleanOptionalAction, default=True)
+    parser.add_argument("--tensorboard", action=argparse.BooleanOptionalAction, default=True)
+    parser.add_argument("--verbose", type=int, default=1)
+    return parser
+
+
+def method_name(args: argparse.Namespace) -> str:
+    """The run's method spelled as its combination, e.g. ``ddpg+her+vds`` (variants go in brackets)."""
+    parts = [args.algo] + ([] if args.no_her else ["her"]) + (["vds"] if args.sampler == "vds" else [])
+    return "+".join(parts)
+
+
+def vds_kwargs(args: argparse.Namespace) -> dict[str, Any]:
+    """VDSCallback arguments from the preset and the explicit options."""
+    kwargs: dict[str, Any] = dict(PAPER_VDS_KWARGS) if args.vds_preset == "paper" else {}
+    options = {
+        "ensemble_size": args.ensemble_size,
+        "n_candidates": args.n_candidates,
+        "disagreement": args.disagreement,
+        "hidden_sizes": args.ensemble_hidden,
+        "batch_size": args.ensemble_batch,
+        "updates_per_step": args.ensemble_updates_per_step,
+    }
+    kwargs.update({key: value for key, value in options.items() if value is not None})
+    return kwargs
+
+
+def _read_checkpoint(log_dir: str) -> dict[str, Any] | None:
+    path = os.path.join(log_dir, CHECKPOINT_DIR, "meta.json")
+    if not os.path.exists(path):
+        return None
+    with open(path) as file:
+        return json.load(file)
+
+
+def _trim_evaluations(log_dir: str, timesteps: int) -> None:
+    """Drop evaluation rows newer than the checkpoint being resumed (they will be redone)."""
+    path = os.path.join(log_dir, "evaluations.csv")
+    if not os.path.exists(path):
+        return
+    with open(path, newline="") as file:
+        rows = [row for row in csv.DictReader(file) if int(row["timesteps"]) <= timesteps]
+    with open(path, "w", newline="") as file:
+        writer = csv.DictWriter(file, fieldnames=EVAL_FIELDS)
+        writer.writeheader()
+        writer.writerows(rows)
+
+
+def run(args: argparse.Namespace) -> dict[str, Any]:
+    """Train (or resume) one run as described by ``args``; return a summary."""
+    th.set_num_threads(args.torch_threads)
+    ensure_env_registered(args.env)
+    defaults = ENV_DEFAULTS.get(args.env, EnvDefaults(100_000, episode_steps(args.env)))
+    total = args.timesteps if args.timesteps is not None else defaults.timesteps
+    eval_freq = args.eval_freq if args.eval_freq is not None else defaults.eval_freq
+    checkpoint_freq = args.checkpoint_freq if args.checkpoint_freq is not None else eval_freq
+    log_dir = args.log_dir or os.path.join("runs", f"{args.env}_{method_name(args)}_s{args.seed}")
+    os.makedirs(log_dir, exist_ok=True)
+    config = {key: value for key, value in vars(args).items()}
+    config["method"] = method_name(args)
+
+    env = make_train_env(args.env, args.n_envs, args.seed, args.vec_env)
+    eval_env = make_vec_env(args.env, n_envs=min(args.eval_envs, args.eval_episodes), seed=args.seed + 10_000)
+    algo_class = algorithm_class(args.algo)
+    meta = _read_checkpoint(log_dir) if args.resume else None
+    vds: VDSCallback | None = None
+    if meta is not None:
+        checkpoint = os.path.join(log_dir, CHECKPOINT_DIR)
+        model = algo_class.load(os.path.join(checkpoint, "model.zip"), env=env)
+        model.load_replay_buffer(os.path.join(checkpoint, "replay_buffer.pkl"))  # type: ignore[attr-defined]
+        if args.sampler == "vds":
+            vds = VDSCallback.load(os.path.join(checkpoint, "model.zip"), model=model)
+        _trim_evaluations(log_dir, int(meta["timesteps"]))
+        wall_offset = float(meta["wall_seconds"])
+        if args.verbose:
+            print(f"Resuming {log_dir} at {model.num_timesteps} steps", flush=True)
+    else:
+        if args.resume and args.verbose:
+            print(f"No checkpoint in {log_dir}: starting a new run", flush=True)
+        if os.path.exists(os.path.join(log_dir, "evaluations.csv")):
+            os.remove(os.path.join(log_dir, "evaluations.csv"))
+        T = defaults.max_episode_steps
+        if args.config == "paper":
+            kwargs = her_paper_kwargs(args.algo, T, her=not args.no_her)
+        else:
+            kwargs = sb3_plain_kwargs(args.algo, T, her=not args.no_her, n_actions=int(np.prod(env.action_space.shape)))  # type: ignore[arg-type]
+        if args.buffer_size is not None:
+            kwargs["buffer_size"] = args.buffer_size
+        model = algo_class(env=env, seed=args.seed, verbose=0, **kwargs)
+        vds = VDSCallback(**vds_kwargs(args)) if args.sampler == "vds" else None
+        wall_offset = 0.0
+    formats = ["csv"] + (["tensorboard"] if args.tensorboard else [])
+    model.set_logger(configure(log_dir, formats))
+    eval_cb = EvalCheckpointCallback(log_dir, eval_env, eval_freq, args.eval_episodes, checkpoint_freq, vds, wall_offset, config)
+    callbacks: list[BaseCallback] = [eval_cb] if vds is None else [vds, eval_cb]
+    remaining = total - model.num_timesteps
+    if remaining > 0:
+        model.learn(
+            remaining,
+            callback=CallbackList(callbacks),
+            reset_num_timesteps=meta is None,
+            progress_bar=args.progress_bar,
+            log_interval=10,
+        )
+    eval_cb.checkpoint()
+    model.save(os.path.join(log_dir, "final_model.zip"))
+    if vds is not None:
+        vds.save(os.path.join(log_dir, "final_model.zip"))
+    summary = {
+        "method": method_name(args),
+        "env": args.env,
+        "seed": args.seed,
+        "timesteps": model.num_timesteps,
+        "wall_seconds": eval_cb.wall_seconds(),
+        "eval_seconds": eval_cb.eval_seconds,
+        "vds_update_seconds": vds.update_seconds if vds is not None else 0.0,
+        **{f"curriculum_{key}_seconds": value for key, value in env.timings.items()},
+    }
+    with open(os.path.join(log_dir, "summary.json"), "w") as file:
+        json.dump(summary, file, indent=1)
+    env.close()
+    eval_env.close()
+    return summary
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``python -m sb3_vds.train``."""
+    args = build_parser().parse_args(argv)
+    summary = run(args)
+    if args.verbose:
+        print(json.dumps(summary, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
