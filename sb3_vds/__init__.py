@@ -1,5 +1,6 @@
 """sb3_vds: Value Disagreement Sampling (VDS), an automatic goal curriculum for Stable-Baselines3 + HER."""
 
+import multiprocessing.forkserver
 import os
 
 from sb3_vds.buffers import sample_ensemble_batch
@@ -11,6 +12,19 @@ from sb3_vds.samplers import DISAGREEMENT_FUNCTIONS, GoalSampler, UniformGoalSam
 from sb3_vds.wrapper import VecGoalCurriculum
 
 register_envs()
+
+
+def _preload_in_forkserver() -> None:
+    # SB3's SubprocVecEnv starts workers from a forkserver, which does not import sb3_vds: preloading it
+    # there makes make_vec_env("MazeA-v0", vec_env_cls=SubprocVecEnv) work as with DummyVecEnv (and, since
+    # sb3_vds imports gymnasium_robotics, the Fetch and Hand ids too). Effective until the forkserver starts.
+    forkserver = getattr(multiprocessing.forkserver, "_forkserver", None)
+    preload = list(getattr(forkserver, "_preload_modules", ["__main__"]))
+    if __name__ not in preload:
+        multiprocessing.forkserver.set_forkserver_preload([*preload, __name__])
+
+
+_preload_in_forkserver()
 
 with open(os.path.join(os.path.dirname(__file__), "version.txt")) as file_handler:
     __version__ = file_handler.read().strip()

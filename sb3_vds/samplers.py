@@ -74,13 +74,14 @@ class GoalSampler(ABC):
         :param candidates: see :meth:`score`
         :return: probabilities ``(n_envs, n_candidates)``, rows sum to 1
         """
-        weights = np.asarray(self.score(observations, candidates), dtype=np.float64)
+        weights = np.array(self.score(observations, candidates), dtype=np.float64)
         if weights.shape != candidates.shape[:2]:
             raise ValueError(f"score() must return weights of shape {candidates.shape[:2]}, got {weights.shape}.")
-        weights = np.where(weights > 0, weights, 0.0)
+        if np.any(weights < 0):
+            raise ValueError(f"{type(self).__name__} returned negative weights: f must map disagreement to weights >= 0.")
         totals = weights.sum(axis=1, keepdims=True)
         # Reference facts, step 4: fall back to uniform when the weights carry no information.
-        degenerate = ~np.isfinite(totals[:, 0]) | (totals[:, 0] <= 1e-12)
+        degenerate = ~np.all(np.isfinite(weights), axis=1) | (totals[:, 0] <= 1e-12)
         if np.any(degenerate):
             if not self._warned_fallback:
                 warnings.warn(

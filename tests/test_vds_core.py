@@ -1,0 +1,404 @@
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch as th
+from stable_baselines3 import DDPG, PPO, SAC, TD3, HerReplayBuffer
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
+from torch import nn
+
+import sb3_vds  # noqa: F401
+from sb3_vds import (
+    BatchedMLP,
+    GoalSampler,
+    QEnsemble,
+    UniformGoalSampler,
+    ValueDisagreementSampler,
+    VDSCallback,
+    VecGoalCurriculum,
+)
+from sb3_vds.buffers import sample_ensemble_batch
+from sb3_vds.samplers import DISAGREEMENT_FUNCTIONS
+
+def tiny():
+    """Tiny budgets and nets, as in SB3's tests (a fresh dict: SB3 adds keys to policy_kwargs)."""
+    return dict(
+        policy="MultiInputPolicy",
+        policy_kwargs=dict(net_arch=[16, 16]),
+        learning_starts=100,
+        batch_size=32,
+        train_freq=(50, "step"),
+        gradient_steps=4,
+        buffer_size=5_000,
+    )
+TINY_VDS = dict(ensemble_size=3, n_candidates=64, hidden_sizes=(16,), batch_size=16, updates_per_step=1.0)
+
+
+class FixedWeights(GoalSampler):
+    """A scorer with given weights, to test the weighted draw itself."""
+
+    def __init__(self, weights):
+        super().__init__()
+        self.weights = np.asarray(weights, dtype=float)
+
+    def score(self, observations, candidates):
+        return np.broadcast_to(self.weights, candidates.shape[:2])
+
+
+def make_curriculum(n_envs=2, vec_env_cls=DummyVecEnv, env_id="MazeA-v0", seed=0, **kwargs):
+    return VecGoalCurriculum(make_vec_env(env_id, n_envs=n_envs, seed=seed, vec_env_cls=vec_env_cls), **kwargs)
+
+
+# The weighted draw ------------------------------------------------------------------------------------
+
+
+def test_choice_frequencies_match_probabilities():
+    weights = np.array([0.0, 1.0, 2.0, 3.0, 4.0, 10.0])
+    sampler = FixedWeights(weights)
+    candidates = np.zeros((4000, len(weights), 2))
+    obs = {"observation": np.zeros((4000, 2)), "achieved_goal": np.zeros((4000, 2)), "desired_goal": np.zeros((4000, 2))}
+    rng = np.random.default_rng(0)
+    counts = np.zeros(len(weights))
+    for _ in range(5):
+        np.add.at(counts, sampler.choose(obs, candidates, rng), 1)
+    expected = weights / weights.sum() * counts.sum()
+    assert counts[0] == 0
+    chi2 = np.sum((counts[1:] - expected[1:]) ** 2 / expected[1:])
+    # 4 degrees of freedom: P(chi2 > 18.5) < 0.001.
+    assert chi2 < 18.5
+    assert 0 < sampler.last_stats["p_entropy"] < 1
+
+
+def test_uniform_fallback_when_weights_are_degenerate():
+    obs = {"observation": np.zeros((2, 2)), "achieved_goal": np.zeros((2, 2)), "desired_goal": np.zeros((2, 2))}
+    for bad in ([0.0, 0.0, 0.0], [np.nan, 1.0, 1.0], [np.inf, 1.0, 1.0]):
+        sampler = FixedWeights(bad)
+        with pytest.warns(RuntimeWarning, match="uniformly"):
+            probs = sampler.probabilities(obs, np.zeros((2, 3, 2)))
+        np.testing.assert_allclose(probs, 1 / 3)
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")  # warned once only
+            sampler.probabilities(obs, np.zeros((2, 3, 2)))
+
+
+def test_uniform_sampler_is_the_env_distribution():
+    env = make_curriculum(n_envs=1)
+    assert isinstance(env.sampler, UniformGoalSampler)
+    env.seed(0)
+    goals = []
+    env.reset()
+    for _ in range(400 * 50):
+        obs, _, dones, _ = env.step(np.zeros((1, 2), dtype=np.float32))
+        if dones[0]:
+            goals.append(obs["desired_goal"][0])
+    maze = env.envs[0].unwrapped
+    cells = np.floor((np.array(goals) + 1) / 2 * 13).astype(int)
+    # Every free cell has probability 1/100 in MazeA: 400 draws spread over many cells, all free.
+    assert np.all(maze.free_mask[cells[:, 0], cells[:, 1]])
+    assert len({tuple(c) for c in cells}) > 80
+
+
+# Goal injection ---------------------------------------------------------------------------------------
+
+
+def _check_injection(env, steps=600):
+    """Run random actions through many auto-resets and check every consistency the wrapper promises."""
+    env.sampler = FixedWeights(np.linspace(0.0, 1.0, env.n_candidates))
+    env.seed(3)
+    obs = env.reset()
+    rng = np.random.default_rng(0)
+    goals = [obs["desired_goal"].copy()]
+    internal = np.array(env.get_attr("goal"), dtype=np.float32)
+    np.testing.assert_array_equal(internal, obs["desired_goal"])
+    n_resets = 0
+    for _ in range(steps):
+        current_goal = obs["desired_goal"].copy()
+        obs, rewards, dones, infos = env.step(rng.uniform(-1, 1, size=(env.num_envs, 2)).astype(np.float32))
+        internal = np.array(env.get_attr("goal"), dtype=np.float32)
+        np.testing.assert_array_equal(internal, obs["desired_goal"])
+        for i in range(env.num_envs):
+            if dones[i]:
+                n_resets += 1
+                terminal = infos[i]["terminal_observation"]
+                np.testing.assert_array_equal(terminal["desired_goal"], current_goal[i])
+                expected = env.env_method("compute_reward", terminal["achieved_goal"], current_goal[i], None, indices=[i])[0]
+                assert rewards[i] == expected
+                assert infos[i]["is_success"] == expected + 1
+            else:
+                np.testing.assert_array_equal(obs["desired_goal"][i], current_goal[i])
+                expected = env.env_method("compute_reward", obs["achieved_goal"][i], obs["desired_goal"][i], None, indices=[i])[0]
+                assert rewards[i] == expected
+                assert infos[i]["is_success"] == expected + 1
+        goals.append(obs["desired_goal"].copy())
+    assert n_resets >= steps // 50 * env.num_envs - env.num_envs
+    return np.array(goals)
+
+
+def test_goal_injection_dummy_and_subproc_agree():
+    dummy = make_curriculum(n_envs=2, n_candidates=16)
+    goals_dummy = _check_injection(dummy)
+    subproc = make_curriculum(n_envs=2, vec_env_cls=SubprocVecEnv, n_candidates=16)
+    try:
+        goals_subproc = _check_injection(subproc)
+    finally:
+        subproc.close()
+    # Same seed, same goal sequence, whatever the vec env.
+    np.testing.assert_array_equal(goals_dummy, goals_subproc)
+    # The weighted sampler prefers the last candidates: the chosen goals are not the env's own draws.
+    assert len({tuple(g) for g in goals_dummy.reshape(-1, 2)}) > 20
+
+
+def test_same_seed_same_goal_sequence_different_seed_differs():
+    def sequence(seed):
+        env = make_curriculum(n_envs=2, n_candidates=8, seed=seed)
+        env.seed(seed)
+        env.reset()
+        for _ in range(200):
+            env.step(np.zeros((2, 2), dtype=np.float32))
+        return np.array(env.chosen_goals)
+
+    np.testing.assert_array_equal(sequence(1), sequence(1))
+    assert not np.array_equal(sequence(1), sequence(2))
+
+
+# The ensemble -----------------------------------------------------------------------------------------
+
+
+def test_batched_mlp_equals_independent_mlps():
+    th.manual_seed(0)
+    batched = BatchedMLP(4, 5, (8, 7), 1)
+    x = th.randn(4, 10, 5)
+    out = batched(x)
+    layers = [m for m in batched.net if not isinstance(m, nn.ReLU)]
+    for k in range(4):
+        mlp = nn.Sequential(nn.Linear(5, 8), nn.ReLU(), nn.Linear(8, 7), nn.ReLU(), nn.Linear(7, 1))
+        linears = [m for m in mlp if isinstance(m, nn.Linear)]
+        for linear, batched_layer in zip(linears, layers, strict=True):
+            linear.weight.data = batched_layer.weight.data[k].T.clone()
+            linear.bias.data = batched_layer.bias.data[k, 0].clone()
+        th.testing.assert_close(out[k], mlp(x[k]))
+    # A shared (B, in) input is broadcast to all members.
+    th.testing.assert_close(batched(x[0]), batched(x[0].expand(4, -1, -1)))
+    # Gradients flow per member: a loss on member 1 only leaves the others' gradients zero.
+    batched(x)[1].sum().backward()
+    grad = layers[0].weight.grad
+    assert grad[1].abs().sum() > 0 and grad[0].abs().sum() == 0 and grad[2:].abs().sum() == 0
+
+
+def _ensemble_model(algo=DDPG, env_id="MazeA-v0"):
+    env = make_curriculum(env_id=env_id)
+    return algo(env=env, seed=0, replay_buffer_class=HerReplayBuffer, **tiny())
+
+
+def test_ensemble_td_targets_clipping_and_target_update():
+    model = _ensemble_model()
+    ensemble = QEnsemble(model.policy, gamma=0.98, n_members=2, hidden_sizes=(8,), tau=0.25)
+    lo = -1 / (1 - 0.98)
+    assert ensemble.clip_range == (lo, 0.0)
+    # Hand-made batch: 2 members x 3 transitions.
+    obs = {key: th.zeros(6, 2) for key in ("observation", "achieved_goal", "desired_goal")}
+    batch_kwargs = dict(
+        observations=obs,
+        actions=th.zeros(6, 2),
+        next_observations=obs,
+        rewards=th.tensor([[-1.0], [0.0], [-1.0], [-1.0], [0.0], [-1.0]]),
+        dones=th.tensor([[0.0], [0.0], [1.0], [0.0], [0.0], [1.0]]),
+    )
+    from stable_baselines3.common.type_aliases import DictReplayBufferSamples
+
+    batch = DictReplayBufferSamples(**batch_kwargs)
+    # Force the target net to output a constant c via its last bias (weights zero).
+    last_target = ensemble.q_target.net[-1]
+    for c, expected_clipped in ((-100.0, True), (5.0, True), (-3.0, False)):
+        with th.no_grad():
+            last_target.weight.zero_()
+            last_target.bias.fill_(c)
+        online = [p.detach().clone() for p in ensemble.q_net.parameters()]
+        target_before = [p.detach().clone() for p in ensemble.q_target.parameters()]
+        features, _ = ensemble.policy_inputs(obs)
+        q_before = ensemble.q_values(features.reshape(2, 3, -1), batch.actions.reshape(2, 3, -1))
+        rewards = batch.rewards.view(2, 3)
+        dones = batch.dones.view(2, 3)
+        raw = rewards + (1 - dones) * 0.98 * c
+        targets = raw.clamp(lo, 0.0)
+        assert bool((raw != targets).any()) == expected_clipped
+        expected_loss = float(((q_before.detach() - targets) ** 2).mean(dim=1).sum()) / 2
+        loss = ensemble.train_step(batch)
+        assert loss == pytest.approx(expected_loss, rel=1e-5)
+        # Polyak: target <- (1 - tau) target + tau * online (online after its step).
+        for p_online, p_target, before in zip(ensemble.q_net.parameters(), ensemble.q_target.parameters(), target_before, strict=True):
+            th.testing.assert_close(p_target, 0.75 * before + 0.25 * p_online.detach())
+        assert any(not th.equal(a, b) for a, b in zip(online, ensemble.q_net.parameters(), strict=True))
+
+
+def test_disagreement_is_std_of_clipped_member_values():
+    model = _ensemble_model()
+    ensemble = QEnsemble(model.policy, gamma=0.98, n_members=3, hidden_sizes=(8,))
+    with th.no_grad():
+        last = ensemble.q_net.net[-1]
+        last.weight.zero_()
+        last.bias.copy_(th.tensor([[[-10.0]], [[-20.0]], [[30.0]]]))
+    obs = {key: np.zeros((4, 2), dtype=np.float32) for key in ("observation", "achieved_goal", "desired_goal")}
+    delta = ensemble.disagreement(obs)
+    # Member values clipped to [-50, 0]: (-10, -20, 0), population std.
+    np.testing.assert_allclose(delta.numpy(), np.std([-10.0, -20.0, 0.0]), rtol=1e-5)
+
+
+def test_ensemble_batches_are_real_shuffled_and_split():
+    model = _ensemble_model()
+    model.learn(400)
+    rng = np.random.default_rng(0)
+    real = sample_ensemble_batch(model.replay_buffer, 3, 50, rng, relabel=False)
+    assert real.actions.shape == (150, 2)
+    # Real transitions keep the goal the env gave them: reward matches it.
+    env = model.get_env()
+    recomputed = env.env_method(
+        "compute_reward", real.next_observations["achieved_goal"].numpy(), real.observations["desired_goal"].numpy(), None, indices=[0]
+    )[0]
+    np.testing.assert_array_equal(real.rewards.numpy().ravel(), recomputed)
+    relabelled = sample_ensemble_batch(model.replay_buffer, 3, 50, rng, relabel=True)
+    assert relabelled.actions.shape == (150, 2)
+    with pytest.raises(TypeError, match="dict-observation replay buffer"):
+        sample_ensemble_batch(object(), 3, 50, rng)  # type: ignore[arg-type]
+
+
+# Training with every algorithm ------------------------------------------------------------------------
+
+
+def _algorithms():
+    from sb3_contrib import TQC
+
+    return [DDPG, TD3, SAC, TQC]
+
+
+@pytest.mark.parametrize("her", [True, False], ids=["her", "no-her"])
+@pytest.mark.parametrize("algo_index", range(4), ids=["ddpg", "td3", "sac", "tqc"])
+def test_every_algorithm_trains_with_vds(algo_index, her):
+    algo = _algorithms()[algo_index]
+    env = make_curriculum()
+    kwargs = tiny()
+    if her:
+        kwargs["replay_buffer_class"] = HerReplayBuffer
+    model = algo(env=env, seed=0, **kwargs)
+    callback = VDSCallback(**TINY_VDS)
+    model.learn(300, callback=callback)
+    assert isinstance(env.sampler, ValueDisagreementSampler)
+    # One ensemble update per policy gradient step (updates_per_step=1): 2 training phases of 4 steps.
+    assert callback.n_ensemble_updates == model._n_updates == 8
+    assert model.logger.name_to_value["vds/ensemble_loss"] > 0
+    assert len(env.chosen_goals) == 2 + 2 * 3  # first reset, then 3 auto-resets per env in 150 vec steps
+
+
+def test_logging_under_vds_prefix():
+    env = make_curriculum()
+    model = DDPG(env=env, seed=0, replay_buffer_class=HerReplayBuffer, **tiny())
+    model.learn(400, callback=VDSCallback(**TINY_VDS))
+    logged = model.logger.name_to_value
+    for key in ("vds/ensemble_loss", "vds/disagreement_mean", "vds/disagreement_max", "vds/p_entropy", "vds/goal_distance"):
+        assert key in logged, key
+    assert 0 < logged["vds/p_entropy"] <= 1
+    assert logged["vds/disagreement_max"] >= logged["vds/disagreement_mean"] >= 0
+
+
+def test_same_seed_same_training():
+    def train(seed):
+        env = make_curriculum(seed=seed)
+        model = DDPG(env=env, seed=seed, replay_buffer_class=HerReplayBuffer, **tiny())
+        model.learn(300, callback=VDSCallback(**TINY_VDS))
+        return np.array(env.chosen_goals), th.cat([p.flatten() for p in model.policy.parameters()])
+
+    goals_a, params_a = train(5)
+    goals_b, params_b = train(5)
+    np.testing.assert_array_equal(goals_a, goals_b)
+    th.testing.assert_close(params_a, params_b, rtol=0, atol=0)
+
+
+# Save, load, resume -----------------------------------------------------------------------------------
+
+
+def test_save_load_continue_gives_identical_ensemble_and_goals(tmp_path):
+    env = make_curriculum()
+    model = DDPG(env=env, seed=0, replay_buffer_class=HerReplayBuffer, **tiny())
+    callback = VDSCallback(**TINY_VDS)
+    model.learn(300, callback=callback)
+    path = tmp_path / "model"
+    model.save(path)
+    callback.save(path)
+
+    env2 = make_curriculum()
+    loaded = DDPG.load(path, env=env2)
+    restored = VDSCallback.load(path, model=loaded)
+    assert restored.n_ensemble_updates == callback.n_ensemble_updates
+    obs = {key: np.random.default_rng(0).uniform(-0.5, 0.5, size=(20, 2)).astype(np.float32) for key in env.observation_space.spaces}
+    th.testing.assert_close(restored.ensemble.disagreement(obs), callback.ensemble.disagreement(obs))
+    for a, b in zip(restored.ensemble.q_target.parameters(), callback.ensemble.q_target.parameters(), strict=True):
+        th.testing.assert_close(a, b)
+    assert str(restored.ensemble.optimizer.state_dict()) == str(callback.ensemble.optimizer.state_dict())
+    # The same start state and candidates give the same goals with the restored generators.
+    candidates = np.random.default_rng(1).uniform(-0.5, 0.5, size=(2, 32, 2))
+    start = {key: value[:2] for key, value in obs.items()}
+    picks = env.sampler.choose(start, candidates, env._rng), env2.sampler.choose(start, candidates, env2._rng)
+    np.testing.assert_array_equal(*picks)
+    assert env2.get_curriculum_state() == env.get_curriculum_state()
+    # And training goes on.
+    loaded.learn(200, callback=restored, reset_num_timesteps=False)
+    assert restored.n_ensemble_updates > callback.n_ensemble_updates
+
+
+# Bad input --------------------------------------------------------------------------------------------
+
+
+def test_bad_inputs_are_clear_errors():
+    with pytest.raises(ValueError, match=r"lacks \['achieved_goal', 'desired_goal'\]|Dict observations"):
+        VecGoalCurriculum(make_vec_env("Pendulum-v1", n_envs=1))
+    with pytest.raises(ValueError, match="n_candidates"):
+        make_curriculum(n_candidates=0)
+    with pytest.raises(ValueError, match="n_candidates"):
+        VDSCallback(n_candidates=0)
+    with pytest.raises(ValueError, match="at least 2 members"):
+        VDSCallback(ensemble_size=1)
+    VDSCallback(ensemble_size=1, disagreement="uniform")
+    with pytest.raises(ValueError, match=str(sorted(DISAGREEMENT_FUNCTIONS)).replace("[", r"\[").replace("]", r"\]")):
+        VDSCallback(disagreement="cube")
+    # VDSCallback without VecGoalCurriculum.
+    model = DDPG(env=make_vec_env("MazeA-v0", n_envs=2), replay_buffer_class=HerReplayBuffer, **tiny())
+    with pytest.raises(ValueError, match="VecGoalCurriculum"):
+        model.learn(10, callback=VDSCallback())
+    # Unsupported algorithm.
+    ppo = PPO("MultiInputPolicy", make_curriculum(), n_steps=64, batch_size=32)
+    with pytest.raises(TypeError, match="DDPG, TD3, SAC"):
+        ppo.learn(10, callback=VDSCallback())
+    # VecNormalize inside the curriculum.
+    with pytest.raises(ValueError, match="before VecNormalize"):
+        VecGoalCurriculum(VecNormalize(make_vec_env("MazeA-v0", n_envs=1)))
+
+
+class _NoGoalSampling(gym.Env):
+    """A goal-shaped env without any goal distribution sb3_vds could use."""
+
+    def __init__(self):
+        box = gym.spaces.Box(-1, 1, (2,))
+        self.observation_space = gym.spaces.Dict({"observation": box, "achieved_goal": box, "desired_goal": box})
+        self.action_space = box
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        return self.observation_space.sample(), {}
+
+    def step(self, action):
+        return self.observation_space.sample(), 0.0, False, False, {}
+
+
+def test_unknown_goal_env_needs_candidate_sampler():
+    with pytest.raises(ValueError, match="candidate_sampler"):
+        VecGoalCurriculum(DummyVecEnv([_NoGoalSampling]))
+    subproc = SubprocVecEnv([_NoGoalSampling])
+    try:
+        with pytest.raises(ValueError, match="CurriculumGoalWrapper"):
+            VecGoalCurriculum(subproc)
+        with pytest.raises(ValueError, match="wrapper_kwargs"):
+            VecGoalCurriculum(subproc, candidate_sampler=lambda env, n, rng: np.zeros((n, 2)))
+    finally:
+        subproc.close()
