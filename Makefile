@@ -19,8 +19,10 @@ $(STAMP): setup.cfg pyproject.toml $(CONSTRAINTS)
 
 install: $(STAMP)
 
+# The main job on its embedded default: DDPG+HER+VDS (paper settings) on MazeA, a few minutes on 2 cores.
 demo: $(STAMP)
-	$(PY) -m sb3_vds.demo
+	$(PY) -m sb3_vds.train --env MazeA-v0 --algo ddpg --sampler vds --timesteps 20000 --eval-freq 5000 \
+		--eval-episodes 50 --log-dir runs/demo
 
 test: $(STAMP)
 	$(PY) -m pytest -n 2 --durations=15 tests

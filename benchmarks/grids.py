@@ -81,7 +81,14 @@ GRIDS: dict[str, list[Run]] = {
         for variant, config in (("sb3", "sb3"), ("", "paper"))
     ],
     "baseline-fetchpush": [
-        Run("FetchPush-v4", seed=seed, timesteps=500_000, eval_freq=10_000, variant=variant, extra_args=("--config", config) if config == "sb3" else ())
+        Run(
+            "FetchPush-v4",
+            seed=seed,
+            timesteps=500_000,
+            eval_freq=10_000,
+            variant=variant,
+            extra_args=("--config", config) if config == "sb3" else (),
+        )
         for seed in range(3)
         for variant, config in (("sb3", "sb3"), ("", "paper"))
     ],

@@ -1,4 +1,8 @@
-"""DDPG + HER + VDS on MazeB-v0 with the paper's settings, then success on the env's own uniform goals.
+"""Reproduce DDPG + HER + VDS (Value Disagreement Sampling) on MazeB-v0 with the paper's settings.
+
+Trains DDPG with hindsight experience replay and the VDS goal curriculum (the original HER's
+configuration, 2 envs, episode length T = 50), then reports success on the environment's own
+uniform goal distribution, measured on a separate evaluation env without curriculum.
 
 Usage: python examples/maze_b.py [--timesteps N] [--seed S] [--eval-episodes E]
 """
@@ -8,7 +12,7 @@ import argparse
 from stable_baselines3 import DDPG, HerReplayBuffer
 from stable_baselines3.common.env_util import make_vec_env
 
-from sb3_vds import VDSCallback, VecGoalCurriculum  # importing sb3_vds registers the mazes
+from sb3_vds import VDSCallback, VecGoalCurriculum  # importing sb3_vds registers the mazes, Fetch and Hand envs
 from sb3_vds.policies import HerTD3Policy
 from sb3_vds.train import ENV_DEFAULTS, evaluate_success
 
@@ -23,7 +27,7 @@ if __name__ == "__main__":
     args = parser.parse_args()
 
     gamma = 1 - 1 / T
-    env = VecGoalCurriculum(make_vec_env(ENV_ID, n_envs=2, seed=args.seed))  # sb3_vds line 1: the curriculum
+    env = VecGoalCurriculum(make_vec_env(ENV_ID, n_envs=2, seed=args.seed))  # sb3_vds: the goal curriculum
     model = DDPG(
         HerTD3Policy,
         env,
@@ -47,9 +51,12 @@ if __name__ == "__main__":
         replay_buffer_kwargs=dict(n_sampled_goal=4, goal_selection_strategy="future"),
         seed=args.seed,
     )
-    vds = VDSCallback(ensemble_size=3, n_candidates=1000, disagreement="std")  # sb3_vds line 2: the sampler
+    vds = VDSCallback(ensemble_size=3, n_candidates=1000, disagreement="std")  # sb3_vds: the VDS sampler
     model.learn(args.timesteps, callback=vds)
 
     eval_env = make_vec_env(ENV_ID, n_envs=5, seed=args.seed + 10_000)  # no curriculum: uniform goals
     result = evaluate_success(model, eval_env, args.eval_episodes)
-    print(f"{ENV_ID}: success rate {result['success_rate']:.2f} on uniform goals ({args.eval_episodes} episodes)")
+    print(
+        f"{ENV_ID} after {args.timesteps} steps, {args.eval_episodes} episodes on uniform goals: "
+        f"success rate {result['success_rate']:.2f}, mean return {result['mean_return']:.1f}"
+    )

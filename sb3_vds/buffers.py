@@ -70,6 +70,6 @@ def sample_ensemble_batch(
             batch_indices = rng.integers(0, upper, size=total)
         return replay_buffer._get_samples(batch_indices, env=env)
     raise TypeError(
-        f"VDS needs a dict-observation replay buffer (HerReplayBuffer or DictReplayBuffer), got {type(replay_buffer).__name__}: "
-        "use MultiInputPolicy with a goal-conditioned env."
+        "VDS needs a dict-observation replay buffer (HerReplayBuffer or DictReplayBuffer), "
+        f"got {type(replay_buffer).__name__}: use MultiInputPolicy with a goal-conditioned env."
     )

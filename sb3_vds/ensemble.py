@@ -7,6 +7,7 @@ current policy's deterministic actions, in the [-1, 1] scale of the replay buffe
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Sequence
 from typing import Any
@@ -54,7 +55,7 @@ class BatchedMLP(nn.Module):
         super().__init__()
         sizes = [in_features, *hidden_sizes, out_features]
         layers: list[nn.Module] = []
-        for i, (n_in, n_out) in enumerate(zip(sizes[:-1], sizes[1:], strict=True)):
+        for i, (n_in, n_out) in enumerate(itertools.pairwise(sizes)):
             layers.append(BatchedLinear(n_members, n_in, n_out))
             if i < len(sizes) - 2:
                 layers.append(nn.ReLU())
@@ -120,7 +121,7 @@ class QEnsemble(nn.Module):
     @property
     def device(self) -> th.device:
         """Device of the ensemble's parameters."""
-        return self.q_net.net[0].weight.device
+        return next(self.q_net.parameters()).device
 
     @th.no_grad()
     def policy_inputs(self, observations: dict[str, th.Tensor]) -> tuple[th.Tensor, th.Tensor]:
@@ -161,7 +162,9 @@ class QEnsemble(nn.Module):
         """
         n = batch.actions.shape[0] // self.n_members
         if n == 0:
-            raise ValueError(f"A batch of {batch.actions.shape[0]} transitions cannot be split among {self.n_members} members.")
+            raise ValueError(
+                f"A batch of {batch.actions.shape[0]} transitions cannot be split among {self.n_members} members."
+            )
         features, _ = self.policy_inputs(batch.observations)  # type: ignore[arg-type]
         next_features, next_actions = self.policy_inputs(batch.next_observations)  # type: ignore[arg-type]
 

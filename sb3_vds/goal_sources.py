@@ -80,7 +80,9 @@ def _hand_manipulate_goals(env: Any, n: int, rng: np.random.Generator) -> np.nda
     """Vectorised ``BaseManipulateEnv._sample_goal``: target pose relative to the object's current pose."""
     object_qpos = env._utils.get_joint_qpos(env.model, env.data, "object:joint")
     if env.target_position == "random":
-        target_pos = object_qpos[:3] + rng.uniform(env.target_position_range[:, 0], env.target_position_range[:, 1], size=(n, 3))
+        target_pos = object_qpos[:3] + rng.uniform(
+            env.target_position_range[:, 0], env.target_position_range[:, 1], size=(n, 3)
+        )
     elif env.target_position in ("ignore", "fixed"):
         target_pos = np.repeat(object_qpos[None, :3], n, axis=0)
     else:
@@ -127,7 +129,9 @@ def builtin_candidate_sampler(env: gym.Env) -> CandidateSampler | None:
         return _fetch_goals
     if all(hasattr(unwrapped, name) for name in ("palm_xpos", "initial_goal", "_sample_goal")):
         return _hand_reach_goals
-    if all(hasattr(unwrapped, name) for name in ("target_position", "target_rotation", "target_position_range", "_sample_goal")):
+    if all(
+        hasattr(unwrapped, name) for name in ("target_position", "target_rotation", "target_position_range", "_sample_goal")
+    ):
         return _hand_manipulate_goals
     if hasattr(unwrapped, "_sample_goal") and hasattr(unwrapped, "goal"):
         return _looped_goals
@@ -149,9 +153,10 @@ class GoalSource:
         self._sampler = candidate_sampler if candidate_sampler is not None else builtin_candidate_sampler(env)
         if not self._native and self._sampler is None:
             raise ValueError(
-                f"sb3_vds cannot draw candidate goals for {type(unwrapped).__name__}: it has neither sample_goals()/set_goal() "
-                "nor gymnasium-robotics' _sample_goal(). Pass candidate_sampler=fn(env, n, rng) -> goals (n, goal_dim) "
-                "to VecGoalCurriculum (or to CurriculumGoalWrapper for SubprocVecEnv)."
+                f"sb3_vds cannot draw candidate goals for {type(unwrapped).__name__}: it has neither "
+                "sample_goals()/set_goal() nor gymnasium-robotics' _sample_goal(). "
+                "Pass candidate_sampler=fn(env, n, rng) -> goals (n, goal_dim) to VecGoalCurriculum "
+                "(or to CurriculumGoalWrapper for SubprocVecEnv)."
             )
         if not self._native and not hasattr(unwrapped, "goal"):
             raise ValueError(

@@ -27,6 +27,12 @@ class RunningMeanStd(nn.Module):
     :param eps: lower bound of the standard deviation
     """
 
+    total: th.Tensor
+    total_sq: th.Tensor
+    count: th.Tensor
+    mean: th.Tensor
+    std: th.Tensor
+
     def __init__(self, size: int, eps: float = NORM_EPS) -> None:
         super().__init__()
         self.eps = eps
@@ -77,12 +83,13 @@ class ObsNormalizer(nn.Module):
 
     def update(self, observations: dict[str, th.Tensor]) -> None:
         """Add a batch of (preprocessed) observations to the statistics."""
-        for key, stats in self.stats.items():
-            stats.update(self._flat(key, observations[key]))  # type: ignore[operator]
+        for key, module in self.stats.items():
+            stats: RunningMeanStd = module  # type: ignore[assignment]
+            stats.update(self._flat(key, observations[key]))
 
     def normalize(self, key: str, value: th.Tensor) -> th.Tensor:
         """``clip((clip(x, +-200) - mean) / std, +-5)``, flattened to ``(B, size)``."""
-        stats = self.stats[key]
+        stats: RunningMeanStd = self.stats[key]  # type: ignore[assignment]
         return ((self._flat(key, value) - stats.mean) / stats.std).clamp(-self.clip_range, self.clip_range)
 
 
@@ -95,8 +102,12 @@ class NormalizedCombinedExtractor(BaseFeaturesExtractor):
 
     def __init__(self, observation_space: spaces.Dict, normalizer: ObsNormalizer | None = None) -> None:
         if not isinstance(observation_space, spaces.Dict):
-            raise TypeError(f"NormalizedCombinedExtractor needs a Dict observation space, got {type(observation_space).__name__}.")
-        super().__init__(observation_space, features_dim=sum(get_flattened_obs_dim(s) for s in observation_space.spaces.values()))
+            raise TypeError(
+                f"NormalizedCombinedExtractor needs a Dict observation space, got {type(observation_space).__name__}."
+            )
+        super().__init__(
+            observation_space, features_dim=sum(get_flattened_obs_dim(s) for s in observation_space.spaces.values())
+        )
         self.keys = list(observation_space.spaces.keys())
         self.normalizer = normalizer if normalizer is not None else ObsNormalizer(observation_space)
 

@@ -35,9 +35,10 @@ from sb3_vds.normalization import NormalizedCombinedExtractor, ObsNormalizer
 class HerStabilizersMixin:
     """Normalisation, action L2 penalty and target clipping, installed as hooks after the networks exist."""
 
-    actor: nn.Module
-    critic_target: nn.Module
-    observation_space: spaces.Space
+    # Provided by the SB3 policy class the mixin is combined with.
+    actor: Any
+    critic_target: Any
+    observation_space: Any
 
     def _her_extractor_kwargs(
         self, normalize: bool, features_extractor_kwargs: dict[str, Any] | None
@@ -71,7 +72,7 @@ class HerStabilizersMixin:
         # The actor extracts features with gradients, in training mode, only for its own loss: once per
         # gradient step, on the (relabelled) batch the networks are trained on.
         if module.training and th.is_grad_enabled():
-            module.normalizer.update(args[0])  # type: ignore[operator]
+            module.normalizer.update(args[0])  # type: ignore[union-attr,operator]
 
     def _add_action_l2(self, module: nn.Module, args: tuple[Any, ...], output: th.Tensor) -> None:
         if not output.requires_grad:
@@ -241,7 +242,7 @@ def init_sac_like_policy(
     policy.action_l2 = action_l2
     policy.target_q_clip = None if target_q_clip is None else (float(target_q_clip[0]), float(target_q_clip[1]))
     her_class, her_kwargs = policy._her_extractor_kwargs(normalize, features_extractor_kwargs)
-    base.__init__(
+    base.__init__(  # type: ignore[misc]
         policy,
         observation_space,
         action_space,
@@ -251,4 +252,3 @@ def init_sac_like_policy(
         **kwargs,
     )
     policy._install_her_stabilizers(squashed_mu=True)
-

@@ -133,7 +133,7 @@ def evaluate_success(model: BaseAlgorithm, env: VecEnv, n_episodes: int) -> dict
                 reachable.append(bool(checkers[i](goals[i])) if checkers is not None else True)
                 done_counts[i] += 1
             returns[i] = 0.0
-            goals[i] = obs["desired_goal"][i]  # type: ignore[index]
+            goals[i] = obs["desired_goal"][i]  # type: ignore[index,call-overload]
     success = np.array(successes)
     mask = np.array(reachable)
     return {
@@ -255,7 +255,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--algo", default="ddpg", choices=ALGORITHMS)
     parser.add_argument("--sampler", default="vds", choices=("vds", "uniform"), help="vds: VDSCallback; uniform: plain HER")
     parser.add_argument("--no-her", action="store_true", help="plain DictReplayBuffer instead of HerReplayBuffer")
-    parser.add_argument("--config", default="paper", choices=("paper", "sb3"), help="paper: original HER settings; sb3: plain SB3")
+    parser.add_argument(
+        "--config", default="paper", choices=("paper", "sb3"), help="paper: original HER settings; sb3: plain SB3"
+    )
     parser.add_argument("--timesteps", type=int, default=None, help="env steps (default: per env, see ENV_DEFAULTS)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--n-envs", type=int, default=2)
@@ -368,7 +370,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         wall_offset = 0.0
     formats = ["csv"] + (["tensorboard"] if args.tensorboard else [])
     model.set_logger(configure(log_dir, formats))
-    eval_cb = EvalCheckpointCallback(log_dir, eval_env, eval_freq, args.eval_episodes, checkpoint_freq, vds, wall_offset, config)
+    eval_cb = EvalCheckpointCallback(
+        log_dir, eval_env, eval_freq, args.eval_episodes, checkpoint_freq, vds, wall_offset, config
+    )
     callbacks: list[BaseCallback] = [eval_cb] if vds is None else [vds, eval_cb]
     remaining = total - model.num_timesteps
     if remaining > 0:

@@ -134,7 +134,9 @@ class VecGoalCurriculum(VecEnvWrapper):
     def _choose_goals(self, obs: dict[str, np.ndarray], indices: np.ndarray) -> None:
         start = time.perf_counter()
         seeds = self._rng.integers(2**63, size=len(indices))
-        candidates = np.stack([self._sources[i].sample(self.n_candidates, int(seed)) for i, seed in zip(indices, seeds, strict=True)])
+        candidates = np.stack(
+            [self._sources[i].sample(self.n_candidates, int(seed)) for i, seed in zip(indices, seeds, strict=True)]
+        )
         start_obs = {key: np.asarray(value)[indices] for key, value in obs.items()}
         sampled = time.perf_counter()
         chosen = self.sampler.choose(start_obs, candidates, self._rng)
@@ -147,7 +149,9 @@ class VecGoalCurriculum(VecEnvWrapper):
         self.timings["candidates"] += sampled - start
         self.timings["scoring"] += scored - sampled
         self.timings["set_goal"] += time.perf_counter() - scored
-        distances = np.linalg.norm(start_obs["achieved_goal"].reshape(len(indices), -1) - goals.reshape(len(indices), -1), axis=1)
+        distances = np.linalg.norm(
+            start_obs["achieved_goal"].reshape(len(indices), -1) - goals.reshape(len(indices), -1), axis=1
+        )
         for distance in distances:
             self._pending_stats.append({"goal_distance": float(distance), **self.sampler.last_stats})
 

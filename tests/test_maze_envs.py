@@ -241,7 +241,7 @@ def test_chosen_goal_via_options():
 @pytest.mark.parametrize("bad_goal", [[-0.99, -0.99], [1.5, 0.0], [0.0], [np.nan, 0.0]])
 def test_goal_outside_free_space_is_an_error(bad_goal):
     env = gym.make("MazeA-v0")
-    with pytest.raises(ValueError, match="goal|Goal"):
+    with pytest.raises(ValueError, match=r"goal|Goal"):
         env.reset(options={"goal": np.array(bad_goal)})
     with pytest.raises(ValueError, match="reset options"):
         env.reset(options={"start": np.zeros(2)})

@@ -22,6 +22,7 @@ from sb3_vds import (
 from sb3_vds.buffers import sample_ensemble_batch
 from sb3_vds.samplers import DISAGREEMENT_FUNCTIONS
 
+
 def tiny():
     """Tiny budgets and nets, as in SB3's tests (a fresh dict: SB3 adds keys to policy_kwargs)."""
     return dict(
@@ -33,6 +34,8 @@ def tiny():
         gradient_steps=4,
         buffer_size=5_000,
     )
+
+
 TINY_VDS = dict(ensemble_size=3, n_candidates=64, hidden_sizes=(16,), batch_size=16, updates_per_step=1.0)
 
 
@@ -128,7 +131,9 @@ def _check_injection(env, steps=600):
                 assert infos[i]["is_success"] == expected + 1
             else:
                 np.testing.assert_array_equal(obs["desired_goal"][i], current_goal[i])
-                expected = env.env_method("compute_reward", obs["achieved_goal"][i], obs["desired_goal"][i], None, indices=[i])[0]
+                expected = env.env_method(
+                    "compute_reward", obs["achieved_goal"][i], obs["desired_goal"][i], None, indices=[i]
+                )[0]
                 assert rewards[i] == expected
                 assert infos[i]["is_success"] == expected + 1
         goals.append(obs["desired_goal"].copy())
@@ -228,7 +233,9 @@ def test_ensemble_td_targets_clipping_and_target_update():
         loss = ensemble.train_step(batch)
         assert loss == pytest.approx(expected_loss, rel=1e-5)
         # Polyak: target <- (1 - tau) target + tau * online (online after its step).
-        for p_online, p_target, before in zip(ensemble.q_net.parameters(), ensemble.q_target.parameters(), target_before, strict=True):
+        for p_online, p_target, before in zip(
+            ensemble.q_net.parameters(), ensemble.q_target.parameters(), target_before, strict=True
+        ):
             th.testing.assert_close(p_target, 0.75 * before + 0.25 * p_online.detach())
         assert any(not th.equal(a, b) for a, b in zip(online, ensemble.q_net.parameters(), strict=True))
 
@@ -255,7 +262,11 @@ def test_ensemble_batches_are_real_shuffled_and_split():
     # Real transitions keep the goal the env gave them: reward matches it.
     env = model.get_env()
     recomputed = env.env_method(
-        "compute_reward", real.next_observations["achieved_goal"].numpy(), real.observations["desired_goal"].numpy(), None, indices=[0]
+        "compute_reward",
+        real.next_observations["achieved_goal"].numpy(),
+        real.observations["desired_goal"].numpy(),
+        None,
+        indices=[0],
     )[0]
     np.testing.assert_array_equal(real.rewards.numpy().ravel(), recomputed)
     relabelled = sample_ensemble_batch(model.replay_buffer, 3, 50, rng, relabel=True)
@@ -331,7 +342,10 @@ def test_save_load_continue_gives_identical_ensemble_and_goals(tmp_path):
     loaded = DDPG.load(path, env=env2)
     restored = VDSCallback.load(path, model=loaded)
     assert restored.n_ensemble_updates == callback.n_ensemble_updates
-    obs = {key: np.random.default_rng(0).uniform(-0.5, 0.5, size=(20, 2)).astype(np.float32) for key in env.observation_space.spaces}
+    obs = {
+        key: np.random.default_rng(0).uniform(-0.5, 0.5, size=(20, 2)).astype(np.float32)
+        for key in env.observation_space.spaces
+    }
     th.testing.assert_close(restored.ensemble.disagreement(obs), callback.ensemble.disagreement(obs))
     for a, b in zip(restored.ensemble.q_target.parameters(), callback.ensemble.q_target.parameters(), strict=True):
         th.testing.assert_close(a, b)

@@ -11,7 +11,6 @@ from __future__ import annotations
 from collections import deque
 from typing import Any, SupportsFloat
 
-import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 from gymnasium_robotics.core import GoalEnv
@@ -269,4 +268,3 @@ class MazeEnv(GoalEnv):
         image[disc(self.goal, self.distance_threshold)] = (60, 180, 75)
         image[disc(self.position, 0.5 / GRID_SIZE)] = (220, 40, 40)
         return image
-
