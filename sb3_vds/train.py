@@ -30,7 +30,9 @@ from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 
 import sb3_vds  # noqa: F401  (registers the mazes)
 from sb3_vds.callback import PAPER_VDS_KWARGS, VDSCallback
+from sb3_vds.envs import MazeEnv
 from sb3_vds.goal_sources import CurriculumGoalWrapper
+from sb3_vds.heatmaps import HeatmapCallback
 from sb3_vds.presets import ALGORITHMS, algorithm_class, her_paper_kwargs, sb3_plain_kwargs
 from sb3_vds.samplers import DISAGREEMENT_FUNCTIONS
 from sb3_vds.wrapper import VecGoalCurriculum
@@ -275,6 +277,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--ensemble-hidden", type=int, nargs="+", default=None, help="hidden sizes, e.g. 256 256 256")
     parser.add_argument("--ensemble-batch", type=int, default=None, help="transitions per member and update")
     parser.add_argument("--ensemble-updates-per-step", type=float, default=None)
+    parser.add_argument("--heatmap-freq", type=int, default=0, help="mazes + VDS: env steps between frontier heatmaps")
     parser.add_argument("--buffer-size", type=int, default=None, help="replay buffer size (default: the config's, 1e6)")
     parser.add_argument("--torch-threads", type=int, default=1)
     parser.add_argument("--progress-bar", action=argparse.BooleanOptionalAction, default=True)
@@ -374,6 +377,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         log_dir, eval_env, eval_freq, args.eval_episodes, checkpoint_freq, vds, wall_offset, config
     )
     callbacks: list[BaseCallback] = [eval_cb] if vds is None else [vds, eval_cb]
+    maze = eval_env.envs[0].unwrapped if isinstance(eval_env, DummyVecEnv) else None
+    if args.heatmap_freq > 0 and vds is not None and isinstance(maze, MazeEnv):
+        callbacks.append(HeatmapCallback(vds, maze, os.path.join(log_dir, "heatmaps"), args.heatmap_freq))
     remaining = total - model.num_timesteps
     if remaining > 0:
         model.learn(
