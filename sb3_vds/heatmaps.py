@@ -94,7 +94,7 @@ def figure_to_array(fig: Any) -> np.ndarray:
 
 def save_maps(path: str, maps: dict[str, np.ndarray], step: int) -> None:
     """Store the maps of one step as ``.npz`` (what ``python -m sb3_vds.plot --heatmaps`` renders)."""
-    np.savez_compressed(path, step=step, **maps)
+    np.savez_compressed(path, step=np.array(step), **maps)  # type: ignore[arg-type]
 
 
 class HeatmapCallback(BaseCallback):

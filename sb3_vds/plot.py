@@ -77,10 +77,10 @@ def plot_runs(run_dirs: Sequence[str], output: str, title: str | None = None) ->
         raise ValueError("No run directory with evaluations: pass directories holding evaluations.csv and summary.json.")
     stats = {method: method_curves(curves) for method, curves in sorted(grouped.items())}
     fig, ax = plt.subplots(figsize=(6, 4))
-    for method, curve in stats.items():
+    for method, line in stats.items():
         n_seeds = len(grouped[method])
-        ax.plot(curve["steps"], curve["mean"], label=f"{method} ({n_seeds} seed{'s' if n_seeds > 1 else ''})")
-        ax.fill_between(curve["steps"], curve["low"], curve["high"], alpha=0.25)
+        ax.plot(line["steps"], line["mean"], label=f"{method} ({n_seeds} seed{'s' if n_seeds > 1 else ''})")
+        ax.fill_between(line["steps"], line["low"], line["high"], alpha=0.25)
     ax.set_xlabel("environment steps")
     ax.set_ylabel("success rate (uniform goals)")
     ax.set_ylim(-0.02, 1.02)
