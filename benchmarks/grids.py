@@ -75,10 +75,11 @@ HAND_TASKS = (
 
 GRIDS: dict[str, list[Run]] = {
     # Issue "stabilisers" / benchmarks item 2: plain SB3 DDPG+HER against the original HER's configuration.
+    # Third variant: the stabilisers with SB3's per-step tau 0.05 instead of the original's slow schedule.
     "baseline-mazeb": [
-        Run("MazeB-v0", seed=seed, variant=variant, extra_args=("--config", config) if config == "sb3" else ())
+        Run("MazeB-v0", seed=seed, variant=variant, extra_args=args)
         for seed in range(5)
-        for variant, config in (("sb3", "sb3"), ("", "paper"))
+        for variant, args in (("sb3", ("--config", "sb3")), ("", ()), ("tau=0.05", ("--tau", "0.05")))
     ],
     "baseline-fetchpush": [
         Run(

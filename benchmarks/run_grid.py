@@ -109,16 +109,23 @@ def run_local(runs: Sequence[Run], jobs: int, executor: Callable[[Run], str] = e
     return statuses
 
 
-def run_ray(runs: Sequence[Run], address: str | None, executor: Callable[[Run], str] = execute) -> list[str]:
-    """Run every run as a Ray task (one CPU each); ``address="local"`` starts Ray in local mode."""
+def run_ray(runs: Sequence[Run], address: str, jobs: int = 2, executor: Callable[[Run], str] = execute) -> list[str]:
+    """Run every run as a Ray task (one CPU each).
+
+    ``address="local"`` starts a Ray instance on this machine with ``jobs`` CPUs (Ray >= 2.50 dropped
+    ``local_mode``); anything else (``"auto"``, ``"ray://host:10001"``) joins that cluster.
+    """
     import ray
 
     if address == "local":
-        ray.init(local_mode=True, include_dashboard=False, ignore_reinit_error=True)
+        ray.init(num_cpus=jobs, include_dashboard=False, log_to_driver=False)
     else:
-        ray.init(address=address, ignore_reinit_error=True)
-    remote = ray.remote(num_cpus=1)(executor)
-    statuses = ray.get([remote.remote(run) for run in runs])
+        ray.init(address=address)
+    try:
+        remote = ray.remote(num_cpus=1)(executor)
+        statuses = ray.get([remote.remote(run) for run in runs])
+    finally:
+        ray.shutdown()
     for status in statuses:
         print(status, flush=True)
     return statuses
@@ -141,7 +148,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description="Run sb3_vds benchmark grids (resumable).")
     parser.add_argument("--grid", nargs="+", default=["all"], help=f"grids ({', '.join(GRIDS)}) or 'all'")
     parser.add_argument("--jobs", type=int, default=2, help="runs at a time on this machine")
-    parser.add_argument("--ray-address", default=None, help="run on Ray: 'auto', an address, or 'local' (local mode)")
+    parser.add_argument("--ray-address", default=None, help="run on Ray: 'auto', a cluster address, or 'local'")
     parser.add_argument("--collect-only", action="store_true", help="only rebuild the result CSVs")
     parser.add_argument("--list", action="store_true", help="print the runs and their state")
     args = parser.parse_args(argv)
@@ -157,7 +164,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not args.collect_only:
         todo = [run for run in runs if not is_finished(run)]
         if args.ray_address:
-            run_ray(todo, args.ray_address)
+            run_ray(todo, args.ray_address, args.jobs)
         else:
             run_local(todo, args.jobs)
     for grid in grids:

@@ -278,6 +278,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--ensemble-batch", type=int, default=None, help="transitions per member and update")
     parser.add_argument("--ensemble-updates-per-step", type=float, default=None)
     parser.add_argument("--heatmap-freq", type=int, default=0, help="mazes + VDS: env steps between frontier heatmaps")
+    parser.add_argument("--tau", type=float, default=None, help="override the config's Polyak tau (SB3 convention)")
     parser.add_argument("--buffer-size", type=int, default=None, help="replay buffer size (default: the config's, 1e6)")
     parser.add_argument("--torch-threads", type=int, default=1)
     parser.add_argument("--progress-bar", action=argparse.BooleanOptionalAction, default=True)
@@ -368,6 +369,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             kwargs = sb3_plain_kwargs(args.algo, T, her=not args.no_her, n_actions=int(np.prod(env.action_space.shape)))  # type: ignore[arg-type]
         if args.buffer_size is not None:
             kwargs["buffer_size"] = args.buffer_size
+        if args.tau is not None:
+            kwargs["tau"] = args.tau
         model = algo_class(env=env, seed=args.seed, verbose=0, **kwargs)
         vds = VDSCallback(**vds_kwargs(args)) if args.sampler == "vds" else None
         wall_offset = 0.0
