@@ -1,8 +1,9 @@
 """Reproduce DDPG + HER + VDS (Value Disagreement Sampling) on HandReach-v3 with the paper's settings.
 
-Trains DDPG with hindsight experience replay and the VDS goal curriculum (the original HER's
-configuration, 2 envs, episode length T = 50), then reports success on the environment's own
-uniform goal distribution, measured on a separate evaluation env without curriculum.
+Trains DDPG with hindsight experience replay in the original HER's configuration (2 envs, episode
+length T = 50) and the VDS goal curriculum (K = 3 Q-functions, N = 1000 candidates, f = std; the
+ensemble's own sizes are VDSCallback's defaults, sb3_vds.PAPER_VDS_KWARGS has the paper's), then
+reports success on the env's own uniform goal distribution, from a separate env without curriculum.
 
 Usage: python examples/hand_reach.py [--timesteps N] [--seed S] [--eval-episodes E]
 """
@@ -13,8 +14,9 @@ from stable_baselines3 import DDPG, HerReplayBuffer
 from stable_baselines3.common.env_util import make_vec_env
 
 from sb3_vds import VDSCallback, VecGoalCurriculum  # importing sb3_vds registers the mazes, Fetch and Hand envs
+from sb3_vds.evaluation import evaluate_success
 from sb3_vds.policies import HerTD3Policy
-from sb3_vds.train import ENV_DEFAULTS, evaluate_success
+from sb3_vds.train import ENV_DEFAULTS
 
 ENV_ID = "HandReach-v3"
 T = 50  # episode length

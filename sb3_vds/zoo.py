@@ -1,0 +1,125 @@
+"""RL Baselines3 Zoo configuration: HER + VDS with the paper's settings, from the zoo's command line alone::
+
+    python -m rl_zoo3.train --algo tqc --env FetchPush-v4 --gym-packages sb3_vds --conf-file sb3_vds.zoo
+
+``--gym-packages sb3_vds`` registers the mazes and gymnasium-robotics' Fetch ``-v4`` and Hand envs;
+``--conf-file sb3_vds.zoo`` makes the zoo read :data:`hyperparams` here, one entry per env of
+:data:`sb3_vds.train.ENV_DEFAULTS`: the original HER's settings (:func:`sb3_vds.presets.her_paper_kwargs`,
+2 envs, the default budget), the training env wrapped in a :class:`~sb3_vds.VecGoalCurriculum`
+(``vec_env_wrapper``) driven by a :class:`~sb3_vds.VDSCallback` (``callback``), and ``is_success`` written
+to the monitor files (``monitor_kwargs``; the zoo does so only for old robotics entry points).
+
+The algorithm: the zoo gives a conf module no algorithm (its own configs are one YAML file per algorithm),
+yet the paper's settings depend on it (policy class, DDPG/TD3 exploration, buffer and batch sizes, tau).
+:data:`hyperparams` is therefore built when the zoo reads it, for the ``--algo`` of the zoo's command line
+(ddpg, td3, sac or tqc). A program that drives ``ExperimentManager`` itself passes a module of its own
+holding ``hyperparams = sb3_vds.zoo.zoo_hyperparams("tqc")``.
+
+The evaluation env: the zoo wraps its ``EvalCallback`` env in the same ``vec_env_wrapper``.
+:func:`goal_curriculum` starts every curriculum with the uniform sampler and one candidate per episode,
+which is the env's own goal distribution; only the VDS callback, which attaches to the model's env (the
+training env), switches a curriculum to value disagreement with N candidates. So the zoo's ``eval/``
+success is measured on uniform goals.
+
+Not covered: the zoo's ``model.save`` stores no curriculum state, so ``--trained-agent`` (``-i``) resumes
+with a fresh ensemble; use ``python -m sb3_vds.train --resume`` to resume exactly.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import Any
+
+from stable_baselines3.common.vec_env import VecEnv
+
+from sb3_vds.presets import ALGORITHMS, her_paper_kwargs
+from sb3_vds.train import ENV_DEFAULTS
+from sb3_vds.wrapper import VecGoalCurriculum
+
+#: The VDS callback of every entry (K, N and f of the paper; the ensemble's other settings: VDSCallback's defaults).
+VDS_KWARGS: dict[str, Any] = {"ensemble_size": 3, "n_candidates": 1000, "disagreement": "std"}
+#: Parallel training envs, as in the paper's runs here.
+N_ENVS = 2
+
+
+def goal_curriculum(venv: VecEnv) -> VecGoalCurriculum:
+    """The zoo's ``vec_env_wrapper``: a uniform :class:`~sb3_vds.VecGoalCurriculum` with one candidate per episode.
+
+    On the evaluation env it stays so (the env's own goal distribution); on the training env the
+    :class:`~sb3_vds.VDSCallback` plugs in its sampler and N. The curriculum's generator is seeded from the
+    seed the zoo gave ``make_vec_env`` (the model's seed replaces it on the training env), so that
+    evaluation goals repeat with ``--seed``.
+
+    :param venv: the vec env the zoo built
+    :return: the curriculum-wrapped vec env
+    """
+    curriculum = VecGoalCurriculum(venv, n_candidates=1)
+    # make_vec_env(seed=s) leaves [s, s + 1, ...] for the first reset; SB3 keeps no other record of it.
+    seeds = getattr(venv, "_seeds", None)
+    if seeds and seeds[0] is not None:
+        curriculum.seed(int(seeds[0]))
+    return curriculum
+
+
+def _class_path(cls: type) -> str:
+    return f"{cls.__module__}.{cls.__qualname__}"
+
+
+def zoo_hyperparams(algo: str) -> dict[str, dict[str, Any]]:
+    """The zoo's hyperparameters of ``algo`` for every env of :data:`~sb3_vds.train.ENV_DEFAULTS`.
+
+    Classes are given by name (as the zoo's YAML files do), so that the zoo's saved ``config.yml`` stays
+    readable; every call builds new dicts (the zoo edits the entry it reads).
+
+    :param algo: ``"ddpg"``, ``"td3"``, ``"sac"`` or ``"tqc"``
+    :return: ``{env_id: hyperparameters}``
+    """
+    algo = algo.lower()
+    if algo not in ALGORITHMS:
+        raise ValueError(f"sb3_vds.zoo: VDS supports --algo {' | '.join(ALGORITHMS)}, got {algo!r}.")
+    entries: dict[str, dict[str, Any]] = {}
+    for env_id, defaults in ENV_DEFAULTS.items():
+        kwargs = her_paper_kwargs(algo, defaults.max_episode_steps)
+        policy = kwargs.pop("policy")
+        kwargs.pop("replay_buffer_class")
+        entries[env_id] = {
+            "n_timesteps": defaults.timesteps,
+            "n_envs": N_ENVS,
+            "policy": _class_path(policy),
+            # The zoo evaluates this name where SB3's HerReplayBuffer is imported.
+            "replay_buffer_class": "HerReplayBuffer",
+            **kwargs,
+            # Candidate drawing and goal setting inside each env's process, for --vec-env subproc.
+            "env_wrapper": "sb3_vds.CurriculumGoalWrapper",
+            "vec_env_wrapper": "sb3_vds.zoo.goal_curriculum",
+            "callback": [{"sb3_vds.VDSCallback": dict(VDS_KWARGS)}],
+            "monitor_kwargs": {"info_keywords": ("is_success",)},
+        }
+    return entries
+
+
+def command_line_algo(argv: list[str] | None = None) -> str:
+    """The ``--algo`` of the zoo's command line (the zoo's default, ``ppo``, when absent).
+
+    :param argv: the arguments (default: ``sys.argv[1:]``)
+    :return: the algorithm's name
+    """
+    parser = argparse.ArgumentParser(add_help=False)
+    parser.add_argument("--algo", default="ppo")
+    known, _ = parser.parse_known_args(sys.argv[1:] if argv is None else argv)
+    return str(known.algo)
+
+
+def __getattr__(name: str) -> Any:
+    # ``hyperparams`` is built on access, for the algorithm the zoo runs: ``--conf-file sb3_vds.zoo`` makes
+    # the zoo read ``importlib.import_module("sb3_vds.zoo").hyperparams`` after parsing its command line.
+    if name == "hyperparams":
+        algo = command_line_algo()
+        if algo.lower() not in ALGORITHMS:
+            raise ValueError(
+                f"sb3_vds.zoo builds its hyperparameters for the zoo's --algo, which must be one of {list(ALGORITHMS)} "
+                f"(got {algo!r}). Outside the zoo's command line, use sb3_vds.zoo.zoo_hyperparams(algo)."
+            )
+        return zoo_hyperparams(algo)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

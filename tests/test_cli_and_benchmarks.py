@@ -1,0 +1,223 @@
+import csv
+import json
+import os
+import re
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from benchmarks import run_grid
+from benchmarks.grids import GRIDS, Run
+from sb3_vds import train
+from sb3_vds.plot import bootstrap_interval
+from sb3_vds.plot import main as plot_main
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+TINY_CLI = ["--eval-episodes", "4", "--eval-envs", "2", "--no-progress-bar", "--no-tensorboard", "--verbose", "0"]
+TINY_NETS = ["--ensemble-hidden", "8", "--ensemble-batch", "16", "--n-candidates", "32"]
+
+
+def read_rows(path):
+    with open(path, newline="") as file:
+        return list(csv.DictReader(file))
+
+
+def test_cli_trains_evaluates_checkpoints_and_resumes(tmp_path):
+    log_dir = str(tmp_path / "run")
+    args = ["--env", "MazeA-v0", "--timesteps", "400", "--eval-freq", "200", "--log-dir", log_dir, *TINY_CLI, *TINY_NETS]
+    assert train.main(args) == 0
+    rows = read_rows(os.path.join(log_dir, "evaluations.csv"))
+    assert [int(row["timesteps"]) for row in rows] == [200, 400]
+    assert set(rows[0]) == set(train.EVAL_FIELDS)
+    assert all(0 <= float(row["success_rate"]) <= 1 for row in rows)
+    assert os.path.exists(os.path.join(log_dir, "checkpoint", "model.zip"))
+    assert os.path.exists(os.path.join(log_dir, "checkpoint", "replay_buffer.pkl"))
+    with open(os.path.join(log_dir, "summary.json")) as file:
+        summary = json.load(file)
+    assert summary["method"] == "ddpg+her+vds" and summary["timesteps"] == 400
+    assert summary["vds_update_seconds"] > 0
+    # Resume continues from the checkpoint's step count and curriculum.
+    assert train.main([*args[:2], "--timesteps", "600", *args[4:], "--resume"]) == 0
+    rows = read_rows(os.path.join(log_dir, "evaluations.csv"))
+    assert [int(row["timesteps"]) for row in rows] == [200, 400, 600]
+    assert float(rows[2]["wall_seconds"]) > float(rows[1]["wall_seconds"])
+    with open(os.path.join(log_dir, "summary.json")) as file:
+        assert json.load(file)["timesteps"] == 600
+
+
+@pytest.mark.parametrize(
+    "extra, method",
+    [
+        (["--sampler", "uniform", "--no-her"], "ddpg"),
+        (["--algo", "sac", "--vec-env", "subproc"], "sac+her+vds"),
+        (["--config", "sb3", "--algo", "td3", "--heatmap-freq", "200"], "td3+her+vds"),
+    ],
+)
+def test_cli_variants(tmp_path, extra, method):
+    log_dir = str(tmp_path / "run")
+    args = [
+        "--env",
+        "MazeC-v0",
+        "--timesteps",
+        "200",
+        "--eval-freq",
+        "200",
+        "--log-dir",
+        log_dir,
+        *TINY_CLI,
+        *TINY_NETS,
+        *extra,
+    ]
+    assert train.main(args) == 0
+    with open(os.path.join(log_dir, "summary.json")) as file:
+        assert json.load(file)["method"] == method
+    row = read_rows(os.path.join(log_dir, "evaluations.csv"))[0]
+    assert 0 <= float(row["success_rate_all"]) <= 1
+    if "--heatmap-freq" in extra:
+        assert os.path.exists(os.path.join(log_dir, "heatmaps", "step_200.npz"))
+
+
+def test_evaluation_counts_reachable_goals_only():
+    from stable_baselines3.common.env_util import make_vec_env
+
+    class StayAtStart:
+        def predict(self, obs, deterministic=True):
+            return np.zeros((len(obs["observation"]), 2), dtype=np.float32), None
+
+    env = make_vec_env("MazeC-v0", n_envs=4, seed=0)
+    maze = env.envs[0].unwrapped
+    # Staying at the start succeeds only for goals within 0.1 of it, all reachable.
+    result = train.evaluate_success(StayAtStart(), env, 400)
+    assert result["mean_return"] <= -49
+    env.seed(0)
+    obs = env.reset()
+    reachable = [maze.is_reachable(goal) for goal in obs["desired_goal"]]
+    assert len(reachable) == 4
+    # With all goals reachable the two rates agree; with MazeC's centre they differ by the share 72/97.
+    success_all, success_reachable = result["success_rate_all"], result["success_rate"]
+    assert success_reachable >= success_all
+    if success_all > 0:
+        assert success_all / success_reachable == pytest.approx(72 / 97, abs=0.15)
+
+
+def test_plot_writes_success_curves_with_intervals(tmp_path):
+    for seed in range(3):
+        for method, offset in (("ddpg+her", 0.0), ("ddpg+her+vds", 0.2)):
+            run_dir = tmp_path / f"{method}_s{seed}"
+            run_dir.mkdir()
+            (run_dir / "summary.json").write_text(json.dumps({"method": method, "env": "MazeB-v0"}))
+            with open(run_dir / "evaluations.csv", "w", newline="") as file:
+                writer = csv.DictWriter(file, fieldnames=train.EVAL_FIELDS)
+                writer.writeheader()
+                for step in (5000, 10000):
+                    writer.writerow(
+                        dict(
+                            timesteps=step, success_rate=offset + 0.1 * seed, success_rate_all=0, mean_return=0, wall_seconds=1
+                        )
+                    )
+    output = tmp_path / "out" / "success.png"
+    assert plot_main([str(path) for path in sorted(tmp_path.glob("ddpg*"))] + ["-o", str(output)]) == 0
+    assert output.stat().st_size > 10_000
+    low, high = bootstrap_interval(np.array([0.0, 0.1, 0.2]), np.random.default_rng(0))
+    assert 0.0 <= low < 0.1 < high <= 0.2 + 1e-12
+    assert bootstrap_interval(np.array([0.5]), np.random.default_rng(0)) == (0.5, 0.5)
+
+
+def test_grid_methods_are_spelled_as_combinations():
+    methods = {run.method for runs in GRIDS.values() for run in runs}
+    assert {
+        "ddpg+her",
+        "ddpg+her+vds",
+        "sac+her+vds",
+        "ddpg+vds",
+        "ddpg",
+        "ddpg+her+vds[f=tanh]",
+        "ddpg+her+vds[k=5]",
+    } <= methods
+    main = GRIDS["main-mazes"]
+    assert len(main) == 30 and {run.timesteps for run in main} == {100_000}
+    run = Run("MazeB-v0", vds=True, seed=2, variant="k=5", extra_args=("--ensemble-size", "5"))
+    args = run.train_args("logs")
+    assert args[args.index("--ensemble-size") + 1] == "5" and "--resume" in args
+
+
+def _tiny_runs():
+    extra = tuple(TINY_CLI + TINY_NETS)
+    return [
+        Run("MazeA-v0", vds=vds, seed=0, timesteps=200, eval_freq=100, eval_episodes=2, extra_args=extra)
+        for vds in (False, True)
+    ]
+
+
+def test_runner_runs_resumes_and_collects(tmp_path):
+    runs_dir, results_dir = str(tmp_path / "runs"), str(tmp_path / "results")
+
+    def execute(run):
+        return run_grid.execute(run, runs_dir, results_dir)
+
+    statuses = run_grid.run_local(_tiny_runs(), jobs=2, executor=execute)
+    assert all(status.startswith("finished") for status in statuses), statuses
+    assert all(run_grid.is_finished(run, results_dir) for run in _tiny_runs())
+    # Finished work is never redone.
+    assert run_grid.run_local(_tiny_runs(), jobs=1, executor=execute)[0].startswith("done already")
+    path = run_grid.collect("tiny", _tiny_runs(), results_dir)
+    rows = read_rows(path)
+    assert set(rows[0]) == set(run_grid.RESULT_FIELDS)
+    assert {row["method"] for row in rows} == {"ddpg+her", "ddpg+her+vds"}
+    assert [int(row["timesteps"]) for row in rows] == [100, 200, 100, 200]
+    with open(os.path.join(run_grid.result_dir(_tiny_runs()[1], results_dir), "summary.json")) as file:
+        command = json.load(file)["command"]
+    assert command.startswith("python -m sb3_vds.train --env MazeA-v0") and "--sampler vds" in command
+    # An interrupted run (budget raised) resumes from its checkpoint rather than starting over.
+    longer = Run(
+        "MazeA-v0", vds=True, seed=0, timesteps=300, eval_freq=100, eval_episodes=2, extra_args=_tiny_runs()[1].extra_args
+    )
+    before = read_rows(os.path.join(run_grid.result_dir(longer, results_dir), "evaluations.csv"))
+    assert execute(longer).startswith("finished")
+    after = read_rows(os.path.join(run_grid.result_dir(longer, results_dir), "evaluations.csv"))
+    assert [int(row["timesteps"]) for row in after] == [100, 200, 300]
+    assert after[:2] == before  # the first 200 steps were not redone (same rows, same wall-clock)
+
+
+def test_runner_on_a_local_ray_instance(tmp_path):
+    pytest.importorskip("ray")
+    runs_dir, results_dir = str(tmp_path / "runs"), str(tmp_path / "results")
+    run = _tiny_runs()[1]
+    statuses = run_grid.run_ray([run], "local", jobs=1, executor=lambda r: run_grid.execute(r, runs_dir, results_dir))
+    assert statuses[0].startswith("finished")
+    assert run_grid.is_finished(run, results_dir)
+
+
+def _readme_blocks(language):
+    with open(os.path.join(ROOT, "README.md")) as file:
+        text = file.read()
+    return re.findall(rf"```{language}\n(.*?)```", text, flags=re.S)
+
+
+def test_readme_cli_commands_run(tmp_path):
+    commands = [
+        line for block in _readme_blocks("bash") for line in block.splitlines() if line.startswith("python -m sb3_vds.")
+    ]
+    assert len(commands) >= 3
+    for command in commands:
+        words = command.split("#")[0].split()
+        # Same command, tiny budget (argparse keeps the last value of a repeated option), run in tmp_path.
+        tiny = ["--timesteps", "200", "--eval-freq", "200", *TINY_CLI, *TINY_NETS]
+        env = {**os.environ, "PYTHONPATH": ROOT}
+        status = subprocess.run(
+            [sys.executable, *words[1:], *tiny], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300
+        )
+        assert status.returncode == 0, (command, status.stderr[-2000:])
+
+
+def test_readme_python_snippets_run(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    namespace: dict = {}
+    for block in _readme_blocks("python"):
+        # Same code, tiny budgets: training lengths become 300 steps, candidates 32.
+        code = re.sub(r"learn\((\d[\d_]*)", "learn(300", block)
+        code = code.replace("n_candidates=1000", "n_candidates=32")
+        exec(compile(code, "README.md", "exec"), namespace)
+    assert namespace["model"].num_timesteps > 0

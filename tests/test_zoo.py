@@ -1,0 +1,116 @@
+"""RL Baselines3 Zoo by configuration alone: ``--gym-packages sb3_vds --conf-file sb3_vds.zoo``."""
+
+import csv
+import os
+import pathlib
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from rl_zoo3.utils import get_class_by_name
+from stable_baselines3.common.callbacks import EvalCallback
+from stable_baselines3.common.env_util import make_vec_env
+
+import sb3_vds.zoo
+from sb3_vds import VDSCallback
+from sb3_vds.callback import find_curriculum
+from sb3_vds.presets import ALGORITHMS, her_paper_kwargs
+from sb3_vds.samplers import UniformGoalSampler, ValueDisagreementSampler
+
+ROOT = pathlib.Path(__file__).resolve().parent.parent
+ZOO_ENVS = ["MazeA-v0", "MazeB-v0", "MazeC-v0", "FetchReach-v4", "FetchPush-v4", "FetchPickAndPlace-v4", "FetchSlide-v4"]
+
+
+def zoo_arguments(algo, env_id, log_folder, n_timesteps=400):
+    """The documented command's arguments, with a tiny budget and a small evaluation (on the zoo's wrapped eval env)."""
+    return [
+        *("--algo", algo, "--env", env_id, "--gym-packages", "sb3_vds", "--conf-file", "sb3_vds.zoo"),
+        *("-n", str(n_timesteps), "--eval-freq", "200", "--eval-episodes", "2", "--num-threads", "1"),
+        *("-f", str(log_folder), "--seed", "0"),
+    ]
+
+
+@pytest.mark.parametrize("algo", ALGORITHMS)
+def test_hyperparams_per_algo(algo):
+    entries = sb3_vds.zoo.zoo_hyperparams(algo)
+    assert set(ZOO_ENVS) <= set(entries)
+    for env_id, entry in entries.items():
+        # The zoo imports dotted policy names; the class must be the one of the algorithm.
+        assert get_class_by_name(entry["policy"]) is her_paper_kwargs(algo)["policy"]
+        assert entry["replay_buffer_class"] == "HerReplayBuffer" and entry["n_envs"] == 2
+        assert entry["monitor_kwargs"] == {"info_keywords": ("is_success",)}
+        assert entry["callback"] == [{"sb3_vds.VDSCallback": sb3_vds.zoo.VDS_KWARGS}]
+        assert entry["train_freq"][0] == entry["learning_starts"] == (100 if env_id.startswith("HandManipulate") else 50)
+    # Fresh dicts on every call: the zoo edits the entry it reads.
+    assert sb3_vds.zoo.zoo_hyperparams(algo) is not entries
+
+
+def test_hyperparams_follow_the_command_line(monkeypatch):
+    assert sb3_vds.zoo.command_line_algo(["--env", "MazeA-v0", "--algo", "tqc", "-n", "10"]) == "tqc"
+    assert sb3_vds.zoo.command_line_algo(["--algo=sac"]) == "sac"
+    monkeypatch.setattr(sys, "argv", ["train.py", "--algo", "td3", "--env", "MazeA-v0"])
+    assert sb3_vds.zoo.hyperparams["MazeA-v0"]["policy"] == "sb3_vds.policies.HerTD3Policy"
+    monkeypatch.setattr(sys, "argv", ["train.py", "--env", "MazeA-v0"])  # the zoo's default algo, ppo
+    with pytest.raises(ValueError, match="--algo"):
+        sb3_vds.zoo.hyperparams  # noqa: B018
+
+
+def test_goal_curriculum_is_uniform_and_seeded():
+    goals = []
+    for seed in (3, 3, 4):
+        curriculum = sb3_vds.zoo.goal_curriculum(make_vec_env("MazeA-v0", n_envs=2, seed=seed))
+        assert isinstance(curriculum.sampler, UniformGoalSampler) and curriculum.n_candidates == 1
+        goals.append(curriculum.reset()["desired_goal"])
+    np.testing.assert_array_equal(goals[0], goals[1])
+    assert not np.array_equal(goals[0], goals[2])
+
+
+def test_zoo_cli_trains_with_vds(tmp_path):
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+    command = [sys.executable, "-m", "rl_zoo3.train", *zoo_arguments("ddpg", "MazeA-v0", tmp_path)]
+    result = subprocess.run(command, cwd=ROOT, env=env, capture_output=True, text=True, timeout=180)
+    assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-3000:]
+    run_dir = tmp_path / "ddpg" / "MazeA-v0_1"
+    assert (run_dir / "MazeA-v0.zip").is_file()
+    assert "sb3_vds.VDSCallback" in (run_dir / "MazeA-v0" / "config.yml").read_text()
+    # Success per training episode in the monitor files.
+    for rank in (0, 1):
+        with open(run_dir / f"{rank}.monitor.csv") as file:
+            next(file)  # the JSON header line
+            rows = list(csv.DictReader(file))
+        assert rows and "is_success" in rows[0]
+    # The VDS callback ran: the ensemble trained and the curriculum logged its goals.
+    updates = [int(line.split("|")[2]) for line in result.stdout.splitlines() if "ensemble_updates" in line]
+    assert updates and updates[-1] > 0
+    assert "disagreement_mean" in result.stdout
+    assert "Success rate:" in result.stdout  # the zoo's evaluation ran
+    assert np.load(run_dir / "evaluations.npz")["successes"].shape == (2, 2)
+
+
+def test_vds_drives_the_training_env_only(tmp_path, monkeypatch):
+    import rl_zoo3.train as rl_zoo3_train
+
+    captured = {}
+    original_learn = rl_zoo3_train.ExperimentManager.learn
+
+    def learn(self, model):
+        captured.update(manager=self, model=model)
+        original_learn(self, model)
+
+    monkeypatch.setattr(rl_zoo3_train.ExperimentManager, "learn", learn)
+    monkeypatch.setattr(sys, "argv", ["train.py", *zoo_arguments("ddpg", "MazeA-v0", tmp_path, n_timesteps=200)])
+    rl_zoo3_train.train()
+
+    model, callbacks = captured["model"], captured["manager"].callbacks
+    vds = callbacks[0]  # the zoo calls on_training_end() of this one a second time: it did not break
+    assert isinstance(vds, VDSCallback) and vds.n_ensemble_updates > 0
+    train_curriculum = find_curriculum(model.get_env())
+    assert vds.curriculum is train_curriculum
+    assert isinstance(train_curriculum.sampler, ValueDisagreementSampler) and train_curriculum.n_candidates == 1000
+    (eval_callback,) = [callback for callback in callbacks if isinstance(callback, EvalCallback)]
+    eval_curriculum = find_curriculum(eval_callback.eval_env)
+    assert eval_curriculum is not train_curriculum
+    # The eval env, wrapped too by the zoo, stayed on the env's own goal distribution.
+    assert isinstance(eval_curriculum.sampler, UniformGoalSampler) and eval_curriculum.n_candidates == 1
+    assert len(eval_curriculum.chosen_goals) >= 2
