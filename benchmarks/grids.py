@@ -3,11 +3,19 @@
 A run is a set of ``python -m sb3_vds.train`` arguments; its method label spells the combination
 (``ddpg+her``, ``ddpg+her+vds``, ``sac+her+vds``, ``ddpg+vds``, ``ddpg``), with variants in brackets
 (``ddpg+her+vds[f=tanh]``, ``ddpg+her+vds[k=5]``, ``ddpg+her[sb3]``).
+
+The runs without a bracket use the fair baseline chosen by ``baseline-mazeb``: the original HER's
+stabilisers (``her_paper_kwargs``) with SB3's per-step Polyak ``tau = 0.05`` (:data:`BASE_ARGS`) instead of
+the original's once-per-cycle 0.95 (``[paper]``), which learned several times slower on MazeB; plain SB3
+(``[sb3]``) saturated its actor on some seeds. See ``RESULTS.md``.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+
+#: Arguments of every run on top of its own: the fair baseline's target schedule.
+BASE_ARGS: tuple[str, ...] = ("--tau", "0.05")
 
 
 @dataclass(frozen=True)
@@ -24,6 +32,7 @@ class Run:
     eval_episodes: int = 100
     variant: str = ""
     extra_args: tuple[str, ...] = field(default_factory=tuple)
+    base_args: tuple[str, ...] = BASE_ARGS
 
     @property
     def method(self) -> str:
@@ -48,7 +57,7 @@ class Run:
         ]  # fmt: skip
         if not self.her:
             args.append("--no-her")
-        return args + list(self.extra_args)
+        return args + list(self.base_args) + list(self.extra_args)
 
 
 def _pair(env: str, seeds: range, timesteps: int, eval_freq: int = 5_000, algo: str = "ddpg", **kw: object) -> list[Run]:
@@ -74,24 +83,18 @@ HAND_TASKS = (
 )
 
 GRIDS: dict[str, list[Run]] = {
-    # Issue "stabilisers" / benchmarks item 2: plain SB3 DDPG+HER against the original HER's configuration.
-    # Third variant: the stabilisers with SB3's per-step tau 0.05 instead of the original's slow schedule.
+    # Issue "stabilisers" / benchmarks item 2. Plain SB3 ([sb3]: its own tau 0.05), the original HER's preset
+    # as it is ([paper]: the stabilisers and the original's slow target schedule), and the stabilisers with
+    # tau 0.05 (no bracket: the baseline of every other grid).
     "baseline-mazeb": [
-        Run("MazeB-v0", seed=seed, variant=variant, extra_args=args)
+        Run("MazeB-v0", seed=seed, variant=variant, base_args=base, extra_args=args)
         for seed in range(5)
-        for variant, args in (("sb3", ("--config", "sb3")), ("", ()), ("tau=0.05", ("--tau", "0.05")))
+        for variant, base, args in (("sb3", (), ("--config", "sb3")), ("paper", (), ()), ("", BASE_ARGS, ()))
     ],
     "baseline-fetchpush": [
-        Run(
-            "FetchPush-v4",
-            seed=seed,
-            timesteps=500_000,
-            eval_freq=10_000,
-            variant=variant,
-            extra_args=("--config", config) if config == "sb3" else (),
-        )
+        Run("FetchPush-v4", seed=seed, timesteps=500_000, eval_freq=10_000, variant=variant, base_args=base, extra_args=args)
         for seed in range(3)
-        for variant, config in (("sb3", "sb3"), ("", "paper"))
+        for variant, base, args in (("sb3", (), ("--config", "sb3")), ("paper", (), ()), ("", BASE_ARGS, ()))
     ],
     "main-mazes": [run for maze in MAZES for run in _pair(maze, range(5), 100_000)],
     "main-fetchreach": _pair("FetchReach-v4", range(5), 20_000, eval_freq=2_000),

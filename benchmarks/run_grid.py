@@ -76,6 +76,7 @@ def execute(run: Run, runs_dir: str = RUNS_DIR, results_dir: str = RESULTS_DIR) 
     shutil.copy(os.path.join(log_dir, "evaluations.csv"), os.path.join(target, "evaluations.csv"))
     with open(os.path.join(log_dir, "summary.json")) as file:
         summary = json.load(file)
+    summary["method"] = run.method  # the grid's label, variant included
     summary["command"] = " ".join(["python", *command[1:]]).replace(ROOT + os.sep, "")
     with open(os.path.join(target, "summary.json"), "w") as file:
         json.dump(summary, file, indent=1)

@@ -365,6 +365,10 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "vds_update_seconds": vds.update_seconds if vds is not None else 0.0,
         **{f"curriculum_{key}_seconds": value for key, value in env.timings.items()},
     }
+    if env.has_attr("is_reachable") and env.chosen_goals:
+        # Mazes: the share of training goals the curriculum chose that cannot be reached (MazeC's centre).
+        reachable = env.env_method("is_reachable", np.array(env.chosen_goals), indices=[0])[0]
+        summary["infeasible_goal_share"] = float(1.0 - np.mean(reachable))
     with open(os.path.join(log_dir, "summary.json"), "w") as file:
         json.dump(summary, file, indent=1)
     env.close()

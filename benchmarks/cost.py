@@ -1,0 +1,107 @@
+"""Wall-clock cost of VDS: DDPG+HER+VDS against the same DDPG+HER run, side by side in one invocation.
+
+    python benchmarks/cost.py --env MazeA-v0 FetchPush-v4 --timesteps 20000
+
+For each env both runs start at the same time as separate processes (1 torch thread each), so that they
+share the machine alike; the ratio of their training wall-clock is the cost of VDS, and the VDS run's
+breakdown says where it goes: ensemble updates, scoring candidates (policy + ensemble passes), drawing
+candidates, setting goals (IPC with SubprocVecEnv). Results go to ``benchmarks/results/cost.csv``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+import subprocess
+import sys
+import tempfile
+from collections.abc import Sequence
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(HERE)
+FIELDS = (
+    "env",
+    "vec_env",
+    "timesteps",
+    "vds_preset",
+    "her_seconds",
+    "vds_seconds",
+    "ratio",
+    "ensemble_update_seconds",
+    "scoring_seconds",
+    "candidate_seconds",
+    "set_goal_seconds",
+    "command",
+)
+
+
+def measure(env_id: str, timesteps: int, vds_preset: str, vec_env: str, extra: Sequence[str] = ()) -> dict[str, object]:
+    """Train HER and HER+VDS side by side; return the row of ``cost.csv``."""
+    with tempfile.TemporaryDirectory() as tmp:
+        base = [
+            sys.executable, "-m", "sb3_vds.train", "--env", env_id, "--timesteps", str(timesteps),
+            "--eval-freq", str(timesteps), "--eval-episodes", "10", "--no-progress-bar", "--no-tensorboard",
+            "--checkpoint-freq", "0", "--vec-env", vec_env, "--tau", "0.05", "--verbose", "0", *extra,
+        ]  # fmt: skip
+        commands = {
+            "her": [*base, "--sampler", "uniform", "--log-dir", os.path.join(tmp, "her")],
+            "vds": [*base, "--sampler", "vds", "--vds-preset", vds_preset, "--log-dir", os.path.join(tmp, "vds")],
+        }
+        env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": ROOT}
+        processes = {
+            name: subprocess.Popen(command, cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+            for name, command in commands.items()
+        }
+        summaries = {}
+        for name, process in processes.items():
+            _, stderr = process.communicate()
+            if process.returncode != 0:
+                raise RuntimeError(f"{name} run failed:\n{stderr[-3000:]}")
+            with open(os.path.join(tmp, name, "summary.json")) as file:
+                summaries[name] = json.load(file)
+    her, vds = summaries["her"], summaries["vds"]
+    return {
+        "env": env_id,
+        "vec_env": vec_env,
+        "timesteps": timesteps,
+        "vds_preset": vds_preset,
+        "her_seconds": round(her["wall_seconds"], 1),
+        "vds_seconds": round(vds["wall_seconds"], 1),
+        "ratio": round(vds["wall_seconds"] / her["wall_seconds"], 3),
+        "ensemble_update_seconds": round(vds["vds_update_seconds"], 1),
+        "scoring_seconds": round(vds["curriculum_scoring_seconds"], 1),
+        "candidate_seconds": round(vds["curriculum_candidates_seconds"], 2),
+        "set_goal_seconds": round(vds["curriculum_set_goal_seconds"], 2),
+        "command": " ".join(["python", "benchmarks/cost.py", "--env", env_id, "--timesteps", str(timesteps),
+                             "--vds-preset", vds_preset, "--vec-env", vec_env]),
+    }  # fmt: skip
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point."""
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--env", nargs="+", default=["MazeA-v0", "FetchPush-v4"])
+    parser.add_argument("--timesteps", type=int, default=20_000)
+    parser.add_argument("--vds-preset", default="default", choices=("default", "paper"))
+    parser.add_argument("--vec-env", default="dummy", choices=("dummy", "subproc"))
+    parser.add_argument("--output", default=os.path.join(HERE, "results", "cost.csv"))
+    args = parser.parse_args(argv)
+    rows = [measure(env_id, args.timesteps, args.vds_preset, args.vec_env) for env_id in args.env]
+    existing = []
+    if os.path.exists(args.output):
+        with open(args.output, newline="") as file:
+            existing = [row for row in csv.DictReader(file) if row["command"] not in {r["command"] for r in rows}]
+    os.makedirs(os.path.dirname(args.output), exist_ok=True)
+    with open(args.output, "w", newline="") as file:
+        writer = csv.DictWriter(file, fieldnames=FIELDS)
+        writer.writeheader()
+        writer.writerows([*existing, *rows])
+    for row in rows:
+        print(json.dumps(row))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,240 @@
+"""Generate ``benchmarks/RESULTS.md`` and its plots from the committed result files.
+
+    python benchmarks/report.py
+
+Every number comes from ``benchmarks/results/`` (``runs/<env>/<method>/s<seed>/{evaluations.csv,
+summary.json}`` and ``cost.csv``); each table names the command that produced its runs.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import platform
+import sys
+from collections import defaultdict
+from collections.abc import Sequence
+from importlib import metadata
+
+import numpy as np
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(HERE)
+if ROOT not in sys.path:
+    sys.path.insert(0, ROOT)
+
+from benchmarks.grids import DEFAULT_ORDER, GRIDS, Run  # noqa: E402
+from benchmarks.run_grid import RESULTS_DIR, is_finished, result_dir  # noqa: E402
+from sb3_vds.plot import bootstrap_interval, plot_runs  # noqa: E402
+
+PLOTS_DIR = os.path.join(HERE, "plots")
+THRESHOLDS = (0.5, 0.9)
+
+
+def load(run: Run, results_dir: str = RESULTS_DIR) -> tuple[np.ndarray, np.ndarray, dict]:
+    """Steps, success rates and summary of a finished run."""
+    directory = result_dir(run, results_dir)
+    with open(os.path.join(directory, "evaluations.csv"), newline="") as file:
+        rows = list(csv.DictReader(file))
+    with open(os.path.join(directory, "summary.json")) as file:
+        summary = json.load(file)
+    steps = np.array([int(row["timesteps"]) for row in rows])
+    success = np.array([float(row["success_rate"]) for row in rows])
+    return steps, success, summary
+
+
+def steps_to(steps: np.ndarray, success: np.ndarray, threshold: float) -> float | None:
+    """First evaluation step with success >= threshold (None: not reached)."""
+    reached = np.flatnonzero(success >= threshold)
+    return float(steps[reached[0]]) if len(reached) else None
+
+
+def fmt_interval(values: Sequence[float], rng: np.random.Generator, digits: int = 2, scale: float = 1.0) -> str:
+    """``mean [low, high]`` with a 95% bootstrap interval over seeds."""
+    array = np.asarray(values, dtype=float) / scale
+    low, high = bootstrap_interval(array, rng)
+    if len(array) == 1:
+        return f"{array[0]:.{digits}f}"
+    return f"{array.mean():.{digits}f} [{low:.{digits}f}, {high:.{digits}f}]"
+
+
+def method_table(env: str, runs: list[Run], rng: np.random.Generator) -> tuple[list[str], dict[str, dict]]:
+    """Markdown rows per method of one env, and per-method data for verdicts."""
+    by_method: dict[str, list[Run]] = defaultdict(list)
+    for run in runs:
+        if is_finished(run):
+            by_method[run.method].append(run)
+    lines = [
+        "| method | seeds | steps to 0.5 | steps to 0.9 | success at budget | mean success over evaluations "
+        "| wall-clock per run (min) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    data: dict[str, dict] = {}
+    for method, method_runs in sorted(by_method.items()):
+        curves = [load(run) for run in method_runs]
+        cells = []
+        for threshold in THRESHOLDS:
+            reached = [steps_to(steps, success, threshold) for steps, success, _ in curves]
+            hits = [value for value in reached if value is not None]
+            if len(hits) < len(reached):
+                cells.append(
+                    f"not reached by {len(reached) - len(hits)}/{len(reached)} seeds"
+                    + (f"; others {fmt_interval(hits, rng, 0, 1000)}k" if hits else "")
+                )
+            else:
+                cells.append(f"{fmt_interval(hits, rng, 1, 1000)}k")
+        final = [success[-1] for _, success, _ in curves]
+        area = [success.mean() for _, success, _ in curves]
+        wall = [summary["wall_seconds"] / 60 for _, _, summary in curves]
+        budget = max(int(steps[-1]) for steps, _, _ in curves)
+        lines.append(
+            f"| {method} | {len(curves)} | {cells[0]} | {cells[1]} | {fmt_interval(final, rng)} at {budget // 1000}k | "
+            f"{fmt_interval(area, rng)} | {fmt_interval(wall, rng, 1)} |"
+        )
+        data[method] = {
+            "runs": method_runs,
+            "area": dict(zip([r.seed for r in method_runs], area, strict=True)),
+            "wall": dict(zip([r.seed for r in method_runs], wall, strict=True)),
+            "summaries": [summary for _, _, summary in curves],
+        }  # fmt: skip
+    return lines, data
+
+
+def verdict(data: dict[str, dict], base: str, treatment: str, rng: np.random.Generator) -> str | None:
+    """Paired comparison over common seeds of the mean success over evaluations."""
+    if base not in data or treatment not in data:
+        return None
+    seeds = sorted(set(data[base]["area"]) & set(data[treatment]["area"]))
+    if not seeds:
+        return None
+    diff = np.array([data[treatment]["area"][s] - data[base]["area"][s] for s in seeds])
+    ratio = np.mean([data[treatment]["wall"][s] / data[base]["wall"][s] for s in seeds])
+    low, high = bootstrap_interval(diff, rng)
+    if len(seeds) > 1 and low > 0:
+        word = f"**{treatment} ahead**"
+    elif len(seeds) > 1 and high < 0:
+        word = f"**{base} ahead**"
+    else:
+        word = "**no clear difference**" if len(seeds) > 1 else "**one seed: no verdict**"
+    return (
+        f"{word}: {treatment} minus {base}, mean success over evaluations, {diff.mean():+.3f} "
+        f"(95% bootstrap [{low:+.3f}, {high:+.3f}], {len(seeds)} paired seeds); wall-clock ratio {ratio:.2f}x."
+    )
+
+
+def versions() -> str:
+    names = ("stable-baselines3", "sb3-contrib", "gymnasium", "gymnasium-robotics", "mujoco", "torch", "numpy")
+    found = []
+    for name in names:
+        try:
+            found.append(f"{name} {metadata.version(name)}")
+        except metadata.PackageNotFoundError:
+            continue
+    return ", ".join(found)
+
+
+PAIRS = {
+    "baseline-mazeb": [("ddpg+her[sb3]", "ddpg+her"), ("ddpg+her[paper]", "ddpg+her")],
+    "baseline-fetchpush": [("ddpg+her[sb3]", "ddpg+her"), ("ddpg+her[paper]", "ddpg+her")],
+    "sac-mazeb": [("sac+her", "sac+her+vds")],
+    "ablation-her-vds": [("ddpg", "ddpg+vds"), ("ddpg+her", "ddpg+her+vds")],
+    "paper-ensemble-mazeb": [("ddpg+her+vds", "ddpg+her+vds[paper-ensemble]")],
+}
+
+
+def grid_section(grid: str, rng: np.random.Generator) -> list[str]:
+    runs = GRIDS[grid]
+    finished = [run for run in runs if is_finished(run)]
+    lines = [f"## {grid}", ""]
+    if not finished:
+        return [*lines, f"No finished run yet ({len(runs)} defined): `python benchmarks/run_grid.py --grid {grid}`.", ""]
+    lines.append(f"{len(finished)} of {len(runs)} runs finished. Command: `python benchmarks/run_grid.py --grid {grid}`; "
+                 "each run's exact command is in its `summary.json`.")  # fmt: skip
+    example = load(finished[0])[2].get("command")
+    if example:
+        lines += ["", f"For example: `{example}`"]
+    lines.append("")
+    by_env: dict[str, list[Run]] = defaultdict(list)
+    for run in runs:
+        by_env[run.env].append(run)
+    for env, env_runs in by_env.items():
+        table, data = method_table(env, env_runs, rng)
+        if not data:
+            continue
+        lines += [f"### {env}", "", *table, ""]
+        done = [run for run in env_runs if is_finished(run)]
+        plot_name = f"{grid}_{env}.png"
+        plot_runs([result_dir(run) for run in done], os.path.join(PLOTS_DIR, plot_name), f"{env} ({grid})")
+        lines += [f"![{env}](plots/{plot_name})", ""]
+        pairs = PAIRS.get(grid, [(m.replace("+vds", ""), m) for m in sorted(data) if m.endswith("+vds") or "+vds[" in m])
+        for base, treatment in pairs:
+            text = verdict(data, base, treatment, rng)
+            if text:
+                lines.append(f"- {text}")
+        shares = {
+            m: [s["infeasible_goal_share"] for s in d["summaries"] if "infeasible_goal_share" in s] for m, d in data.items()
+        }
+        shares = {m: v for m, v in shares.items() if v and max(v) > 0}
+        for method, values in sorted(shares.items()):
+            lines.append(f"- Share of chosen training goals that are unreachable, {method}: {fmt_interval(values, rng, 3)}.")
+        lines.append("")
+    hours = sum(load(run)[2]["wall_seconds"] for run in finished) / 3600
+    lines += [f"Training time of the finished runs: {hours:.1f} CPU-hours (one core each, two runs at a time).", ""]
+    return lines
+
+
+def cost_section() -> list[str]:
+    path = os.path.join(RESULTS_DIR, "cost.csv")
+    if not os.path.exists(path):
+        return []
+    with open(path, newline="") as file:
+        rows = list(csv.DictReader(file))
+    lines = [
+        "## Cost of VDS",
+        "",
+        "HER and HER+VDS trained side by side in one invocation (separate processes started together, 1 torch",
+        "thread each); wall-clock excludes evaluation. The breakdown is the VDS run's.",
+        "",
+        "| env | vec env | steps | VDS settings | HER s | HER+VDS s | ratio | ensemble updates s | scoring s "
+        "| candidates s | set goal s |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for row in rows:
+        lines.append(
+            f"| {row['env']} | {row['vec_env']} | {row['timesteps']} | {row['vds_preset']} | {row['her_seconds']} | "
+            f"{row['vds_seconds']} | {row['ratio']} | {row['ensemble_update_seconds']} | {row['scoring_seconds']} | "
+            f"{row['candidate_seconds']} | {row['set_goal_seconds']} |"
+        )
+    lines += ["", "Commands: " + "; ".join(f"`{row['command']}`" for row in rows), ""]
+    return lines
+
+
+def main() -> int:
+    """Write RESULTS.md."""
+    rng = np.random.default_rng(0)
+    lines = [
+        "# sb3_vds benchmark results",
+        "",
+        "Generated by `python benchmarks/report.py` from the files in `benchmarks/results/`; do not edit by hand.",
+        "Success is measured on the environment's own uniform goal distribution (100 evaluation episodes unless",
+        "the grid says otherwise), never on the curriculum's goals; MazeC's `success_rate` counts reachable goals.",
+        "Intervals are 95% percentile bootstrap intervals of the mean over seeds.",
+        "",
+        f"- Hardware: {os.cpu_count()} CPU cores ({platform.processor() or platform.machine()}), no GPU; "
+        "two runs at a time, one torch thread each.",
+        f"- Versions: Python {platform.python_version()}, {versions()}.",
+        "- Runner: `python benchmarks/run_grid.py --grid <grid>` (resumable); report: `python benchmarks/report.py`.",
+        "",
+    ]
+    lines += cost_section()
+    for grid in DEFAULT_ORDER:
+        lines += grid_section(grid, rng)
+    with open(os.path.join(HERE, "RESULTS.md"), "w") as file:
+        file.write("\n".join(lines).rstrip() + "\n")
+    print("wrote", os.path.join(HERE, "RESULTS.md"))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
