@@ -93,7 +93,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if os.path.exists(args.output):
         with open(args.output, newline="") as file:
             existing = [row for row in csv.DictReader(file) if row["command"] not in {r["command"] for r in rows}]
-    os.makedirs(os.path.dirname(args.output), exist_ok=True)
+    os.makedirs(os.path.dirname(os.path.abspath(args.output)), exist_ok=True)
     with open(args.output, "w", newline="") as file:
         writer = csv.DictWriter(file, fieldnames=FIELDS)
         writer.writeheader()

@@ -196,20 +196,36 @@ def _readme_blocks(language):
     return re.findall(rf"```{language}\n(.*?)```", text, flags=re.S)
 
 
-def test_readme_cli_commands_run(tmp_path):
-    commands = [
-        line for block in _readme_blocks("bash") for line in block.splitlines() if line.startswith("python -m sb3_vds.")
-    ]
-    assert len(commands) >= 3
+#: How the README's commands are shortened for the tests (argparse keeps the last value of a repeated option).
+README_TINY = {
+    "-m sb3_vds.train": ["--timesteps", "200", "--eval-freq", "200", "--heatmap-freq", "200", *TINY_CLI, *TINY_NETS],
+    "-m sb3_vds.plot": [],
+    "examples/": ["--timesteps", "300", "--eval-episodes", "5"],
+    "-m rl_zoo3.train": ["-n", "300", "--eval-freq", "200", "--eval-episodes", "2", "--num-threads", "1"],
+    "-m rl_zoo3.enjoy": [],
+    "benchmarks/run_grid.py": ["--list"],
+    "benchmarks/cost.py": ["--timesteps", "200", "--output", "cost.csv"],
+}
+
+
+def test_readme_commands_run(tmp_path):
+    commands = [line for block in _readme_blocks("bash") for line in block.splitlines() if line.startswith("python ")]
+    assert len(commands) >= 10
+    env = {**os.environ, "PYTHONPATH": ROOT, "OMP_NUM_THREADS": "1"}
     for command in commands:
-        words = command.split("#")[0].split()
-        # Same command, tiny budget (argparse keeps the last value of a repeated option), run in tmp_path.
-        tiny = ["--timesteps", "200", "--eval-freq", "200", *TINY_CLI, *TINY_NETS]
-        env = {**os.environ, "PYTHONPATH": ROOT}
+        words = command.split("#")[0].split()[1:]
+        kind = next(key for key in README_TINY if " ".join(words).startswith(key))
+        if kind.startswith(("examples/", "benchmarks/")):
+            words[0] = os.path.join(ROOT, words[0])
+        if kind == "benchmarks/cost.py":
+            words = [w for w in words if w != "FetchPush-v4"]  # one env is enough to exercise the command
+        # The same command with a tiny budget, in tmp_path (its runs/, plots/ and logs/ land there).
         status = subprocess.run(
-            [sys.executable, *words[1:], *tiny], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300
+            [sys.executable, *words, *README_TINY[kind]], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300
         )
-        assert status.returncode == 0, (command, status.stderr[-2000:])
+        assert status.returncode == 0, (command, status.stdout[-1000:], status.stderr[-2000:])
+    assert (tmp_path / "plots" / "success.png").exists()
+    assert list((tmp_path / "plots" / "success_heatmaps").glob("*.png"))
 
 
 def test_readme_python_snippets_run(tmp_path, monkeypatch):
