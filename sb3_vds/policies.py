@@ -24,6 +24,7 @@ from typing import Any
 
 import torch as th
 from gymnasium import spaces
+from stable_baselines3.common.torch_layers import CombinedExtractor, FlattenExtractor
 from stable_baselines3.common.type_aliases import PyTorchObs
 from stable_baselines3.sac.policies import SACPolicy
 from stable_baselines3.td3.policies import TD3Policy
@@ -33,32 +34,69 @@ from sb3_vds.normalization import NormalizedCombinedExtractor, ObsNormalizer
 
 
 class HerStabilizersMixin:
-    """Normalisation, action L2 penalty and target clipping, installed as hooks after the networks exist."""
+    """Normalisation, action L2 penalty and target clipping, installed as hooks once the networks exist.
+
+    Combined with an SB3 policy class (``class P(HerStabilizersMixin, TD3Policy)``); its constructor takes
+    the three options below on top of the policy's own arguments.
+
+    :param observation_space: observation space (Dict)
+    :param action_space: action space
+    :param lr_schedule: learning-rate schedule
+    :param normalize: normalise observations and goals inside the networks
+    :param action_l2: coefficient of the action L2 penalty (original: 1.0)
+    :param target_q_clip: ``(low, high)`` clip of target Q-values, e.g. ``(-1 / (1 - gamma), 0)``; None: off
+    :param features_extractor_class: used only when ``normalize=False`` (SB3's default otherwise)
+    :param features_extractor_kwargs: keyword arguments of the features extractor
+    :param kwargs: the rest of the SB3 policy's arguments (``net_arch``, ``activation_fn``, ...)
+    """
+
+    #: Whether the actor's ``mu`` outputs the pre-tanh mean (SAC, TQC) rather than the action (DDPG, TD3).
+    squashed_mu: bool = False
 
     # Provided by the SB3 policy class the mixin is combined with.
     actor: Any
     critic_target: Any
     observation_space: Any
 
-    def _her_extractor_kwargs(
-        self, normalize: bool, features_extractor_kwargs: dict[str, Any] | None
-    ) -> tuple[type[NormalizedCombinedExtractor] | None, dict[str, Any] | None]:
-        if not normalize:
-            return None, features_extractor_kwargs
-        if not isinstance(self.observation_space, spaces.Dict):
-            raise TypeError("normalize=True needs Dict observations (a goal-conditioned env).")
-        kwargs = dict(features_extractor_kwargs or {})
-        # One statistics module for every network (actor, critic, targets), as baselines' HER had one o/g normaliser.
-        kwargs["normalizer"] = ObsNormalizer(self.observation_space)
-        return NormalizedCombinedExtractor, kwargs
-
-    def _install_her_stabilizers(self, squashed_mu: bool) -> None:
-        self._squashed_mu = squashed_mu
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Box,
+        lr_schedule: Any,
+        normalize: bool = True,
+        action_l2: float = 0.0,
+        target_q_clip: tuple[float, float] | None = None,
+        features_extractor_class: Any = None,
+        features_extractor_kwargs: dict[str, Any] | None = None,
+        **kwargs: Any,
+    ) -> None:
+        if action_l2 < 0:
+            raise ValueError(f"action_l2 must be >= 0, got {action_l2}.")
+        self.normalize = normalize
+        self.action_l2 = action_l2
+        self.target_q_clip = None if target_q_clip is None else (float(target_q_clip[0]), float(target_q_clip[1]))
+        if normalize:
+            if not isinstance(observation_space, spaces.Dict):
+                raise TypeError("normalize=True needs Dict observations (a goal-conditioned env).")
+            features_extractor_class = NormalizedCombinedExtractor
+            # One statistics module for every network (actor, critic, targets), as baselines' HER had one
+            # o/g normaliser.
+            features_extractor_kwargs = {**(features_extractor_kwargs or {}), "normalizer": ObsNormalizer(observation_space)}
+        elif features_extractor_class is None:
+            features_extractor_class = CombinedExtractor if isinstance(observation_space, spaces.Dict) else FlattenExtractor
+        super().__init__(  # type: ignore[call-arg]
+            observation_space,
+            action_space,
+            lr_schedule,
+            features_extractor_class=features_extractor_class,
+            features_extractor_kwargs=features_extractor_kwargs,
+            **kwargs,
+        )
         extractor = getattr(self.actor, "features_extractor", None)
         if isinstance(extractor, NormalizedCombinedExtractor):
             extractor.register_forward_pre_hook(self._update_normalizer)
         if self.action_l2 > 0:
-            self.actor.mu.register_forward_hook(self._add_action_l2)  # type: ignore[union-attr]
+            self.actor.mu.register_forward_hook(self._add_action_l2)
         if self.target_q_clip is not None:
             self.critic_target.register_forward_hook(self._clip_target_q)
 
@@ -81,7 +119,7 @@ class HerStabilizersMixin:
 
         def add_penalty_gradient(grad: th.Tensor) -> th.Tensor:
             # d/d(out) of coef * mean(a^2): a = out for DDPG/TD3 (tanh inside mu), a = tanh(out) for SAC/TQC.
-            if self._squashed_mu:
+            if self.squashed_mu:
                 action = th.tanh(output.detach())
                 return grad + coef * 2.0 * action * (1.0 - action**2) / output.numel()
             return grad + coef * 2.0 * output.detach() / output.numel()
@@ -94,19 +132,16 @@ class HerStabilizersMixin:
             return tuple(q.clamp(low, high) for q in output)
         return output.clamp(low, high)
 
-    def _her_constructor_parameters(self, data: dict[str, Any]) -> dict[str, Any]:
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data: dict[str, Any] = super()._get_constructor_parameters()  # type: ignore[misc]
         if self.normalize:
+            # Rebuilt by __init__ (the statistics themselves are in the state dict).
             data["features_extractor_class"] = None
             data["features_extractor_kwargs"] = {
                 k: v for k, v in (data.get("features_extractor_kwargs") or {}).items() if k != "normalizer"
             }
         data.update(normalize=self.normalize, action_l2=self.action_l2, target_q_clip=self.target_q_clip)
         return data
-
-    action_l2: float
-    target_q_clip: tuple[float, float] | None
-    normalize: bool
-    _squashed_mu: bool
 
 
 class HerTD3Policy(HerStabilizersMixin, TD3Policy):
@@ -115,12 +150,10 @@ class HerTD3Policy(HerStabilizersMixin, TD3Policy):
     :param observation_space: observation space (Dict)
     :param action_space: action space
     :param lr_schedule: learning-rate schedule
-    :param normalize: normalise observations and goals inside the networks
-    :param action_l2: coefficient of the action L2 penalty (original: 1.0)
-    :param target_q_clip: ``(low, high)`` clip of target Q-values, e.g. ``(-1 / (1 - gamma), 0)``; None: off
     :param exploration_eps: probability of a uniformly random exploration action (original: 0.3)
     :param exploration_sigma: std of the Gaussian exploration noise, fraction of the action range (original: 0.2)
-    :param kwargs: the rest of ``TD3Policy``'s arguments (``net_arch``, ``activation_fn``, ...)
+    :param kwargs: ``normalize``, ``action_l2``, ``target_q_clip`` (:class:`HerStabilizersMixin`) and the rest
+        of ``TD3Policy``'s arguments
     """
 
     def __init__(
@@ -128,33 +161,15 @@ class HerTD3Policy(HerStabilizersMixin, TD3Policy):
         observation_space: spaces.Space,
         action_space: spaces.Box,
         lr_schedule: Any,
-        normalize: bool = True,
-        action_l2: float = 0.0,
-        target_q_clip: tuple[float, float] | None = None,
         exploration_eps: float = 0.0,
         exploration_sigma: float = 0.0,
-        features_extractor_class: Any = None,
-        features_extractor_kwargs: dict[str, Any] | None = None,
         **kwargs: Any,
     ) -> None:
-        if not 0.0 <= exploration_eps <= 1.0 or exploration_sigma < 0 or action_l2 < 0:
-            raise ValueError("Need 0 <= exploration_eps <= 1, exploration_sigma >= 0 and action_l2 >= 0.")
-        self.observation_space = observation_space
-        self.normalize = normalize
-        self.action_l2 = action_l2
-        self.target_q_clip = None if target_q_clip is None else (float(target_q_clip[0]), float(target_q_clip[1]))
+        if not 0.0 <= exploration_eps <= 1.0 or exploration_sigma < 0:
+            raise ValueError("Need 0 <= exploration_eps <= 1 and exploration_sigma >= 0.")
         self.exploration_eps = exploration_eps
         self.exploration_sigma = exploration_sigma
-        her_class, her_kwargs = self._her_extractor_kwargs(normalize, features_extractor_kwargs)
-        super().__init__(
-            observation_space,
-            action_space,
-            lr_schedule,
-            features_extractor_class=her_class or features_extractor_class or _default_extractor(observation_space),
-            features_extractor_kwargs=her_kwargs,
-            **kwargs,
-        )
-        self._install_her_stabilizers(squashed_mu=False)
+        super().__init__(observation_space, action_space, lr_schedule, **kwargs)
 
     def _predict(self, observation: PyTorchObs, deterministic: bool = False) -> th.Tensor:
         actions = self.actor(observation)
@@ -167,88 +182,20 @@ class HerTD3Policy(HerStabilizersMixin, TD3Policy):
         return th.where(take_random, random_actions, noisy)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
-        data = self._her_constructor_parameters(super()._get_constructor_parameters())
+        data = super()._get_constructor_parameters()
         data.update(exploration_eps=self.exploration_eps, exploration_sigma=self.exploration_sigma)
         return data
 
 
 class HerSACPolicy(HerStabilizersMixin, SACPolicy):
-    """SAC ``MultiInputPolicy`` with normalisation, action L2 penalty and target clipping (no epsilon-random
-    exploration: SAC explores through its own stochastic policy).
+    """SAC ``MultiInputPolicy`` with normalisation, action L2 penalty (on the squashed mean action) and target
+    clipping; no epsilon-random exploration: SAC explores through its own stochastic policy.
 
     :param observation_space: observation space (Dict)
     :param action_space: action space
     :param lr_schedule: learning-rate schedule
-    :param normalize: normalise observations and goals inside the networks
-    :param action_l2: coefficient of the L2 penalty on the squashed mean action
-    :param target_q_clip: ``(low, high)`` clip of target Q-values; None: off
-    :param kwargs: the rest of ``SACPolicy``'s arguments
+    :param kwargs: ``normalize``, ``action_l2``, ``target_q_clip`` (:class:`HerStabilizersMixin`) and the rest
+        of ``SACPolicy``'s arguments
     """
 
-    def __init__(
-        self,
-        observation_space: spaces.Space,
-        action_space: spaces.Box,
-        lr_schedule: Any,
-        normalize: bool = True,
-        action_l2: float = 0.0,
-        target_q_clip: tuple[float, float] | None = None,
-        features_extractor_class: Any = None,
-        features_extractor_kwargs: dict[str, Any] | None = None,
-        **kwargs: Any,
-    ) -> None:
-        init_sac_like_policy(
-            self,
-            SACPolicy,
-            observation_space,
-            action_space,
-            lr_schedule,
-            normalize,
-            action_l2,
-            target_q_clip,
-            features_extractor_class,
-            features_extractor_kwargs,
-            kwargs,
-        )
-
-    def _get_constructor_parameters(self) -> dict[str, Any]:
-        return self._her_constructor_parameters(super()._get_constructor_parameters())
-
-
-def _default_extractor(observation_space: spaces.Space) -> Any:
-    from stable_baselines3.common.torch_layers import CombinedExtractor, FlattenExtractor
-
-    return CombinedExtractor if isinstance(observation_space, spaces.Dict) else FlattenExtractor
-
-
-def init_sac_like_policy(
-    policy: Any,
-    base: type,
-    observation_space: spaces.Space,
-    action_space: spaces.Box,
-    lr_schedule: Any,
-    normalize: bool,
-    action_l2: float,
-    target_q_clip: tuple[float, float] | None,
-    features_extractor_class: Any,
-    features_extractor_kwargs: dict[str, Any] | None,
-    kwargs: dict[str, Any],
-) -> None:
-    """Shared constructor of the SAC and TQC variants (same stabilisers, different base class)."""
-    if action_l2 < 0:
-        raise ValueError("action_l2 must be >= 0.")
-    policy.observation_space = observation_space
-    policy.normalize = normalize
-    policy.action_l2 = action_l2
-    policy.target_q_clip = None if target_q_clip is None else (float(target_q_clip[0]), float(target_q_clip[1]))
-    her_class, her_kwargs = policy._her_extractor_kwargs(normalize, features_extractor_kwargs)
-    base.__init__(  # type: ignore[misc]
-        policy,
-        observation_space,
-        action_space,
-        lr_schedule,
-        features_extractor_class=her_class or features_extractor_class or _default_extractor(observation_space),
-        features_extractor_kwargs=her_kwargs,
-        **kwargs,
-    )
-    policy._install_her_stabilizers(squashed_mu=True)
+    squashed_mu = True

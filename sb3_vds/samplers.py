@@ -86,7 +86,8 @@ class GoalSampler(ABC):
             if not self._warned_fallback:
                 warnings.warn(
                     f"{type(self).__name__}: the candidates' weights sum to ~0 or are not finite; sampling these goals "
-                    "uniformly (warned once; training goes on).",
+                    "uniformly (warned once; training goes on). Expected early on, while an untrained ensemble's "
+                    "values are all clipped to the same bound.",
                     RuntimeWarning,
                 )
                 self._warned_fallback = True
