@@ -114,7 +114,8 @@ def run_ray(runs: Sequence[Run], address: str, jobs: int = 2, executor: Callable
     """Run every run as a Ray task (one CPU each).
 
     ``address="local"`` starts a Ray instance on this machine with ``jobs`` CPUs (Ray >= 2.50 dropped
-    ``local_mode``); anything else (``"auto"``, ``"ray://host:10001"``) joins that cluster.
+    ``local_mode``); anything else (``"auto"``, ``"ray://host:10001"``) joins that cluster. Ray runs its
+    workers (and so the training processes) at nice 15: on a machine shared with other work they yield.
     """
     import ray
 
