@@ -58,7 +58,8 @@ class VecGoalCurriculum(VecEnvWrapper):
     :param sampler: scores candidates; uniform by default
     :param n_candidates: N, candidates per episode start (paper: 1000)
     :param candidate_sampler: ``fn(env, n, rng) -> goals`` for goal envs sb3_vds does not know (``DummyVecEnv``)
-    :param seed: seed of the curriculum's generator; the model's seed replaces it (SB3 calls ``env.seed``)
+    :param seed: seed of the curriculum's generator (default: the wrapped env's pending seed, if any); the
+        model's seed replaces it (SB3 calls ``env.seed``)
     """
 
     def __init__(
@@ -83,7 +84,12 @@ class VecGoalCurriculum(VecEnvWrapper):
         super().__init__(venv)
         self.sampler: GoalSampler = sampler if sampler is not None else UniformGoalSampler()
         self.n_candidates = n_candidates
-        self._rng = np.random.default_rng(seed)
+        if seed is None:
+            # make_vec_env(..., seed=s) leaves [s, s + 1, ...] for the first reset: derive the curriculum's
+            # stream from it too, so that a seeded vec env gives the same goals without a model.
+            pending = getattr(layer, "_seeds", None)
+            seed = pending[0] if pending and pending[0] is not None else None
+        self._rng = np.random.default_rng(None if seed is None else [seed, 0x5653])
         self._sources = self._make_sources(layer, candidate_sampler)
         #: Every goal the curriculum chose, in order (for analysis; not part of the saved state).
         self.chosen_goals: list[np.ndarray] = []

@@ -54,12 +54,8 @@ def goal_curriculum(venv: VecEnv) -> VecGoalCurriculum:
     :param venv: the vec env the zoo built
     :return: the curriculum-wrapped vec env
     """
-    curriculum = VecGoalCurriculum(venv, n_candidates=1)
-    # make_vec_env(seed=s) leaves [s, s + 1, ...] for the first reset; SB3 keeps no other record of it.
-    seeds = getattr(venv, "_seeds", None)
-    if seeds and seeds[0] is not None:
-        curriculum.seed(int(seeds[0]))
-    return curriculum
+    # Seeded from the seed the zoo gave make_vec_env (VecGoalCurriculum's default).
+    return VecGoalCurriculum(venv, n_candidates=1)
 
 
 def _class_path(cls: type) -> str:

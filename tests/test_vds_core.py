@@ -166,6 +166,9 @@ def test_same_seed_same_goal_sequence_different_seed_differs():
 
     np.testing.assert_array_equal(sequence(1), sequence(1))
     assert not np.array_equal(sequence(1), sequence(2))
+    # Without a model or env.seed call, the seed given to make_vec_env seeds the curriculum too.
+    first = [make_curriculum(n_envs=2, n_candidates=8, seed=7).reset()["desired_goal"] for _ in range(2)]
+    np.testing.assert_array_equal(*first)
 
 
 # The ensemble -----------------------------------------------------------------------------------------
