@@ -210,6 +210,30 @@ def cost_section() -> list[str]:
     return lines
 
 
+def candidates_section() -> list[str]:
+    path = os.path.join(RESULTS_DIR, "candidate_sampling.csv")
+    if not os.path.exists(path):
+        return []
+    with open(path, newline="") as file:
+        rows = list(csv.DictReader(file))
+    lines = [
+        "## Drawing candidates on the robotics tasks",
+        "",
+        "N candidates per episode start with sb3_vds's vectorised samplers against N calls of the env's own",
+        "`_sample_goal`, and the env time of one episode of random actions (`python benchmarks/candidates.py`).",
+        "",
+        "| env | N | vectorised ms | N x _sample_goal ms | episode env ms | vectorised share of the episode |",
+        "|---|---|---|---|---|---|",
+    ]
+    for row in rows:
+        share = 100 * float(row["vectorised_share_of_episode"])
+        lines.append(
+            f"| {row['env']} | {row['n_candidates']} | {row['vectorised_ms']} | {row['looped_ms']} | "
+            f"{row['episode_env_ms']} | {share:.2f}% |"
+        )
+    return [*lines, ""]
+
+
 def main() -> int:
     """Write RESULTS.md."""
     rng = np.random.default_rng(0)
@@ -228,6 +252,7 @@ def main() -> int:
         "",
     ]
     lines += cost_section()
+    lines += candidates_section()
     for grid in DEFAULT_ORDER:
         lines += grid_section(grid, rng)
     with open(os.path.join(HERE, "RESULTS.md"), "w") as file:
