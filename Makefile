@@ -19,10 +19,12 @@ $(STAMP): setup.cfg pyproject.toml $(CONSTRAINTS)
 
 install: $(STAMP)
 
-# The main job on its embedded default: DDPG+HER+VDS (paper settings) on MazeA, a few minutes on 2 cores.
+# The main job on its embedded default: DDPG+HER+VDS on MazeA, a few minutes on 2 cores. The original HER's
+# settings with SB3's per-step tau 0.05, the benchmarks' baseline (the original's slow target schedule
+# learns several times slower on the mazes, see benchmarks/RESULTS.md).
 demo: $(STAMP)
-	$(PY) -m sb3_vds.train --env MazeA-v0 --algo ddpg --sampler vds --timesteps 20000 --eval-freq 5000 \
-		--eval-episodes 50 --log-dir runs/demo
+	$(PY) -m sb3_vds.train --env MazeA-v0 --algo ddpg --sampler vds --tau 0.05 --timesteps 20000 \
+		--eval-freq 5000 --eval-episodes 50 --log-dir runs/demo
 
 test: $(STAMP)
 	$(PY) -m pytest -n 2 --durations=15 tests
