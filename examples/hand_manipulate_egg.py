@@ -45,7 +45,7 @@ if __name__ == "__main__":
         buffer_size=1_000_000,
         batch_size=256,
         gamma=gamma,
-        tau=1 - 0.95 ** (1 / 40),
+        tau=1 - 0.95 ** (1 / 40),  # the original: 0.95 once per cycle; tau=0.05 learned faster on MazeB (RESULTS.md)
         train_freq=(T, "step"),
         gradient_steps=40,
         learning_starts=T,
