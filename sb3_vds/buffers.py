@@ -55,7 +55,11 @@ def sample_ensemble_batch(
             if len(valid) == 0:
                 raise RuntimeError("The replay buffer holds no finished episode yet: raise learning_starts.")
             batch_indices, env_indices = np.unravel_index(rng.choice(valid, size=total), replay_buffer.ep_length.shape)
-            # Real transitions only; private SB3 API, stable within the pinned major/minor (setup.cfg).
+            if not hasattr(replay_buffer, "_get_real_samples"):
+                raise RuntimeError(
+                    "This stable-baselines3 release has no HerReplayBuffer._get_real_samples (private API that sb3_vds uses "
+                    "for real-only ensemble batches): install the versions of constraints.txt, or pass relabel=True."
+                )
             return replay_buffer._get_real_samples(batch_indices, env_indices, env)
         # HerReplayBuffer.sample returns real samples first, then virtual ones: shuffle before splitting.
         return _index_samples(samples, rng.permutation(total))

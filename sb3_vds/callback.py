@@ -135,6 +135,12 @@ class VDSCallback(BaseCallback):
                 f"got {type(model).__name__}."
             )
         self.curriculum = find_curriculum(model.get_env())
+        normalize_env = model._vec_normalize_env
+        if normalize_env is not None and normalize_env.norm_obs:
+            raise ValueError(
+                "VDSCallback scores candidates on raw observations, but VecNormalize(norm_obs=True) trains the networks on "
+                "normalised ones: normalise inside the policy instead (sb3_vds.policies.HerTD3Policy, normalize=True)."
+            )
         self.ensemble = QEnsemble(
             model.policy,
             gamma=model.gamma,
@@ -237,6 +243,7 @@ class VDSCallback(BaseCallback):
         self.ensemble.optimizer.load_state_dict(state["optimizer"])
         self._rng.bit_generator.state = state["rng_state"]
         self.curriculum.set_curriculum_state(state["curriculum"])
+        self.curriculum.n_candidates = self.n_candidates  # the callback's setting (overridable at load) wins
         self.n_ensemble_updates = int(state["n_ensemble_updates"])
         self._update_budget = float(state["update_budget"])
 

@@ -149,7 +149,8 @@ class GoalSource:
     def __init__(self, env: gym.Env, candidate_sampler: CandidateSampler | None = None) -> None:
         self.env = env
         unwrapped: Any = env.unwrapped
-        self._native = candidate_sampler is None and hasattr(unwrapped, "sample_goals") and hasattr(unwrapped, "set_goal")
+        # The env's own methods, or those of a wrapper such as CurriculumGoalWrapper (then with its sampler).
+        self._native = candidate_sampler is None and env.has_wrapper_attr("sample_goals") and env.has_wrapper_attr("set_goal")
         self._sampler = candidate_sampler if candidate_sampler is not None else builtin_candidate_sampler(env)
         if not self._native and self._sampler is None:
             raise ValueError(
@@ -157,11 +158,6 @@ class GoalSource:
                 "sample_goals()/set_goal() nor gymnasium-robotics' _sample_goal(). "
                 "Pass candidate_sampler=fn(env, n, rng) -> goals (n, goal_dim) to VecGoalCurriculum "
                 "(or to CurriculumGoalWrapper for SubprocVecEnv)."
-            )
-        if not self._native and not hasattr(unwrapped, "goal"):
-            raise ValueError(
-                f"{type(unwrapped).__name__} has no set_goal(goal) method and no `goal` attribute: sb3_vds cannot set an "
-                "episode's goal. Give the env a set_goal(goal) method."
             )
 
     def sample(self, n: int, seed: int) -> np.ndarray:
@@ -174,7 +170,7 @@ class GoalSource:
         unwrapped: Any = self.env.unwrapped
         rng = np.random.default_rng(seed)
         if self._native:
-            goals = unwrapped.sample_goals(n, rng)
+            goals = self.env.get_wrapper_attr("sample_goals")(n, rng)
         else:
             assert self._sampler is not None
             goals = self._sampler(unwrapped, n, rng)
@@ -190,7 +186,12 @@ class GoalSource:
         """
         unwrapped: Any = self.env.unwrapped
         if self._native:
-            unwrapped.set_goal(goal)
+            self.env.get_wrapper_attr("set_goal")(goal)
+        elif not hasattr(unwrapped, "goal"):
+            raise ValueError(
+                f"{type(unwrapped).__name__} has no set_goal(goal) method and no `goal` attribute: sb3_vds cannot set an "
+                "episode's goal. Give the env a set_goal(goal) method."
+            )
         else:
             # gymnasium-robotics: reset() set self.goal = self._sample_goal(); step() reads self.goal.
             unwrapped.goal = np.array(goal, dtype=np.asarray(unwrapped.goal).dtype).reshape(np.shape(unwrapped.goal))

@@ -107,8 +107,9 @@ class HerStabilizersMixin:
         return extractor.normalizer if isinstance(extractor, NormalizedCombinedExtractor) else None
 
     def _update_normalizer(self, module: nn.Module, args: tuple[Any, ...]) -> None:
-        # The actor extracts features with gradients, in training mode, only for its own loss: once per
-        # gradient step, on the (relabelled) batch the networks are trained on.
+        # The actor extracts features with gradients, in training mode, only for its own loss: once per actor
+        # update (every gradient step for DDPG/SAC/TQC, every policy_delay-th for TD3), on the (relabelled)
+        # batch the networks are trained on.
         if module.training and th.is_grad_enabled():
             module.normalizer.update(args[0])  # type: ignore[union-attr,operator]
 

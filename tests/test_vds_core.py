@@ -419,3 +419,60 @@ def test_unknown_goal_env_needs_candidate_sampler():
             VecGoalCurriculum(subproc, candidate_sampler=lambda env, n, rng: np.zeros((n, 2)))
     finally:
         subproc.close()
+
+
+class _GoalAttrEnv(_NoGoalSampling):
+    """A custom goal env that keeps its goal in ``self.goal`` (set at reset), like gymnasium-robotics."""
+
+    def reset(self, *, seed=None, options=None):
+        obs, info = super().reset(seed=seed, options=options)
+        self.goal = obs["desired_goal"].copy()
+        return obs, info
+
+
+def _corner_sampler(env, n, rng):
+    return np.column_stack([rng.uniform(0.5, 1.0, size=n), rng.uniform(0.5, 1.0, size=n)]).astype(np.float32)
+
+
+@pytest.mark.parametrize("vec_env_cls", [DummyVecEnv, SubprocVecEnv])
+def test_candidate_sampler_through_the_gym_wrapper(vec_env_cls):
+    from sb3_vds import CurriculumGoalWrapper
+
+    venv = make_vec_env(
+        _GoalAttrEnv,
+        n_envs=2,
+        seed=0,
+        vec_env_cls=vec_env_cls,
+        wrapper_class=CurriculumGoalWrapper,
+        wrapper_kwargs=dict(candidate_sampler=_corner_sampler),
+    )
+    env = VecGoalCurriculum(venv, n_candidates=8)
+    try:
+        obs = env.reset()
+        assert np.all(obs["desired_goal"] >= 0.5)
+        np.testing.assert_array_equal(np.array(env.get_attr("goal"), dtype=np.float32), obs["desired_goal"])
+    finally:
+        env.close()
+
+
+def test_vds_refuses_vecnormalize_of_observations():
+    env = VecNormalize(make_curriculum(), norm_obs=True, norm_reward=False)
+    model = DDPG(env=env, seed=0, replay_buffer_class=HerReplayBuffer, **tiny())
+    with pytest.raises(ValueError, match="normalize=True"):
+        model.learn(10, callback=VDSCallback(**TINY_VDS))
+
+
+def test_load_overrides_win_over_the_saved_settings(tmp_path):
+    env = make_curriculum()
+    model = DDPG(env=env, seed=0, replay_buffer_class=HerReplayBuffer, **tiny())
+    callback = VDSCallback(**TINY_VDS)
+    model.learn(200, callback=callback)
+    model.save(tmp_path / "model")
+    callback.save(tmp_path / "model")
+    env2 = make_curriculum()
+    loaded = DDPG.load(tmp_path / "model", env=env2)
+    restored = VDSCallback.load(tmp_path / "model", model=loaded, n_candidates=16)
+    assert restored.n_candidates == env2.n_candidates == 16
+    with pytest.raises(ValueError, match="no VDS state"):
+        DDPG("MultiInputPolicy", make_curriculum()).save(tmp_path / "plain")
+        VDSCallback.load(tmp_path / "plain")
