@@ -25,10 +25,9 @@ if ROOT not in sys.path:
     sys.path.insert(0, ROOT)
 
 import sb3_vds  # noqa: E402, F401  (registers gymnasium-robotics)
-from benchmarks.grids import HAND_TASKS  # noqa: E402
+from benchmarks.grids import FETCH_TASKS, HAND_TASKS  # noqa: E402
 from sb3_vds.goal_sources import _looped_goals, builtin_candidate_sampler  # noqa: E402
 
-FETCH_TASKS = ("FetchReach-v4", "FetchPush-v4", "FetchPickAndPlace-v4", "FetchSlide-v4")
 FIELDS = ("env", "n_candidates", "vectorised_ms", "looped_ms", "episode_env_ms", "vectorised_share_of_episode")
 
 

@@ -14,6 +14,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from sb3_vds.train import ENV_DEFAULTS
+
 #: Arguments of every run on top of its own: the fair baseline's target schedule.
 BASE_ARGS: tuple[str, ...] = ("--tau", "0.05")
 
@@ -69,18 +71,9 @@ def _pair(env: str, seeds: range, timesteps: int, eval_freq: int = 5_000, algo: 
     ]
 
 
-MAZES = ("MazeA-v0", "MazeB-v0", "MazeC-v0")
-HAND_TASKS = (
-    "HandReach-v3",
-    "HandManipulateBlock-v1",
-    "HandManipulateBlockRotateParallel-v1",
-    "HandManipulateBlockRotateXYZ-v1",
-    "HandManipulateBlockRotateZ-v1",
-    "HandManipulateEgg-v1",
-    "HandManipulateEggRotate-v1",
-    "HandManipulatePen-v1",
-    "HandManipulatePenRotate-v1",
-)
+MAZES = tuple(env_id for env_id in ENV_DEFAULTS if env_id.startswith("Maze"))
+FETCH_TASKS = tuple(env_id for env_id in ENV_DEFAULTS if env_id.startswith("Fetch"))
+HAND_TASKS = tuple(env_id for env_id in ENV_DEFAULTS if env_id.startswith("Hand"))
 
 GRIDS: dict[str, list[Run]] = {
     # Issue "stabilisers" / benchmarks item 2. Plain SB3 ([sb3]: its own tau 0.05), the original HER's preset

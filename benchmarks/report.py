@@ -184,12 +184,19 @@ def grid_section(grid: str, rng: np.random.Generator) -> list[str]:
     return lines
 
 
-def cost_section() -> list[str]:
-    path = os.path.join(RESULTS_DIR, "cost.csv")
+def read_result_rows(name: str) -> list[dict[str, str]]:
+    """Rows of ``benchmarks/results/<name>``; none if the benchmark has not been run."""
+    path = os.path.join(RESULTS_DIR, name)
     if not os.path.exists(path):
         return []
     with open(path, newline="") as file:
-        rows = list(csv.DictReader(file))
+        return list(csv.DictReader(file))
+
+
+def cost_section() -> list[str]:
+    rows = read_result_rows("cost.csv")
+    if not rows:
+        return []
     lines = [
         "## Cost of VDS",
         "",
@@ -211,11 +218,9 @@ def cost_section() -> list[str]:
 
 
 def candidates_section() -> list[str]:
-    path = os.path.join(RESULTS_DIR, "candidate_sampling.csv")
-    if not os.path.exists(path):
+    rows = read_result_rows("candidate_sampling.csv")
+    if not rows:
         return []
-    with open(path, newline="") as file:
-        rows = list(csv.DictReader(file))
     lines = [
         "## Drawing candidates on the robotics tasks",
         "",

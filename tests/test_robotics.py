@@ -9,19 +9,10 @@ from stable_baselines3.common.vec_env import SubprocVecEnv
 import sb3_vds  # noqa: F401  (also registers gymnasium_robotics)
 from sb3_vds import CurriculumGoalWrapper, GoalSource, VecGoalCurriculum
 from sb3_vds.goal_sources import _looped_goals, builtin_candidate_sampler
+from sb3_vds.train import ENV_DEFAULTS
 
-FETCH = ["FetchReach-v4", "FetchPush-v4", "FetchPickAndPlace-v4", "FetchSlide-v4"]
-HAND = [
-    "HandReach-v3",
-    "HandManipulateBlock-v1",
-    "HandManipulateBlockRotateParallel-v1",
-    "HandManipulateBlockRotateXYZ-v1",
-    "HandManipulateBlockRotateZ-v1",
-    "HandManipulateEgg-v1",
-    "HandManipulateEggRotate-v1",
-    "HandManipulatePen-v1",
-    "HandManipulatePenRotate-v1",
-]
+FETCH = [env_id for env_id in ENV_DEFAULTS if env_id.startswith("Fetch")]
+HAND = [env_id for env_id in ENV_DEFAULTS if env_id.startswith("Hand")]
 
 
 def ks_statistic(a, b):
