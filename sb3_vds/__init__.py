@@ -7,7 +7,10 @@ from sb3_vds.buffers import sample_ensemble_batch
 from sb3_vds.callback import PAPER_VDS_KWARGS, VDSCallback
 from sb3_vds.ensemble import BatchedMLP, QEnsemble
 from sb3_vds.envs import MazeEnv, register_envs
+from sb3_vds.evaluation import evaluate_success
 from sb3_vds.goal_sources import CurriculumGoalWrapper, GoalSource
+from sb3_vds.policies import HerSACPolicy, HerTD3Policy
+from sb3_vds.presets import her_paper_kwargs
 from sb3_vds.samplers import DISAGREEMENT_FUNCTIONS, GoalSampler, UniformGoalSampler, ValueDisagreementSampler
 from sb3_vds.wrapper import VecGoalCurriculum
 
@@ -36,6 +39,8 @@ __all__ = [
     "CurriculumGoalWrapper",
     "GoalSampler",
     "GoalSource",
+    "HerSACPolicy",
+    "HerTD3Policy",
     "MazeEnv",
     "QEnsemble",
     "UniformGoalSampler",
@@ -43,6 +48,8 @@ __all__ = [
     "ValueDisagreementSampler",
     "VecGoalCurriculum",
     "__version__",
+    "evaluate_success",
+    "her_paper_kwargs",
     "register_envs",
     "sample_ensemble_batch",
 ]
