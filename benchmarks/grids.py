@@ -7,7 +7,7 @@ A run is a set of ``python -m sb3_vds.train`` arguments; its method label spells
 The runs without a bracket use the fair baseline chosen by ``baseline-mazeb``: the original HER's
 stabilisers (``her_paper_kwargs``) with SB3's per-step Polyak ``tau = 0.05`` (:data:`BASE_ARGS`) instead of
 the original's once-per-cycle 0.95 (``[paper]``), which learned several times slower on MazeB; plain SB3
-(``[sb3]``) saturated its actor on some seeds. See ``RESULTS.md``.
+(``[sb3]``) failed outright on one of five seeds. See ``RESULTS.md``.
 """
 
 from __future__ import annotations
