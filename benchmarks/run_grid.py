@@ -3,6 +3,7 @@
     python benchmarks/run_grid.py --grid main-mazes            # two runs at a time on this machine
     python benchmarks/run_grid.py --grid all --jobs 2          # every grid of DEFAULT_ORDER
     python benchmarks/run_grid.py --grid hand-paper --ray-address auto   # one Ray task per run
+    python benchmarks/run_grid.py --grid main-mazes --match 'MazeB-v0/*' --jobs 1   # a subset of a grid
 
 Each run trains with ``python -m sb3_vds.train --resume`` in ``benchmarks/runs/<env>/<method>/s<seed>``
 (checkpoints, TensorBoard; not committed). A finished run copies its ``evaluations.csv`` and
@@ -15,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import fnmatch
 import json
 import os
 import shutil
@@ -153,12 +155,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--ray-address", default=None, help="run on Ray: 'auto', a cluster address, or 'local'")
     parser.add_argument("--collect-only", action="store_true", help="only rebuild the result CSVs")
     parser.add_argument("--list", action="store_true", help="print the runs and their state")
+    parser.add_argument("--match", default="*", help="only the runs whose key (<env>/<method>/s<seed>) matches this glob")
     args = parser.parse_args(argv)
     grids = list(DEFAULT_ORDER) if args.grid == ["all"] else args.grid
     unknown = [grid for grid in grids if grid not in GRIDS]
     if unknown:
         parser.error(f"unknown grids {unknown}; choose from {list(GRIDS)}")
-    runs = unique_runs(grids)
+    runs = [run for run in unique_runs(grids) if fnmatch.fnmatchcase(run.key, args.match)]
+    if not runs:
+        parser.error(f"no run of {grids} matches --match {args.match!r}; see --list for the keys")
     if args.list:
         for run in runs:
             print(("done " if is_finished(run) else "todo ") + run.key)

@@ -28,7 +28,7 @@ from stable_baselines3.common.logger import configure
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 
 import sb3_vds  # noqa: F401  (registers the mazes)
-from sb3_vds.callback import PAPER_VDS_KWARGS, VDSCallback
+from sb3_vds.callback import PAPER_VDS_KWARGS, VDSCallback, find_curriculum
 from sb3_vds.envs import MazeEnv
 from sb3_vds.evaluation import evaluate_success
 from sb3_vds.goal_sources import CurriculumGoalWrapper
@@ -68,6 +68,19 @@ ENV_DEFAULTS: dict[str, EnvDefaults] = {
 }
 
 CHECKPOINT_DIR = "checkpoint"
+#: The checkpoint's record of every goal the curriculum chose so far (MazeC's infeasible share).
+CHOSEN_GOALS_FILE = "chosen_goals.npy"
+
+
+def run_counters(eval_seconds: float, vds: VDSCallback | None, curriculum: VecGoalCurriculum) -> dict[str, float]:
+    """Seconds spent on evaluation, ensemble updates and each part of the goal choice so far."""
+    return {
+        "eval_seconds": eval_seconds,
+        "vds_update_seconds": vds.update_seconds if vds is not None else 0.0,
+        **{f"curriculum_{key}_seconds": value for key, value in curriculum.timings.items()},
+    }
+
+
 EVAL_FIELDS = ("timesteps", "success_rate", "success_rate_all", "mean_return", "wall_seconds")
 
 
@@ -112,6 +125,7 @@ class EvalCheckpointCallback(BaseCallback):
     :param checkpoint_freq: env steps between checkpoints (0: only at the end)
     :param vds_callback: the VDS callback whose state goes into checkpoints, if any
     :param wall_offset: wall-clock seconds of the run before this process (resume)
+    :param eval_offset: evaluation seconds of the run before this process (resume)
     :param run_config: the run's arguments, stored with checkpoints
     """
 
@@ -125,6 +139,7 @@ class EvalCheckpointCallback(BaseCallback):
         vds_callback: VDSCallback | None,
         wall_offset: float = 0.0,
         run_config: dict[str, Any] | None = None,
+        eval_offset: float = 0.0,
     ) -> None:
         super().__init__()
         self.log_dir = log_dir
@@ -134,6 +149,7 @@ class EvalCheckpointCallback(BaseCallback):
         self.checkpoint_freq = checkpoint_freq
         self.vds_callback = vds_callback
         self.wall_offset = wall_offset
+        self.eval_offset = eval_offset
         self.run_config = run_config or {}
         self.eval_seconds = 0.0
         self._start = time.perf_counter()
@@ -196,7 +212,15 @@ class EvalCheckpointCallback(BaseCallback):
         if self.vds_callback is not None:
             self.vds_callback.save(model_path)
         self.model.save_replay_buffer(os.path.join(tmp, "replay_buffer.pkl"))  # type: ignore[attr-defined]
-        meta = {"timesteps": self.model.num_timesteps, "wall_seconds": self.wall_seconds(), "config": self.run_config}
+        curriculum = find_curriculum(self.model.get_env())
+        # Chosen goals and time counters cover the whole run, so that a resumed run's summary does too.
+        np.save(os.path.join(tmp, CHOSEN_GOALS_FILE), np.array(curriculum.chosen_goals))
+        meta = {
+            "timesteps": self.model.num_timesteps,
+            "wall_seconds": self.wall_seconds(),
+            "counters": run_counters(self.eval_offset + self.eval_seconds, self.vds_callback, curriculum),
+            "config": self.run_config,
+        }
         with open(os.path.join(tmp, "meta.json"), "w") as file:
             json.dump(meta, file, indent=1)
         old = target + ".old"
@@ -286,6 +310,22 @@ def _trim_evaluations(log_dir: str, timesteps: int) -> None:
         writer.writerows(rows)
 
 
+def _restore_counters(
+    meta: dict[str, Any], checkpoint: str, vds: VDSCallback | None, curriculum: VecGoalCurriculum
+) -> tuple[float, int]:
+    """Put a checkpoint's counters and chosen goals back; return (evaluation seconds, step they start at)."""
+    counters = meta.get("counters")
+    if counters is None:
+        # A checkpoint from before sb3_vds recorded them: the counters start at this step.
+        return 0.0, int(meta["timesteps"])
+    if vds is not None:
+        vds.update_seconds = float(counters["vds_update_seconds"])
+    for key in curriculum.timings:
+        curriculum.timings[key] = float(counters[f"curriculum_{key}_seconds"])
+    curriculum.chosen_goals = list(np.load(os.path.join(checkpoint, CHOSEN_GOALS_FILE)))
+    return float(counters["eval_seconds"]), 0
+
+
 def run(args: argparse.Namespace) -> dict[str, Any]:
     """Train (or resume) one run as described by ``args``; return a summary."""
     th.set_num_threads(args.torch_threads)
@@ -303,6 +343,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     eval_env = make_vec_env(args.env, n_envs=min(args.eval_envs, args.eval_episodes), seed=args.seed + 10_000)
     algo_class = algorithm_class(args.algo)
     meta = _read_checkpoint(log_dir) if args.resume else None
+    eval_offset, counters_since = 0.0, 0
     vds: VDSCallback | None = None
     if meta is not None:
         checkpoint = os.path.join(log_dir, CHECKPOINT_DIR)
@@ -312,6 +353,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             vds = VDSCallback.load(os.path.join(checkpoint, "model.zip"), model=model)
         _trim_evaluations(log_dir, int(meta["timesteps"]))
         wall_offset = float(meta["wall_seconds"])
+        eval_offset, counters_since = _restore_counters(meta, checkpoint, vds, env)
         if args.verbose:
             print(f"Resuming {log_dir} at {model.num_timesteps} steps", flush=True)
     else:
@@ -334,7 +376,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     formats = ["csv"] + (["tensorboard"] if args.tensorboard else [])
     model.set_logger(configure(log_dir, formats))
     eval_cb = EvalCheckpointCallback(
-        log_dir, eval_env, eval_freq, args.eval_episodes, checkpoint_freq, vds, wall_offset, config
+        log_dir, eval_env, eval_freq, args.eval_episodes, checkpoint_freq, vds, wall_offset, config, eval_offset
     )
     callbacks: list[BaseCallback] = [eval_cb] if vds is None else [vds, eval_cb]
     maze = eval_env.envs[0].unwrapped if isinstance(eval_env, DummyVecEnv) else None
@@ -361,9 +403,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "seed": args.seed,
         "timesteps": model.num_timesteps,
         "wall_seconds": eval_cb.wall_seconds(),
-        "eval_seconds": eval_cb.eval_seconds,
-        "vds_update_seconds": vds.update_seconds if vds is not None else 0.0,
-        **{f"curriculum_{key}_seconds": value for key, value in env.timings.items()},
+        **run_counters(eval_cb.eval_offset + eval_cb.eval_seconds, vds, env),
+        # 0 unless the run resumed a checkpoint that lacked the counters: they cover the steps after this one.
+        "counters_since_timesteps": counters_since,
     }
     if env.has_attr("is_reachable") and env.chosen_goals:
         # Mazes: the share of training goals the curriculum chose that cannot be reached (MazeC's centre).

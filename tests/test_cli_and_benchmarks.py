@@ -37,14 +37,23 @@ def test_cli_trains_evaluates_checkpoints_and_resumes(tmp_path):
     with open(os.path.join(log_dir, "summary.json")) as file:
         summary = json.load(file)
     assert summary["method"] == "ddpg+her+vds" and summary["timesteps"] == 400
-    assert summary["vds_update_seconds"] > 0
-    # Resume continues from the checkpoint's step count and curriculum.
+    assert summary["vds_update_seconds"] > 0 and summary["counters_since_timesteps"] == 0
+    goals = np.load(os.path.join(log_dir, "checkpoint", train.CHOSEN_GOALS_FILE))
+    assert goals.shape == (2 + 2 * (400 // 2 // 50), 2)  # 2 envs: a first reset each, then one per 50-step episode
+    # Resume continues from the checkpoint's step count and curriculum, and its summary covers the whole run.
     assert train.main([*args[:2], "--timesteps", "600", *args[4:], "--resume"]) == 0
     rows = read_rows(os.path.join(log_dir, "evaluations.csv"))
     assert [int(row["timesteps"]) for row in rows] == [200, 400, 600]
     assert float(rows[2]["wall_seconds"]) > float(rows[1]["wall_seconds"])
     with open(os.path.join(log_dir, "summary.json")) as file:
-        assert json.load(file)["timesteps"] == 600
+        resumed = json.load(file)
+    assert resumed["timesteps"] == 600 and resumed["counters_since_timesteps"] == 0
+    for key in ("eval_seconds", "vds_update_seconds", "curriculum_scoring_seconds", "curriculum_candidates_seconds"):
+        assert resumed[key] > summary[key], key
+    resumed_goals = np.load(os.path.join(log_dir, "checkpoint", train.CHOSEN_GOALS_FILE))
+    # The resumed process resets both envs (2 new goals) and runs 100 more steps in each (2 episode ends each).
+    assert resumed_goals.shape == (len(goals) + 2 + 2 * (200 // 2 // 50), 2)
+    np.testing.assert_array_equal(resumed_goals[: len(goals)], goals)
 
 
 @pytest.mark.parametrize(
@@ -141,6 +150,15 @@ def test_grid_methods_are_spelled_as_combinations():
     run = Run("MazeB-v0", vds=True, seed=2, variant="k=5", extra_args=("--ensemble-size", "5"))
     args = run.train_args("logs")
     assert args[args.index("--ensemble-size") + 1] == "5" and "--resume" in args
+
+
+def test_runner_match_selects_a_subset(capsys):
+    assert run_grid.main(["--grid", "main-mazes", "--match", "MazeB-v0/*vds/s[01]", "--list"]) == 0
+    keys = [line.split()[1] for line in capsys.readouterr().out.splitlines() if line.startswith(("done", "todo"))]
+    assert keys == ["MazeB-v0/ddpg+her+vds/s0", "MazeB-v0/ddpg+her+vds/s1"]
+    with pytest.raises(SystemExit):
+        run_grid.main(["--grid", "main-mazes", "--match", "MazeZ-v0/*", "--list"])
+    assert "see --list for the keys" in capsys.readouterr().err
 
 
 def _tiny_runs():
