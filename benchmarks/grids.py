@@ -121,9 +121,15 @@ GRIDS: dict[str, list[Run]] = {
         for her in (False, True)
         for vds in (False, True)
     ],
+    # The paper's ensemble (3 x 256, 1000 per member, one update per policy update) against the defaults and
+    # plain HER on the same seeds; the latter two are main-mazes runs, shared.
     "paper-ensemble-mazeb": [
-        Run("MazeB-v0", vds=True, seed=seed, variant="paper-ensemble", extra_args=("--vds-preset", "paper"))
+        run
         for seed in range(3)
+        for run in (
+            *_pair("MazeB-v0", range(seed, seed + 1), 100_000),
+            Run("MazeB-v0", vds=True, seed=seed, variant="paper-ensemble", extra_args=("--vds-preset", "paper")),
+        )
     ],
     # Short budgets here; the paper's millions of steps are for machines with more cores (--ray-address).
     "hand-short": [run for task in HAND_TASKS for run in _pair(task, range(1), 50_000, eval_freq=10_000, eval_episodes=20)],

@@ -139,7 +139,11 @@ PAIRS = {
     "baseline-fetchpush": [("ddpg+her[sb3]", "ddpg+her"), ("ddpg+her[paper]", "ddpg+her")],
     "sac-mazeb": [("sac+her", "sac+her+vds")],
     "ablation-her-vds": [("ddpg", "ddpg+vds"), ("ddpg+her", "ddpg+her+vds")],
-    "paper-ensemble-mazeb": [("ddpg+her+vds", "ddpg+her+vds[paper-ensemble]")],
+    "paper-ensemble-mazeb": [
+        ("ddpg+her", "ddpg+her+vds"),
+        ("ddpg+her", "ddpg+her+vds[paper-ensemble]"),
+        ("ddpg+her+vds[paper-ensemble]", "ddpg+her+vds"),
+    ],
 }
 
 

@@ -57,6 +57,44 @@ def run_command(run: Run, runs_dir: str = RUNS_DIR) -> list[str]:
     return [sys.executable, "-m", "sb3_vds.train", *run.train_args(os.path.join(runs_dir, run.key))]
 
 
+LOCK_FILE = "runner.lock"
+
+
+def acquire_lock(log_dir: str) -> bool:
+    """Claim a run directory for this process; False if a live process holds it.
+
+    Grids share runs, so two runners (say ``--grid main-mazes`` and ``--grid paper-ensemble-mazeb``) may
+    reach the same run: the second skips it instead of training into the same checkpoint. A lock left by
+    a process that no longer exists (a killed runner) is taken over.
+    """
+    path = os.path.join(log_dir, LOCK_FILE)
+    for _ in range(2):
+        try:
+            fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+        except FileExistsError:
+            try:
+                with open(path) as file:
+                    pid = int(file.read().strip() or 0)
+                os.kill(pid, 0)
+                return False
+            except (ProcessLookupError, ValueError):
+                os.remove(path)  # stale: its runner is gone
+                continue
+            except PermissionError:
+                return False  # alive, another user's
+        with os.fdopen(fd, "w") as file:
+            file.write(str(os.getpid()))
+        return True
+    return False
+
+
+def release_lock(log_dir: str) -> None:
+    """Give back :func:`acquire_lock`'s claim."""
+    path = os.path.join(log_dir, LOCK_FILE)
+    if os.path.exists(path):
+        os.remove(path)
+
+
 def execute(run: Run, runs_dir: str = RUNS_DIR, results_dir: str = RESULTS_DIR) -> str:
     """Train one run to its budget (resuming if it was interrupted) and publish its results.
 
@@ -66,6 +104,17 @@ def execute(run: Run, runs_dir: str = RUNS_DIR, results_dir: str = RESULTS_DIR) 
         return f"done already: {run.key}"
     log_dir = os.path.join(runs_dir, run.key)
     os.makedirs(log_dir, exist_ok=True)
+    if not acquire_lock(log_dir):
+        return f"skipped {run.key}: another runner is training it"
+    try:
+        if is_finished(run, results_dir):  # finished by that other runner while this one waited
+            return f"done already: {run.key}"
+        return _train_and_publish(run, log_dir, runs_dir, results_dir)
+    finally:
+        release_lock(log_dir)
+
+
+def _train_and_publish(run: Run, log_dir: str, runs_dir: str, results_dir: str) -> str:
     command = run_command(run, runs_dir)
     env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "PYTHONPATH": ROOT}
     start = time.time()
@@ -112,26 +161,72 @@ def run_local(runs: Sequence[Run], jobs: int, executor: Callable[[Run], str] = e
     return statuses
 
 
-def run_ray(runs: Sequence[Run], address: str, jobs: int = 2, executor: Callable[[Run], str] = execute) -> list[str]:
-    """Run every run as a Ray task (one CPU each).
+#: A finished run's files, which a Ray task sends back to the driver.
+RESULT_FILES = ("evaluations.csv", "summary.json")
+#: What a Ray cluster's workers do not need of this checkout (the rest is uploaded as their working dir).
+RAY_EXCLUDES = [".git", ".venv", "runs", "benchmarks/runs", "benchmarks/results", "benchmarks/plots"]
+
+
+def _execute_and_read(run: Run, executor: Callable[[Run], str], results_dir: str | None) -> tuple[str, dict[str, str]]:
+    """Ray task: train ``run`` with ``executor`` on the worker, return its status and its result files."""
+    status = executor(run)
+    directory = result_dir(run, results_dir if results_dir is not None else RESULTS_DIR)
+    files = {}
+    for name in RESULT_FILES:
+        path = os.path.join(directory, name)
+        if os.path.exists(path):
+            with open(path) as file:
+                files[name] = file.read()
+    return status, files
+
+
+def run_ray(
+    runs: Sequence[Run],
+    address: str,
+    jobs: int = 2,
+    executor: Callable[[Run], str] = execute,
+    results_dir: str = RESULTS_DIR,
+    worker_results_dir: str | None = None,
+) -> list[str]:
+    """Run every run as a Ray task (one CPU each); the finished runs' files come back to ``results_dir``.
 
     ``address="local"`` starts a Ray instance on this machine with ``jobs`` CPUs (Ray >= 2.50 dropped
-    ``local_mode``); anything else (``"auto"``, ``"ray://host:10001"``) joins that cluster. Ray runs its
-    workers (and so the training processes) at nice 15: on a machine shared with other work they yield.
+    ``local_mode``); anything else (``"auto"``, ``"ray://host:10001"``) joins that cluster, uploading this
+    checkout (less :data:`RAY_EXCLUDES`) as the workers' working directory; the workers' Python needs
+    sb3_vds's requirements (``pip install -e .[extra,benchmarks] -c constraints.txt`` on every node). Each
+    task trains on its worker's disk and sends the result files back, so nodes need no shared storage; a
+    task Ray retries on another node starts that run over. Ray runs its workers (and so the training
+    processes) at nice 15: on a machine shared with other work they yield.
+
+    :param runs: the runs to train
+    :param address: ``"local"`` or a Ray cluster address
+    :param jobs: CPUs of the local instance (ignored for a cluster)
+    :param executor: trains one run and returns its status line
+    :param results_dir: where the driver writes the finished runs' files
+    :param worker_results_dir: where ``executor`` leaves them on the worker (default: the worker's
+        ``benchmarks/results``)
     """
     import ray
 
     if address == "local":
         ray.init(num_cpus=jobs, include_dashboard=False, log_to_driver=False)
     else:
-        ray.init(address=address)
+        ray.init(address=address, runtime_env={"working_dir": ROOT, "excludes": RAY_EXCLUDES})
     try:
-        remote = ray.remote(num_cpus=1)(executor)
-        statuses = ray.get([remote.remote(run) for run in runs])
+        remote = ray.remote(num_cpus=1)(_execute_and_read)
+        outputs = ray.get([remote.remote(run, executor, worker_results_dir) for run in runs])
     finally:
         ray.shutdown()
-    for status in statuses:
+    statuses = []
+    for run, (status, files) in zip(runs, outputs, strict=True):
+        if files:
+            target = result_dir(run, results_dir)
+            os.makedirs(target, exist_ok=True)
+            for name, text in files.items():
+                with open(os.path.join(target, name), "w") as file:
+                    file.write(text)
         print(status, flush=True)
+        statuses.append(status)
     return statuses
 
 

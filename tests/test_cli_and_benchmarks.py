@@ -201,11 +201,44 @@ def test_runner_runs_resumes_and_collects(tmp_path):
 
 def test_runner_on_a_local_ray_instance(tmp_path):
     pytest.importorskip("ray")
-    runs_dir, results_dir = str(tmp_path / "runs"), str(tmp_path / "results")
+    runs_dir, worker_results = str(tmp_path / "runs"), str(tmp_path / "worker_results")
+    results_dir = str(tmp_path / "results")
     run = _tiny_runs()[1]
-    statuses = run_grid.run_ray([run], "local", jobs=1, executor=lambda r: run_grid.execute(r, runs_dir, results_dir))
+    statuses = run_grid.run_ray(
+        [run],
+        "local",
+        jobs=1,
+        executor=lambda r: run_grid.execute(r, runs_dir, worker_results),
+        results_dir=results_dir,
+        worker_results_dir=worker_results,
+    )
     assert statuses[0].startswith("finished")
+    # The task's result files came back to the driver's results (as they must from a node without shared disk).
     assert run_grid.is_finished(run, results_dir)
+    for name in run_grid.RESULT_FILES:
+        with open(os.path.join(run_grid.result_dir(run, results_dir), name)) as mine:
+            with open(os.path.join(run_grid.result_dir(run, worker_results), name)) as theirs:
+                assert mine.read() == theirs.read()
+
+
+def test_runner_lock_skips_a_run_another_runner_holds(tmp_path):
+    log_dir = str(tmp_path)
+    assert run_grid.acquire_lock(log_dir)
+    assert not run_grid.acquire_lock(log_dir)  # held by a live process (this one)
+    run_grid.release_lock(log_dir)
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    with open(os.path.join(log_dir, run_grid.LOCK_FILE), "w") as file:
+        file.write(dead.stdout.strip())
+    assert run_grid.acquire_lock(log_dir)  # a killed runner's lock is taken over
+    with open(os.path.join(log_dir, run_grid.LOCK_FILE)) as file:
+        assert int(file.read()) == os.getpid()
+    run_grid.release_lock(log_dir)
+    runs_dir = str(tmp_path / "runs")
+    run = _tiny_runs()[0]
+    os.makedirs(os.path.join(runs_dir, run.key))
+    assert run_grid.acquire_lock(os.path.join(runs_dir, run.key))
+    status = run_grid.execute(run, runs_dir, str(tmp_path / "results"))
+    assert status.startswith("skipped") and not os.path.exists(os.path.join(runs_dir, run.key, "train.log"))
 
 
 def _readme_blocks(language):
