@@ -131,6 +131,24 @@ GRIDS: dict[str, list[Run]] = {
             Run("MazeB-v0", vds=True, seed=seed, variant="paper-ensemble", extra_args=("--vds-preset", "paper")),
         )
     ],
+    # How much ensemble the curriculum needs on MazeB: sb3_vds 0.1.0's defaults ([small-ensemble]: 2 x 64,
+    # 256 per member, 0.25 updates per policy update), the same members trained 4x as often ([u=1]), and the
+    # authors' maze configuration (critic-sized 3 x 256 members, 256 per member, one update per policy update).
+    "ensemble-defaults-mazeb": [
+        Run("MazeB-v0", vds=True, seed=seed, variant=variant, extra_args=args)
+        for seed in range(3)
+        for variant, args in (
+            (
+                "small-ensemble",
+                ("--ensemble-hidden", "64", "64", "--ensemble-batch", "256", "--ensemble-updates-per-step", "0.25"),
+            ),
+            ("u=1", ("--ensemble-hidden", "64", "64", "--ensemble-batch", "256", "--ensemble-updates-per-step", "1")),
+            (
+                "maze-ensemble",
+                ("--ensemble-hidden", "256", "256", "256", "--ensemble-batch", "256", "--ensemble-updates-per-step", "1"),
+            ),
+        )
+    ],
     # Short budgets here; the paper's millions of steps are for machines with more cores (--ray-address).
     "hand-short": [run for task in HAND_TASKS for run in _pair(task, range(1), 50_000, eval_freq=10_000, eval_episodes=20)],
     "hand-paper": [run for task in HAND_TASKS for run in _pair(task, range(5), 2_000_000, eval_freq=20_000)],
@@ -139,6 +157,7 @@ GRIDS: dict[str, list[Run]] = {
 #: Order in which ``--grid all`` runs them on these machines (the fair baseline first).
 DEFAULT_ORDER = (
     "baseline-mazeb",
+    "ensemble-defaults-mazeb",
     "main-mazes",
     "main-fetchreach",
     "ablation-f-disagreement",

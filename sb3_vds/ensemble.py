@@ -124,18 +124,22 @@ class QEnsemble(nn.Module):
         return next(self.q_net.parameters()).device
 
     @th.no_grad()
+    def features(self, observations: dict[str, th.Tensor]) -> th.Tensor:
+        """Features of the observations as the actor sees them (its preprocessing and normalisation), ``(B, F)``."""
+        actor = self._actor(self.policy[0])
+        return actor.extract_features(observations, actor.features_extractor).float()
+
+    @th.no_grad()
     def policy_inputs(self, observations: dict[str, th.Tensor]) -> tuple[th.Tensor, th.Tensor]:
         """Features of the observations as the actor sees them, and the policy's deterministic actions.
 
         :param observations: a batch of dict observations (tensors on the policy's device)
         :return: features ``(B, F)`` and actions ``(B, A)`` in the buffer's [-1, 1] scale
         """
-        policy = self.policy[0]
-        actor = self._actor(policy)
-        features = actor.extract_features(observations, actor.features_extractor)
+        features = self.features(observations)
         # Deterministic action: DDPG/TD3's actor output, SAC/TQC's squashed mean (reference facts, step 3).
-        actions = policy._predict(observations, deterministic=True)
-        return features.float(), actions.float().reshape(len(features), -1)
+        actions = self.policy[0]._predict(observations, deterministic=True)
+        return features, actions.float().reshape(len(features), -1)
 
     def q_values(self, features: th.Tensor, actions: th.Tensor, target: bool = False) -> th.Tensor:
         """Q-values of all members, ``(K, B)``; inputs ``(B, .)`` shared or ``(K, B, .)`` per member."""
@@ -165,7 +169,8 @@ class QEnsemble(nn.Module):
             raise ValueError(
                 f"A batch of {batch.actions.shape[0]} transitions cannot be split among {self.n_members} members."
             )
-        features, _ = self.policy_inputs(batch.observations)  # type: ignore[arg-type]
+        # The stored actions are the ones taken; only the next observations need the policy's action.
+        features = self.features(batch.observations)  # type: ignore[arg-type]
         next_features, next_actions = self.policy_inputs(batch.next_observations)  # type: ignore[arg-type]
 
         def per_member(x: th.Tensor) -> th.Tensor:

@@ -2,6 +2,7 @@ import csv
 import json
 import os
 import re
+import shutil
 import subprocess
 import sys
 
@@ -288,3 +289,18 @@ def test_readme_python_snippets_run(tmp_path, monkeypatch):
         code = code.replace("n_candidates=1000", "n_candidates=32")
         exec(compile(code, "README.md", "exec"), namespace)
     assert namespace["model"].num_timesteps > 0
+
+
+def test_git_keeps_result_files_and_ignores_run_directories():
+    if shutil.which("git") is None or not os.path.isdir(os.path.join(ROOT, ".git")):
+        pytest.skip("not a git checkout")
+
+    def ignored(path):
+        return subprocess.run(["git", "check-ignore", "-q", path], cwd=ROOT, check=False).returncode == 0
+
+    # The committed evidence: every finished run's files and the grids' CSVs.
+    assert not ignored("benchmarks/results/runs/MazeB-v0/ddpg+her/s0/summary.json")
+    assert not ignored("benchmarks/results/main-mazes.csv")
+    # Checkpoints, TensorBoard files and users' own runs stay out.
+    assert ignored("benchmarks/runs/MazeB-v0/ddpg+her/s0/checkpoint/model.zip")
+    assert ignored("runs/demo/evaluations.csv")
