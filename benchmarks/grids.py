@@ -132,8 +132,9 @@ GRIDS: dict[str, list[Run]] = {
         )
     ],
     # How much ensemble the curriculum needs on MazeB: sb3_vds 0.1.0's defaults ([small-ensemble]: 2 x 64,
-    # 256 per member, 0.25 updates per policy update), the same members trained 4x as often ([u=1]), and the
-    # authors' maze configuration (critic-sized 3 x 256 members, 256 per member, one update per policy update).
+    # 256 per member, 0.25 updates per policy update), the same members trained 2x and 4x as often ([u=0.5],
+    # [u=1]), and the authors' maze configuration ([maze-ensemble]: critic-sized 3 x 256 members, 256 per
+    # member, one update per policy update).
     "ensemble-defaults-mazeb": [
         Run("MazeB-v0", vds=True, seed=seed, variant=variant, extra_args=args)
         for seed in range(3)
@@ -142,6 +143,7 @@ GRIDS: dict[str, list[Run]] = {
                 "small-ensemble",
                 ("--ensemble-hidden", "64", "64", "--ensemble-batch", "256", "--ensemble-updates-per-step", "0.25"),
             ),
+            ("u=0.5", ("--ensemble-hidden", "64", "64", "--ensemble-batch", "256", "--ensemble-updates-per-step", "0.5")),
             ("u=1", ("--ensemble-hidden", "64", "64", "--ensemble-batch", "256", "--ensemble-updates-per-step", "1")),
             (
                 "maze-ensemble",
