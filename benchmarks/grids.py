@@ -136,16 +136,23 @@ GRIDS: dict[str, list[Run]] = {
     # [u=1]), and the authors' maze configuration ([maze-ensemble]: critic-sized 3 x 256 members, 256 per
     # member, one update per policy update).
     "ensemble-defaults-mazeb": [
-        Run("MazeB-v0", vds=True, seed=seed, variant=variant, extra_args=args)
+        Run("MazeB-v0", vds=vds, seed=seed, variant=variant, extra_args=args)
         for seed in range(3)
-        for variant, args in (
+        for vds, variant, args in (
+            (False, "", ()),
             (
+                True,
                 "small-ensemble",
                 ("--ensemble-hidden", "64", "64", "--ensemble-batch", "256", "--ensemble-updates-per-step", "0.25"),
             ),
-            ("u=0.5", ("--ensemble-hidden", "64", "64", "--ensemble-batch", "256", "--ensemble-updates-per-step", "0.5")),
-            ("u=1", ("--ensemble-hidden", "64", "64", "--ensemble-batch", "256", "--ensemble-updates-per-step", "1")),
             (
+                True,
+                "u=0.5",
+                ("--ensemble-hidden", "64", "64", "--ensemble-batch", "256", "--ensemble-updates-per-step", "0.5"),
+            ),
+            (True, "u=1", ("--ensemble-hidden", "64", "64", "--ensemble-batch", "256", "--ensemble-updates-per-step", "1")),
+            (
+                True,
                 "maze-ensemble",
                 ("--ensemble-hidden", "256", "256", "256", "--ensemble-batch", "256", "--ensemble-updates-per-step", "1"),
             ),

@@ -12,6 +12,7 @@ import csv
 import json
 import os
 import platform
+import re
 import sys
 from collections import defaultdict
 from collections.abc import Sequence
@@ -119,7 +120,8 @@ def verdict(data: dict[str, dict], base: str, treatment: str, rng: np.random.Gen
         word = "**no clear difference**" if len(seeds) > 1 else "**one seed: no verdict**"
     return (
         f"{word}: {treatment} minus {base}, mean success over evaluations, {diff.mean():+.3f} "
-        f"(95% bootstrap [{low:+.3f}, {high:+.3f}], {len(seeds)} paired seeds); wall-clock ratio {ratio:.2f}x."
+        f"(95% bootstrap [{low:+.3f}, {high:+.3f}], {len(seeds)} paired seeds); wall-clock ratio {ratio:.2f}x "
+        "(these runs did not always share the machine alike: the cost section's ratios are measured side by side)."
     )
 
 
@@ -147,6 +149,20 @@ PAIRS = {
 }
 
 
+def default_pairs(methods: Sequence[str]) -> list[tuple[str, str]]:
+    """Each VDS method against its HER twin (``ddpg+her+vds[k=5]`` against ``ddpg+her``) and each VDS
+    variant against the default VDS (``ddpg+her+vds``)."""
+    pairs = []
+    for method in sorted(methods):
+        match = re.fullmatch(r"(.*)\+vds(\[.*\])?", method)
+        if match is None:
+            continue
+        pairs.append((match.group(1), method))
+        if match.group(2):
+            pairs.append((f"{match.group(1)}+vds", method))
+    return pairs
+
+
 def grid_section(grid: str, rng: np.random.Generator) -> list[str]:
     runs = GRIDS[grid]
     finished = [run for run in runs if is_finished(run)]
@@ -171,7 +187,7 @@ def grid_section(grid: str, rng: np.random.Generator) -> list[str]:
         plot_name = f"{grid}_{env}.png"
         plot_runs([result_dir(run) for run in done], os.path.join(PLOTS_DIR, plot_name), f"{env} ({grid})")
         lines += [f"![{env}](plots/{plot_name})", ""]
-        pairs = PAIRS.get(grid, [(m.replace("+vds", ""), m) for m in sorted(data) if m.endswith("+vds") or "+vds[" in m])
+        pairs = PAIRS.get(grid, default_pairs(data))
         for base, treatment in pairs:
             text = verdict(data, base, treatment, rng)
             if text:
