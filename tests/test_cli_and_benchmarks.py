@@ -304,3 +304,16 @@ def test_git_keeps_result_files_and_ignores_run_directories():
     # Checkpoints, TensorBoard files and users' own runs stay out.
     assert ignored("benchmarks/runs/MazeB-v0/ddpg+her/s0/checkpoint/model.zip")
     assert ignored("runs/demo/evaluations.csv")
+
+
+def test_report_pairs_every_vds_variant_with_its_twins():
+    from benchmarks.report import default_pairs
+
+    methods = ["ddpg", "ddpg+vds", "ddpg+her", "ddpg+her+vds", "ddpg+her+vds[k=5]", "ddpg+her[sb3]", "sac+her+vds"]
+    assert default_pairs(methods) == [
+        ("ddpg+her", "ddpg+her+vds"),
+        ("ddpg+her", "ddpg+her+vds[k=5]"),
+        ("ddpg+her+vds", "ddpg+her+vds[k=5]"),
+        ("ddpg", "ddpg+vds"),
+        ("sac+her", "sac+her+vds"),
+    ]
