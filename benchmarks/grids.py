@@ -84,10 +84,13 @@ GRIDS: dict[str, list[Run]] = {
         for seed in range(5)
         for variant, base, args in (("sb3", (), ("--config", "sb3")), ("paper", (), ()), ("", BASE_ARGS, ()))
     ],
+    # About 2 CPU-hours per run here: the baseline and plain SB3 first (the comparison the issue asks for),
+    # the original's target schedule ([paper], several times slower on MazeB) last.
     "baseline-fetchpush": [
         Run("FetchPush-v4", seed=seed, timesteps=500_000, eval_freq=10_000, variant=variant, base_args=base, extra_args=args)
+        for variants in ((("", BASE_ARGS, ()), ("sb3", (), ("--config", "sb3"))), (("paper", (), ()),))
         for seed in range(3)
-        for variant, base, args in (("sb3", (), ("--config", "sb3")), ("paper", (), ()), ("", BASE_ARGS, ()))
+        for variant, base, args in variants
     ],
     "main-mazes": [run for maze in MAZES for run in _pair(maze, range(5), 100_000)],
     "main-fetchreach": _pair("FetchReach-v4", range(5), 20_000, eval_freq=2_000),
