@@ -1,6 +1,7 @@
 """Wall-clock cost of VDS: DDPG+HER+VDS against the same DDPG+HER run, side by side in one invocation.
 
     python benchmarks/cost.py --env MazeA-v0 FetchPush-v4 --timesteps 20000
+    python benchmarks/cost.py --env MazeA-v0 --timesteps 10000 --vds-args "--ensemble-updates-per-step 1"
 
 For each env both runs start at the same time as separate processes (1 torch thread each), so that they
 share the machine alike; the ratio of their training wall-clock is the cost of VDS, and the VDS run's
@@ -14,6 +15,7 @@ import argparse
 import csv
 import json
 import os
+import shlex
 import subprocess
 import sys
 import tempfile
@@ -37,8 +39,18 @@ FIELDS = (
 )
 
 
-def measure(env_id: str, timesteps: int, vds_preset: str, vec_env: str, extra: Sequence[str] = ()) -> dict[str, object]:
-    """Train HER and HER+VDS side by side; return the row of ``cost.csv``."""
+def measure(
+    env_id: str, timesteps: int, vds_preset: str, vec_env: str, extra: Sequence[str] = (), vds_args: Sequence[str] = ()
+) -> dict[str, object]:
+    """Train HER and HER+VDS side by side; return the row of ``cost.csv``.
+
+    :param env_id: the env
+    :param timesteps: env steps of each run
+    :param vds_preset: ``default`` or ``paper`` (``--vds-preset`` of the CLI)
+    :param vec_env: ``dummy`` or ``subproc``
+    :param extra: CLI arguments of both runs
+    :param vds_args: CLI arguments of the VDS run only (ensemble settings)
+    """
     with tempfile.TemporaryDirectory() as tmp:
         base = [
             sys.executable, "-m", "sb3_vds.train", "--env", env_id, "--timesteps", str(timesteps),
@@ -47,7 +59,7 @@ def measure(env_id: str, timesteps: int, vds_preset: str, vec_env: str, extra: S
         ]  # fmt: skip
         commands = {
             "her": [*base, "--sampler", "uniform", "--log-dir", os.path.join(tmp, "her")],
-            "vds": [*base, "--sampler", "vds", "--vds-preset", vds_preset, "--log-dir", os.path.join(tmp, "vds")],
+            "vds": [*base, "--sampler", "vds", "--vds-preset", vds_preset, *vds_args, "--log-dir", os.path.join(tmp, "vds")],
         }
         env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": ROOT}
         processes = {
@@ -66,7 +78,7 @@ def measure(env_id: str, timesteps: int, vds_preset: str, vec_env: str, extra: S
         "env": env_id,
         "vec_env": vec_env,
         "timesteps": timesteps,
-        "vds_preset": vds_preset,
+        "vds_preset": " ".join([vds_preset, *vds_args]),
         "her_seconds": round(her["wall_seconds"], 1),
         "vds_seconds": round(vds["wall_seconds"], 1),
         "ratio": round(vds["wall_seconds"] / her["wall_seconds"], 3),
@@ -75,7 +87,8 @@ def measure(env_id: str, timesteps: int, vds_preset: str, vec_env: str, extra: S
         "candidate_seconds": round(vds["curriculum_candidates_seconds"], 2),
         "set_goal_seconds": round(vds["curriculum_set_goal_seconds"], 2),
         "command": " ".join(["python", "benchmarks/cost.py", "--env", env_id, "--timesteps", str(timesteps),
-                             "--vds-preset", vds_preset, "--vec-env", vec_env]),
+                             "--vds-preset", vds_preset, "--vec-env", vec_env]
+                            + (["--vds-args", shlex.quote(" ".join(vds_args))] if vds_args else [])),
     }  # fmt: skip
 
 
@@ -86,9 +99,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--timesteps", type=int, default=20_000)
     parser.add_argument("--vds-preset", default="default", choices=("default", "paper"))
     parser.add_argument("--vec-env", default="dummy", choices=("dummy", "subproc"))
+    parser.add_argument("--vds-args", default="", help='CLI arguments of the VDS run only, e.g. "--ensemble-batch 512"')
     parser.add_argument("--output", default=os.path.join(HERE, "results", "cost.csv"))
     args = parser.parse_args(argv)
-    rows = [measure(env_id, args.timesteps, args.vds_preset, args.vec_env) for env_id in args.env]
+    vds_args = shlex.split(args.vds_args)
+    rows = [measure(env_id, args.timesteps, args.vds_preset, args.vec_env, vds_args=vds_args) for env_id in args.env]
     existing = []
     if os.path.exists(args.output):
         with open(args.output, newline="") as file:

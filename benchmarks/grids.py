@@ -134,10 +134,11 @@ GRIDS: dict[str, list[Run]] = {
             Run("MazeB-v0", vds=True, seed=seed, variant="paper-ensemble", extra_args=("--vds-preset", "paper")),
         )
     ],
-    # How much ensemble the curriculum needs on MazeB: sb3_vds 0.1.0's defaults ([small-ensemble]: 2 x 64,
-    # 256 per member, 0.25 updates per policy update), the same members trained 2x and 4x as often ([u=0.5],
-    # [u=1]), and the authors' maze configuration ([maze-ensemble]: critic-sized 3 x 256 members, 256 per
-    # member, one update per policy update).
+    # How much ensemble the curriculum needs on MazeB, which chose VDSCallback's defaults (2 x 64 members, 256
+    # per member, one update every second policy update; no bracket, shared with main-mazes): the same
+    # members trained every fourth step (sb3_vds 0.1.0's defaults, [small-ensemble]) and every step ([u=1]),
+    # and the authors' maze configuration ([maze-ensemble]: critic-sized 3 x 256 members, 256 per member,
+    # one update per policy update).
     "ensemble-defaults-mazeb": [
         Run("MazeB-v0", vds=vds, seed=seed, variant=variant, extra_args=args)
         for seed in range(3)
@@ -148,11 +149,7 @@ GRIDS: dict[str, list[Run]] = {
                 "small-ensemble",
                 ("--ensemble-hidden", "64", "64", "--ensemble-batch", "256", "--ensemble-updates-per-step", "0.25"),
             ),
-            (
-                True,
-                "u=0.5",
-                ("--ensemble-hidden", "64", "64", "--ensemble-batch", "256", "--ensemble-updates-per-step", "0.5"),
-            ),
+            (True, "", ()),
             (True, "u=1", ("--ensemble-hidden", "64", "64", "--ensemble-batch", "256", "--ensemble-updates-per-step", "1")),
             (
                 True,

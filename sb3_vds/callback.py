@@ -61,7 +61,10 @@ class VDSCallback(BaseCallback):
 
     The ensemble trains on the model's replay buffer right before each of the model's training phases, with
     ``updates_per_step`` ensemble updates per policy gradient step. The defaults are cheaper than the paper's
-    settings (:data:`PAPER_VDS_KWARGS`) and were chosen by measurement (``benchmarks/``).
+    settings (:data:`PAPER_VDS_KWARGS`) and were chosen by measurement on MazeB (``benchmarks/RESULTS.md``,
+    grid ``ensemble-defaults-mazeb``): small members trained every second policy step kept the curriculum's
+    early lead over HER at about 1.12x HER's wall-clock; trained every fourth step they sampled goals almost
+    uniformly and learned no faster than HER.
 
     :param ensemble_size: K, number of Q-functions (at least 2 unless ``disagreement="uniform"``)
     :param n_candidates: N, candidate goals per episode start
@@ -84,7 +87,7 @@ class VDSCallback(BaseCallback):
         disagreement: str | Callable[[th.Tensor], th.Tensor] = "std",
         hidden_sizes: Sequence[int] = (64, 64),
         batch_size: int = 256,
-        updates_per_step: float = 0.25,
+        updates_per_step: float = 0.5,
         learning_rate: float = 1e-3,
         tau: float = 0.05,
         relabel: bool = False,
