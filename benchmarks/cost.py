@@ -24,6 +24,7 @@ from collections.abc import Sequence
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
 FIELDS = (
+    "sb3_vds",
     "env",
     "vec_env",
     "timesteps",
@@ -37,6 +38,11 @@ FIELDS = (
     "set_goal_seconds",
     "command",
 )
+
+
+def _version() -> str:
+    with open(os.path.join(ROOT, "sb3_vds", "version.txt")) as file:
+        return file.read().strip()
 
 
 def measure(
@@ -75,6 +81,7 @@ def measure(
                 summaries[name] = json.load(file)
     her, vds = summaries["her"], summaries["vds"]
     return {
+        "sb3_vds": _version(),
         "env": env_id,
         "vec_env": vec_env,
         "timesteps": timesteps,

@@ -221,17 +221,18 @@ def cost_section() -> list[str]:
         "## Cost of VDS",
         "",
         "HER and HER+VDS trained side by side in one invocation (separate processes started together, 1 torch",
-        "thread each); wall-clock excludes evaluation. The breakdown is the VDS run's.",
+        "thread each); wall-clock excludes evaluation. The breakdown is the VDS run's. sb3_vds 0.1.0 also ran",
+        "the actor on the current observations of every ensemble batch, which 0.2.0 no longer does.",
         "",
-        "| env | vec env | steps | VDS settings | HER s | HER+VDS s | ratio | ensemble updates s | scoring s "
+        "| sb3_vds | env | vec env | steps | VDS settings | HER s | HER+VDS s | ratio | ensemble updates s | scoring s "
         "| candidates s | set goal s |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for row in rows:
         lines.append(
-            f"| {row['env']} | {row['vec_env']} | {row['timesteps']} | {row['vds_preset']} | {row['her_seconds']} | "
-            f"{row['vds_seconds']} | {row['ratio']} | {row['ensemble_update_seconds']} | {row['scoring_seconds']} | "
-            f"{row['candidate_seconds']} | {row['set_goal_seconds']} |"
+            f"| {row.get('sb3_vds', '')} | {row['env']} | {row['vec_env']} | {row['timesteps']} | {row['vds_preset']} | "
+            f"{row['her_seconds']} | {row['vds_seconds']} | {row['ratio']} | {row['ensemble_update_seconds']} | "
+            f"{row['scoring_seconds']} | {row['candidate_seconds']} | {row['set_goal_seconds']} |"
         )
     lines += ["", "Commands: " + "; ".join(f"`{row['command']}`" for row in rows), ""]
     return lines
