@@ -62,9 +62,9 @@ class VDSCallback(BaseCallback):
     The ensemble trains on the model's replay buffer right before each of the model's training phases, with
     ``updates_per_step`` ensemble updates per policy gradient step. The defaults are cheaper than the paper's
     settings (:data:`PAPER_VDS_KWARGS`) and were chosen by measurement on MazeB (``benchmarks/RESULTS.md``,
-    grid ``ensemble-defaults-mazeb``): small members trained every second policy step led HER over the first
-    30k steps at about 1.12x HER's wall-clock; trained every fourth step, the curriculum learned no faster
-    than HER.
+    grid ``ensemble-defaults-mazeb``): small members trained every second policy step beat HER (3 seeds) at
+    about 1.12x HER's wall-clock; trained every fourth step, the curriculum did no better than HER;
+    ``updates_per_step=1.0`` did better still at about 1.24x.
 
     :param ensemble_size: K, number of Q-functions (at least 2 unless ``disagreement="uniform"``)
     :param n_candidates: N, candidate goals per episode start
