@@ -71,6 +71,14 @@ def _pair(env: str, seeds: range, timesteps: int, eval_freq: int = 5_000, algo: 
     ]
 
 
+def _ensemble_args(hidden: tuple[int, ...], updates_per_step: str, batch: int = 256) -> tuple[str, ...]:
+    """CLI arguments that spell out an ensemble's members, batch per member and updates per policy step."""
+    return (
+        "--ensemble-hidden", *map(str, hidden), "--ensemble-batch", str(batch),
+        "--ensemble-updates-per-step", updates_per_step,
+    )  # fmt: skip
+
+
 MAZES = tuple(env_id for env_id in ENV_DEFAULTS if env_id.startswith("Maze"))
 FETCH_TASKS = tuple(env_id for env_id in ENV_DEFAULTS if env_id.startswith("Fetch"))
 HAND_TASKS = tuple(env_id for env_id in ENV_DEFAULTS if env_id.startswith("Hand"))
@@ -144,18 +152,10 @@ GRIDS: dict[str, list[Run]] = {
         for seed in range(3)
         for vds, variant, args in (
             (False, "", ()),
-            (
-                True,
-                "small-ensemble",
-                ("--ensemble-hidden", "64", "64", "--ensemble-batch", "256", "--ensemble-updates-per-step", "0.25"),
-            ),
+            (True, "small-ensemble", _ensemble_args((64, 64), "0.25")),
             (True, "", ()),
-            (True, "u=1", ("--ensemble-hidden", "64", "64", "--ensemble-batch", "256", "--ensemble-updates-per-step", "1")),
-            (
-                True,
-                "maze-ensemble",
-                ("--ensemble-hidden", "256", "256", "256", "--ensemble-batch", "256", "--ensemble-updates-per-step", "1"),
-            ),
+            (True, "u=1", _ensemble_args((64, 64), "1")),
+            (True, "maze-ensemble", _ensemble_args((256, 256, 256), "1")),
         )
     ],
     # Short budgets here; the paper's millions of steps are for machines with more cores (--ray-address).

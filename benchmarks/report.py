@@ -136,16 +136,10 @@ def versions() -> str:
     return ", ".join(found)
 
 
+#: Comparisons of the grids whose methods :func:`default_pairs` does not pair (the baselines, without VDS).
 PAIRS = {
     "baseline-mazeb": [("ddpg+her[sb3]", "ddpg+her"), ("ddpg+her[paper]", "ddpg+her")],
     "baseline-fetchpush": [("ddpg+her[sb3]", "ddpg+her"), ("ddpg+her[paper]", "ddpg+her")],
-    "sac-mazeb": [("sac+her", "sac+her+vds")],
-    "ablation-her-vds": [("ddpg", "ddpg+vds"), ("ddpg+her", "ddpg+her+vds")],
-    "paper-ensemble-mazeb": [
-        ("ddpg+her", "ddpg+her+vds"),
-        ("ddpg+her", "ddpg+her+vds[paper-ensemble]"),
-        ("ddpg+her+vds[paper-ensemble]", "ddpg+her+vds"),
-    ],
 }
 
 
