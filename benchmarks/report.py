@@ -26,7 +26,7 @@ if ROOT not in sys.path:
     sys.path.insert(0, ROOT)
 
 from benchmarks.grids import DEFAULT_ORDER, GRIDS, Run  # noqa: E402
-from benchmarks.run_grid import RESULTS_DIR, is_finished, result_dir  # noqa: E402
+from benchmarks.run_grid import RESULTS_DIR, is_finished, read_evaluations, result_dir  # noqa: E402
 from sb3_vds.plot import bootstrap_interval, plot_runs  # noqa: E402
 
 PLOTS_DIR = os.path.join(HERE, "plots")
@@ -34,12 +34,29 @@ THRESHOLDS = (0.5, 0.9)
 
 
 def load(run: Run, results_dir: str = RESULTS_DIR) -> tuple[np.ndarray, np.ndarray, dict]:
-    """Steps, success rates and summary of a finished run."""
+    """Steps, success rates and summary of a finished run, up to the run's budget.
+
+    For a run trained past this grid's budget (see :func:`~benchmarks.run_grid.read_evaluations`), the
+    summary's training wall-clock is the evaluation row's at the budget, and its evaluation seconds are
+    scaled to the share of evaluations up to the budget.
+    """
     directory = result_dir(run, results_dir)
-    with open(os.path.join(directory, "evaluations.csv"), newline="") as file:
-        rows = list(csv.DictReader(file))
     with open(os.path.join(directory, "summary.json")) as file:
         summary = json.load(file)
+    rows = read_evaluations(run, results_dir)
+    if summary["timesteps"] > run.timesteps:
+        with open(os.path.join(directory, "evaluations.csv"), newline="") as file:
+            n_all = sum(1 for _ in csv.DictReader(file))
+        summary = {
+            **summary,
+            "timesteps": run.timesteps,
+            "wall_seconds": float(rows[-1]["wall_seconds"]),
+            "eval_seconds": summary.get("eval_seconds", 0.0) * len(rows) / n_all,
+        }
+        # The command that trained it up to this budget, when the run was published at it before.
+        produced = [c["command"] for c in summary.get("earlier_commands", []) if c["timesteps"] >= run.timesteps]
+        if produced:
+            summary["command"] = produced[0]
     steps = np.array([int(row["timesteps"]) for row in rows])
     success = np.array([float(row["success_rate"]) for row in rows])
     return steps, success, summary

@@ -56,6 +56,17 @@ def is_finished(run: Run, results_dir: str = RESULTS_DIR) -> bool:
         return int(json.load(file)["timesteps"]) >= run.timesteps
 
 
+def read_evaluations(run: Run, results_dir: str = RESULTS_DIR) -> list[dict[str, str]]:
+    """A finished run's evaluation rows up to its budget.
+
+    Grids share runs by key, and a run trained further for a grid with a larger budget (FetchPush's 500k
+    baseline continued to 1M for the main comparison) keeps one result directory: each grid reads its own
+    budget's part of it.
+    """
+    with open(os.path.join(result_dir(run, results_dir), "evaluations.csv"), newline="") as file:
+        return [row for row in csv.DictReader(file) if int(row["timesteps"]) <= run.timesteps]
+
+
 def run_command(run: Run, runs_dir: str = RUNS_DIR) -> list[str]:
     """The exact command that trains ``run`` (recorded in its summary and in the report)."""
     return [sys.executable, "-m", "sb3_vds.train", *run.train_args(os.path.join(runs_dir, run.key))]
@@ -169,6 +180,16 @@ def _train_and_publish(run: Run, log_dir: str, runs_dir: str, results_dir: str) 
         summary = json.load(file)
     summary["method"] = run.method  # the grid's label, variant included
     summary["command"] = " ".join(["python", *command[1:]]).replace(ROOT + os.sep, "")
+    published = os.path.join(target, "summary.json")
+    if os.path.exists(published):
+        # A run continued to a larger budget: its first part came from the earlier command(s).
+        with open(published) as file:
+            before = json.load(file)
+        earlier = before.get("earlier_commands", [])
+        if before.get("command") != summary["command"]:
+            earlier = [*earlier, {"timesteps": before["timesteps"], "command": before.get("command")}]
+        if earlier:
+            summary["earlier_commands"] = earlier
     with open(os.path.join(target, "summary.json"), "w") as file:
         json.dump(summary, file, indent=1)
     return f"finished {run.key} in {time.time() - start:.0f}s"
@@ -182,12 +203,10 @@ def collect(grid: str, runs: Iterable[Run], results_dir: str = RESULTS_DIR) -> s
         writer = csv.DictWriter(file, fieldnames=RESULT_FIELDS)
         writer.writeheader()
         for run in runs:
-            evaluations = os.path.join(result_dir(run, results_dir), "evaluations.csv")
             if not is_finished(run, results_dir):
                 continue
-            with open(evaluations, newline="") as source:
-                for row in csv.DictReader(source):
-                    writer.writerow({"env": run.env, "method": run.method, "seed": run.seed, **row})
+            for row in read_evaluations(run, results_dir):
+                writer.writerow({"env": run.env, "method": run.method, "seed": run.seed, **row})
     return path
 
 

@@ -3,7 +3,7 @@
 import multiprocessing.forkserver
 import os
 
-from sb3_vds.buffers import sample_ensemble_batch
+from sb3_vds.buffers import grow_replay_buffer, sample_ensemble_batch
 from sb3_vds.callback import PAPER_VDS_KWARGS, VDSCallback
 from sb3_vds.ensemble import BatchedMLP, QEnsemble
 from sb3_vds.envs import MazeEnv, register_envs
@@ -49,6 +49,7 @@ __all__ = [
     "VecGoalCurriculum",
     "__version__",
     "evaluate_success",
+    "grow_replay_buffer",
     "her_paper_kwargs",
     "register_envs",
     "sample_ensemble_batch",

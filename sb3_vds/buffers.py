@@ -3,13 +3,15 @@
 The ensemble trains on the same transitions as the agent, without a second buffer: one large sample of
 ``K * B`` transitions is drawn and shuffled, and member k takes the k-th slice (reference facts: disjoint
 minibatches plus separate initialisation are what make the members disagree where data is scarce).
+
+:func:`grow_replay_buffer` lets a resumed run train past the budget its buffer was sized for.
 """
 
 from __future__ import annotations
 
 import numpy as np
 import torch as th
-from stable_baselines3.common.buffers import DictReplayBuffer
+from stable_baselines3.common.buffers import DictReplayBuffer, ReplayBuffer
 from stable_baselines3.common.type_aliases import DictReplayBufferSamples
 from stable_baselines3.common.vec_env import VecNormalize
 from stable_baselines3.her.her_replay_buffer import HerReplayBuffer
@@ -77,3 +79,80 @@ def sample_ensemble_batch(
         "VDS needs a dict-observation replay buffer (HerReplayBuffer or DictReplayBuffer), "
         f"got {type(replay_buffer).__name__}: use MultiInputPolicy with a goal-conditioned env."
     )
+
+
+#: Per-slot arrays of SB3's replay buffers (``(buffer_size, n_envs, ...)``, or a dict of them); HER's last three.
+_SLOT_ARRAYS = (
+    "observations",
+    "next_observations",
+    "actions",
+    "rewards",
+    "dones",
+    "timeouts",
+    "infos",
+    "ep_start",
+    "ep_length",
+)
+
+
+def _padded(array: np.ndarray, slots: int) -> np.ndarray:
+    if array.dtype == object:
+        # HerReplayBuffer.infos: one empty dict per new slot and env, as its constructor fills them.
+        extra = np.empty((slots, *array.shape[1:]), dtype=object)
+        for index in np.ndindex(extra.shape):
+            extra[index] = {}
+    else:
+        extra = np.zeros((slots, *array.shape[1:]), dtype=array.dtype)
+    return np.concatenate([array, extra])
+
+
+def grow_replay_buffer(replay_buffer: ReplayBuffer, buffer_size: int, n_added: int | None = None) -> None:
+    """Enlarge a replay buffer in place to ``buffer_size`` transitions (summed over envs, as SB3 counts them).
+
+    For a run resumed with a larger budget than its buffer was sized for: a buffer that has never
+    overwritten a transition holds them in order from slot 0, so appending empty slots gives the buffer a
+    fresh run with ``buffer_size`` would hold at this point, and sampling (HER's included) depends only on
+    the filled slots. A buffer sized to the budget is exactly full at the end (SB3 marks it ``full``): it
+    can grow only if ``n_added`` shows that nothing was overwritten yet.
+
+    :param replay_buffer: an SB3 ``ReplayBuffer``, ``DictReplayBuffer`` or ``HerReplayBuffer`` (or subclass)
+    :param buffer_size: the new capacity, at least the current one
+    :param n_added: transitions added since the buffer was created (an off-policy model's ``num_timesteps``)
+    """
+    n_envs = replay_buffer.n_envs
+    slots = max(buffer_size // n_envs, 1)
+    old = replay_buffer.buffer_size
+    if slots < old:
+        raise ValueError(
+            f"Cannot shrink a replay buffer ({old * n_envs} transitions) to {buffer_size}: its transitions would be "
+            "lost. Keep the buffer size, or start a new run."
+        )
+    if slots == old:
+        return
+    if replay_buffer.full and not (replay_buffer.pos == 0 and n_added == old * n_envs):
+        raise ValueError(
+            f"The replay buffer (size {old * n_envs}) has overwritten transitions ({n_added} added), so it cannot grow "
+            f"to {buffer_size} as if it had been that large from the start: start a new run with --buffer-size "
+            f"{buffer_size}."
+        )
+    unknown = [
+        name
+        for name, value in vars(replay_buffer).items()
+        if name not in _SLOT_ARRAYS and isinstance(value, np.ndarray) and value.ndim >= 2 and value.shape[0] == old
+    ]
+    if unknown:
+        raise TypeError(f"{type(replay_buffer).__name__} has per-slot arrays sb3_vds does not know how to grow: {unknown}.")
+    for name in _SLOT_ARRAYS:
+        value = getattr(replay_buffer, name, None)
+        if isinstance(value, dict):
+            setattr(replay_buffer, name, {key: _padded(array, slots - old) for key, array in value.items()})
+        elif isinstance(value, np.ndarray):
+            setattr(replay_buffer, name, _padded(value, slots - old))
+    if replay_buffer.full:
+        # Filled exactly once: the next transition goes to the first new slot, as in the larger buffer, and
+        # so does the next episode of every env whose episode ended with the last slot (HER's bookkeeping).
+        replay_buffer.full, replay_buffer.pos = False, old
+        current_start = getattr(replay_buffer, "_current_ep_start", None)
+        if isinstance(current_start, np.ndarray):
+            current_start[current_start == 0] = old
+    replay_buffer.buffer_size = slots

@@ -12,7 +12,7 @@ from __future__ import annotations
 from typing import Any
 
 from stable_baselines3 import DDPG, SAC, TD3, HerReplayBuffer
-from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.noise import NormalActionNoise
 
 from sb3_vds.policies import HerSACPolicy, HerTD3Policy
@@ -26,7 +26,7 @@ CYCLE_EQUIVALENT_TAU = 1.0 - POLYAK_PER_CYCLE ** (1.0 / GRADIENT_STEPS_PER_CYCLE
 ALGORITHMS = ("ddpg", "td3", "sac", "tqc")
 
 
-def algorithm_class(algo: str) -> type[BaseAlgorithm]:
+def algorithm_class(algo: str) -> type[OffPolicyAlgorithm]:
     """The SB3 (or sb3-contrib) class of ``algo`` in :data:`ALGORITHMS`."""
     algo = algo.lower()
     if algo == "tqc":
@@ -35,7 +35,7 @@ def algorithm_class(algo: str) -> type[BaseAlgorithm]:
         except ImportError as error:
             raise ImportError("TQC needs sb3-contrib: pip install 'sb3_vds[contrib]'.") from error
         return TQC
-    classes: dict[str, type[BaseAlgorithm]] = {"ddpg": DDPG, "td3": TD3, "sac": SAC}
+    classes: dict[str, type[OffPolicyAlgorithm]] = {"ddpg": DDPG, "td3": TD3, "sac": SAC}
     if algo not in classes:
         raise ValueError(f"Unsupported algorithm {algo!r}: VDS supports {list(ALGORITHMS)}.")
     return classes[algo]

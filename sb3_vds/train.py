@@ -28,6 +28,7 @@ from stable_baselines3.common.logger import configure
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 
 import sb3_vds  # noqa: F401  (registers the mazes)
+from sb3_vds.buffers import grow_replay_buffer
 from sb3_vds.callback import PAPER_VDS_KWARGS, VDSCallback, find_curriculum
 from sb3_vds.envs import MazeEnv
 from sb3_vds.evaluation import evaluate_success
@@ -260,7 +261,12 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--ensemble-updates-per-step", type=float, default=None)
     parser.add_argument("--heatmap-freq", type=int, default=0, help="mazes + VDS: env steps between frontier heatmaps")
     parser.add_argument("--tau", type=float, default=None, help="override the config's Polyak tau (SB3 convention)")
-    parser.add_argument("--buffer-size", type=int, default=None, help="replay buffer size (default: the config's, 1e6)")
+    parser.add_argument(
+        "--buffer-size",
+        type=int,
+        default=None,
+        help="replay buffer size (default: the config's, 1e6); with --resume, a larger one grows the checkpoint's buffer",
+    )
     parser.add_argument("--torch-threads", type=int, default=1)
     parser.add_argument("--progress-bar", action=argparse.BooleanOptionalAction, default=True)
     parser.add_argument("--tensorboard", action=argparse.BooleanOptionalAction, default=True)
@@ -354,7 +360,11 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     if meta is not None:
         checkpoint = os.path.join(log_dir, CHECKPOINT_DIR)
         model = algo_class.load(os.path.join(checkpoint, "model.zip"), env=env)
-        model.load_replay_buffer(os.path.join(checkpoint, "replay_buffer.pkl"))  # type: ignore[attr-defined]
+        model.load_replay_buffer(os.path.join(checkpoint, "replay_buffer.pkl"))
+        if args.buffer_size is not None and model.replay_buffer is not None:
+            # A budget raised past the buffer the run was sized for (benchmarks size buffers to the budget).
+            grow_replay_buffer(model.replay_buffer, args.buffer_size, model.num_timesteps)
+            model.buffer_size = max(model.buffer_size, args.buffer_size)
         if args.sampler == "vds":
             vds = VDSCallback.load(os.path.join(checkpoint, "model.zip"), model=model)
         _trim_evaluations(log_dir, int(meta["timesteps"]))

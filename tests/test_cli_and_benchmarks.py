@@ -1,6 +1,7 @@
 import csv
 import json
 import os
+import pickle
 import re
 import shutil
 import subprocess
@@ -10,7 +11,7 @@ import time
 import numpy as np
 import pytest
 
-from benchmarks import run_grid
+from benchmarks import report, run_grid
 from benchmarks.grids import GRIDS, Run
 from sb3_vds import train
 from sb3_vds.plot import bootstrap_interval
@@ -28,7 +29,8 @@ def read_rows(path):
 
 def test_cli_trains_evaluates_checkpoints_and_resumes(tmp_path):
     log_dir = str(tmp_path / "run")
-    args = ["--env", "MazeA-v0", "--timesteps", "400", "--eval-freq", "200", "--log-dir", log_dir, *TINY_CLI, *TINY_NETS]
+    args = ["--env", "MazeA-v0", "--timesteps", "400", "--eval-freq", "200", "--log-dir", log_dir, "--buffer-size", "400"]
+    args += [*TINY_CLI, *TINY_NETS]
     assert train.main(args) == 0
     rows = read_rows(os.path.join(log_dir, "evaluations.csv"))
     assert [int(row["timesteps"]) for row in rows] == [200, 400]
@@ -43,7 +45,11 @@ def test_cli_trains_evaluates_checkpoints_and_resumes(tmp_path):
     goals = np.load(os.path.join(log_dir, "checkpoint", train.CHOSEN_GOALS_FILE))
     assert goals.shape == (2 + 2 * (400 // 2 // 50), 2)  # 2 envs: a first reset each, then one per 50-step episode
     # Resume continues from the checkpoint's step count and curriculum, and its summary covers the whole run.
-    assert train.main([*args[:2], "--timesteps", "600", *args[4:], "--resume"]) == 0
+    # The budget and the buffer grow together: the checkpoint's 400-transition buffer must not wrap.
+    assert train.main([*args[:2], "--timesteps", "600", *args[4:], "--resume", "--buffer-size", "600"]) == 0
+    with open(os.path.join(log_dir, "checkpoint", "replay_buffer.pkl"), "rb") as file:
+        buffer = pickle.load(file)
+    assert buffer.buffer_size == 300  # per env (2 envs), and now exactly full again: pos 0, nothing overwritten
     rows = read_rows(os.path.join(log_dir, "evaluations.csv"))
     assert [int(row["timesteps"]) for row in rows] == [200, 400, 600]
     assert float(rows[2]["wall_seconds"]) > float(rows[1]["wall_seconds"])
@@ -205,6 +211,14 @@ def test_runner_runs_resumes_and_collects(tmp_path):
     after = read_rows(os.path.join(run_grid.result_dir(longer, results_dir), "evaluations.csv"))
     assert [int(row["timesteps"]) for row in after] == [100, 200, 300]
     assert after[:2] == before  # the first 200 steps were not redone (same rows, same wall-clock)
+    # The 200-step grid still reads its own budget's part of the shared run, and the command that made it.
+    with open(os.path.join(run_grid.result_dir(longer, results_dir), "summary.json")) as file:
+        summary = json.load(file)
+    assert summary["earlier_commands"] == [{"timesteps": 200, "command": command}]
+    assert [int(row["timesteps"]) for row in read_rows(run_grid.collect("tiny", _tiny_runs(), results_dir))] == [100, 200] * 2
+    steps, _, short = report.load(_tiny_runs()[1], results_dir)
+    assert list(steps) == [100, 200] and short["timesteps"] == 200 and short["command"] == command
+    assert short["wall_seconds"] == float(before[1]["wall_seconds"]) < summary["wall_seconds"]
 
 
 def test_runner_on_a_local_ray_instance(tmp_path):

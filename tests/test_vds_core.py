@@ -19,7 +19,7 @@ from sb3_vds import (
     VDSCallback,
     VecGoalCurriculum,
 )
-from sb3_vds.buffers import sample_ensemble_batch
+from sb3_vds.buffers import grow_replay_buffer, sample_ensemble_batch
 from sb3_vds.samplers import DISAGREEMENT_FUNCTIONS
 
 
@@ -276,6 +276,40 @@ def test_ensemble_batches_are_real_shuffled_and_split():
     assert relabelled.actions.shape == (150, 2)
     with pytest.raises(TypeError, match="dict-observation replay buffer"):
         sample_ensemble_batch(object(), 3, 50, rng)  # type: ignore[arg-type]
+
+
+def test_grown_buffer_trains_on_as_a_larger_one_would():
+    def model_with(buffer_size):
+        env = make_curriculum()
+        return DDPG(env=env, seed=0, replay_buffer_class=HerReplayBuffer, **{**tiny(), "buffer_size": buffer_size})
+
+    # One after the other: SB3 seeds the global generators when a model is built.
+    large = model_with(1000)
+    large.learn(300)
+    large.learn(200, reset_num_timesteps=False)
+    # A budget-sized buffer is exactly full at the end of its budget (benchmarks size buffers so).
+    small = model_with(300)
+    small.learn(300)
+    assert small.replay_buffer.full and small.replay_buffer.pos == 0
+    grow_replay_buffer(small.replay_buffer, 1000, n_added=small.num_timesteps)
+    assert small.replay_buffer.buffer_size == 500 and small.replay_buffer.pos == 150 and not small.replay_buffer.full
+    small.learn(200, reset_num_timesteps=False)
+    # Training went on with the same samples (HER's future goals included), so the same transitions and the
+    # same bookkeeping: the grown buffer is the larger one, slot for slot.
+    grown, expected = small.replay_buffer, large.replay_buffer
+    assert grown.pos == expected.pos == 250 and not grown.full
+    for name in ("actions", "rewards", "dones", "timeouts", "ep_start", "ep_length", "_current_ep_start"):
+        np.testing.assert_array_equal(getattr(grown, name), getattr(expected, name), err_msg=name)
+    for key in grown.observations:
+        np.testing.assert_array_equal(grown.observations[key], expected.observations[key])
+        np.testing.assert_array_equal(grown.next_observations[key], expected.next_observations[key])
+    assert grown.infos.shape == (500, 2) and grown.infos[499, 1] == {}
+    with pytest.raises(ValueError, match="shrink"):
+        grow_replay_buffer(grown, 400)
+    wrapped = model_with(200)
+    wrapped.learn(300)
+    with pytest.raises(ValueError, match="overwritten transitions"):
+        grow_replay_buffer(wrapped.replay_buffer, 1000, n_added=wrapped.num_timesteps)
 
 
 # Training with every algorithm ------------------------------------------------------------------------
