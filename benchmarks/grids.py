@@ -103,6 +103,8 @@ GRIDS: dict[str, list[Run]] = {
     "main-mazes": [run for maze in MAZES for run in _pair(maze, range(5), 100_000)],
     # FetchReach is solved within 2k steps by both: evaluations every 500 steps show how fast.
     "main-fetchreach": _pair("FetchReach-v4", range(5), 20_000, eval_freq=500),
+    # Its HER runs are baseline-fetchpush's ddpg+her runs (same key) continued from 500k to 1M: the runner
+    # resumes their checkpoints and grows their buffers (budget-sized) to 1M.
     "main-fetchpush": _pair("FetchPush-v4", range(3), 1_000_000, eval_freq=10_000),
     "sac-mazeb": _pair("MazeB-v0", range(3), 100_000, algo="sac"),
     # The defaults (f=std, K=3) and f=uniform (plain HER) are the main grid's runs, shared, not rerun.

@@ -196,7 +196,12 @@ def grid_section(grid: str, rng: np.random.Generator) -> list[str]:
         lines += [f"### {env}", "", *table, ""]
         done = [run for run in env_runs if is_finished(run)]
         plot_name = f"{grid}_{env}.png"
-        plot_runs([result_dir(run) for run in done], os.path.join(PLOTS_DIR, plot_name), f"{env} ({grid})")
+        plot_runs(
+            [result_dir(run) for run in done],
+            os.path.join(PLOTS_DIR, plot_name),
+            f"{env} ({grid})",
+            max_timesteps=max(run.timesteps for run in done),
+        )
         lines += [f"![{env}](plots/{plot_name})", ""]
         pairs = PAIRS.get(grid, default_pairs(data))
         for base, treatment in pairs:

@@ -59,8 +59,17 @@ def method_curves(curves: list[dict[int, float]], seed: int = 0) -> dict[str, np
     return {"steps": np.array(steps), "mean": values.mean(axis=0), "low": intervals[:, 0], "high": intervals[:, 1]}
 
 
-def plot_runs(run_dirs: Sequence[str], output: str, title: str | None = None) -> dict[str, dict[str, np.ndarray]]:
-    """Plot success vs steps per method (mean and 95% bootstrap interval over seeds) into ``output``."""
+def plot_runs(
+    run_dirs: Sequence[str], output: str, title: str | None = None, max_timesteps: int | None = None
+) -> dict[str, dict[str, np.ndarray]]:
+    """Plot success vs steps per method (mean and 95% bootstrap interval over seeds) into ``output``.
+
+    :param run_dirs: directories holding ``evaluations.csv`` and ``summary.json``
+    :param output: image path
+    :param title: plot title (default: the envs' names)
+    :param max_timesteps: plot evaluations up to this step only (a run trained past the budget compared)
+    :return: per method, the plotted steps, mean, low and high
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -70,6 +79,8 @@ def plot_runs(run_dirs: Sequence[str], output: str, title: str | None = None) ->
     envs = set()
     for run_dir in run_dirs:
         method, env, curve = read_run(run_dir)
+        if max_timesteps is not None:
+            curve = {step: value for step, value in curve.items() if step <= max_timesteps}
         if curve:
             grouped[method].append(curve)
             envs.add(env)

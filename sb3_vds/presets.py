@@ -12,8 +12,8 @@ from __future__ import annotations
 from typing import Any
 
 from stable_baselines3 import DDPG, SAC, TD3, HerReplayBuffer
-from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.noise import NormalActionNoise
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
 from sb3_vds.policies import HerSACPolicy, HerTD3Policy
 

@@ -14,7 +14,7 @@ import pytest
 from benchmarks import report, run_grid
 from benchmarks.grids import GRIDS, Run
 from sb3_vds import train
-from sb3_vds.plot import bootstrap_interval
+from sb3_vds.plot import bootstrap_interval, plot_runs
 from sb3_vds.plot import main as plot_main
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -137,6 +137,9 @@ def test_plot_writes_success_curves_with_intervals(tmp_path):
     output = tmp_path / "out" / "success.png"
     assert plot_main([str(path) for path in sorted(tmp_path.glob("ddpg*"))] + ["-o", str(output)]) == 0
     assert output.stat().st_size > 10_000
+    stats = plot_runs([str(path) for path in sorted(tmp_path.glob("ddpg*"))], str(output), max_timesteps=5000)
+    assert list(stats["ddpg+her"]["steps"]) == [5000]
+    np.testing.assert_allclose(stats["ddpg+her+vds"]["mean"], [0.3])
     low, high = bootstrap_interval(np.array([0.0, 0.1, 0.2]), np.random.default_rng(0))
     assert 0.0 <= low < 0.1 < high <= 0.2 + 1e-12
     assert bootstrap_interval(np.array([0.5]), np.random.default_rng(0)) == (0.5, 0.5)
