@@ -38,20 +38,19 @@ def load(run: Run, results_dir: str = RESULTS_DIR) -> tuple[np.ndarray, np.ndarr
 
     For a run trained past this grid's budget (see :func:`~benchmarks.run_grid.read_evaluations`), the
     summary's training wall-clock is the evaluation row's at the budget, and its evaluation seconds are
-    scaled to the share of evaluations up to the budget.
+    scaled to the share of its steps up to the budget.
     """
     directory = result_dir(run, results_dir)
     with open(os.path.join(directory, "summary.json")) as file:
         summary = json.load(file)
     rows = read_evaluations(run, results_dir)
     if summary["timesteps"] > run.timesteps:
-        with open(os.path.join(directory, "evaluations.csv"), newline="") as file:
-            n_all = sum(1 for _ in csv.DictReader(file))
         summary = {
             **summary,
             "timesteps": run.timesteps,
             "wall_seconds": float(rows[-1]["wall_seconds"]),
-            "eval_seconds": summary.get("eval_seconds", 0.0) * len(rows) / n_all,
+            # Evaluations are evenly spaced (every eval_freq steps): their time scales with the steps.
+            "eval_seconds": summary.get("eval_seconds", 0.0) * run.timesteps / summary["timesteps"],
         }
         # The command that trained it up to this budget, when the run was published at it before.
         produced = [c["command"] for c in summary.get("earlier_commands", []) if c["timesteps"] >= run.timesteps]
@@ -215,8 +214,9 @@ def grid_section(grid: str, rng: np.random.Generator) -> list[str]:
         for method, values in sorted(shares.items()):
             lines.append(f"- Share of chosen training goals that are unreachable, {method}: {fmt_interval(values, rng, 3)}.")
         lines.append("")
-    hours = sum(load(run)[2]["wall_seconds"] for run in finished) / 3600
-    eval_hours = sum(load(run)[2].get("eval_seconds", 0.0) for run in finished) / 3600
+    summaries = [load(run)[2] for run in finished]
+    hours = sum(summary["wall_seconds"] for summary in summaries) / 3600
+    eval_hours = sum(summary.get("eval_seconds", 0.0) for summary in summaries) / 3600
     lines += [
         f"Time of the finished runs: {hours:.1f} CPU-hours of training and {eval_hours:.1f} of evaluation "
         "(one core each, two runs at a time).",
