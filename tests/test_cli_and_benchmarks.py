@@ -64,6 +64,30 @@ def test_cli_trains_evaluates_checkpoints_and_resumes(tmp_path):
     np.testing.assert_array_equal(resumed_goals[: len(goals)], goals)
 
 
+def test_mid_run_checkpoint_holds_whole_episodes(tmp_path):
+    from stable_baselines3 import DDPG
+
+    from sb3_vds.presets import her_paper_kwargs
+
+    env = train.make_train_env("MazeA-v0", 2, 0, "dummy")
+    eval_env = train.make_vec_env("MazeA-v0", n_envs=2, seed=1)
+    kwargs = her_paper_kwargs("ddpg", 50)
+    kwargs.update(buffer_size=1000, gradient_steps=1)
+    kwargs["policy_kwargs"]["net_arch"] = [8]
+    model = DDPG(env=env, seed=0, **kwargs)
+    callback = train.EvalCheckpointCallback(str(tmp_path), eval_env, 10_000, 2, 200, None)
+    # The checkpoint at 200 steps is the last one written (learn() alone writes no final one).
+    model.learn(300, callback=callback)
+    with open(tmp_path / "checkpoint" / "replay_buffer.pkl", "rb") as file:
+        buffer = pickle.load(file)
+    with open(tmp_path / "checkpoint" / "meta.json") as file:
+        assert json.load(file)["timesteps"] == 200
+    # 100 transitions per env: both envs' second episode is stored whole, its last step included.
+    assert buffer.pos == 100
+    np.testing.assert_array_equal(buffer.ep_length[:100], 50)
+    np.testing.assert_array_equal(buffer.ep_start[50:100], 50)
+
+
 @pytest.mark.parametrize(
     "extra, method",
     [
