@@ -75,12 +75,27 @@ def run_command(run: Run, runs_dir: str = RUNS_DIR) -> list[str]:
 LOCK_FILE = "runner.lock"
 
 
+def process_identity(pid: int) -> str | None:
+    """The boot id and start time of process ``pid`` (Linux ``/proc``), which a reused pid does not share;
+    None where ``/proc`` cannot tell (another OS, or no such process)."""
+    try:
+        with open("/proc/sys/kernel/random/boot_id") as file:
+            boot = file.read().strip()
+        with open(f"/proc/{pid}/stat") as file:
+            # Field 22, start time in clock ticks since boot; the name (field 2) may hold spaces, so split after it.
+            start = file.read().rsplit(")", 1)[1].split()[19]
+    except (OSError, IndexError):
+        return None
+    return f"{boot}:{start}"
+
+
 def acquire_lock(log_dir: str) -> bool:
     """Claim a run directory for this process; False if a live process holds it.
 
     Grids share runs, so two runners (say ``--grid main-mazes`` and ``--grid paper-ensemble-mazeb``) may
     reach the same run: the second skips it instead of training into the same checkpoint. A lock left by
-    a process that no longer exists (a killed runner) is taken over.
+    a process that no longer exists (a killed runner, a restarted machine whose pids are reused) is taken
+    over: the lock holds the pid and the process's identity (:func:`process_identity`).
     """
     path = os.path.join(log_dir, LOCK_FILE)
     for _ in range(2):
@@ -89,8 +104,11 @@ def acquire_lock(log_dir: str) -> bool:
         except FileExistsError:
             try:
                 with open(path) as file:
-                    pid = int(file.read().strip() or 0)
+                    pid_text, _, identity = file.read().strip().partition(" ")
+                pid = int(pid_text or 0)
                 os.kill(pid, 0)
+                if identity and process_identity(pid) not in (identity, None):
+                    raise ProcessLookupError(pid)  # the pid now names another process
                 return False
             except (ProcessLookupError, ValueError):
                 os.remove(path)  # stale: its runner is gone
@@ -98,7 +116,7 @@ def acquire_lock(log_dir: str) -> bool:
             except PermissionError:
                 return False  # alive, another user's
         with os.fdopen(fd, "w") as file:
-            file.write(str(os.getpid()))
+            file.write(f"{os.getpid()} {process_identity(os.getpid()) or ''}".strip())
         return True
     return False
 

@@ -280,7 +280,14 @@ def test_runner_lock_skips_a_run_another_runner_holds(tmp_path):
         file.write(dead.stdout.strip())
     assert run_grid.acquire_lock(log_dir)  # a killed runner's lock is taken over
     with open(os.path.join(log_dir, run_grid.LOCK_FILE)) as file:
-        assert int(file.read()) == os.getpid()
+        pid, identity = file.read().split()
+    assert int(pid) == os.getpid() and identity == run_grid.process_identity(os.getpid())
+    assert not run_grid.acquire_lock(log_dir)
+    run_grid.release_lock(log_dir)
+    # A lock from before a restart: its pid is alive again, but as another process (here: this one).
+    with open(os.path.join(log_dir, run_grid.LOCK_FILE), "w") as file:
+        file.write(f"{os.getpid()} {identity.split(':')[0]}:1")
+    assert run_grid.acquire_lock(log_dir)
     run_grid.release_lock(log_dir)
     runs_dir = str(tmp_path / "runs")
     run = _tiny_runs()[0]
