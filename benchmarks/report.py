@@ -134,10 +134,17 @@ def verdict(data: dict[str, dict], base: str, treatment: str, rng: np.random.Gen
         word = f"**{base} ahead**"
     else:
         word = "**no clear difference**" if len(seeds) > 1 else "**one seed: no verdict**"
+    # A finished seed whose twin has not run yet is in the table above but not in this comparison: say so.
+    unpaired = [
+        f"{method} " + ", ".join(f"s{seed}" for seed in sorted(set(data[method]["area"]) - set(seeds)))
+        for method in (base, treatment)
+        if set(data[method]["area"]) - set(seeds)
+    ]
     return (
         f"{word}: {treatment} minus {base}, mean success over evaluations, {diff.mean():+.3f} "
         f"(95% bootstrap [{low:+.3f}, {high:+.3f}], {len(seeds)} paired seeds); wall-clock ratio {ratio:.2f}x "
         "(these runs did not always share the machine alike: the cost section's ratios are measured side by side)."
+        + (f" Not in this comparison until their twins finish: {'; '.join(unpaired)}." if unpaired else "")
     )
 
 

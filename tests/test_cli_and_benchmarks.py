@@ -408,3 +408,18 @@ def test_report_pairs_every_vds_variant_with_its_twins():
         ("ddpg", "ddpg+vds"),
         ("sac+her", "sac+her+vds"),
     ]
+
+
+def test_report_verdict_pairs_seeds_and_names_the_unpaired():
+    from benchmarks.report import verdict
+
+    data = {
+        "ddpg+her": {"area": {0: 0.1, 1: 0.3}, "wall": {0: 10.0, 1: 10.0}},
+        "ddpg+her+vds": {"area": {0: 0.3, 1: 0.4, 2: 0.9}, "wall": {0: 12.0, 1: 11.0, 2: 10.0}},
+    }
+    text = verdict(data, "ddpg+her", "ddpg+her+vds", np.random.default_rng(0))
+    assert text.startswith("**ddpg+her+vds ahead**: ddpg+her+vds minus ddpg+her")
+    assert "+0.150 (95% bootstrap [+0.100, +0.200], 2 paired seeds); wall-clock ratio 1.15x" in text
+    assert text.endswith("Not in this comparison until their twins finish: ddpg+her+vds s2.")
+    data["ddpg+her+vds"]["area"] = {2: 0.9}
+    assert verdict(data, "ddpg+her", "ddpg+her+vds", np.random.default_rng(0)) is None
