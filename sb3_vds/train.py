@@ -301,17 +301,43 @@ def vds_kwargs(args: argparse.Namespace) -> dict[str, Any]:
     return kwargs
 
 
+def _complete_checkpoint(log_dir: str) -> str | None:
+    """The newest complete checkpoint directory of ``log_dir``: ``checkpoint/``, or, when a process was killed
+    between :meth:`EvalCheckpointCallback.checkpoint`'s two renames, the ``.tmp`` it had finished (its
+    ``meta.json`` is written last) or else the ``.old`` it had moved aside."""
+    target = os.path.join(log_dir, CHECKPOINT_DIR)
+    for candidate in (target, target + ".tmp", target + ".old"):
+        if os.path.exists(os.path.join(candidate, "meta.json")):
+            return candidate
+    return None
+
+
+def recover_checkpoint(log_dir: str) -> None:
+    """Finish the checkpoint swap a killed process left half-done, so that ``checkpoint/`` is the newest
+    complete checkpoint (call only from the process that owns the run).
+
+    :param log_dir: the run's log directory
+    """
+    target = os.path.join(log_dir, CHECKPOINT_DIR)
+    found = _complete_checkpoint(log_dir)
+    if found is None or found == target:
+        return
+    shutil.rmtree(target, ignore_errors=True)
+    os.rename(found, target)
+    shutil.rmtree(target + ".old", ignore_errors=True)
+
+
 def read_checkpoint(log_dir: str) -> dict[str, Any] | None:
     """The metadata of the checkpoint a ``--resume`` in ``log_dir`` starts from (``timesteps``, ``wall_seconds``,
-    ``counters``, ``config``).
+    ``counters``, ``config``), half-done swaps included (see :func:`recover_checkpoint`).
 
     :param log_dir: the run's log directory
     :return: the metadata, or None when the directory holds no checkpoint
     """
-    path = os.path.join(log_dir, CHECKPOINT_DIR, "meta.json")
-    if not os.path.exists(path):
+    found = _complete_checkpoint(log_dir)
+    if found is None:
         return None
-    with open(path) as file:
+    with open(os.path.join(found, "meta.json")) as file:
         return json.load(file)
 
 
@@ -360,6 +386,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     env = make_train_env(args.env, args.n_envs, args.seed, args.vec_env)
     eval_env = make_vec_env(args.env, n_envs=min(args.eval_envs, args.eval_episodes), seed=args.seed + 10_000)
     algo_class = algorithm_class(args.algo)
+    if args.resume:
+        recover_checkpoint(log_dir)
     meta = read_checkpoint(log_dir) if args.resume else None
     eval_offset, counters_since = 0.0, 0
     vds: VDSCallback | None = None

@@ -46,6 +46,9 @@ def test_cli_trains_evaluates_checkpoints_and_resumes(tmp_path):
     assert goals.shape == (2 + 2 * (400 // 2 // 50), 2)  # 2 envs: a first reset each, then one per 50-step episode
     # Resume continues from the checkpoint's step count and curriculum, and its summary covers the whole run.
     # The budget and the buffer grow together: the checkpoint's 400-transition buffer must not wrap.
+    # And the checkpoint is found even as a killed process's swap left it: moved aside, its successor unwritten.
+    os.rename(os.path.join(log_dir, "checkpoint"), os.path.join(log_dir, "checkpoint.old"))
+    assert train.read_checkpoint(log_dir)["timesteps"] == 400
     assert train.main([*args[:2], "--timesteps", "600", *args[4:], "--resume", "--buffer-size", "600"]) == 0
     with open(os.path.join(log_dir, "checkpoint", "replay_buffer.pkl"), "rb") as file:
         buffer = pickle.load(file)
@@ -62,6 +65,23 @@ def test_cli_trains_evaluates_checkpoints_and_resumes(tmp_path):
     # The resumed process resets both envs (2 new goals) and runs 100 more steps in each (2 episode ends each).
     assert resumed_goals.shape == (len(goals) + 2 + 2 * (200 // 2 // 50), 2)
     np.testing.assert_array_equal(resumed_goals[: len(goals)], goals)
+
+
+def test_recover_checkpoint_prefers_the_finished_swap(tmp_path):
+    log_dir = str(tmp_path)
+    os.makedirs(tmp_path / "checkpoint.old")
+    (tmp_path / "checkpoint.old" / "meta.json").write_text(json.dumps({"timesteps": 100}))
+    os.makedirs(tmp_path / "checkpoint.tmp")
+    (tmp_path / "checkpoint.tmp" / "model.zip").write_text("")
+    assert train.read_checkpoint(log_dir)["timesteps"] == 100  # a .tmp without meta.json is half-written
+    (tmp_path / "checkpoint.tmp" / "meta.json").write_text(json.dumps({"timesteps": 200}))
+    assert train.read_checkpoint(log_dir)["timesteps"] == 200
+    train.recover_checkpoint(log_dir)
+    assert sorted(os.listdir(tmp_path)) == ["checkpoint"]
+    assert sorted(os.listdir(tmp_path / "checkpoint")) == ["meta.json", "model.zip"]
+    assert train.read_checkpoint(log_dir)["timesteps"] == 200
+    os.remove(tmp_path / "checkpoint" / "meta.json")
+    assert train.read_checkpoint(log_dir) is None
 
 
 def test_mid_run_checkpoint_holds_whole_episodes(tmp_path):
