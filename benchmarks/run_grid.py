@@ -6,6 +6,7 @@
     python benchmarks/run_grid.py --grid main-mazes --match 'MazeB-v0/*' --jobs 1   # a subset of a grid
     python benchmarks/run_grid.py --grid baseline-fetchpush --match '*/ddpg+her[[]sb3]/*'   # '[[]': a literal '['
     python benchmarks/run_grid.py --grid main-mazes --time-budget 90   # only the runs expected to end in 90 min
+    python benchmarks/run_grid.py --grid main-fetchpush --stop-after 150   # end (resumably) in 150 min
 
 Each run trains with ``python -m sb3_vds.train --resume`` in ``benchmarks/runs/<env>/<method>/s<seed>``
 (checkpoints, TensorBoard; not committed). A finished run copies its ``evaluations.csv`` and
@@ -155,15 +156,25 @@ def estimated_seconds(run: Run, runs_dir: str = RUNS_DIR, results_dir: str = RES
     return float(sorted(rates)[len(rates) // 2]) * steps_left
 
 
-def execute(run: Run, runs_dir: str = RUNS_DIR, results_dir: str = RESULTS_DIR, deadline: float | None = None) -> str:
+def execute(
+    run: Run,
+    runs_dir: str = RUNS_DIR,
+    results_dir: str = RESULTS_DIR,
+    deadline: float | None = None,
+    stop_at: float | None = None,
+) -> str:
     """Train one run to its budget (resuming if it was interrupted) and publish its results.
 
     :param deadline: a ``time.time()`` by which the run must be expected to finish, else it is not started
         (see :func:`estimated_seconds`; a run with no estimate is not started either)
+    :param stop_at: a ``time.time()`` at which the training process is ended, however far it got (the next
+        call resumes it from its last checkpoint); after it, the run is not started
     :return: a one-line status
     """
     if is_finished(run, results_dir):
         return f"done already: {run.key}"
+    if stop_at is not None and time.time() >= stop_at:
+        return f"not started {run.key}: past --stop-after"
     if deadline is not None:
         needed = estimated_seconds(run, runs_dir, results_dir)
         left = deadline - time.time()
@@ -178,19 +189,32 @@ def execute(run: Run, runs_dir: str = RUNS_DIR, results_dir: str = RESULTS_DIR, 
     try:
         if is_finished(run, results_dir):  # finished by that other runner while this one waited
             return f"done already: {run.key}"
-        return _train_and_publish(run, log_dir, runs_dir, results_dir)
+        return _train_and_publish(run, log_dir, runs_dir, results_dir, stop_at)
     finally:
         release_lock(log_dir)
 
 
-def _train_and_publish(run: Run, log_dir: str, runs_dir: str, results_dir: str) -> str:
+def _train_and_publish(run: Run, log_dir: str, runs_dir: str, results_dir: str, stop_at: float | None = None) -> str:
     command = run_command(run, runs_dir)
     env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "PYTHONPATH": ROOT}
     start = time.time()
     with open(os.path.join(log_dir, "train.log"), "a") as log:
-        status = subprocess.run(command, cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT, check=False)
-    if status.returncode != 0:
-        return f"FAILED ({status.returncode}) {run.key}: see {log_dir}/train.log"
+        process = subprocess.Popen(command, cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT)
+        try:
+            returncode = process.wait(timeout=None if stop_at is None else max(0.0, stop_at - time.time()))
+        except subprocess.TimeoutExpired:
+            # A kill mid-checkpoint is safe: the next --resume recovers the swap (sb3_vds.train.recover_checkpoint).
+            process.terminate()
+            try:
+                process.wait(timeout=60)
+            except subprocess.TimeoutExpired:
+                process.kill()
+                process.wait()
+            checkpoint = read_checkpoint(log_dir)
+            at = f"its checkpoint at {checkpoint['timesteps']} steps" if checkpoint else "the start (no checkpoint yet)"
+            return f"stopped {run.key} at --stop-after: the next call resumes it from {at}"
+    if returncode != 0:
+        return f"FAILED ({returncode}) {run.key}: see {log_dir}/train.log"
     target = result_dir(run, results_dir)
     os.makedirs(target, exist_ok=True)
     shutil.copy(os.path.join(log_dir, "evaluations.csv"), os.path.join(target, "evaluations.csv"))
@@ -335,6 +359,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="start only the runs expected to finish within MINUTES of now, estimated from the finished "
         "runs of the same env (for a time-limited machine: an interrupted run only resumes on the same disk)",
     )
+    parser.add_argument(
+        "--stop-after",
+        type=float,
+        default=None,
+        metavar="MINUTES",
+        help="end the training processes MINUTES from now, however far they got, and start no run after that "
+        "(for a time-limited machine: each resumes from its last checkpoint on the next call, on the same disk)",
+    )
     parser.add_argument("--match", default="*", help="only the runs whose key (<env>/<method>/s<seed>) matches this glob")
     args = parser.parse_args(argv)
     grids = list(DEFAULT_ORDER) if args.grid == ["all"] else args.grid
@@ -352,13 +384,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not args.collect_only:
         todo = [run for run in runs if not is_finished(run)]
         if args.ray_address:
-            if args.time_budget is not None:
-                parser.error("--time-budget is for this machine's runs, not for Ray")
+            if args.time_budget is not None or args.stop_after is not None:
+                parser.error("--time-budget and --stop-after are for this machine's runs, not for Ray")
             run_ray(todo, args.ray_address, args.jobs)
-        elif args.time_budget is not None:
-            run_local(todo, args.jobs, functools.partial(execute, deadline=time.time() + 60 * args.time_budget))
         else:
-            run_local(todo, args.jobs)
+            now = time.time()
+            deadline = None if args.time_budget is None else now + 60 * args.time_budget
+            stop_at = None if args.stop_after is None else now + 60 * args.stop_after
+            run_local(todo, args.jobs, functools.partial(execute, deadline=deadline, stop_at=stop_at))
     for grid in grids:
         print("wrote", collect(grid, GRIDS[grid]))
     return 0

@@ -443,3 +443,16 @@ def test_report_verdict_pairs_seeds_and_names_the_unpaired():
     assert text.endswith("Not in this comparison until their twins finish: ddpg+her+vds s2.")
     data["ddpg+her+vds"]["area"] = {2: 0.9}
     assert verdict(data, "ddpg+her", "ddpg+her+vds", np.random.default_rng(0)) is None
+
+
+def test_runner_stop_after_ends_a_run_resumably(tmp_path, monkeypatch):
+    runs_dir, results_dir = str(tmp_path / "runs"), str(tmp_path / "results")
+    run = _tiny_runs()[0]
+    monkeypatch.setattr(run_grid, "run_command", lambda *args: [sys.executable, "-c", "import time; time.sleep(60)"])
+    start = time.time()
+    status = run_grid.execute(run, runs_dir, results_dir, stop_at=start + 1.0)
+    assert 1.0 <= time.time() - start < 30
+    assert status == f"stopped {run.key} at --stop-after: the next call resumes it from the start (no checkpoint yet)"
+    assert not run_grid.is_finished(run, results_dir)
+    assert not os.path.exists(os.path.join(runs_dir, run.key, run_grid.LOCK_FILE))  # released for the next call
+    assert run_grid.execute(run, runs_dir, results_dir, stop_at=time.time()) == f"not started {run.key}: past --stop-after"
