@@ -123,8 +123,8 @@ class EvalCheckpointCallback(BaseCallback):
     :param eval_env: evaluation vec env (uniform goals)
     :param eval_freq: env steps between evaluations
     :param n_eval_episodes: episodes per evaluation
-    :param checkpoint_freq: env steps between checkpoints, each written at the first rollout end at or after its
-        step, once that step's transitions are in the buffer (0: only at the end)
+    :param checkpoint_freq: env steps between checkpoints, each written at the first rollout start at or after
+        its step, once that step's transitions are stored and trained on (0: only at the end)
     :param vds_callback: the VDS callback whose state goes into checkpoints, if any
     :param wall_offset: wall-clock seconds of the run before this process (resume)
     :param eval_offset: evaluation seconds of the run before this process (resume)
@@ -176,9 +176,10 @@ class EvalCheckpointCallback(BaseCallback):
             self._next_eval += self.eval_freq
         return True
 
-    def _on_rollout_end(self) -> None:
-        # Checkpoint here, not in on_step: SB3 stores a step's transitions only after on_step returns, so a
-        # checkpoint written there lacks the step that ends each env's episode, and a resume truncates it.
+    def _on_rollout_start(self) -> None:
+        # Checkpoint here, not in on_step: SB3 stores a step's transitions only after on_step returns (a
+        # checkpoint there lacks the step that ends each env's episode, and a resume truncates it), and it
+        # trains on the cycle after the rollout ends (a resume would skip those gradient steps).
         if self.checkpoint_freq > 0 and self.model.num_timesteps >= self._next_checkpoint:
             self.checkpoint()
             steps = self.model.num_timesteps

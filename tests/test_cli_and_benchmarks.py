@@ -106,6 +106,8 @@ def test_mid_run_checkpoint_holds_whole_episodes(tmp_path):
     assert buffer.pos == 100
     np.testing.assert_array_equal(buffer.ep_length[:100], 50)
     np.testing.assert_array_equal(buffer.ep_start[50:100], 50)
+    # And after the gradient steps of the cycle that ended there (one per 100-step cycle from 100 steps on).
+    assert DDPG.load(tmp_path / "checkpoint" / "model.zip", env=env)._n_updates == 2
 
 
 @pytest.mark.parametrize(
