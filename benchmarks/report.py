@@ -135,11 +135,8 @@ def verdict(data: dict[str, dict], base: str, treatment: str, rng: np.random.Gen
     else:
         word = "**no clear difference**" if len(seeds) > 1 else "**one seed: no verdict**"
     # A finished seed whose twin has not run yet is in the table above but not in this comparison: say so.
-    unpaired = [
-        f"{method} " + ", ".join(f"s{seed}" for seed in sorted(set(data[method]["area"]) - set(seeds)))
-        for method in (base, treatment)
-        if set(data[method]["area"]) - set(seeds)
-    ]
+    missing = {method: sorted(set(data[method]["area"]) - set(seeds)) for method in (base, treatment)}
+    unpaired = [f"{method} " + ", ".join(f"s{seed}" for seed in left) for method, left in missing.items() if left]
     return (
         f"{word}: {treatment} minus {base}, mean success over evaluations, {diff.mean():+.3f} "
         f"(95% bootstrap [{low:+.3f}, {high:+.3f}], {len(seeds)} paired seeds); wall-clock ratio {ratio:.2f}x "
