@@ -17,6 +17,7 @@ import sys
 from collections import defaultdict
 from collections.abc import Sequence
 from importlib import metadata
+from typing import NamedTuple
 
 import numpy as np
 
@@ -118,7 +119,14 @@ def method_table(env: str, runs: list[Run], rng: np.random.Generator) -> tuple[l
     return lines, data
 
 
-def verdict(data: dict[str, dict], base: str, treatment: str, rng: np.random.Generator) -> str | None:
+class Verdict(NamedTuple):
+    """A paired comparison as the report prints it, and the method it puts ahead (``None``: neither)."""
+
+    text: str
+    leader: str | None
+
+
+def verdict(data: dict[str, dict], base: str, treatment: str, rng: np.random.Generator) -> Verdict | None:
     """Paired comparison over common seeds of the mean success over evaluations."""
     if base not in data or treatment not in data:
         return None
@@ -128,20 +136,40 @@ def verdict(data: dict[str, dict], base: str, treatment: str, rng: np.random.Gen
     diff = np.array([data[treatment]["area"][s] - data[base]["area"][s] for s in seeds])
     ratio = np.mean([data[treatment]["wall"][s] / data[base]["wall"][s] for s in seeds])
     low, high = bootstrap_interval(diff, rng)
+    leader = None
     if len(seeds) > 1 and low > 0:
-        word = f"**{treatment} ahead**"
+        leader = treatment
     elif len(seeds) > 1 and high < 0:
-        word = f"**{base} ahead**"
+        leader = base
+    if leader is not None:
+        word = f"**{leader} ahead**"
     else:
         word = "**no clear difference**" if len(seeds) > 1 else "**one seed: no verdict**"
     # A finished seed whose twin has not run yet is in the table above but not in this comparison: say so.
     missing = {method: sorted(set(data[method]["area"]) - set(seeds)) for method in (base, treatment)}
     unpaired = [f"{method} " + ", ".join(f"s{seed}" for seed in left) for method, left in missing.items() if left]
-    return (
+    text = (
         f"{word}: {treatment} minus {base}, mean success over evaluations, {diff.mean():+.3f} "
         f"(95% bootstrap [{low:+.3f}, {high:+.3f}], {len(seeds)} paired seeds); wall-clock ratio {ratio:.2f}x "
         "(these runs did not always share the machine alike: the cost section's ratios are measured side by side)."
         + (f" Not in this comparison until their twins finish: {'; '.join(unpaired)}." if unpaired else "")
+    )
+    return Verdict(text, leader)
+
+
+def baseline_choice(incumbent: str, challenger: str, users: str, compared: Verdict | None) -> str:
+    """Which configuration the other grids' HER and HER+VDS runs use, by the rule fixed before the baseline
+    grids finished (issue "benchmarks", item 2): the incumbent stays unless the challenger is ahead."""
+    if compared is None:
+        return f"**Baseline choice**: not made yet; {incumbent} and {challenger} have no paired seeds."
+    if compared.leader == challenger:
+        return (
+            f"**Baseline choice**: {challenger} is ahead of {incumbent}, so {users} must switch to it "
+            "(`BASE_ARGS` in `benchmarks/grids.py`) and rerun their runs."
+        )
+    return (
+        f"**Baseline choice**: {users} use {incumbent} for HER and HER+VDS alike. The rule keeps it unless "
+        f"{challenger} is ahead in the paired comparison above, and {challenger} is not."
     )
 
 
@@ -160,6 +188,13 @@ def versions() -> str:
 PAIRS = {
     "baseline-mazeb": [("ddpg+her[sb3]", "ddpg+her"), ("ddpg+her[paper]", "ddpg+her")],
     "baseline-fetchpush": [("ddpg+her[sb3]", "ddpg+her"), ("ddpg+her[paper]", "ddpg+her")],
+}
+
+
+#: The baseline grids decide the configuration of the others' HER runs: (incumbent, challenger, who uses it).
+BASELINE_CHOICES = {
+    "baseline-mazeb": ("ddpg+her", "ddpg+her[paper]", "main-mazes and the MazeB grids"),
+    "baseline-fetchpush": ("ddpg+her", "ddpg+her[paper]", "main-fetchpush's runs"),
 }
 
 
@@ -207,10 +242,11 @@ def grid_section(grid: str, rng: np.random.Generator) -> list[str]:
         )
         lines += [f"![{env}](plots/{plot_name})", ""]
         pairs = PAIRS.get(grid, default_pairs(data))
-        for base, treatment in pairs:
-            text = verdict(data, base, treatment, rng)
-            if text:
-                lines.append(f"- {text}")
+        verdicts = {pair: verdict(data, *pair, rng) for pair in pairs}
+        lines += [f"- {compared.text}" for compared in verdicts.values() if compared is not None]
+        if grid in BASELINE_CHOICES:
+            incumbent, challenger, users = BASELINE_CHOICES[grid]
+            lines.append(f"- {baseline_choice(incumbent, challenger, users, verdicts.get((challenger, incumbent)))}")
         shares = {
             m: [s["infeasible_goal_share"] for s in d["summaries"] if "infeasible_goal_share" in s] for m, d in data.items()
         }
@@ -300,6 +336,10 @@ def main() -> int:
         "two runs at a time, one torch thread each.",
         f"- Versions: Python {platform.python_version()}, {versions()}.",
         "- Runner: `python benchmarks/run_grid.py --grid <grid>` (resumable); report: `python benchmarks/report.py`.",
+        "- Methods: `ddpg+her` and every method without a bracket use the original HER's stabilisers (the "
+        "`paper` preset) with SB3's per-step target update `--tau 0.05`; `[paper]` is the preset as it is, whose "
+        "per-step tau equals the original's Polyak 0.95 once per 40-step cycle; `[sb3]` is plain SB3 DDPG "
+        "(`--config sb3`). The baseline sections say why the grids use the first.",
         "",
     ]
     lines += cost_section()
