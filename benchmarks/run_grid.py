@@ -179,7 +179,10 @@ def execute(
         needed = estimated_seconds(run, runs_dir, results_dir)
         left = deadline - time.time()
         if needed is None:
-            return f"not started {run.key}: no finished {run.env} run to estimate its duration from"
+            return (
+                f"not started {run.key}: no finished {run.env} run to estimate its duration from "
+                "(--stop-after needs no estimate)"
+            )
         if needed > left:
             return f"not started {run.key}: needs about {needed / 60:.0f} min, {max(0.0, left) / 60:.0f} min left"
     log_dir = os.path.join(runs_dir, run.key)

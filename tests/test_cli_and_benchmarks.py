@@ -350,7 +350,8 @@ def test_runner_time_budget_starts_only_the_runs_that_fit(tmp_path):
     assert status.startswith("not started MazeB-v0/ddpg+her/s3: needs about 18 min")
     assert not os.path.exists(os.path.join(runs_dir, her.key))
     fetch = Run("FetchReach-v4", seed=0)
-    assert "no finished FetchReach-v4 run" in run_grid.execute(fetch, runs_dir, results_dir, deadline=deadline)
+    status = run_grid.execute(fetch, runs_dir, results_dir, deadline=deadline)
+    assert "no finished FetchReach-v4 run" in status and status.endswith("(--stop-after needs no estimate)")
     with pytest.raises(SystemExit):
         run_grid.main(["--grid", "main-mazes", "--ray-address", "local", "--time-budget", "10"])
 
