@@ -32,6 +32,9 @@ from sb3_vds.plot import bootstrap_interval, plot_runs  # noqa: E402
 
 PLOTS_DIR = os.path.join(HERE, "plots")
 THRESHOLDS = (0.5, 0.9)
+#: Every interval draws from a fresh generator of this seed: a figure depends on its own values only, so a
+#: finished grid's figures stay the same when other runs are added to the report.
+BOOTSTRAP_SEED = 0
 
 
 def load(run: Run, results_dir: str = RESULTS_DIR) -> tuple[np.ndarray, np.ndarray, dict]:
@@ -68,16 +71,16 @@ def steps_to(steps: np.ndarray, success: np.ndarray, threshold: float) -> float 
     return float(steps[reached[0]]) if len(reached) else None
 
 
-def fmt_interval(values: Sequence[float], rng: np.random.Generator, digits: int = 2, scale: float = 1.0) -> str:
+def fmt_interval(values: Sequence[float], digits: int = 2, scale: float = 1.0) -> str:
     """``mean [low, high]`` with a 95% bootstrap interval over seeds."""
     array = np.asarray(values, dtype=float) / scale
-    low, high = bootstrap_interval(array, rng)
+    low, high = bootstrap_interval(array, np.random.default_rng(BOOTSTRAP_SEED))
     if len(array) == 1:
         return f"{array[0]:.{digits}f}"
     return f"{array.mean():.{digits}f} [{low:.{digits}f}, {high:.{digits}f}]"
 
 
-def method_table(env: str, runs: list[Run], rng: np.random.Generator) -> tuple[list[str], dict[str, dict]]:
+def method_table(env: str, runs: list[Run]) -> tuple[list[str], dict[str, dict]]:
     """Markdown rows per method of one env, and per-method data for verdicts."""
     by_method: dict[str, list[Run]] = defaultdict(list)
     for run in runs:
@@ -98,17 +101,17 @@ def method_table(env: str, runs: list[Run], rng: np.random.Generator) -> tuple[l
             if len(hits) < len(reached):
                 cells.append(
                     f"not reached by {len(reached) - len(hits)}/{len(reached)} seeds"
-                    + (f"; others {fmt_interval(hits, rng, 0, 1000)}k" if hits else "")
+                    + (f"; others {fmt_interval(hits, 0, 1000)}k" if hits else "")
                 )
             else:
-                cells.append(f"{fmt_interval(hits, rng, 1, 1000)}k")
+                cells.append(f"{fmt_interval(hits, 1, 1000)}k")
         final = [success[-1] for _, success, _ in curves]
         area = [success.mean() for _, success, _ in curves]
         wall = [summary["wall_seconds"] / 60 for _, _, summary in curves]
         budget = max(int(steps[-1]) for steps, _, _ in curves)
         lines.append(
-            f"| {method} | {len(curves)} | {cells[0]} | {cells[1]} | {fmt_interval(final, rng)} at {budget // 1000}k | "
-            f"{fmt_interval(area, rng)} | {fmt_interval(wall, rng, 1)} |"
+            f"| {method} | {len(curves)} | {cells[0]} | {cells[1]} | {fmt_interval(final)} at {budget // 1000}k | "
+            f"{fmt_interval(area)} | {fmt_interval(wall, 1)} |"
         )
         data[method] = {
             "runs": method_runs,
@@ -126,7 +129,7 @@ class Verdict(NamedTuple):
     leader: str | None
 
 
-def verdict(data: dict[str, dict], base: str, treatment: str, rng: np.random.Generator) -> Verdict | None:
+def verdict(data: dict[str, dict], base: str, treatment: str) -> Verdict | None:
     """Paired comparison over common seeds of the mean success over evaluations."""
     if base not in data or treatment not in data:
         return None
@@ -135,7 +138,7 @@ def verdict(data: dict[str, dict], base: str, treatment: str, rng: np.random.Gen
         return None
     diff = np.array([data[treatment]["area"][s] - data[base]["area"][s] for s in seeds])
     ratio = np.mean([data[treatment]["wall"][s] / data[base]["wall"][s] for s in seeds])
-    low, high = bootstrap_interval(diff, rng)
+    low, high = bootstrap_interval(diff, np.random.default_rng(BOOTSTRAP_SEED))
     leader = None
     if len(seeds) > 1 and low > 0:
         leader = treatment
@@ -212,7 +215,7 @@ def default_pairs(methods: Sequence[str]) -> list[tuple[str, str]]:
     return pairs
 
 
-def grid_section(grid: str, rng: np.random.Generator) -> list[str]:
+def grid_section(grid: str) -> list[str]:
     runs = GRIDS[grid]
     finished = [run for run in runs if is_finished(run)]
     lines = [f"## {grid}", ""]
@@ -228,7 +231,7 @@ def grid_section(grid: str, rng: np.random.Generator) -> list[str]:
     for run in runs:
         by_env[run.env].append(run)
     for env, env_runs in by_env.items():
-        table, data = method_table(env, env_runs, rng)
+        table, data = method_table(env, env_runs)
         if not data:
             continue
         lines += [f"### {env}", "", *table, ""]
@@ -242,7 +245,7 @@ def grid_section(grid: str, rng: np.random.Generator) -> list[str]:
         )
         lines += [f"![{env}](plots/{plot_name})", ""]
         pairs = PAIRS.get(grid, default_pairs(data))
-        verdicts = {pair: verdict(data, *pair, rng) for pair in pairs}
+        verdicts = {pair: verdict(data, *pair) for pair in pairs}
         lines += [f"- {compared.text}" for compared in verdicts.values() if compared is not None]
         if grid in BASELINE_CHOICES:
             incumbent, challenger, users = BASELINE_CHOICES[grid]
@@ -252,7 +255,7 @@ def grid_section(grid: str, rng: np.random.Generator) -> list[str]:
         }
         shares = {m: v for m, v in shares.items() if v and max(v) > 0}
         for method, values in sorted(shares.items()):
-            lines.append(f"- Share of chosen training goals that are unreachable, {method}: {fmt_interval(values, rng, 3)}.")
+            lines.append(f"- Share of chosen training goals that are unreachable, {method}: {fmt_interval(values, 3)}.")
         lines.append("")
     summaries = [load(run)[2] for run in finished]
     hours = sum(summary["wall_seconds"] for summary in summaries) / 3600
@@ -323,7 +326,6 @@ def candidates_section() -> list[str]:
 
 def main() -> int:
     """Write RESULTS.md."""
-    rng = np.random.default_rng(0)
     lines = [
         "# sb3_vds benchmark results",
         "",
@@ -345,7 +347,7 @@ def main() -> int:
     lines += cost_section()
     lines += candidates_section()
     for grid in DEFAULT_ORDER:
-        lines += grid_section(grid, rng)
+        lines += grid_section(grid)
     with open(os.path.join(HERE, "RESULTS.md"), "w") as file:
         file.write("\n".join(lines).rstrip() + "\n")
     print("wrote", os.path.join(HERE, "RESULTS.md"))

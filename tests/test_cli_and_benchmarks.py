@@ -440,13 +440,13 @@ def test_report_verdict_pairs_seeds_and_names_the_unpaired():
         "ddpg+her": {"area": {0: 0.1, 1: 0.3}, "wall": {0: 10.0, 1: 10.0}},
         "ddpg+her+vds": {"area": {0: 0.3, 1: 0.4, 2: 0.9}, "wall": {0: 12.0, 1: 11.0, 2: 10.0}},
     }
-    text, leader = verdict(data, "ddpg+her", "ddpg+her+vds", np.random.default_rng(0))
+    text, leader = verdict(data, "ddpg+her", "ddpg+her+vds")
     assert leader == "ddpg+her+vds"
     assert text.startswith("**ddpg+her+vds ahead**: ddpg+her+vds minus ddpg+her")
     assert "+0.150 (95% bootstrap [+0.100, +0.200], 2 paired seeds); wall-clock ratio 1.15x" in text
     assert text.endswith("Not in this comparison until their twins finish: ddpg+her+vds s2.")
     data["ddpg+her+vds"]["area"] = {2: 0.9}
-    assert verdict(data, "ddpg+her", "ddpg+her+vds", np.random.default_rng(0)) is None
+    assert verdict(data, "ddpg+her", "ddpg+her+vds") is None
 
 
 def test_report_baseline_choice_switches_only_when_the_challenger_is_ahead():
@@ -456,12 +456,12 @@ def test_report_baseline_choice_switches_only_when_the_challenger_is_ahead():
         "ddpg+her": {"area": {0: 0.30, 1: 0.20, 2: 0.10}, "wall": {0: 1.0, 1: 1.0, 2: 1.0}},
         "ddpg+her[paper]": {"area": {0: 0.10, 1: 0.05, 2: 0.90}, "wall": {0: 1.0, 1: 1.0, 2: 1.0}},
     }
-    mixed = verdict(data, "ddpg+her[paper]", "ddpg+her", np.random.default_rng(0))
+    mixed = verdict(data, "ddpg+her[paper]", "ddpg+her")
     assert mixed.leader is None
     text = baseline_choice("ddpg+her", "ddpg+her[paper]", "main-fetchpush's runs", mixed)
     assert text.startswith("**Baseline choice**: main-fetchpush's runs use ddpg+her")
     data["ddpg+her[paper]"]["area"] = {0: 0.50, 1: 0.40, 2: 0.90}
-    ahead = verdict(data, "ddpg+her[paper]", "ddpg+her", np.random.default_rng(0))
+    ahead = verdict(data, "ddpg+her[paper]", "ddpg+her")
     assert ahead.leader == "ddpg+her[paper]"
     text = baseline_choice("ddpg+her", "ddpg+her[paper]", "main-fetchpush's runs", ahead)
     assert "ddpg+her[paper] is ahead of ddpg+her, so main-fetchpush's runs must switch" in text
