@@ -161,8 +161,8 @@ def verdict(data: dict[str, dict], base: str, treatment: str) -> Verdict | None:
 
 
 def baseline_choice(incumbent: str, challenger: str, users: str, compared: Verdict | None) -> str:
-    """Which configuration the other grids' HER and HER+VDS runs use, by the rule fixed before the baseline
-    grids finished (issue "benchmarks", item 2): the incumbent stays unless the challenger is ahead."""
+    """Which configuration the other grids' HER and HER+VDS runs use (issue "benchmarks", item 2: the
+    stronger one), by the rule that the incumbent stays unless the challenger is ahead in ``compared``."""
     if compared is None:
         return f"**Baseline choice**: not made yet; {incumbent} and {challenger} have no paired seeds."
     if compared.leader == challenger:
