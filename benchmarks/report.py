@@ -153,7 +153,8 @@ def verdict(data: dict[str, dict], base: str, treatment: str) -> Verdict | None:
     unpaired = [f"{method} " + ", ".join(f"s{seed}" for seed in left) for method, left in missing.items() if left]
     text = (
         f"{word}: {treatment} minus {base}, mean success over evaluations, {diff.mean():+.3f} "
-        f"(95% bootstrap [{low:+.3f}, {high:+.3f}], {len(seeds)} paired seeds); wall-clock ratio {ratio:.2f}x "
+        f"(95% bootstrap [{low:+.3f}, {high:+.3f}], {len(seeds)} paired seed{'s' * (len(seeds) > 1)}); "
+        f"wall-clock ratio {ratio:.2f}x "
         "(these runs did not always share the machine alike: the cost section's ratios are measured side by side)."
         + (f" Not in this comparison until their twins finish: {'; '.join(unpaired)}." if unpaired else "")
     )
