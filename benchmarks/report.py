@@ -35,6 +35,8 @@ THRESHOLDS = (0.5, 0.9)
 #: Every interval draws from a fresh generator of this seed: a figure depends on its own values only, so a
 #: finished grid's figures stay the same when other runs are added to the report.
 BOOTSTRAP_SEED = 0
+#: Fewest paired seeds for a verdict of "ahead" or "no clear difference".
+MIN_VERDICT_SEEDS = 3
 
 
 def load(run: Run, results_dir: str = RESULTS_DIR) -> tuple[np.ndarray, np.ndarray, dict]:
@@ -140,14 +142,16 @@ def verdict(data: dict[str, dict], base: str, treatment: str) -> Verdict | None:
     ratio = np.mean([data[treatment]["wall"][s] / data[base]["wall"][s] for s in seeds])
     low, high = bootstrap_interval(diff, np.random.default_rng(BOOTSTRAP_SEED))
     leader = None
-    if len(seeds) > 1 and low > 0:
+    # Two seeds' percentile interval is just the span of the two differences: no verdict below three.
+    if len(seeds) >= MIN_VERDICT_SEEDS and low > 0:
         leader = treatment
-    elif len(seeds) > 1 and high < 0:
+    elif len(seeds) >= MIN_VERDICT_SEEDS and high < 0:
         leader = base
     if leader is not None:
         word = f"**{leader} ahead**"
     else:
-        word = "**no clear difference**" if len(seeds) > 1 else "**one seed: no verdict**"
+        few = f"**{len(seeds)} paired seed{'s' * (len(seeds) > 1)}: no verdict yet**"
+        word = "**no clear difference**" if len(seeds) >= MIN_VERDICT_SEEDS else few
     # A finished seed whose twin has not run yet is in the table above but not in this comparison: say so.
     missing = {method: sorted(set(data[method]["area"]) - set(seeds)) for method in (base, treatment)}
     unpaired = [f"{method} " + ", ".join(f"s{seed}" for seed in left) for method, left in missing.items() if left]

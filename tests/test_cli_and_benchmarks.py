@@ -438,12 +438,16 @@ def test_report_verdict_pairs_seeds_and_names_the_unpaired():
 
     data = {
         "ddpg+her": {"area": {0: 0.1, 1: 0.3}, "wall": {0: 10.0, 1: 10.0}},
-        "ddpg+her+vds": {"area": {0: 0.3, 1: 0.4, 2: 0.9}, "wall": {0: 12.0, 1: 11.0, 2: 10.0}},
+        "ddpg+her+vds": {"area": {0: 0.3, 1: 0.4, 2: 0.9, 3: 0.5}, "wall": {0: 12.0, 1: 11.0, 2: 10.0, 3: 10.0}},
     }
+    text, leader = verdict(data, "ddpg+her", "ddpg+her+vds")
+    assert leader is None and text.startswith("**2 paired seeds: no verdict yet**")
+    data["ddpg+her"]["area"][3] = 0.4
+    data["ddpg+her"]["wall"][3] = 10.0
     text, leader = verdict(data, "ddpg+her", "ddpg+her+vds")
     assert leader == "ddpg+her+vds"
     assert text.startswith("**ddpg+her+vds ahead**: ddpg+her+vds minus ddpg+her")
-    assert "+0.150 (95% bootstrap [+0.100, +0.200], 2 paired seeds); wall-clock ratio 1.15x" in text
+    assert "+0.133 (95% bootstrap [+0.100, +0.200], 3 paired seeds); wall-clock ratio 1.10x" in text
     assert text.endswith("Not in this comparison until their twins finish: ddpg+her+vds s2.")
     data["ddpg+her+vds"]["area"] = {2: 0.9}
     assert verdict(data, "ddpg+her", "ddpg+her+vds") is None
