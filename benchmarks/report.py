@@ -141,24 +141,22 @@ def verdict(data: dict[str, dict], base: str, treatment: str) -> Verdict | None:
     diff = np.array([data[treatment]["area"][s] - data[base]["area"][s] for s in seeds])
     ratio = np.mean([data[treatment]["wall"][s] / data[base]["wall"][s] for s in seeds])
     low, high = bootstrap_interval(diff, np.random.default_rng(BOOTSTRAP_SEED))
+    paired = f"{len(seeds)} paired seed{'s' * (len(seeds) > 1)}"
     leader = None
-    # Two seeds' percentile interval is just the span of the two differences: no verdict below three.
-    if len(seeds) >= MIN_VERDICT_SEEDS and low > 0:
-        leader = treatment
-    elif len(seeds) >= MIN_VERDICT_SEEDS and high < 0:
-        leader = base
-    if leader is not None:
+    if len(seeds) < MIN_VERDICT_SEEDS:
+        # Two seeds' percentile interval is just the span of the two differences: no verdict below three.
+        word = f"**{paired}: no verdict yet**"
+    elif low > 0 or high < 0:
+        leader = treatment if low > 0 else base
         word = f"**{leader} ahead**"
     else:
-        few = f"**{len(seeds)} paired seed{'s' * (len(seeds) > 1)}: no verdict yet**"
-        word = "**no clear difference**" if len(seeds) >= MIN_VERDICT_SEEDS else few
+        word = "**no clear difference**"
     # A finished seed whose twin has not run yet is in the table above but not in this comparison: say so.
     missing = {method: sorted(set(data[method]["area"]) - set(seeds)) for method in (base, treatment)}
     unpaired = [f"{method} " + ", ".join(f"s{seed}" for seed in left) for method, left in missing.items() if left]
     text = (
         f"{word}: {treatment} minus {base}, mean success over evaluations, {diff.mean():+.3f} "
-        f"(95% bootstrap [{low:+.3f}, {high:+.3f}], {len(seeds)} paired seed{'s' * (len(seeds) > 1)}); "
-        f"wall-clock ratio {ratio:.2f}x "
+        f"(95% bootstrap [{low:+.3f}, {high:+.3f}], {paired}); wall-clock ratio {ratio:.2f}x "
         "(these runs did not always share the machine alike: the cost section's ratios are measured side by side)."
         + (f" Not in this comparison until their twins finish: {'; '.join(unpaired)}." if unpaired else "")
     )
