@@ -106,6 +106,7 @@ GRIDS: dict[str, list[Run]] = {
     # Its HER runs are baseline-fetchpush's ddpg+her runs (same key) continued from 500k to 1M: the runner
     # resumes their checkpoints and grows their buffers (budget-sized) to 1M.
     "main-fetchpush": _pair("FetchPush-v4", range(3), 1_000_000, eval_freq=10_000),
+    # One training env, the paper's SAC setting (Appendix D) and the CLI's default for --algo sac.
     "sac-mazeb": _pair("MazeB-v0", range(3), 100_000, algo="sac"),
     # The defaults (f=std, K=3) and f=uniform (plain HER) are the main grid's runs, shared, not rerun.
     "ablation-f-disagreement": [

@@ -10,7 +10,7 @@ from sb3_vds.envs import MazeEnv, register_envs
 from sb3_vds.evaluation import evaluate_success
 from sb3_vds.goal_sources import CurriculumGoalWrapper, GoalSource
 from sb3_vds.policies import HerSACPolicy, HerTD3Policy
-from sb3_vds.presets import her_paper_kwargs
+from sb3_vds.presets import her_paper_kwargs, paper_n_envs
 from sb3_vds.samplers import DISAGREEMENT_FUNCTIONS, GoalSampler, UniformGoalSampler, ValueDisagreementSampler
 from sb3_vds.wrapper import VecGoalCurriculum
 
@@ -51,6 +51,7 @@ __all__ = [
     "evaluate_success",
     "grow_replay_buffer",
     "her_paper_kwargs",
+    "paper_n_envs",
     "register_envs",
     "sample_ensemble_batch",
 ]

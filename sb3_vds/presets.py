@@ -26,6 +26,20 @@ CYCLE_EQUIVALENT_TAU = 1.0 - POLYAK_PER_CYCLE ** (1.0 / GRADIENT_STEPS_PER_CYCLE
 ALGORITHMS = ("ddpg", "td3", "sac", "tqc")
 
 
+def paper_n_envs(algo: str) -> int:
+    """The paper's number of parallel training envs for ``algo``.
+
+    DDPG/TD3 ran the original HER's 2 envs per cycle; "for SAC-based methods, we run with 1 CPU and a
+    single environment" (Appendix D), so SAC and TQC get 1.
+
+    :param algo: ``"ddpg"``, ``"td3"``, ``"sac"`` or ``"tqc"``
+    :return: the ``n_envs`` of ``make_vec_env``
+    """
+    algo = algo.lower()
+    algorithm_class(algo)
+    return 2 if algo in ("ddpg", "td3") else 1
+
+
 def algorithm_class(algo: str) -> type[OffPolicyAlgorithm]:
     """The SB3 (or sb3-contrib) class of ``algo`` in :data:`ALGORITHMS`."""
     algo = algo.lower()

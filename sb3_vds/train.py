@@ -34,7 +34,7 @@ from sb3_vds.envs import MazeEnv
 from sb3_vds.evaluation import evaluate_success
 from sb3_vds.goal_sources import CurriculumGoalWrapper
 from sb3_vds.heatmaps import HeatmapCallback
-from sb3_vds.presets import ALGORITHMS, algorithm_class, her_paper_kwargs, sb3_plain_kwargs
+from sb3_vds.presets import ALGORITHMS, algorithm_class, her_paper_kwargs, paper_n_envs, sb3_plain_kwargs
 from sb3_vds.samplers import DISAGREEMENT_FUNCTIONS
 from sb3_vds.wrapper import VecGoalCurriculum
 
@@ -251,7 +251,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--timesteps", type=int, default=None, help="env steps (default: per env, see ENV_DEFAULTS)")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--n-envs", type=int, default=2)
+    parser.add_argument(
+        "--n-envs", type=int, default=None, help="parallel training envs (default: the paper's, 2 for ddpg/td3, 1 for sac/tqc)"
+    )
     parser.add_argument("--vec-env", default="dummy", choices=("dummy", "subproc"))
     parser.add_argument("--log-dir", default=None, help="run directory (default: runs/<env>_<method>_s<seed>)")
     parser.add_argument("--eval-freq", type=int, default=None, help="env steps between evaluations")
@@ -371,6 +373,13 @@ def _restore_counters(
     return float(counters["eval_seconds"]), 0
 
 
+def run_config(args: argparse.Namespace) -> dict[str, Any]:
+    """Fill in ``args``' defaults that depend on other arguments; return the run's configuration to record."""
+    if args.n_envs is None:
+        args.n_envs = paper_n_envs(args.algo)  # recorded as the number the run used
+    return {**vars(args), "method": method_name(args)}
+
+
 def run(args: argparse.Namespace) -> dict[str, Any]:
     """Train (or resume) one run as described by ``args``; return a summary."""
     th.set_num_threads(args.torch_threads)
@@ -381,8 +390,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     checkpoint_freq = args.checkpoint_freq if args.checkpoint_freq is not None else eval_freq
     log_dir = args.log_dir or os.path.join("runs", f"{args.env}_{method_name(args)}_s{args.seed}")
     os.makedirs(log_dir, exist_ok=True)
-    config = {key: value for key, value in vars(args).items()}
-    config["method"] = method_name(args)
+    config = run_config(args)
 
     env = make_train_env(args.env, args.n_envs, args.seed, args.vec_env)
     eval_env = make_vec_env(args.env, n_envs=min(args.eval_envs, args.eval_episodes), seed=args.seed + 10_000)

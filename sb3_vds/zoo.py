@@ -33,14 +33,12 @@ from typing import Any
 
 from stable_baselines3.common.vec_env import VecEnv
 
-from sb3_vds.presets import ALGORITHMS, her_paper_kwargs
+from sb3_vds.presets import ALGORITHMS, her_paper_kwargs, paper_n_envs
 from sb3_vds.train import ENV_DEFAULTS
 from sb3_vds.wrapper import VecGoalCurriculum
 
 #: The VDS callback of every entry (K, N and f of the paper; the ensemble's other settings: VDSCallback's defaults).
 VDS_KWARGS: dict[str, Any] = {"ensemble_size": 3, "n_candidates": 1000, "disagreement": "std"}
-#: Parallel training envs, as in the paper's runs here.
-N_ENVS = 2
 
 
 def goal_curriculum(venv: VecEnv) -> VecGoalCurriculum:
@@ -81,7 +79,8 @@ def zoo_hyperparams(algo: str) -> dict[str, dict[str, Any]]:
         kwargs.pop("replay_buffer_class")
         entries[env_id] = {
             "n_timesteps": defaults.timesteps,
-            "n_envs": N_ENVS,
+            # The paper's: 2 for DDPG/TD3, 1 for SAC/TQC (Appendix D).
+            "n_envs": paper_n_envs(algo),
             "policy": _class_path(policy),
             # The zoo evaluates this name where SB3's HerReplayBuffer is imported.
             "replay_buffer_class": "HerReplayBuffer",

@@ -136,6 +136,9 @@ def test_cli_variants(tmp_path, extra, method):
     assert train.main(args) == 0
     with open(os.path.join(log_dir, "summary.json")) as file:
         assert json.load(file)["method"] == method
+    with open(os.path.join(log_dir, "checkpoint", "meta.json")) as file:
+        # --n-envs defaults to the paper's: a single env for SAC (Appendix D), 2 for DDPG/TD3.
+        assert json.load(file)["config"]["n_envs"] == (1 if method.startswith("sac") else 2)
     row = read_rows(os.path.join(log_dir, "evaluations.csv"))[0]
     assert 0 <= float(row["success_rate_all"]) <= 1
     if "--heatmap-freq" in extra:

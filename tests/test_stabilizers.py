@@ -9,7 +9,7 @@ import sb3_vds  # noqa: F401
 from sb3_vds import VDSCallback, VecGoalCurriculum
 from sb3_vds.normalization import NormalizedCombinedExtractor, ObsNormalizer, RunningMeanStd
 from sb3_vds.policies import HerSACPolicy, HerTD3Policy
-from sb3_vds.presets import CYCLE_EQUIVALENT_TAU, her_paper_kwargs, sb3_plain_kwargs
+from sb3_vds.presets import CYCLE_EQUIVALENT_TAU, her_paper_kwargs, paper_n_envs, sb3_plain_kwargs
 
 
 def small_paper_kwargs(algo="ddpg"):
@@ -206,7 +206,10 @@ def test_presets_spell_out_the_original_settings():
     assert kwargs["policy_kwargs"]["net_arch"] == [256, 256, 256]
     assert kwargs["policy_kwargs"]["action_l2"] == 1.0
     assert her_paper_kwargs("sac")["batch_size"] == 1000
+    # Appendix D: the original HER's 2 envs for DDPG, "a single environment" for SAC.
+    assert [paper_n_envs(algo) for algo in ("ddpg", "td3", "sac", "tqc")] == [2, 2, 1, 1]
     assert "replay_buffer_class" not in her_paper_kwargs("ddpg", her=False)
     assert sb3_plain_kwargs("ddpg")["tau"] == 0.05
-    with pytest.raises(ValueError, match="Unsupported algorithm"):
-        her_paper_kwargs("ppo")
+    for preset in (her_paper_kwargs, paper_n_envs):
+        with pytest.raises(ValueError, match="Unsupported algorithm"):
+            preset("ppo")

@@ -38,7 +38,7 @@ def test_hyperparams_per_algo(algo):
     for env_id, entry in entries.items():
         # The zoo imports dotted policy names; the class must be the one of the algorithm.
         assert get_class_by_name(entry["policy"]) is her_paper_kwargs(algo)["policy"]
-        assert entry["replay_buffer_class"] == "HerReplayBuffer" and entry["n_envs"] == 2
+        assert entry["replay_buffer_class"] == "HerReplayBuffer" and entry["n_envs"] == (2 if algo in ("ddpg", "td3") else 1)
         assert entry["monitor_kwargs"] == {"info_keywords": ("is_success",)}
         assert entry["callback"] == [{"sb3_vds.VDSCallback": sb3_vds.zoo.VDS_KWARGS}]
         assert entry["train_freq"][0] == entry["learning_starts"] == (100 if env_id.startswith("HandManipulate") else 50)
