@@ -3,7 +3,7 @@
 Counts (``--timesteps``, ``--eval-freq``, ``--checkpoint-freq``) are environment steps, whatever the
 number of envs. Evaluation runs on a separate env with the environment's own uniform goal distribution
 (never the curriculum's goals) and writes ``evaluations.csv`` in the log directory; checkpoints (model,
-replay buffer and curriculum state) let ``--resume`` continue an interrupted run.
+replay buffer, curriculum state and every random stream) let ``--resume`` continue an interrupted run.
 """
 
 from __future__ import annotations
@@ -12,6 +12,7 @@ import argparse
 import csv
 import json
 import os
+import pickle
 import shutil
 import sys
 import time
@@ -22,6 +23,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 import torch as th
+from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.logger import configure
@@ -71,6 +73,72 @@ ENV_DEFAULTS: dict[str, EnvDefaults] = {
 CHECKPOINT_DIR = "checkpoint"
 #: The checkpoint's record of every goal the curriculum chose so far (MazeC's infeasible share).
 CHOSEN_GOALS_FILE = "chosen_goals.npy"
+#: The checkpoint's random streams (see :func:`get_random_state`).
+RANDOM_STATE_FILE = "random_state.pkl"
+
+
+def _env_streams(venv: VecEnv) -> list[dict[str, Any]]:
+    return [generator.bit_generator.state for generator in venv.get_attr("np_random")]
+
+
+def get_random_state(model: BaseAlgorithm, eval_env: VecEnv | None = None) -> dict[str, Any]:
+    """Every random stream a run draws from, as it stands now.
+
+    numpy's and torch's global generators (SB3's HER relabelling, the exploration noise), the action
+    space's, the curriculum's, and the ``np_random`` of each training and evaluation env (starts, object
+    placements, evaluation goals).
+
+    :param model: the model, with its ``VecGoalCurriculum`` env
+    :param eval_env: the evaluation vec env, if any
+    :return: a picklable state for :func:`set_random_state`
+    """
+    env = model.get_env()
+    assert env is not None
+    return {
+        "numpy": np.random.get_state(),  # noqa: NPY002  (SB3 draws from numpy's legacy global generator)
+        "torch": th.get_rng_state(),
+        "torch_cuda": th.cuda.get_rng_state_all() if th.cuda.is_available() else [],
+        "action_space": model.action_space.np_random.bit_generator.state,
+        "curriculum": find_curriculum(env).get_curriculum_state(),
+        "train_envs": _env_streams(env),
+        "eval_envs": [] if eval_env is None else _env_streams(eval_env),
+    }
+
+
+def set_random_state(model: BaseAlgorithm, eval_env: VecEnv | None, state: dict[str, Any]) -> None:
+    """Put :func:`get_random_state`'s streams back, after ``Model.load``.
+
+    ``Model.load`` re-seeds every stream from the model's seed (SB3's ``set_random_seed``, envs included at
+    their next reset): without this, a resumed run would draw its goals, starts, exploration noise and
+    relabelling again from where the run began. The resumed run still is not bit-identical to an uninterrupted
+    one: its first ``learn`` resets the envs, so the episodes that had just begun at the save begin anew.
+
+    :param model: the loaded model, with its ``VecGoalCurriculum`` env
+    :param eval_env: the evaluation vec env, not yet reset (None if the state holds none)
+    :param state: :func:`get_random_state`'s output
+    """
+    env = model.get_env()
+    assert env is not None
+    streams = [(env, "train_envs"), *([] if eval_env is None else [(eval_env, "eval_envs")])]
+    for venv, key in streams:
+        if len(state[key]) != venv.num_envs:
+            raise ValueError(
+                f"The checkpoint's random state holds {len(state[key])} {key.replace('_', ' ')}, this run has "
+                f"{venv.num_envs}: resume with the checkpoint's numbers of envs (the CLI's --n-envs and --eval-envs)."
+            )
+    np.random.set_state(state["numpy"])  # noqa: NPY002
+    th.set_rng_state(state["torch"])
+    if state["torch_cuda"] and th.cuda.is_available():
+        th.cuda.set_rng_state_all(state["torch_cuda"])
+    model.action_space.np_random.bit_generator.state = state["action_space"]
+    find_curriculum(env).set_curriculum_state(state["curriculum"])
+    for venv, key in streams:
+        # The seeds SB3 left for the next reset would re-seed these streams from the start.
+        venv.unwrapped._reset_seeds()
+        for index, env_state in enumerate(state[key]):
+            generator = np.random.Generator(getattr(np.random, env_state["bit_generator"])())
+            generator.bit_generator.state = env_state
+            venv.set_attr("np_random", generator, indices=[index])
 
 
 def run_counters(eval_seconds: float, vds: VDSCallback | None, curriculum: VecGoalCurriculum) -> dict[str, float]:
@@ -223,6 +291,8 @@ class EvalCheckpointCallback(BaseCallback):
         curriculum = find_curriculum(self.model.get_env())
         # Chosen goals and time counters cover the whole run, so that a resumed run's summary does too.
         np.save(os.path.join(tmp, CHOSEN_GOALS_FILE), np.array(curriculum.chosen_goals))
+        with open(os.path.join(tmp, RANDOM_STATE_FILE), "wb") as file:
+            pickle.dump(get_random_state(self.model, self.eval_env), file)
         meta = {
             "timesteps": self.model.num_timesteps,
             "wall_seconds": self.wall_seconds(),
@@ -357,6 +427,16 @@ def _trim_evaluations(log_dir: str, timesteps: int) -> None:
         writer.writerows(rows)
 
 
+def _restore_random_state(checkpoint: str, model: BaseAlgorithm, eval_env: VecEnv, verbose: int) -> None:
+    path = os.path.join(checkpoint, RANDOM_STATE_FILE)
+    if not os.path.exists(path):
+        if verbose:
+            print(f"{checkpoint} predates {RANDOM_STATE_FILE}: the random streams start again from the seed", flush=True)
+        return
+    with open(path, "rb") as file:
+        set_random_state(model, eval_env, pickle.load(file))
+
+
 def _restore_counters(
     meta: dict[str, Any], checkpoint: str, vds: VDSCallback | None, curriculum: VecGoalCurriculum
 ) -> tuple[float, int]:
@@ -413,6 +493,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         _trim_evaluations(log_dir, int(meta["timesteps"]))
         wall_offset = float(meta["wall_seconds"])
         eval_offset, counters_since = _restore_counters(meta, checkpoint, vds, env)
+        _restore_random_state(checkpoint, model, eval_env, args.verbose)
         if args.verbose:
             print(f"Resuming {log_dir} at {model.num_timesteps} steps", flush=True)
     else:

@@ -22,7 +22,7 @@ training env), switches a curriculum to value disagreement with N candidates. So
 success is measured on uniform goals.
 
 Not covered: the zoo's ``model.save`` stores no curriculum state, so ``--trained-agent`` (``-i``) resumes
-with a fresh ensemble; use ``python -m sb3_vds.train --resume`` to resume exactly.
+with a fresh ensemble (and streams re-seeded); ``python -m sb3_vds.train --resume`` restores both.
 """
 
 from __future__ import annotations

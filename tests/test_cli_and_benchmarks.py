@@ -67,6 +67,76 @@ def test_cli_trains_evaluates_checkpoints_and_resumes(tmp_path):
     np.testing.assert_array_equal(resumed_goals[: len(goals)], goals)
 
 
+def test_random_state_survives_the_reseeding_of_load():
+    import torch as th
+    from stable_baselines3 import DDPG, HerReplayBuffer
+    from stable_baselines3.common.env_util import make_vec_env
+
+    from sb3_vds import VecGoalCurriculum, evaluate_success
+
+    env = VecGoalCurriculum(make_vec_env("MazeA-v0", n_envs=2, seed=0), n_candidates=8)
+    eval_env = make_vec_env("MazeA-v0", n_envs=2, seed=10_000)
+    model = DDPG(
+        "MultiInputPolicy",
+        env,
+        replay_buffer_class=HerReplayBuffer,
+        policy_kwargs=dict(net_arch=[8]),
+        learning_starts=100,
+        batch_size=16,
+        buffer_size=1_000,
+        train_freq=(50, "step"),
+        gradient_steps=1,
+        seed=0,
+    )
+    model.learn(200)
+    evaluate_success(model, eval_env, 2)
+
+    def draws():
+        train_obs, eval_obs = env.reset(), eval_env.reset()
+        return {
+            "numpy": np.random.random_sample(),  # noqa: NPY002  (the global generator SB3 draws from)
+            "torch": th.rand(1).numpy(),
+            "action space": model.action_space.sample(),
+            **{f"train {key}": value for key, value in train_obs.items()},
+            **{f"eval {key}": value for key, value in eval_obs.items()},
+        }
+
+    state = pickle.loads(pickle.dumps(train.get_random_state(model, eval_env)))
+    expected = draws()
+
+    def reseed():  # what Model.load and a fresh evaluation env do
+        model.set_random_seed(0)
+        eval_env.seed(10_000)
+
+    reseed()
+    restarted = draws()
+    reseed()
+    train.set_random_state(model, eval_env, state)
+    restored = draws()
+    for name, value in expected.items():
+        np.testing.assert_array_equal(restored[name], value, err_msg=name)
+    # Without the restore, the reseeded streams give other goals (those of the run's first reset).
+    for name in ("train desired_goal", "eval desired_goal"):
+        assert not np.array_equal(restarted[name], expected[name]), name
+    state["train_envs"] = state["train_envs"][:1]
+    with pytest.raises(ValueError, match="--n-envs"):
+        train.set_random_state(model, eval_env, state)
+
+
+def test_resumed_uniform_run_does_not_replay_its_goals(tmp_path):
+    log_dir = str(tmp_path / "run")
+    args = ["--env", "MazeA-v0", "--sampler", "uniform", "--timesteps", "200", "--eval-freq", "200", "--log-dir", log_dir]
+    assert train.main([*args, *TINY_CLI]) == 0
+    assert os.path.exists(os.path.join(log_dir, "checkpoint", train.RANDOM_STATE_FILE))
+    goals = np.load(os.path.join(log_dir, "checkpoint", train.CHOSEN_GOALS_FILE))
+    args[args.index("--timesteps") + 1] = "300"
+    assert train.main([*args, *TINY_CLI, "--resume"]) == 0
+    resumed = np.load(os.path.join(log_dir, "checkpoint", train.CHOSEN_GOALS_FILE))
+    # The resumed process's first reset chooses 2 goals: from the checkpoint's stream, not the seed's again.
+    assert len(resumed) > len(goals) + 2
+    assert not np.array_equal(resumed[len(goals) : len(goals) + 2], goals[:2])
+
+
 def test_recover_checkpoint_prefers_the_finished_swap(tmp_path):
     log_dir = str(tmp_path)
     os.makedirs(tmp_path / "checkpoint.old")
