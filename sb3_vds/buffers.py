@@ -42,7 +42,9 @@ def sample_ensemble_batch(
     :param replay_buffer: the model's replay buffer
     :param n_members: K
     :param batch_size: transitions per member
-    :param rng: generator for the indices and the shuffle (seeded from the model's seed)
+    :param rng: generator for the indices and the shuffle (seeded from the model's seed); SB3's own draws
+        (``HerReplayBuffer.sample``'s relabelling, ``DictReplayBuffer``'s env index) still come from numpy's
+        global generator, which SB3 seeds from the model's seed
     :param relabel: with a ``HerReplayBuffer``, include HER-relabelled transitions (the original trained the
         ensemble on real transitions only: ``ve_replay_strategy='none'``)
     :param env: the model's ``VecNormalize`` env, if any (as SB3 passes it to ``sample``)

@@ -22,6 +22,8 @@ if TYPE_CHECKING:
 ObsDict = dict[str, np.ndarray]
 
 #: Monotone maps from the ensemble's standard deviation delta to an (unnormalised) weight, Appendix E.
+#: ``tanh`` is tanh(delta) as Appendix E writes it (the reference facts' list says tanh(var); pass
+#: ``lambda delta: th.tanh(delta**2)`` for that).
 DISAGREEMENT_FUNCTIONS: dict[str, Callable[[th.Tensor], th.Tensor]] = {
     "std": lambda delta: delta,
     "var": lambda delta: delta**2,
