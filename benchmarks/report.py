@@ -345,6 +345,9 @@ def main() -> int:
         "`paper` preset) with SB3's per-step target update `--tau 0.05`; `[paper]` is the preset as it is, whose "
         "per-step tau equals the original's Polyak 0.95 once per 40-step cycle; `[sb3]` is plain SB3 DDPG "
         "(`--config sb3`). The baseline sections say why the grids use the first.",
+        "- Resumes: checkpoints before sb3_vds 0.3.0 kept only VDS's own generators, so a run resumed from one "
+        "drew its starts, exploration noise, relabelling and (with uniform goals) its goals from its seed again, "
+        "repeating its first episodes' draws on new weights and data; from 0.3.0 every stream continues.",
         "",
     ]
     lines += cost_section()
