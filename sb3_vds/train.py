@@ -322,7 +322,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--timesteps", type=int, default=None, help="env steps (default: per env, see ENV_DEFAULTS)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument(
-        "--n-envs", type=int, default=None, help="parallel training envs (default: the paper's, 2 for ddpg/td3, 1 for sac/tqc)"
+        "--n-envs",
+        type=int,
+        default=None,
+        help="parallel training envs (default: the checkpoint's on --resume, else the paper's: 2 for ddpg/td3, 1 for sac/tqc)",
     )
     parser.add_argument("--vec-env", default="dummy", choices=("dummy", "subproc"))
     parser.add_argument("--log-dir", default=None, help="run directory (default: runs/<env>_<method>_s<seed>)")
@@ -453,10 +456,17 @@ def _restore_counters(
     return float(counters["eval_seconds"]), 0
 
 
-def run_config(args: argparse.Namespace) -> dict[str, Any]:
-    """Fill in ``args``' defaults that depend on other arguments; return the run's configuration to record."""
+def run_config(args: argparse.Namespace, meta: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Fill in ``args``' defaults that depend on other arguments; return the run's configuration to record.
+
+    :param args: the parsed arguments (completed in place)
+    :param meta: the checkpoint's ``meta.json`` when resuming
+    :return: the configuration stored with checkpoints
+    """
     if args.n_envs is None:
-        args.n_envs = paper_n_envs(args.algo)  # recorded as the number the run used
+        # A resumed run keeps the envs its replay buffer was filled by; a new one gets the paper's number.
+        saved = (meta or {}).get("config", {}).get("n_envs")
+        args.n_envs = int(saved) if saved is not None else paper_n_envs(args.algo)
     return {**vars(args), "method": method_name(args)}
 
 
@@ -470,14 +480,14 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     checkpoint_freq = args.checkpoint_freq if args.checkpoint_freq is not None else eval_freq
     log_dir = args.log_dir or os.path.join("runs", f"{args.env}_{method_name(args)}_s{args.seed}")
     os.makedirs(log_dir, exist_ok=True)
-    config = run_config(args)
+    if args.resume:
+        recover_checkpoint(log_dir)
+    meta = read_checkpoint(log_dir) if args.resume else None
+    config = run_config(args, meta)
 
     env = make_train_env(args.env, args.n_envs, args.seed, args.vec_env)
     eval_env = make_vec_env(args.env, n_envs=min(args.eval_envs, args.eval_episodes), seed=args.seed + 10_000)
     algo_class = algorithm_class(args.algo)
-    if args.resume:
-        recover_checkpoint(log_dir)
-    meta = read_checkpoint(log_dir) if args.resume else None
     eval_offset, counters_since = 0.0, 0
     vds: VDSCallback | None = None
     if meta is not None:

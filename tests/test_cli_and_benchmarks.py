@@ -215,6 +215,15 @@ def test_cli_variants(tmp_path, extra, method):
         assert os.path.exists(os.path.join(log_dir, "heatmaps", "step_200.npz"))
 
 
+def test_n_envs_defaults_to_the_papers_or_the_checkpoints():
+    parse = train.build_parser().parse_args
+    assert train.run_config(parse(["--algo", "sac"]))["n_envs"] == 1
+    assert train.run_config(parse(["--algo", "td3"]))["n_envs"] == 2
+    # Resuming a SAC run that was started with 2 envs keeps 2 (its replay buffer is laid out per env).
+    assert train.run_config(parse(["--algo", "sac"]), {"config": {"n_envs": 2}})["n_envs"] == 2
+    assert train.run_config(parse(["--algo", "sac", "--n-envs", "3"]), {"config": {"n_envs": 2}})["n_envs"] == 3
+
+
 def test_evaluation_counts_reachable_goals_only():
     from stable_baselines3.common.env_util import make_vec_env
 
