@@ -11,6 +11,7 @@ from sb3_vds.evaluation import evaluate_success
 from sb3_vds.goal_sources import CurriculumGoalWrapper, GoalSource
 from sb3_vds.policies import HerSACPolicy, HerTD3Policy
 from sb3_vds.presets import her_paper_kwargs, paper_n_envs
+from sb3_vds.random_state import get_random_state, set_random_state
 from sb3_vds.samplers import DISAGREEMENT_FUNCTIONS, GoalSampler, UniformGoalSampler, ValueDisagreementSampler
 from sb3_vds.wrapper import VecGoalCurriculum
 
@@ -49,9 +50,11 @@ __all__ = [
     "VecGoalCurriculum",
     "__version__",
     "evaluate_success",
+    "get_random_state",
     "grow_replay_buffer",
     "her_paper_kwargs",
     "paper_n_envs",
     "register_envs",
     "sample_ensemble_batch",
+    "set_random_state",
 ]

@@ -72,7 +72,7 @@ def test_random_state_survives_the_reseeding_of_load():
     from stable_baselines3 import DDPG, HerReplayBuffer
     from stable_baselines3.common.env_util import make_vec_env
 
-    from sb3_vds import VecGoalCurriculum, evaluate_success
+    from sb3_vds import VecGoalCurriculum, evaluate_success, get_random_state, set_random_state
 
     env = VecGoalCurriculum(make_vec_env("MazeA-v0", n_envs=2, seed=0), n_candidates=8)
     eval_env = make_vec_env("MazeA-v0", n_envs=2, seed=10_000)
@@ -101,7 +101,7 @@ def test_random_state_survives_the_reseeding_of_load():
             **{f"eval {key}": value for key, value in eval_obs.items()},
         }
 
-    state = pickle.loads(pickle.dumps(train.get_random_state(model, eval_env)))
+    state = pickle.loads(pickle.dumps(get_random_state(model, eval_env)))
     expected = draws()
 
     def reseed():  # what Model.load and a fresh evaluation env do
@@ -111,7 +111,7 @@ def test_random_state_survives_the_reseeding_of_load():
     reseed()
     restarted = draws()
     reseed()
-    train.set_random_state(model, eval_env, state)
+    set_random_state(model, eval_env, state)
     restored = draws()
     for name, value in expected.items():
         np.testing.assert_array_equal(restored[name], value, err_msg=name)
@@ -120,7 +120,7 @@ def test_random_state_survives_the_reseeding_of_load():
         assert not np.array_equal(restarted[name], expected[name]), name
     state["train_envs"] = state["train_envs"][:1]
     with pytest.raises(ValueError, match="--n-envs"):
-        train.set_random_state(model, eval_env, state)
+        set_random_state(model, eval_env, state)
 
 
 def test_resumed_uniform_run_does_not_replay_its_goals(tmp_path):
