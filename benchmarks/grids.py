@@ -92,9 +92,9 @@ GRIDS: dict[str, list[Run]] = {
         for seed in range(5)
         for variant, base, args in (("sb3", (), ("--config", "sb3")), ("paper", (), ()), ("", BASE_ARGS, ()))
     ],
-    # About 65-75 min per run here, two at a time. Seed by seed, all three configurations: which of the
-    # baseline and [paper] is stronger on FetchPush decides main-fetchpush's settings, so every seed
-    # compares them.
+    # About 65-95 min per run here, two at a time (the report's table has each). Seed by seed, all three
+    # configurations: which of the baseline and [paper] is stronger on FetchPush decides main-fetchpush's
+    # settings, so every seed compares them.
     "baseline-fetchpush": [
         Run("FetchPush-v4", seed=seed, timesteps=500_000, eval_freq=10_000, variant=variant, base_args=base, extra_args=args)
         for seed in range(3)

@@ -28,6 +28,7 @@ if ROOT not in sys.path:
 
 from benchmarks.grids import DEFAULT_ORDER, GRIDS, Run  # noqa: E402
 from benchmarks.run_grid import RESULTS_DIR, is_finished, read_evaluations, result_dir  # noqa: E402
+from sb3_vds import __version__  # noqa: E402
 from sb3_vds.plot import bootstrap_interval, plot_runs  # noqa: E402
 
 PLOTS_DIR = os.path.join(HERE, "plots")
@@ -120,6 +121,11 @@ def method_table(env: str, runs: list[Run]) -> tuple[list[str], dict[str, dict]]
             "area": dict(zip([r.seed for r in method_runs], area, strict=True)),
             "wall": dict(zip([r.seed for r in method_runs], wall, strict=True)),
             "summaries": [summary for _, _, summary in curves],
+            "infeasible": {
+                run.seed: summary["infeasible_goal_share"]
+                for run, (_, _, summary) in zip(method_runs, curves, strict=True)
+                if "infeasible_goal_share" in summary
+            },
         }  # fmt: skip
     return lines, data
 
@@ -158,9 +164,34 @@ def verdict(data: dict[str, dict], base: str, treatment: str) -> Verdict | None:
         f"{word}: {treatment} minus {base}, mean success over evaluations, {diff.mean():+.3f} "
         f"(95% bootstrap [{low:+.3f}, {high:+.3f}], {paired}); wall-clock ratio {ratio:.2f}x "
         "(these runs did not always share the machine alike: the cost section's ratios are measured side by side)."
-        + (f" Not in this comparison until their twins finish: {'; '.join(unpaired)}." if unpaired else "")
+        + (f" Finished but not compared until their twins finish: {'; '.join(unpaired)}." if unpaired else "")
     )
     return Verdict(text, leader)
+
+
+def pending(data: dict[str, dict], pairs: Sequence[tuple[str, str]]) -> str | None:
+    """The grid's comparisons that cannot have a verdict yet because one side has no finished run."""
+    waiting = sorted({method for pair in pairs for method in pair if method not in data})
+    if not waiting:
+        return None
+    whose = "its" if len(waiting) == 1 else "their"
+    return f"**no verdict yet** for the comparisons of {', '.join(waiting)}: none of {whose} runs has finished."
+
+
+def share_difference(data: dict[str, dict], base: str, treatment: str) -> str | None:
+    """Paired difference of the share of chosen training goals that are unreachable (MazeC), or None."""
+    if base not in data or treatment not in data:
+        return None
+    seeds = sorted(set(data[base]["infeasible"]) & set(data[treatment]["infeasible"]))
+    diff = np.array([data[treatment]["infeasible"][s] - data[base]["infeasible"][s] for s in seeds])
+    if not len(diff) or not any(data[base]["infeasible"][s] > 0 for s in seeds):
+        return None  # no unreachable goal in this env
+    low, high = bootstrap_interval(diff, np.random.default_rng(BOOTSTRAP_SEED))
+    fewer = "fewer" if high < 0 else ("more" if low > 0 else "no clearly different share of")
+    return (
+        f"Unreachable share, {treatment} minus {base}: {diff.mean():+.3f} (95% bootstrap [{low:+.3f}, "
+        f"{high:+.3f}], {len(seeds)} paired seeds): {treatment} chose {fewer} unreachable goals."
+    )
 
 
 def baseline_choice(incumbent: str, challenger: str, users: str, compared: Verdict | None) -> str:
@@ -180,8 +211,9 @@ def baseline_choice(incumbent: str, challenger: str, users: str, compared: Verdi
 
 
 def versions() -> str:
+    """sb3_vds's version (from its source, whatever is installed) and its stack's."""
     names = ("stable-baselines3", "sb3-contrib", "gymnasium", "gymnasium-robotics", "mujoco", "torch", "numpy")
-    found = []
+    found = [f"sb3_vds {__version__}"]
     for name in names:
         try:
             found.append(f"{name} {metadata.version(name)}")
@@ -218,6 +250,35 @@ def default_pairs(methods: Sequence[str]) -> list[tuple[str, str]]:
     return pairs
 
 
+def run_notes(runs: Sequence[Run]) -> list[str]:
+    """The finished runs' ``note`` (how a run's training differs from its key), one line per distinct note."""
+    by_note: dict[str, list[str]] = defaultdict(list)
+    for run in runs:
+        note = load(run)[2].get("note")
+        if note:
+            by_note[note].append(f"{run.method} s{run.seed}")
+    return [f"- Note on {', '.join(keys)} ({runs[0].env}): {note}." for note, keys in by_note.items()]
+
+
+def unfinished(runs: Sequence[Run]) -> str | None:
+    """The grid's runs of one env that have not finished, by method."""
+    by_method: dict[str, list[str]] = defaultdict(list)
+    for run in runs:
+        if not is_finished(run):
+            by_method[run.method].append(f"s{run.seed}")
+    if not by_method:
+        return None
+    return "- Not finished yet: " + "; ".join(f"{method} {', '.join(seeds)}" for method, seeds in by_method.items()) + "."
+
+
+def finished_versions(summaries: Sequence[dict]) -> str:
+    """How many of the runs finished with which sb3_vds (recorded from 0.3.1 on)."""
+    counts: dict[str, int] = defaultdict(int)
+    for summary in summaries:
+        counts[summary.get("sb3_vds_version", "not recorded (before 0.3.1)")] += 1
+    return ", ".join(f"{version} for {count}" for version, count in sorted(counts.items()))
+
+
 def grid_section(grid: str) -> list[str]:
     runs = GRIDS[grid]
     finished = [run for run in runs if is_finished(run)]
@@ -247,28 +308,96 @@ def grid_section(grid: str) -> list[str]:
             max_timesteps=max(run.timesteps for run in done),
         )
         lines += [f"![{env}](plots/{plot_name})", ""]
-        pairs = PAIRS.get(grid, default_pairs(data))
+        # Pairs from every method the grid defines, so that a comparison still waiting for runs says so.
+        methods = {run.method for run in env_runs}
+        pairs = PAIRS.get(grid, [pair for pair in default_pairs(sorted(methods)) if set(pair) <= methods])
         verdicts = {pair: verdict(data, *pair) for pair in pairs}
         lines += [f"- {compared.text}" for compared in verdicts.values() if compared is not None]
+        waiting_for = pending(data, pairs)
+        lines += [f"- {waiting_for}"] if waiting_for else []
         if grid in BASELINE_CHOICES:
             incumbent, challenger, users = BASELINE_CHOICES[grid]
             lines.append(f"- {baseline_choice(incumbent, challenger, users, verdicts.get((challenger, incumbent)))}")
-        shares = {
-            m: [s["infeasible_goal_share"] for s in d["summaries"] if "infeasible_goal_share" in s] for m, d in data.items()
-        }
+        shares = {method: list(d["infeasible"].values()) for method, d in data.items()}
         shares = {m: v for m, v in shares.items() if v and max(v) > 0}
         for method, values in sorted(shares.items()):
             lines.append(f"- Share of chosen training goals that are unreachable, {method}: {fmt_interval(values, 3)}.")
+        if shares:
+            lines += [f"- {text}" for pair in pairs if (text := share_difference(data, *pair))]
+        lines += run_notes(done)
+        waiting = unfinished(env_runs)
+        lines += [waiting] if waiting else []
         lines.append("")
     summaries = [load(run)[2] for run in finished]
     hours = sum(summary["wall_seconds"] for summary in summaries) / 3600
     eval_hours = sum(summary.get("eval_seconds", 0.0) for summary in summaries) / 3600
     lines += [
         f"Time of the finished runs: {hours:.1f} CPU-hours of training and {eval_hours:.1f} of evaluation "
-        "(one core each, two runs at a time).",
+        "(one core each, two runs at a time; runs shared with other grids count in each, see the time table "
+        f"at the top). sb3_vds version at the end of each run: {finished_versions(summaries)}.",
         "",
     ]
     return lines
+
+
+def time_section(
+    order: Sequence[str] = DEFAULT_ORDER, grids: dict[str, list[Run]] = GRIDS, results_dir: str = RESULTS_DIR
+) -> list[str]:
+    """CPU-hours per grid, each run's hours counted once: in the first grid (in report order) that has it,
+    and a run that a later grid continues to a larger budget counts its extra steps there."""
+    counted: dict[str, tuple[float, float]] = {}
+    rows = []
+    for grid in order:
+        new_runs, train, evaluation = 0, 0.0, 0.0
+        finished = [run for run in grids[grid] if is_finished(run, results_dir)]
+        for run in finished:
+            summary = load(run, results_dir)[2]
+            before = counted.get(run.key, (0.0, 0.0))
+            now = (summary["wall_seconds"], summary.get("eval_seconds", 0.0))
+            if now[0] > before[0]:
+                new_runs += run.key not in counted
+                train += now[0] - before[0]
+                evaluation += max(now[1] - before[1], 0.0)
+                counted[run.key] = now
+        rows.append(f"| {grid} | {len(finished)} of {len(grids[grid])} | {new_runs} | {train / 3600:.1f} | "
+                    f"{evaluation / 3600:.1f} |")  # fmt: skip
+    total = [sum(value[i] for value in counted.values()) / 3600 for i in (0, 1)]
+    return [
+        "## Time per grid",
+        "",
+        "CPU-hours of the finished runs (one core each, two runs at a time), each run counted once: in the first",
+        "grid below that has it; a run that a later grid continues to a larger budget counts its extra steps there.",
+        "",
+        "| grid | runs finished | runs first counted here | training CPU-hours | evaluation CPU-hours |",
+        "|---|---|---|---|---|",
+        *rows,
+        f"| all | {len(counted)} distinct | {len(counted)} | {total[0]:.1f} | {total[1]:.1f} |",
+        "",
+    ]
+
+
+def other_runs_section(grids: dict[str, list[Run]] = GRIDS, results_dir: str = RESULTS_DIR) -> list[str]:
+    """Committed runs that no grid defines (superseded runs kept for the record), so none goes unreported."""
+    keys = {run.key for runs in grids.values() for run in runs}
+    root = os.path.join(results_dir, "runs")
+    found = []
+    for dirpath, _, filenames in sorted(os.walk(root)):
+        key = os.path.relpath(dirpath, root)
+        if "summary.json" in filenames and key not in keys:
+            with open(os.path.join(dirpath, "summary.json")) as file:
+                summary = json.load(file)
+            note = f" {summary['note'][0].upper()}{summary['note'][1:]}." if summary.get("note") else ""
+            found.append(f"- `{key}`: {summary['timesteps']} steps, {summary['wall_seconds'] / 60:.1f} min.{note}")
+    if not found:
+        return []
+    return [
+        "## Other committed runs",
+        "",
+        "In `benchmarks/results/runs/` but in no grid (not in any table above):",
+        "",
+        *found,
+        "",
+    ]
 
 
 def read_result_rows(name: str) -> list[dict[str, str]]:
@@ -335,11 +464,14 @@ def main() -> int:
         "Generated by `python benchmarks/report.py` from the files in `benchmarks/results/`; do not edit by hand.",
         "Success is measured on the environment's own uniform goal distribution (100 evaluation episodes unless",
         "the grid says otherwise), never on the curriculum's goals; MazeC's `success_rate` counts reachable goals.",
-        "Intervals are 95% percentile bootstrap intervals of the mean over seeds.",
+        "Intervals are 95% percentile bootstrap intervals of the mean over seeds. A verdict needs 3 paired seeds;",
+        'at 3 the interval of the mean difference spans the smallest to the largest per-seed difference, so "ahead"',
+        "there means ahead on every seed; with main-mazes' 5 seeds the interval is narrower than that range.",
         "",
         f"- Hardware: {os.cpu_count()} CPU cores ({platform.processor() or platform.machine()}), no GPU; "
         "two runs at a time, one torch thread each.",
-        f"- Versions: Python {platform.python_version()}, {versions()}.",
+        f"- Versions where this report was generated: Python {platform.python_version()}, {versions()}. Each "
+        "section says which sb3_vds its runs finished with.",
         "- Runner: `python benchmarks/run_grid.py --grid <grid>` (resumable); report: `python benchmarks/report.py`.",
         "- Methods: `ddpg+her` and every method without a bracket use the original HER's stabilisers (the "
         "`paper` preset) with SB3's per-step target update `--tau 0.05`; `[paper]` is the preset as it is, whose "
@@ -348,12 +480,17 @@ def main() -> int:
         "- Resumes: checkpoints before sb3_vds 0.3.0 kept only VDS's own generators, so a run resumed from one "
         "drew its starts, exploration noise, relabelling and (with uniform goals) its goals from its seed again, "
         "repeating its first episodes' draws on new weights and data; from 0.3.0 every stream continues.",
+        "- Defaults chosen on these runs: VDSCallback's ensemble defaults were chosen on MazeB seeds 0-2 "
+        "(ensemble-defaults-mazeb), and those same runs are MazeB's DDPG `ddpg+her+vds` s0-s2 in every other grid. "
+        "main-mazes' MazeB s3-s4 and the other envs took no part in the choice.",
         "",
     ]
+    lines += time_section()
     lines += cost_section()
     lines += candidates_section()
     for grid in DEFAULT_ORDER:
         lines += grid_section(grid)
+    lines += other_runs_section()
     with open(os.path.join(HERE, "RESULTS.md"), "w") as file:
         file.write("\n".join(lines).rstrip() + "\n")
     print("wrote", os.path.join(HERE, "RESULTS.md"))

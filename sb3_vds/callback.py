@@ -64,7 +64,8 @@ class VDSCallback(BaseCallback):
     settings (:data:`PAPER_VDS_KWARGS`) and were chosen by measurement on MazeB (``benchmarks/RESULTS.md``,
     grid ``ensemble-defaults-mazeb``): small members trained every second policy step beat HER (3 seeds) at
     about 1.12x HER's wall-clock; trained every fourth step, the curriculum did no better than HER;
-    ``updates_per_step=1.0`` did better still at about 1.24x.
+    ``updates_per_step=1.0`` was not clearly better than every second step (its interval spans zero) and
+    cost about 1.24x.
 
     :param ensemble_size: K, number of Q-functions (at least 2 unless ``disagreement="uniform"``)
     :param n_candidates: N, candidate goals per episode start

@@ -29,7 +29,7 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.logger import configure
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 
-import sb3_vds  # noqa: F401  (registers the mazes)
+import sb3_vds  # registers the mazes
 from sb3_vds.buffers import grow_replay_buffer
 from sb3_vds.callback import PAPER_VDS_KWARGS, VDSCallback, find_curriculum
 from sb3_vds.envs import MazeEnv
@@ -493,6 +493,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         **run_counters(eval_cb.eval_offset + eval_cb.eval_seconds, vds, env),
         # 0 unless the run resumed a checkpoint that lacked the counters: they cover the steps after this one.
         "counters_since_timesteps": counters_since,
+        # The version that finished the run; a resumed run's earlier parts may have used others.
+        "sb3_vds_version": sb3_vds.__version__,
     }
     if env.has_attr("is_reachable") and env.chosen_goals:
         # Mazes: the share of training goals the curriculum chose that cannot be reached (MazeC's centre).

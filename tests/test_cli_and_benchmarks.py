@@ -13,7 +13,7 @@ import pytest
 
 from benchmarks import report, run_grid
 from benchmarks.grids import GRIDS, Run
-from sb3_vds import train
+from sb3_vds import __version__, train
 from sb3_vds.plot import bootstrap_interval, plot_runs
 from sb3_vds.plot import main as plot_main
 
@@ -42,6 +42,7 @@ def test_cli_trains_evaluates_checkpoints_and_resumes(tmp_path):
         summary = json.load(file)
     assert summary["method"] == "ddpg+her+vds" and summary["timesteps"] == 400
     assert summary["vds_update_seconds"] > 0 and summary["counters_since_timesteps"] == 0
+    assert summary["sb3_vds_version"] == __version__
     goals = np.load(os.path.join(log_dir, "checkpoint", train.CHOSEN_GOALS_FILE))
     assert goals.shape == (2 + 2 * (400 // 2 // 50), 2)  # 2 envs: a first reset each, then one per 50-step episode
     # Resume continues from the checkpoint's step count and curriculum, and its summary covers the whole run.
@@ -530,9 +531,58 @@ def test_report_verdict_pairs_seeds_and_names_the_unpaired():
     assert leader == "ddpg+her+vds"
     assert text.startswith("**ddpg+her+vds ahead**: ddpg+her+vds minus ddpg+her")
     assert "+0.133 (95% bootstrap [+0.100, +0.200], 3 paired seeds); wall-clock ratio 1.10x" in text
-    assert text.endswith("Not in this comparison until their twins finish: ddpg+her+vds s2.")
+    assert text.endswith("Finished but not compared until their twins finish: ddpg+her+vds s2.")
     data["ddpg+her+vds"]["area"] = {2: 0.9}
     assert verdict(data, "ddpg+her", "ddpg+her+vds") is None
+
+
+def test_report_names_waiting_comparisons_and_pairs_unreachable_shares():
+    from benchmarks.report import pending, share_difference
+
+    data = {
+        "ddpg+her": {"area": {0: 0.5}, "infeasible": {0: 0.25, 1: 0.24, 2: 0.26}},
+        "ddpg+her+vds": {"area": {0: 0.6}, "infeasible": {0: 0.20, 1: 0.21, 2: 0.19}},
+    }
+    pairs = [("ddpg+her", "ddpg+her+vds"), ("ddpg+her", "ddpg+her+vds[k=5]"), ("ddpg+her+vds", "ddpg+her+vds[k=5]")]
+    assert (
+        pending(data, pairs) == "**no verdict yet** for the comparisons of ddpg+her+vds[k=5]: none of its runs has finished."
+    )
+    assert pending(data, pairs[:1]) is None
+    text = share_difference(data, "ddpg+her", "ddpg+her+vds")
+    assert text.startswith("Unreachable share, ddpg+her+vds minus ddpg+her: -0.050 (95% bootstrap [-0.070, -0.030]")
+    assert text.endswith("3 paired seeds): ddpg+her+vds chose fewer unreachable goals.")
+    data["ddpg+her"]["infeasible"] = {0: 0.0, 1: 0.0, 2: 0.0}
+    assert share_difference(data, "ddpg+her", "ddpg+her+vds") is None  # no unreachable goal in this env
+
+
+def _fake_result(results_dir, run, rows, **summary):
+    directory = run_grid.result_dir(run, results_dir)
+    os.makedirs(directory)
+    with open(os.path.join(directory, "evaluations.csv"), "w") as file:
+        file.write("timesteps,success_rate,wall_seconds\n" + "".join(f"{t},0.5,{w}\n" for t, w in rows))
+    with open(os.path.join(directory, "summary.json"), "w") as file:
+        json.dump({"timesteps": rows[-1][0], "wall_seconds": rows[-1][1], "eval_seconds": 0.0, **summary}, file)
+
+
+def test_report_time_table_counts_each_run_once_and_lists_other_runs(tmp_path):
+    from benchmarks.report import other_runs_section, time_section
+
+    results_dir = str(tmp_path)
+    short, other = Run("MazeA-v0", seed=0, timesteps=200), Run("MazeA-v0", seed=1, timesteps=200)
+    longer = Run("MazeA-v0", seed=0, timesteps=400)
+    _fake_result(results_dir, longer, [(200, 1800.0), (400, 5400.0)])
+    _fake_result(results_dir, other, [(200, 3600.0)])
+    _fake_result(results_dir, Run("MazeA-v0", seed=7, timesteps=200), [(200, 60.0)], note="superseded")
+    grids = {"short": [short, other], "again": [other], "long": [longer]}
+    rows = [line for line in time_section(("short", "again", "long"), grids, results_dir) if line.startswith("| ")]
+    # The continued run counts its first 200 steps (0.5 h) in "short" and its extra 1 h in "long".
+    assert rows[1:] == [
+        "| short | 2 of 2 | 2 | 1.5 | 0.0 |",
+        "| again | 1 of 1 | 0 | 0.0 | 0.0 |",
+        "| long | 1 of 1 | 0 | 1.0 | 0.0 |",
+        "| all | 2 distinct | 2 | 2.5 | 0.0 |",
+    ]
+    assert other_runs_section(grids, results_dir)[-2] == "- `MazeA-v0/ddpg+her/s7`: 200 steps, 1.0 min. Superseded."
 
 
 def test_report_baseline_choice_switches_only_when_the_challenger_is_ahead():
