@@ -38,6 +38,9 @@ THRESHOLDS = (0.5, 0.9)
 BOOTSTRAP_SEED = 0
 #: Fewest paired seeds for a verdict of "ahead" or "no clear difference".
 MIN_VERDICT_SEEDS = 3
+#: Smallest mean difference called "ahead": one seed's mean success over >= 20 evaluations of 100 episodes
+#: has an evaluation noise of about 0.01 (binomial std <= 0.05 per evaluation), so less is within it.
+MIN_EFFECT = 0.02
 
 
 def load(run: Run, results_dir: str = RESULTS_DIR) -> tuple[np.ndarray, np.ndarray, dict]:
@@ -152,9 +155,11 @@ def verdict(data: dict[str, dict], base: str, treatment: str) -> Verdict | None:
     if len(seeds) < MIN_VERDICT_SEEDS:
         # Two seeds' percentile interval is just the span of the two differences: no verdict below three.
         word = f"**{paired}: no verdict yet**"
-    elif low > 0 or high < 0:
+    elif (low > 0 or high < 0) and abs(diff.mean()) >= MIN_EFFECT:
         leader = treatment if low > 0 else base
         word = f"**{leader} ahead**"
+    elif low > 0 or high < 0:
+        word = f"**no clear difference** (every seed one way, by less than {MIN_EFFECT} on average)"
     else:
         word = "**no clear difference**"
     # A finished seed whose twin has not run yet is in the table above but not in this comparison: say so.
@@ -467,6 +472,7 @@ def main() -> int:
         "Intervals are 95% percentile bootstrap intervals of the mean over seeds. A verdict needs 3 paired seeds;",
         'at 3 the interval of the mean difference spans the smallest to the largest per-seed difference, so "ahead"',
         "there means ahead on every seed; with main-mazes' 5 seeds the interval is narrower than that range.",
+        f"A mean difference under {MIN_EFFECT} is never called ahead: it is within one seed's evaluation noise.",
         "",
         f"- Hardware: {os.cpu_count()} CPU cores ({platform.processor() or platform.machine()}), no GPU; "
         "two runs at a time, one torch thread each.",

@@ -532,6 +532,9 @@ def test_report_verdict_pairs_seeds_and_names_the_unpaired():
     assert text.startswith("**ddpg+her+vds ahead**: ddpg+her+vds minus ddpg+her")
     assert "+0.133 (95% bootstrap [+0.100, +0.200], 3 paired seeds); wall-clock ratio 1.10x" in text
     assert text.endswith("Finished but not compared until their twins finish: ddpg+her+vds s2.")
+    data["ddpg+her+vds"]["area"] = {0: 0.11, 1: 0.31, 3: 0.401}
+    text, leader = verdict(data, "ddpg+her", "ddpg+her+vds")
+    assert leader is None and text.startswith("**no clear difference** (every seed one way, by less than 0.02")
     data["ddpg+her+vds"]["area"] = {2: 0.9}
     assert verdict(data, "ddpg+her", "ddpg+her+vds") is None
 
