@@ -140,14 +140,19 @@ class Verdict(NamedTuple):
     leader: str | None
 
 
+def paired_difference(data: dict[str, dict], base: str, treatment: str, field: str) -> tuple[list[int], np.ndarray]:
+    """Common seeds of two methods and ``treatment - base`` of the per-seed ``field`` on them."""
+    if base not in data or treatment not in data:
+        return [], np.array([])
+    seeds = sorted(set(data[base][field]) & set(data[treatment][field]))
+    return seeds, np.array([data[treatment][field][s] - data[base][field][s] for s in seeds])
+
+
 def verdict(data: dict[str, dict], base: str, treatment: str) -> Verdict | None:
     """Paired comparison over common seeds of the mean success over evaluations."""
-    if base not in data or treatment not in data:
-        return None
-    seeds = sorted(set(data[base]["area"]) & set(data[treatment]["area"]))
+    seeds, diff = paired_difference(data, base, treatment, "area")
     if not seeds:
         return None
-    diff = np.array([data[treatment]["area"][s] - data[base]["area"][s] for s in seeds])
     ratio = np.mean([data[treatment]["wall"][s] / data[base]["wall"][s] for s in seeds])
     low, high = bootstrap_interval(diff, np.random.default_rng(BOOTSTRAP_SEED))
     paired = f"{len(seeds)} paired seed{'s' * (len(seeds) > 1)}"
@@ -185,11 +190,8 @@ def pending(data: dict[str, dict], pairs: Sequence[tuple[str, str]]) -> str | No
 
 def share_difference(data: dict[str, dict], base: str, treatment: str) -> str | None:
     """Paired difference of the share of chosen training goals that are unreachable (MazeC), or None."""
-    if base not in data or treatment not in data:
-        return None
-    seeds = sorted(set(data[base]["infeasible"]) & set(data[treatment]["infeasible"]))
-    diff = np.array([data[treatment]["infeasible"][s] - data[base]["infeasible"][s] for s in seeds])
-    if not len(diff) or not any(data[base]["infeasible"][s] > 0 for s in seeds):
+    seeds, diff = paired_difference(data, base, treatment, "infeasible")
+    if not seeds or not any(data[base]["infeasible"][s] > 0 for s in seeds):
         return None  # no unreachable goal in this env
     low, high = bootstrap_interval(diff, np.random.default_rng(BOOTSTRAP_SEED))
     fewer = "fewer" if high < 0 else ("more" if low > 0 else "no clearly different share of")
@@ -255,13 +257,14 @@ def default_pairs(methods: Sequence[str]) -> list[tuple[str, str]]:
     return pairs
 
 
-def run_notes(runs: Sequence[Run]) -> list[str]:
-    """The finished runs' ``note`` (how a run's training differs from its key), one line per distinct note."""
+def run_notes(runs: Sequence[Run], data: dict[str, dict]) -> list[str]:
+    """The finished runs' ``note`` (how a run's training differs from its key), one line per distinct note,
+    from the summaries :func:`method_table` read."""
+    summaries = {run.key: summary for d in data.values() for run, summary in zip(d["runs"], d["summaries"], strict=True)}
     by_note: dict[str, list[str]] = defaultdict(list)
     for run in runs:
-        note = load(run)[2].get("note")
-        if note:
-            by_note[note].append(f"{run.method} s{run.seed}")
+        if summaries[run.key].get("note"):
+            by_note[summaries[run.key]["note"]].append(f"{run.method} s{run.seed}")
     return [f"- Note on {', '.join(keys)} ({runs[0].env}): {note}." for note, keys in by_note.items()]
 
 
@@ -329,7 +332,7 @@ def grid_section(grid: str) -> list[str]:
             lines.append(f"- Share of chosen training goals that are unreachable, {method}: {fmt_interval(values, 3)}.")
         if shares:
             lines += [f"- {text}" for pair in pairs if (text := share_difference(data, *pair))]
-        lines += run_notes(done)
+        lines += run_notes(done, data)
         waiting = unfinished(env_runs)
         lines += [waiting] if waiting else []
         lines.append("")
