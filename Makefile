@@ -24,7 +24,7 @@ install: $(STAMP)
 # learns several times slower on the mazes, see benchmarks/RESULTS.md).
 demo: $(STAMP)
 	$(PY) -m sb3_vds.train --env MazeA-v0 --algo ddpg --sampler vds --tau 0.05 --timesteps 20000 \
-		--eval-freq 5000 --eval-episodes 50 --log-dir runs/demo
+		--eval-freq 5000 --eval-episodes 50 --log-dir runs/demo --overwrite
 
 test: $(STAMP)
 	$(PY) -m pytest -n 2 --durations=15 tests

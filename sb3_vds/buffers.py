@@ -134,8 +134,8 @@ def grow_replay_buffer(replay_buffer: ReplayBuffer, buffer_size: int, n_added: i
     if replay_buffer.full and not (replay_buffer.pos == 0 and n_added == old * n_envs):
         raise ValueError(
             f"The replay buffer (size {old * n_envs}) has overwritten transitions ({n_added} added), so it cannot grow "
-            f"to {buffer_size} as if it had been that large from the start: start a new run with --buffer-size "
-            f"{buffer_size}."
+            f"to {buffer_size} as if it had been that large from the start: start a new run with "
+            f"buffer_size={buffer_size} (--buffer-size {buffer_size} in sb3_vds.train)."
         )
     unknown = [
         name

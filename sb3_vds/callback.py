@@ -37,15 +37,20 @@ PAPER_VDS_KWARGS: dict[str, Any] = {
 }
 
 
-def find_curriculum(env: VecEnv | None) -> VecGoalCurriculum:
-    """The ``VecGoalCurriculum`` in a chain of vec-env wrappers, or a ValueError that says how to add it."""
+def find_curriculum(env: VecEnv | None, needed_by: str = "VDSCallback") -> VecGoalCurriculum:
+    """The ``VecGoalCurriculum`` in a chain of vec-env wrappers, or a ValueError that says how to add it.
+
+    :param env: the model's env
+    :param needed_by: what asks, named in the error
+    :return: the curriculum wrapper
+    """
     layer = env
     while isinstance(layer, VecEnvWrapper):
         if isinstance(layer, VecGoalCurriculum):
             return layer
         layer = layer.venv
     raise ValueError(
-        "VDSCallback needs the model's env to be wrapped in VecGoalCurriculum: "
+        f"{needed_by} needs the model's env to be wrapped in VecGoalCurriculum: "
         "env = VecGoalCurriculum(make_vec_env(env_id, n_envs=2)), then pass that env to the model."
     )
 
@@ -68,7 +73,8 @@ class VDSCallback(BaseCallback):
     cost about 1.24x.
 
     :param ensemble_size: K, number of Q-functions (at least 2 unless ``disagreement="uniform"``)
-    :param n_candidates: N, candidate goals per episode start
+    :param n_candidates: N, candidate goals per episode start; replaces the ``VecGoalCurriculum``'s own
+        ``n_candidates`` when training starts (None keeps the curriculum's, 1000 by default)
     :param disagreement: f, one of ``"std"``, ``"var"``, ``"tanh"``, ``"exp"``, ``"uniform"``, or a callable
         on the std tensor
     :param hidden_sizes: hidden layers of every member
@@ -84,7 +90,7 @@ class VDSCallback(BaseCallback):
     def __init__(
         self,
         ensemble_size: int = 3,
-        n_candidates: int = 1000,
+        n_candidates: int | None = None,
         disagreement: str | Callable[[th.Tensor], th.Tensor] = "std",
         hidden_sizes: Sequence[int] = (64, 64),
         batch_size: int = 256,
@@ -102,7 +108,7 @@ class VDSCallback(BaseCallback):
                 f"ensemble_size={ensemble_size}: a disagreement needs at least 2 members (the paper uses 3); "
                 "use disagreement='uniform' for plain HER."
             )
-        if n_candidates < 1:
+        if n_candidates is not None and n_candidates < 1:
             raise ValueError(f"n_candidates must be at least 1, got {n_candidates}.")
         if batch_size < 1 or updates_per_step < 0 or not hidden_sizes or min(hidden_sizes) < 1:
             raise ValueError("batch_size >= 1, updates_per_step >= 0 and non-empty positive hidden_sizes are required.")
@@ -143,7 +149,8 @@ class VDSCallback(BaseCallback):
         if normalize_env is not None and normalize_env.norm_obs:
             raise ValueError(
                 "VDSCallback scores candidates on raw observations, but VecNormalize(norm_obs=True) trains the networks on "
-                "normalised ones: normalise inside the policy instead (sb3_vds.policies.HerTD3Policy, normalize=True)."
+                "normalised ones: use VecNormalize(..., norm_obs=False) (reward normalisation only) and normalise "
+                "inside the policy instead (sb3_vds.policies.HerTD3Policy, normalize=True)."
             )
         self.ensemble = QEnsemble(
             model.policy,
@@ -157,7 +164,8 @@ class VDSCallback(BaseCallback):
         # Seeded from the model's seed, apart from SB3's own streams: same seed, same run.
         self._rng = np.random.default_rng(None if model.seed is None else [model.seed, 0x454E53])
         self.curriculum.sampler = ValueDisagreementSampler(self.ensemble, self.disagreement)
-        self.curriculum.n_candidates = self.n_candidates
+        if self.n_candidates is not None:
+            self.curriculum.n_candidates = self.n_candidates
         if self._pending_state is not None:
             self._restore(self._pending_state)
             self._pending_state = None
@@ -247,7 +255,8 @@ class VDSCallback(BaseCallback):
         self.ensemble.optimizer.load_state_dict(state["optimizer"])
         self._rng.bit_generator.state = state["rng_state"]
         self.curriculum.set_curriculum_state(state["curriculum"])
-        self.curriculum.n_candidates = self.n_candidates  # the callback's setting (overridable at load) wins
+        if self.n_candidates is not None:
+            self.curriculum.n_candidates = self.n_candidates  # the callback's setting (overridable at load) wins
         self.n_ensemble_updates = int(state["n_ensemble_updates"])
         self._update_budget = float(state["update_budget"])
 

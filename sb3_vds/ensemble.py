@@ -125,7 +125,11 @@ class QEnsemble(nn.Module):
 
     @th.no_grad()
     def features(self, observations: dict[str, th.Tensor]) -> th.Tensor:
-        """Features of the observations as the actor sees them (its preprocessing and normalisation), ``(B, F)``."""
+        """Features of the observations as the actor sees them (its preprocessing and normalisation).
+
+        :param observations: a batch of Dict observations as tensors, each key ``(B, ...)``
+        :return: features ``(B, F)``
+        """
         actor = self._actor(self.policy[0])
         return actor.extract_features(observations, actor.features_extractor).float()
 
@@ -142,7 +146,13 @@ class QEnsemble(nn.Module):
         return features, actions.float().reshape(len(features), -1)
 
     def q_values(self, features: th.Tensor, actions: th.Tensor, target: bool = False) -> th.Tensor:
-        """Q-values of all members, ``(K, B)``; inputs ``(B, .)`` shared or ``(K, B, .)`` per member."""
+        """Q-values of all members.
+
+        :param features: features ``(B, F)`` shared by the members, or ``(K, B, F)`` one batch per member
+        :param actions: actions ``(B, A)`` or ``(K, B, A)``, as ``features``
+        :param target: use the Polyak-averaged target members instead of the online ones
+        :return: Q-values ``(K, B)``
+        """
         net = self.q_target if target else self.q_net
         return net(th.cat([features, actions], dim=-1)).squeeze(-1)
 

@@ -160,11 +160,12 @@ class GoalSource:
                 "(or to CurriculumGoalWrapper for SubprocVecEnv)."
             )
 
-    def sample(self, n: int, seed: int) -> np.ndarray:
+    def sample(self, n: int, seed: int | np.random.Generator) -> np.ndarray:
         """Draw ``n`` candidate goals with a generator seeded by ``seed``.
 
         :param n: number of candidates
-        :param seed: seed of a fresh ``np.random.Generator`` (the curriculum draws it from its own stream)
+        :param seed: seed of a fresh ``np.random.Generator`` (the curriculum draws it from its own stream), or a
+            generator to draw from (a ``VecGoalCurriculum`` over a ``CurriculumGoalWrapper`` passes its own)
         :return: candidates ``(n, goal_dim)``
         """
         unwrapped: Any = self.env.unwrapped
@@ -212,10 +213,18 @@ class CurriculumGoalWrapper(gym.Wrapper):
         super().__init__(env)
         self._goal_source = GoalSource(env, candidate_sampler)
 
-    def sample_goals(self, n: int, seed: int) -> np.ndarray:
-        """Draw ``n`` candidates from the env's goal distribution (see :meth:`GoalSource.sample`)."""
+    def sample_goals(self, n: int, seed: int | np.random.Generator) -> np.ndarray:
+        """Draw ``n`` candidates from the env's goal distribution (see :meth:`GoalSource.sample`).
+
+        :param n: number of candidates
+        :param seed: a seed for a fresh generator, or a generator to draw from
+        :return: candidates ``(n, goal_dim)``
+        """
         return self._goal_source.sample(n, seed)
 
     def set_goal(self, goal: np.ndarray) -> None:
-        """Set the running episode's goal (see :meth:`GoalSource.set_goal`)."""
+        """Set the running episode's goal (see :meth:`GoalSource.set_goal`).
+
+        :param goal: one goal ``(goal_dim,)``
+        """
         self._goal_source.set_goal(goal)

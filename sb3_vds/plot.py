@@ -1,9 +1,10 @@
 """Plots: ``python -m sb3_vds.plot RUN_DIRS... -o out.png [--heatmaps]``.
 
-Success rate on uniform evaluation goals against env steps, one line per method: the mean over seeds
-with a 95% bootstrap interval. Run directories are those of ``python -m sb3_vds.train`` (or of the
-benchmark results), each with ``evaluations.csv`` and ``summary.json``. With ``--heatmaps``, the frontier
-maps saved by ``--heatmap-freq`` (``heatmaps/step_<N>.npz``) are rendered too.
+Success rate on uniform evaluation goals against env steps, one line per method and env: the mean over
+seeds with a 95% bootstrap interval (runs of one method on one env are its seeds). Run directories are
+those of ``python -m sb3_vds.train`` (or of the benchmark results), each with ``evaluations.csv`` and
+``summary.json``. With ``--heatmaps``, the frontier maps saved by ``--heatmap-freq``
+(``heatmaps/step_<N>.npz``) are rendered too.
 """
 
 from __future__ import annotations
@@ -64,33 +65,36 @@ def plot_runs(
 ) -> dict[str, dict[str, np.ndarray]]:
     """Plot success vs steps per method (mean and 95% bootstrap interval over seeds) into ``output``.
 
+    Runs with the same method and env are seeds of one line; runs of several envs get one line per
+    (env, method), labelled ``"<env>: <method>"``.
+
     :param run_dirs: directories holding ``evaluations.csv`` and ``summary.json``
     :param output: image path
     :param title: plot title (default: the envs' names)
     :param max_timesteps: plot evaluations up to this step only (a run trained past the budget compared)
-    :return: per method, the plotted steps, mean, low and high
+    :return: per line (the method, or ``"<env>: <method>"`` for several envs), the plotted steps, mean, low and high
     """
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    grouped: dict[str, list[dict[int, float]]] = defaultdict(list)
-    envs = set()
+    by_run: dict[tuple[str, str], list[dict[int, float]]] = defaultdict(list)
     for run_dir in run_dirs:
         method, env, curve = read_run(run_dir)
         if max_timesteps is not None:
             curve = {step: value for step, value in curve.items() if step <= max_timesteps}
         if curve:
-            grouped[method].append(curve)
-            envs.add(env)
-    if not grouped:
+            by_run[(env, method)].append(curve)
+    if not by_run:
         raise ValueError("No run directory with evaluations: pass directories holding evaluations.csv and summary.json.")
-    stats = {method: method_curves(curves) for method, curves in sorted(grouped.items())}
+    envs = {env for env, _ in by_run}
+    grouped = {(method if len(envs) == 1 else f"{env}: {method}"): curves for (env, method), curves in by_run.items()}
+    stats = {label: method_curves(curves) for label, curves in sorted(grouped.items())}
     fig, ax = plt.subplots(figsize=(6, 4))
-    for method, line in stats.items():
-        n_seeds = len(grouped[method])
-        ax.plot(line["steps"], line["mean"], label=f"{method} ({n_seeds} seed{'s' if n_seeds > 1 else ''})")
+    for label, line in stats.items():
+        n_seeds = len(grouped[label])
+        ax.plot(line["steps"], line["mean"], label=f"{label} ({n_seeds} seed{'s' if n_seeds > 1 else ''})")
         ax.fill_between(line["steps"], line["low"], line["high"], alpha=0.25)
     ax.set_xlabel("environment steps")
     ax.set_ylabel("success rate (uniform goals)")

@@ -45,7 +45,8 @@ class HerStabilizersMixin:
     :param normalize: normalise observations and goals inside the networks
     :param action_l2: coefficient of the action L2 penalty (original: 1.0)
     :param target_q_clip: ``(low, high)`` clip of target Q-values, e.g. ``(-1 / (1 - gamma), 0)``; None: off
-    :param features_extractor_class: used only when ``normalize=False`` (SB3's default otherwise)
+    :param features_extractor_class: the features extractor with ``normalize=False`` (default: SB3's); with
+        ``normalize=True`` the policy uses its own ``NormalizedCombinedExtractor`` and refuses another class
     :param features_extractor_kwargs: keyword arguments of the features extractor
     :param kwargs: the rest of the SB3 policy's arguments (``net_arch``, ``activation_fn``, ...)
     """
@@ -78,6 +79,11 @@ class HerStabilizersMixin:
         if normalize:
             if not isinstance(observation_space, spaces.Dict):
                 raise TypeError("normalize=True needs Dict observations (a goal-conditioned env).")
+            if features_extractor_class not in (None, NormalizedCombinedExtractor):
+                raise ValueError(
+                    f"features_extractor_class={getattr(features_extractor_class, '__name__', features_extractor_class)} "
+                    "would replace the normalising extractor of normalize=True: pass normalize=False to use it."
+                )
             features_extractor_class = NormalizedCombinedExtractor
             # One statistics module for every network (actor, critic, targets), as baselines' HER had one
             # o/g normaliser.

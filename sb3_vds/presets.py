@@ -64,6 +64,14 @@ def _her_buffer(her: bool) -> dict[str, Any]:
     }
 
 
+def _check_episode_steps(max_episode_steps: int) -> None:
+    if max_episode_steps < 2:
+        raise ValueError(
+            f"max_episode_steps={max_episode_steps}: gamma = 1 - 1/T needs an episode length T of at least 2 "
+            "(pass the env's time limit, e.g. 50 for the mazes and Fetch)."
+        )
+
+
 def her_paper_kwargs(algo: str = "ddpg", max_episode_steps: int = 50, her: bool = True) -> dict[str, Any]:
     """Constructor arguments of the original HER's configuration for ``algo``.
 
@@ -78,6 +86,7 @@ def her_paper_kwargs(algo: str = "ddpg", max_episode_steps: int = 50, her: bool 
     """
     algo = algo.lower()
     algorithm_class(algo)
+    _check_episode_steps(max_episode_steps)
     gamma = 1.0 - 1.0 / max_episode_steps
     clip = (-1.0 / (1.0 - gamma), 0.0)
     common: dict[str, Any] = {
@@ -137,6 +146,7 @@ def sb3_plain_kwargs(algo: str = "ddpg", max_episode_steps: int = 50, her: bool 
 
     algo = algo.lower()
     algorithm_class(algo)
+    _check_episode_steps(max_episode_steps)
     kwargs: dict[str, Any] = {
         "policy": "MultiInputPolicy",
         "policy_kwargs": {"net_arch": [256, 256, 256]},

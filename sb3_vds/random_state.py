@@ -39,7 +39,7 @@ def get_random_state(model: BaseAlgorithm, eval_env: VecEnv | None = None) -> di
         "torch": th.get_rng_state(),
         "torch_cuda": th.cuda.get_rng_state_all() if th.cuda.is_available() else [],
         "action_space": model.action_space.np_random.bit_generator.state,
-        "curriculum": find_curriculum(env).get_curriculum_state(),
+        "curriculum": find_curriculum(env, "get_random_state").get_curriculum_state(),
         "train_envs": _env_streams(env),
         "eval_envs": [] if eval_env is None else _env_streams(eval_env),
     }
@@ -69,7 +69,7 @@ def set_random_state(model: BaseAlgorithm, eval_env: VecEnv | None, state: dict[
     if state["torch_cuda"] and th.cuda.is_available():
         th.cuda.set_rng_state_all(state["torch_cuda"])
     model.action_space.np_random.bit_generator.state = state["action_space"]
-    find_curriculum(env).set_curriculum_state(state["curriculum"])
+    find_curriculum(env, "set_random_state").set_curriculum_state(state["curriculum"])
     for venv, key in streams:
         # The seeds SB3 left for the next reset would re-seed these streams from the start.
         venv.unwrapped._reset_seeds()

@@ -120,7 +120,12 @@ class UniformGoalSampler(GoalSampler):
     """Every candidate has the same weight: the env's own goal distribution, i.e. plain HER."""
 
     def score(self, observations: ObsDict, candidates: np.ndarray) -> np.ndarray:
-        """Constant weights ``(n_envs, n_candidates)``."""
+        """Constant weights: every candidate equally likely.
+
+        :param observations: the first observation of each resetting env (unused)
+        :param candidates: candidate goals ``(n_envs, n_candidates, goal_dim)``
+        :return: ones ``(n_envs, n_candidates)``
+        """
         return np.ones(candidates.shape[:2])
 
 
@@ -145,7 +150,12 @@ class ValueDisagreementSampler(GoalSampler):
         self.score_batch_size = score_batch_size
 
     def score(self, observations: ObsDict, candidates: np.ndarray) -> np.ndarray:
-        """f(delta(g)) for every candidate, one batched pass over all envs and candidates."""
+        """f(delta(g)) for every candidate, one batched pass over all envs and candidates.
+
+        :param observations: the first observation of each resetting env, each key ``(n_envs, ...)``
+        :param candidates: candidate goals ``(n_envs, n_candidates, goal_dim)``
+        :return: weights ``(n_envs, n_candidates)``
+        """
         n_envs, n_candidates = candidates.shape[:2]
         # Tile each env's s0 over its candidates, goal replaced: the ensemble scores (s0, g, pi(s0, g)).
         tiled: dict[str, Any] = {key: np.repeat(value, n_candidates, axis=0) for key, value in observations.items()}

@@ -246,6 +246,20 @@ class EvalCheckpointCallback(BaseCallback):
         shutil.rmtree(old, ignore_errors=True)
 
 
+def _positive_int(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {value}")
+    return value
+
+
+def _non_negative_int(text: str) -> int:
+    value = int(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be 0 or more, got {value}")
+    return value
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The CLI's arguments."""
     parser = argparse.ArgumentParser(prog="python -m sb3_vds.train", description=__doc__.split("\n")[0])
@@ -256,47 +270,167 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--config", default="paper", choices=("paper", "sb3"), help="paper: original HER settings; sb3: plain SB3"
     )
-    parser.add_argument("--timesteps", type=int, default=None, help="env steps (default: per env, see ENV_DEFAULTS)")
+    parser.add_argument("--timesteps", type=_positive_int, default=None, help="env steps (default: per env, see ENV_DEFAULTS)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument(
         "--n-envs",
-        type=int,
+        type=_positive_int,
         default=None,
         help="parallel training envs (default: the checkpoint's on --resume, else the paper's: 2 for ddpg/td3, 1 for sac/tqc)",
     )
     parser.add_argument("--vec-env", default="dummy", choices=("dummy", "subproc"))
-    parser.add_argument("--log-dir", default=None, help="run directory (default: runs/<env>_<method>_s<seed>)")
-    parser.add_argument("--eval-freq", type=int, default=None, help="env steps between evaluations")
-    parser.add_argument("--eval-episodes", type=int, default=100)
-    parser.add_argument("--eval-envs", type=int, default=10, help="parallel envs of the evaluation")
-    parser.add_argument("--checkpoint-freq", type=int, default=None, help="env steps between checkpoints (default: eval freq)")
-    parser.add_argument("--resume", action="store_true", help="continue from the run directory's last checkpoint")
+    parser.add_argument(
+        "--log-dir", default=None, help="run directory (default: runs/<env>_<method>_s<seed>, variants in brackets)"
+    )
+    parser.add_argument("--eval-freq", type=_positive_int, default=None, help="env steps between evaluations")
+    parser.add_argument("--eval-episodes", type=_positive_int, default=100)
+    parser.add_argument("--eval-envs", type=_positive_int, default=10, help="parallel envs of the evaluation")
+    parser.add_argument(
+        "--checkpoint-freq",
+        type=_non_negative_int,
+        default=None,
+        help="env steps between checkpoints (default: eval freq; 0: at the end)",
+    )
+    parser.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue from the run directory's last checkpoint (the options that define the run must match it)",
+    )
+    parser.add_argument("--overwrite", action="store_true", help="replace the run already in --log-dir (default: refuse)")
     parser.add_argument("--vds-preset", default="default", choices=("default", "paper"), help="paper: PAPER_VDS_KWARGS")
-    parser.add_argument("--ensemble-size", type=int, default=None)
-    parser.add_argument("--n-candidates", type=int, default=None)
+    parser.add_argument("--ensemble-size", type=_positive_int, default=None)
+    parser.add_argument("--n-candidates", type=_positive_int, default=None)
     parser.add_argument("--disagreement", default=None, choices=sorted(DISAGREEMENT_FUNCTIONS))
-    parser.add_argument("--ensemble-hidden", type=int, nargs="+", default=None, help="hidden sizes, e.g. 256 256 256")
-    parser.add_argument("--ensemble-batch", type=int, default=None, help="transitions per member and update")
+    parser.add_argument("--ensemble-hidden", type=_positive_int, nargs="+", default=None, help="hidden sizes, e.g. 64 64")
+    parser.add_argument("--ensemble-batch", type=_positive_int, default=None, help="transitions per member and update")
     parser.add_argument("--ensemble-updates-per-step", type=float, default=None)
-    parser.add_argument("--heatmap-freq", type=int, default=0, help="mazes + VDS: env steps between frontier heatmaps")
+    parser.add_argument("--heatmap-freq", type=_non_negative_int, default=0, help="mazes + VDS: env steps between heatmaps")
     parser.add_argument("--tau", type=float, default=None, help="override the config's Polyak tau (SB3 convention)")
     parser.add_argument(
         "--buffer-size",
-        type=int,
+        type=_positive_int,
         default=None,
-        help="replay buffer size (default: the config's, 1e6); with --resume, a larger one grows the checkpoint's buffer",
+        help=(
+            "replay buffer size (default: the config's, 1e6 for ddpg/td3, 2e6 for sac/tqc); "
+            "with --resume, a larger one grows the checkpoint's buffer"
+        ),
     )
-    parser.add_argument("--torch-threads", type=int, default=1)
+    parser.add_argument("--torch-threads", type=_positive_int, default=1)
     parser.add_argument("--progress-bar", action=argparse.BooleanOptionalAction, default=True)
     parser.add_argument("--tensorboard", action=argparse.BooleanOptionalAction, default=True)
     parser.add_argument("--verbose", type=int, default=1)
     return parser
 
 
+#: VDS options as ``(argument, label)``: a given one becomes part of the method's name (``ddpg+her+vds[k=5]``).
+VDS_VARIANT_LABELS = (
+    ("ensemble_size", "k"),
+    ("n_candidates", "n"),
+    ("disagreement", "f"),
+    ("ensemble_hidden", "hidden"),
+    ("ensemble_batch", "batch"),
+    ("ensemble_updates_per_step", "u"),
+)
+
+#: Options that define what a run trains: ``--resume`` refuses a value that differs from the checkpoint's
+#: (an option left out, None here, keeps the checkpoint's; ``--n-envs`` is taken from it).
+RUN_DEFINING_OPTIONS = (
+    "env",
+    "algo",
+    "sampler",
+    "no_her",
+    "config",
+    "seed",
+    "n_envs",
+    "tau",
+    "vds_preset",
+    *(name for name, _ in VDS_VARIANT_LABELS),
+)
+
+
+class UsageError(ValueError):
+    """Arguments that cannot train the run asked for; the message names the option to change."""
+
+
+def _label_value(value: Any) -> str:
+    if isinstance(value, (list, tuple)):
+        return "x".join(str(item) for item in value)
+    return f"{value:g}" if isinstance(value, float) else str(value)
+
+
 def method_name(args: argparse.Namespace) -> str:
-    """The run's method spelled as its combination, e.g. ``ddpg+her+vds`` (variants go in brackets)."""
+    """The run's method spelled as its combination, e.g. ``ddpg+her+vds``, with the options that change
+    what it trains in brackets, e.g. ``ddpg+her+vds[k=5,f=tanh]`` or ``ddpg+her[sb3]`` (the run's default
+    directory name and its line in ``sb3_vds.plot``).
+
+    :param args: the parsed arguments
+    :return: the method's name
+    """
     parts = [args.algo] + ([] if args.no_her else ["her"]) + (["vds"] if args.sampler == "vds" else [])
-    return "+".join(parts)
+    variant = ["sb3"] if args.config == "sb3" else []
+    if args.tau is not None:
+        variant.append(f"tau={_label_value(args.tau)}")
+    if args.sampler == "vds":
+        variant += ["paper-ensemble"] if args.vds_preset == "paper" else []
+        given = [(label, getattr(args, name)) for name, label in VDS_VARIANT_LABELS if getattr(args, name) is not None]
+        variant += [f"{label}={_label_value(value)}" for label, value in given]
+    name = "+".join(parts)
+    return f"{name}[{','.join(variant)}]" if variant else name
+
+
+def check_args(args: argparse.Namespace) -> None:
+    """Refuse option combinations that would be ignored or fail later, naming the option to change.
+
+    :param args: the parsed arguments
+    """
+    if args.sampler != "vds":
+        given = [name for name, _ in VDS_VARIANT_LABELS if getattr(args, name) is not None]
+        given += ["vds_preset"] if args.vds_preset != "default" else []
+        given += ["heatmap_freq"] if args.heatmap_freq > 0 else []
+        if given:
+            flags = ", ".join(_flag(name) for name in given)
+            raise UsageError(
+                f"{flags} set(s) the VDS ensemble, which --sampler {args.sampler} has none of: drop it or use --sampler vds."
+            )
+    if args.tau is not None and not 0.0 < args.tau <= 1.0:
+        raise UsageError(f"--tau {args.tau}: the Polyak coefficient (SB3 convention) must be in (0, 1].")
+    if args.resume and args.overwrite:
+        raise UsageError("--resume continues the run in --log-dir and --overwrite replaces it: pass one of them.")
+
+
+def _flag(name: str) -> str:
+    return "--" + name.replace("_", "-")
+
+
+def _spell(name: str, value: Any) -> str:
+    """How an option's value reads on the command line (``--no-her``, ``--ensemble-hidden 64 64``)."""
+    if isinstance(value, bool):
+        return _flag(name) if value else f"no {_flag(name)}"
+    if isinstance(value, (list, tuple)):
+        return f"{_flag(name)} {' '.join(str(item) for item in value)}"
+    return f"{_flag(name)} {value}" if value is not None else f"no {_flag(name)}"
+
+
+def check_resume(args: argparse.Namespace, meta: dict[str, Any], log_dir: str) -> None:
+    """Refuse a ``--resume`` whose run-defining options differ from those the checkpoint was trained with:
+    they would be ignored (the model and ensemble come from the checkpoint) or train another method on the
+    same results.
+
+    :param args: the parsed arguments (``--n-envs`` already filled in by :func:`run_config`)
+    :param meta: the checkpoint's ``meta.json``
+    :param log_dir: the run directory (for the message)
+    """
+    saved = meta.get("config") or {}
+    for name in RUN_DEFINING_OPTIONS:
+        value = getattr(args, name)
+        if name not in saved or value is None or value == saved[name]:
+            continue
+        if isinstance(value, list) and saved[name] is not None and list(value) == list(saved[name]):
+            continue
+        raise UsageError(
+            f"--resume: {_spell(name, value)} differs from the checkpoint in {log_dir}, trained with "
+            f"{_spell(name, saved[name])}: pass that to continue the run, or train a new one in another --log-dir."
+        )
 
 
 def vds_kwargs(args: argparse.Namespace) -> dict[str, Any]:
@@ -407,8 +541,47 @@ def run_config(args: argparse.Namespace, meta: dict[str, Any] | None = None) -> 
     return {**vars(args), "method": method_name(args)}
 
 
+#: What a run writes into its directory (``--overwrite`` removes them first).
+RUN_OUTPUTS = ("evaluations.csv", "summary.json", "final_model.zip", "heatmaps", CHECKPOINT_DIR)
+
+
+def _clear_run(log_dir: str) -> None:
+    for name in RUN_OUTPUTS:
+        path = os.path.join(log_dir, name)
+        for candidate in (path, path + ".tmp", path + ".old") if name == CHECKPOINT_DIR else (path,):
+            if os.path.isdir(candidate):
+                shutil.rmtree(candidate)
+            elif os.path.exists(candidate):
+                os.remove(candidate)
+
+
+def _prepare_log_dir(args: argparse.Namespace, log_dir: str) -> dict[str, Any] | None:
+    """The checkpoint's metadata to resume from, or None for a new run; never lets a new run delete an old one."""
+    if args.resume:
+        recover_checkpoint(log_dir)
+        meta = read_checkpoint(log_dir)
+        if meta is None:
+            # Evaluations without a checkpoint cannot be continued: the new run replaces them.
+            if args.verbose:
+                print(f"No checkpoint in {log_dir}: starting a new run", flush=True)
+            _clear_run(log_dir)
+        return meta
+    if args.overwrite:
+        _clear_run(log_dir)
+    elif os.path.exists(os.path.join(log_dir, "evaluations.csv")) or read_checkpoint(log_dir) is not None:
+        raise UsageError(
+            f"{log_dir} already holds a run: pass --resume to continue it, --overwrite to replace it, or another --log-dir."
+        )
+    return None
+
+
 def run(args: argparse.Namespace) -> dict[str, Any]:
-    """Train (or resume) one run as described by ``args``; return a summary."""
+    """Train (or resume) one run as described by ``args``; return a summary.
+
+    :param args: the parsed arguments of :func:`build_parser`
+    :return: the run's summary (also written to ``summary.json``)
+    """
+    check_args(args)
     th.set_num_threads(args.torch_threads)
     ensure_env_registered(args.env)
     defaults = ENV_DEFAULTS.get(args.env, EnvDefaults(100_000, episode_steps(args.env)))
@@ -417,10 +590,10 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     checkpoint_freq = args.checkpoint_freq if args.checkpoint_freq is not None else eval_freq
     log_dir = args.log_dir or os.path.join("runs", f"{args.env}_{method_name(args)}_s{args.seed}")
     os.makedirs(log_dir, exist_ok=True)
-    if args.resume:
-        recover_checkpoint(log_dir)
-    meta = read_checkpoint(log_dir) if args.resume else None
+    meta = _prepare_log_dir(args, log_dir)
     config = run_config(args, meta)
+    if meta is not None:
+        check_resume(args, meta, log_dir)
 
     env = make_train_env(args.env, args.n_envs, args.seed, args.vec_env)
     eval_env = make_vec_env(args.env, n_envs=min(args.eval_envs, args.eval_episodes), seed=args.seed + 10_000)
@@ -444,10 +617,6 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         if args.verbose:
             print(f"Resuming {log_dir} at {model.num_timesteps} steps", flush=True)
     else:
-        if args.resume and args.verbose:
-            print(f"No checkpoint in {log_dir}: starting a new run", flush=True)
-        if os.path.exists(os.path.join(log_dir, "evaluations.csv")):
-            os.remove(os.path.join(log_dir, "evaluations.csv"))
         T = defaults.max_episode_steps
         if args.config == "paper":
             kwargs = her_paper_kwargs(args.algo, T, her=not args.no_her)
@@ -509,8 +678,12 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``python -m sb3_vds.train``."""
-    args = build_parser().parse_args(argv)
-    summary = run(args)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        summary = run(args)
+    except UsageError as error:
+        parser.error(str(error))
     if args.verbose:
         print(json.dumps(summary, indent=1))
     return 0

@@ -56,7 +56,8 @@ class VecGoalCurriculum(VecEnvWrapper):
     :param venv: the vec env (``DummyVecEnv``, or ``SubprocVecEnv`` whose envs have ``sample_goals`` and
         ``set_goal``: the mazes do, other envs get them from :class:`~sb3_vds.CurriculumGoalWrapper`)
     :param sampler: scores candidates; uniform by default
-    :param n_candidates: N, candidates per episode start (paper: 1000)
+    :param n_candidates: N, candidates per episode start (paper: 1000); a ``VDSCallback`` given its own
+        ``n_candidates`` replaces it when training starts
     :param candidate_sampler: ``fn(env, n, rng) -> goals`` for goal envs sb3_vds does not know (``DummyVecEnv``)
     :param seed: seed of the curriculum's generator (default: the wrapped env's pending seed, if any); the
         model's seed replaces it (SB3 calls ``env.seed``)
@@ -77,7 +78,8 @@ class VecGoalCurriculum(VecEnvWrapper):
         while isinstance(layer, VecEnvWrapper):
             if isinstance(layer, VecNormalize):
                 raise ValueError(
-                    "VecGoalCurriculum must wrap the env before VecNormalize (VecNormalize(VecGoalCurriculum(venv))): "
+                    "VecGoalCurriculum must wrap the env before VecNormalize (VecNormalize(VecGoalCurriculum(venv)), with "
+                    "norm_obs=False when a VDSCallback scores the goals): "
                     "it writes raw goals into the observations."
                 )
             layer = layer.venv
@@ -167,10 +169,16 @@ class VecGoalCurriculum(VecEnvWrapper):
         return stats
 
     def get_curriculum_state(self) -> dict[str, Any]:
-        """What a resumed run needs to continue the same goal sequence: the generator state and N."""
+        """What a resumed run needs to continue the same goal sequence: the generator state and N.
+
+        :return: a picklable state for :meth:`set_curriculum_state`
+        """
         return {"rng_state": self._rng.bit_generator.state, "n_candidates": self.n_candidates}
 
     def set_curriculum_state(self, state: dict[str, Any]) -> None:
-        """Restore :meth:`get_curriculum_state`'s output."""
+        """Restore :meth:`get_curriculum_state`'s output.
+
+        :param state: the saved state
+        """
         self._rng.bit_generator.state = state["rng_state"]
         self.n_candidates = int(state["n_candidates"])

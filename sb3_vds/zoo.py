@@ -5,7 +5,8 @@
 ``--gym-packages sb3_vds`` registers the mazes and gymnasium-robotics' Fetch ``-v4`` and Hand envs;
 ``--conf-file sb3_vds.zoo`` makes the zoo read :data:`hyperparams` here, one entry per env of
 :data:`sb3_vds.train.ENV_DEFAULTS`: the original HER's settings (:func:`sb3_vds.presets.her_paper_kwargs`,
-2 envs, the default budget), the training env wrapped in a :class:`~sb3_vds.VecGoalCurriculum`
+the paper's number of envs, :func:`sb3_vds.presets.paper_n_envs`: 2 for ddpg/td3, 1 for sac/tqc, and the
+default budget), the training env wrapped in a :class:`~sb3_vds.VecGoalCurriculum`
 (``vec_env_wrapper``) driven by a :class:`~sb3_vds.VDSCallback` (``callback``), and ``is_success`` written
 to the monitor files (``monitor_kwargs``; the zoo does so only for old robotics entry points).
 

@@ -20,6 +20,8 @@ from sb3_vds.plot import main as plot_main
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 TINY_CLI = ["--eval-episodes", "4", "--eval-envs", "2", "--no-progress-bar", "--no-tensorboard", "--verbose", "0"]
 TINY_NETS = ["--ensemble-hidden", "8", "--ensemble-batch", "16", "--n-candidates", "32"]
+#: How TINY_NETS reads in a method's name.
+TINY_VARIANT = "n=32,hidden=8,batch=16"
 
 
 def read_rows(path):
@@ -40,7 +42,7 @@ def test_cli_trains_evaluates_checkpoints_and_resumes(tmp_path):
     assert os.path.exists(os.path.join(log_dir, "checkpoint", "replay_buffer.pkl"))
     with open(os.path.join(log_dir, "summary.json")) as file:
         summary = json.load(file)
-    assert summary["method"] == "ddpg+her+vds" and summary["timesteps"] == 400
+    assert summary["method"] == f"ddpg+her+vds[{TINY_VARIANT}]" and summary["timesteps"] == 400
     assert summary["vds_update_seconds"] > 0 and summary["counters_since_timesteps"] == 0
     assert summary["sb3_vds_version"] == __version__
     goals = np.load(os.path.join(log_dir, "checkpoint", train.CHOSEN_GOALS_FILE))
@@ -138,6 +140,50 @@ def test_resumed_uniform_run_does_not_replay_its_goals(tmp_path):
     assert not np.array_equal(resumed[len(goals) : len(goals) + 2], goals[:2])
 
 
+def test_cli_refuses_to_lose_or_mix_runs(tmp_path, capsys):
+    log_dir = str(tmp_path / "run")
+    args = ["--env", "MazeA-v0", "--sampler", "uniform", "--timesteps", "100", "--eval-freq", "100", "--log-dir", log_dir]
+    args += TINY_CLI
+
+    def refused(extra, message):
+        with pytest.raises(SystemExit):
+            train.main([*args, *extra])
+        assert message in capsys.readouterr().err, message
+
+    assert train.main(args) == 0
+    before = read_rows(os.path.join(log_dir, "evaluations.csv"))
+    # A second new run in the same directory would delete the first one's results.
+    refused([], "already holds a run: pass --resume to continue it, --overwrite to replace it")
+    assert read_rows(os.path.join(log_dir, "evaluations.csv")) == before
+    # A resume with options the checkpoint was not trained with would train another method on its results.
+    refused(["--resume", "--sampler", "vds"], "--sampler vds differs from the checkpoint")
+    refused(["--resume", "--algo", "td3"], "trained with --algo ddpg: pass that to continue the run")
+    refused(["--resume", "--seed", "1"], "--seed 1 differs")
+    refused(["--resume", "--tau", "0.01"], "trained with no --tau")
+    refused(["--resume", "--no-her"], "--no-her differs from the checkpoint")
+    # Options that would be ignored, and values that cannot work.
+    refused(["--ensemble-size", "5", "--overwrite"], "--ensemble-size set(s) the VDS ensemble, which --sampler uniform")
+    refused(["--resume", "--overwrite"], "pass one of them")
+    refused(["--eval-freq", "0"], "must be a positive integer")
+    refused(["--tau", "1.5"], "must be in (0, 1]")
+    # Options left out keep the checkpoint's; --overwrite starts the run again.
+    assert train.main([*args, "--resume", "--timesteps", "200"]) == 0
+    assert len(read_rows(os.path.join(log_dir, "evaluations.csv"))) == 2
+    assert train.main([*args, "--overwrite"]) == 0
+    assert len(read_rows(os.path.join(log_dir, "evaluations.csv"))) == 1
+
+
+def test_method_names_spell_the_variant():
+    def name(*argv):
+        return train.method_name(train.build_parser().parse_args(list(argv)))
+
+    assert name() == "ddpg+her+vds"
+    assert name("--sampler", "uniform", "--config", "sb3") == "ddpg+her[sb3]"
+    assert name("--disagreement", "tanh", "--ensemble-size", "5") == "ddpg+her+vds[k=5,f=tanh]"
+    assert name("--algo", "sac", "--tau", "0.05", "--vds-preset", "paper") == "sac+her+vds[tau=0.05,paper-ensemble]"
+    assert name("--ensemble-hidden", "64", "64", "--ensemble-updates-per-step", "0.5") == "ddpg+her+vds[hidden=64x64,u=0.5]"
+
+
 def test_recover_checkpoint_prefers_the_finished_swap(tmp_path):
     log_dir = str(tmp_path)
     os.makedirs(tmp_path / "checkpoint.old")
@@ -185,8 +231,8 @@ def test_mid_run_checkpoint_holds_whole_episodes(tmp_path):
     "extra, method",
     [
         (["--sampler", "uniform", "--no-her"], "ddpg"),
-        (["--algo", "sac", "--vec-env", "subproc"], "sac+her+vds"),
-        (["--config", "sb3", "--algo", "td3", "--heatmap-freq", "200"], "td3+her+vds"),
+        (["--algo", "sac", "--vec-env", "subproc", *TINY_NETS], f"sac+her+vds[{TINY_VARIANT}]"),
+        (["--config", "sb3", "--algo", "td3", "--heatmap-freq", "200", *TINY_NETS], f"td3+her+vds[sb3,{TINY_VARIANT}]"),
     ],
 )
 def test_cli_variants(tmp_path, extra, method):
@@ -201,7 +247,6 @@ def test_cli_variants(tmp_path, extra, method):
         "--log-dir",
         log_dir,
         *TINY_CLI,
-        *TINY_NETS,
         *extra,
     ]
     assert train.main(args) == 0
@@ -269,6 +314,12 @@ def test_plot_writes_success_curves_with_intervals(tmp_path):
     stats = plot_runs([str(path) for path in sorted(tmp_path.glob("ddpg*"))], str(output), max_timesteps=5000)
     assert list(stats["ddpg+her"]["steps"]) == [5000]
     np.testing.assert_allclose(stats["ddpg+her+vds"]["mean"], [0.3])
+    # Another env's run of the same method is a line of its own, not a fourth seed.
+    other = tmp_path / "mazec_run"
+    shutil.copytree(sorted(tmp_path.glob("ddpg+her+vds*"))[0], other)
+    (other / "summary.json").write_text(json.dumps({"method": "ddpg+her+vds", "env": "MazeC-v0"}))
+    stats = plot_runs([str(path) for path in sorted(tmp_path.glob("ddpg*"))] + [str(other)], str(output))
+    assert sorted(stats) == ["MazeB-v0: ddpg+her", "MazeB-v0: ddpg+her+vds", "MazeC-v0: ddpg+her+vds"]
     low, high = bootstrap_interval(np.array([0.0, 0.1, 0.2]), np.random.default_rng(0))
     assert 0.0 <= low < 0.1 < high <= 0.2 + 1e-12
     assert bootstrap_interval(np.array([0.5]), np.random.default_rng(0)) == (0.5, 0.5)
@@ -308,9 +359,16 @@ def test_runner_match_selects_a_subset(capsys):
 
 
 def _tiny_runs():
-    extra = tuple(TINY_CLI + TINY_NETS)
     return [
-        Run("MazeA-v0", vds=vds, seed=0, timesteps=200, eval_freq=100, eval_episodes=2, extra_args=extra)
+        Run(
+            "MazeA-v0",
+            vds=vds,
+            seed=0,
+            timesteps=200,
+            eval_freq=100,
+            eval_episodes=2,
+            extra_args=tuple(TINY_CLI + (TINY_NETS if vds else [])),
+        )
         for vds in (False, True)
     ]
 
@@ -447,7 +505,7 @@ def _readme_blocks(language):
 
 #: How the README's commands are shortened for the tests (argparse keeps the last value of a repeated option).
 README_TINY = {
-    "-m sb3_vds.train": ["--timesteps", "200", "--eval-freq", "200", "--heatmap-freq", "200", *TINY_CLI, *TINY_NETS],
+    "-m sb3_vds.train": ["--timesteps", "200", "--eval-freq", "200", *TINY_CLI],
     "-m sb3_vds.plot": [],
     "examples/": ["--timesteps", "300", "--eval-episodes", "5"],
     "-m rl_zoo3.train": ["-n", "300", "--eval-freq", "200", "--eval-episodes", "2", "--num-threads", "1"],
@@ -468,13 +526,16 @@ def test_readme_commands_run(tmp_path):
             words[0] = os.path.join(ROOT, words[0])
         if kind == "benchmarks/cost.py":
             words = [w for w in words if w != "FetchPush-v4"]  # one env is enough to exercise the command
+        tiny = README_TINY[kind]
+        if kind == "-m sb3_vds.train" and "uniform" not in words:
+            tiny = [*tiny, "--heatmap-freq", "200", *TINY_NETS]  # small ensembles (a uniform run has none)
         # The same command with a tiny budget, in tmp_path (its runs/, plots/ and logs/ land there).
         status = subprocess.run(
-            [sys.executable, *words, *README_TINY[kind]], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300
+            [sys.executable, *words, *tiny], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300
         )
         assert status.returncode == 0, (command, status.stdout[-1000:], status.stderr[-2000:])
-    assert (tmp_path / "plots" / "success.png").exists()
-    assert list((tmp_path / "plots" / "success_heatmaps").glob("*.png"))
+    assert (tmp_path / "plots" / "mazeb.png").exists()
+    assert list((tmp_path / "plots" / "mazec_heatmaps").glob("*.png"))
 
 
 def test_readme_python_snippets_run(tmp_path, monkeypatch):

@@ -247,3 +247,6 @@ def test_goal_outside_free_space_is_an_error(bad_goal):
         env.reset(options={"start": np.zeros(2)})
     with pytest.raises(ValueError, match="Unknown maze"):
         MazeEnv("MazeZ")
+    # A custom layout's messages do not name the default maze.
+    with pytest.raises(ValueError, match="free space of custom maze"):
+        MazeEnv(layout=MAZE_LAYOUTS["MazeB"]).reset(options={"goal": np.array([-0.99, -0.99])})

@@ -213,3 +213,17 @@ def test_presets_spell_out_the_original_settings():
     for preset in (her_paper_kwargs, paper_n_envs):
         with pytest.raises(ValueError, match="Unsupported algorithm"):
             preset("ppo")
+    for preset in (her_paper_kwargs, sb3_plain_kwargs):
+        with pytest.raises(ValueError, match="episode length T of at least 2"):
+            preset("ddpg", max_episode_steps=0)
+
+
+def test_normalising_policy_refuses_another_features_extractor():
+    from stable_baselines3.common.torch_layers import CombinedExtractor
+
+    kwargs = small_paper_kwargs("ddpg")
+    kwargs["policy_kwargs"]["features_extractor_class"] = CombinedExtractor
+    with pytest.raises(ValueError, match="pass normalize=False to use it"):
+        make_model(**kwargs)
+    kwargs["policy_kwargs"]["normalize"] = False
+    assert isinstance(make_model(**kwargs).policy.actor.features_extractor, CombinedExtractor)

@@ -18,6 +18,7 @@ from sb3_vds import (
     ValueDisagreementSampler,
     VDSCallback,
     VecGoalCurriculum,
+    get_random_state,
 )
 from sb3_vds.buffers import grow_replay_buffer, sample_ensemble_batch
 from sb3_vds.samplers import DISAGREEMENT_FUNCTIONS
@@ -417,6 +418,8 @@ def test_bad_inputs_are_clear_errors():
     model = DDPG(env=make_vec_env("MazeA-v0", n_envs=2), replay_buffer_class=HerReplayBuffer, **tiny())
     with pytest.raises(ValueError, match="VecGoalCurriculum"):
         model.learn(10, callback=VDSCallback())
+    with pytest.raises(ValueError, match="get_random_state needs the model's env to be wrapped in VecGoalCurriculum"):
+        get_random_state(model, None)
     # Unsupported algorithm.
     ppo = PPO("MultiInputPolicy", make_curriculum(), n_steps=64, batch_size=32)
     with pytest.raises(TypeError, match="DDPG, TD3, SAC"):
@@ -494,6 +497,15 @@ def test_vds_refuses_vecnormalize_of_observations():
     model = DDPG(env=env, seed=0, replay_buffer_class=HerReplayBuffer, **tiny())
     with pytest.raises(ValueError, match="normalize=True"):
         model.learn(10, callback=VDSCallback(**TINY_VDS))
+
+
+def test_callback_keeps_the_curriculums_candidates_unless_given():
+    env = make_curriculum(n_candidates=8)
+    model = DDPG(env=env, seed=0, replay_buffer_class=HerReplayBuffer, **tiny())
+    model.learn(10, callback=VDSCallback(**{**TINY_VDS, "n_candidates": None}))
+    assert env.n_candidates == 8
+    model.learn(10, callback=VDSCallback(**TINY_VDS))
+    assert env.n_candidates == TINY_VDS["n_candidates"]
 
 
 def test_load_overrides_win_over_the_saved_settings(tmp_path):

@@ -104,8 +104,9 @@ class MazeEnv(GoalEnv):
     ids truncate them after 50 steps). Goals are drawn uniformly over free cells with uniform jitter inside
     the cell; ``reset(options={"goal": g})`` uses ``g`` instead.
 
-    :param maze_name: key of :data:`sb3_vds.envs.layouts.MAZE_LAYOUTS` (``"MazeA"``, ``"MazeB"``, ``"MazeC"``)
-    :param layout: a custom layout, instead of ``maze_name``
+    :param maze_name: key of :data:`sb3_vds.envs.layouts.MAZE_LAYOUTS` (``"MazeA"``, ``"MazeB"``, ``"MazeC"``;
+        default ``"MazeA"``), or with ``layout`` the custom maze's name in messages (default ``"custom maze"``)
+    :param layout: a custom layout, instead of one of ``MAZE_LAYOUTS``
     :param render_mode: ``None`` or ``"rgb_array"``
     """
 
@@ -113,11 +114,14 @@ class MazeEnv(GoalEnv):
 
     def __init__(
         self,
-        maze_name: str = "MazeA",
+        maze_name: str | None = None,
         layout: tuple[str, ...] | None = None,
         render_mode: str | None = None,
     ) -> None:
-        if layout is None:
+        if layout is not None:
+            maze_name = maze_name or "custom maze"
+        else:
+            maze_name = maze_name or "MazeA"
             if maze_name not in MAZE_LAYOUTS:
                 raise ValueError(f"Unknown maze {maze_name!r}; choose one of {sorted(MAZE_LAYOUTS)} or pass layout=.")
             layout = MAZE_LAYOUTS[maze_name]
@@ -161,14 +165,22 @@ class MazeEnv(GoalEnv):
         self.goal = self._validate_goal(goal)
 
     def is_free(self, position: np.ndarray) -> np.ndarray:
-        """Whether positions ``(..., 2)`` lie in free cells (and inside ``[-1, 1]^2``)."""
+        """Whether positions lie in free cells (and inside ``[-1, 1]^2``).
+
+        :param position: positions ``(..., 2)``
+        :return: booleans ``(...)``
+        """
         position = np.asarray(position, dtype=np.float64)
         inside = np.all(np.abs(position) <= 1.0, axis=-1)
         cells = position_to_cell(position)
         return inside & self.free_mask[cells[..., 0], cells[..., 1]]
 
     def is_reachable(self, position: np.ndarray) -> np.ndarray:
-        """Whether positions ``(..., 2)`` lie in free cells connected to the start (MazeC's centre is not)."""
+        """Whether positions lie in free cells connected to the start (MazeC's centre is not).
+
+        :param position: positions ``(..., 2)``
+        :return: booleans ``(...)``
+        """
         cells = position_to_cell(position)
         return self.is_free(position) & self.reachable_mask[cells[..., 0], cells[..., 1]]
 
