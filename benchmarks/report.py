@@ -485,7 +485,9 @@ def main() -> int:
         "- Methods: `ddpg+her` and every method without a bracket use the original HER's stabilisers (the "
         "`paper` preset) with SB3's per-step target update `--tau 0.05`; `[paper]` is the preset as it is, whose "
         "per-step tau equals the original's Polyak 0.95 once per 40-step cycle; `[sb3]` is plain SB3 DDPG "
-        "(`--config sb3`). The baseline sections say why the grids use the first.",
+        "(`--config sb3`). The baseline sections say why the grids use the first. Every VDS ensemble (defaults "
+        "and `[paper-ensemble]`) updates its targets with tau 0.05 after each of its updates, the reference facts' "
+        "reading of the paper's Polyak 0.95.",
         "- Resumes: checkpoints before sb3_vds 0.3.0 kept only VDS's own generators, so a run resumed from one "
         "drew its starts, exploration noise, relabelling and (with uniform goals) its goals from its seed again, "
         "repeating its first episodes' draws on new weights and data; from 0.3.0 every stream continues.",

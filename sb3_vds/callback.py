@@ -25,7 +25,8 @@ from sb3_vds.wrapper import VecGoalCurriculum
 STATE_ENTRY = "vds_curriculum.pt"
 
 #: The ensemble as in the paper (Appendix D; reference facts): the critic's 3 x 256, 1000 transitions per
-#: member, one ensemble update per policy gradient step. ``VDSCallback(**PAPER_VDS_KWARGS)``.
+#: member, one ensemble update per policy gradient step, Polyak 0.95 as tau 0.05 after every update (as the
+#: facts give it; see QEnsemble's ``tau``). ``VDSCallback(**PAPER_VDS_KWARGS)``.
 PAPER_VDS_KWARGS: dict[str, Any] = {
     "ensemble_size": 3,
     "n_candidates": 1000,

@@ -72,12 +72,17 @@ class BatchedMLP(nn.Module):
 class QEnsemble(nn.Module):
     """K Q-functions Q_k(o, g, u) over the policy's features, trained by clipped TD learning.
 
+    The features are the actor's, so o holds every key but the desired goal g, SB3's ``achieved_goal``
+    included, as SB3's ``MultiInputPolicy`` critic sees it (redundant with the observation on the paper's tasks).
+
     :param policy: the SB3 policy (DDPG/TD3/SAC/TQC) whose actor gives actions and features
     :param gamma: discount factor of the model
     :param n_members: K (the paper uses 3)
     :param hidden_sizes: hidden sizes of every member (paper: the critic's 3 x 256)
     :param learning_rate: Adam learning rate (paper: 1e-3)
-    :param tau: Polyak coefficient of the targets, SB3 convention (paper: 0.95 kept, i.e. tau = 0.05)
+    :param tau: Polyak coefficient of the targets, SB3 convention, applied after every ensemble update (the
+        reference facts: the paper's 0.95, i.e. tau = 0.05; an update once per 40-step cycle, as the original
+        HER did for its policy, would be about 0.0013 per update, see ``sb3_vds.presets.CYCLE_EQUIVALENT_TAU``)
     :param clip_return: clip targets and scores to ``[-1/(1-gamma), 0]`` (sparse -1/0 rewards)
     """
 

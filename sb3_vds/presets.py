@@ -95,7 +95,9 @@ def her_paper_kwargs(algo: str = "ddpg", max_episode_steps: int = 50, her: bool 
         # One cycle: one episode per env (T vec-env steps), then 40 gradient steps.
         "train_freq": (max_episode_steps, "step"),
         "gradient_steps": GRADIENT_STEPS_PER_CYCLE,
-        # HER samples only finished episodes; the first cycle fills the buffer.
+        # HER samples only finished episodes; the first cycle fills the buffer. SB3 acts uniformly at random
+        # before learning_starts, where the original explored eps-greedily from the first step: the first
+        # T / n_envs steps of each env's first episode (25 of 50 with 2 envs) differ.
         "learning_starts": max_episode_steps,
         **_her_buffer(her),
     }
