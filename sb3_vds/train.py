@@ -390,7 +390,8 @@ def check_args(args: argparse.Namespace) -> None:
         if given:
             flags = ", ".join(_flag(name) for name in given)
             raise UsageError(
-                f"{flags} set(s) the VDS ensemble, which --sampler {args.sampler} has none of: drop it or use --sampler vds."
+                f"{flags}: only --sampler vds has an ensemble to set, this run is --sampler {args.sampler}: "
+                "drop it or use --sampler vds."
             )
     if args.tau is not None and not 0.0 < args.tau <= 1.0:
         raise UsageError(f"--tau {args.tau}: the Polyak coefficient (SB3 convention) must be in (0, 1].")

@@ -162,7 +162,7 @@ def test_cli_refuses_to_lose_or_mix_runs(tmp_path, capsys):
     refused(["--resume", "--tau", "0.01"], "trained with no --tau")
     refused(["--resume", "--no-her"], "--no-her differs from the checkpoint")
     # Options that would be ignored, and values that cannot work.
-    refused(["--ensemble-size", "5", "--overwrite"], "--ensemble-size set(s) the VDS ensemble, which --sampler uniform")
+    refused(["--ensemble-size", "5", "--overwrite"], "--ensemble-size: only --sampler vds has an ensemble to set")
     refused(["--resume", "--overwrite"], "pass one of them")
     refused(["--eval-freq", "0"], "must be a positive integer")
     refused(["--tau", "1.5"], "must be in (0, 1]")
