@@ -358,6 +358,11 @@ def _label_value(value: Any) -> str:
     return f"{value:g}" if isinstance(value, float) else str(value)
 
 
+def _given_vds_options(args: argparse.Namespace) -> list[tuple[str, str, Any]]:
+    """The VDS options given on the command line, as ``(argument, label, value)``."""
+    return [(name, label, getattr(args, name)) for name, label in VDS_VARIANT_LABELS if getattr(args, name) is not None]
+
+
 def method_name(args: argparse.Namespace) -> str:
     """The run's method spelled as its combination, e.g. ``ddpg+her+vds``, with the options that change
     what it trains in brackets, e.g. ``ddpg+her+vds[k=5,f=tanh]`` or ``ddpg+her[sb3]`` (the run's default
@@ -372,8 +377,7 @@ def method_name(args: argparse.Namespace) -> str:
         variant.append(f"tau={_label_value(args.tau)}")
     if args.sampler == "vds":
         variant += ["paper-ensemble"] if args.vds_preset == "paper" else []
-        given = [(label, getattr(args, name)) for name, label in VDS_VARIANT_LABELS if getattr(args, name) is not None]
-        variant += [f"{label}={_label_value(value)}" for label, value in given]
+        variant += [f"{label}={_label_value(value)}" for _, label, value in _given_vds_options(args)]
     name = "+".join(parts)
     return f"{name}[{','.join(variant)}]" if variant else name
 
@@ -384,7 +388,7 @@ def check_args(args: argparse.Namespace) -> None:
     :param args: the parsed arguments
     """
     if args.sampler != "vds":
-        given = [name for name, _ in VDS_VARIANT_LABELS if getattr(args, name) is not None]
+        given = [name for name, _, _ in _given_vds_options(args)]
         given += ["vds_preset"] if args.vds_preset != "default" else []
         given += ["heatmap_freq"] if args.heatmap_freq > 0 else []
         if given:
@@ -424,9 +428,8 @@ def check_resume(args: argparse.Namespace, meta: dict[str, Any], log_dir: str) -
     saved = meta.get("config") or {}
     for name in RUN_DEFINING_OPTIONS:
         value = getattr(args, name)
+        # argparse and meta.json both give lists for --ensemble-hidden, so == compares those too.
         if name not in saved or value is None or value == saved[name]:
-            continue
-        if isinstance(value, list) and saved[name] is not None and list(value) == list(saved[name]):
             continue
         raise UsageError(
             f"--resume: {_spell(name, value)} differs from the checkpoint in {log_dir}, trained with "
