@@ -26,7 +26,7 @@ import torch as th
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.env_util import make_vec_env
-from stable_baselines3.common.logger import configure
+from stable_baselines3.common.logger import CSVOutputFormat, KVWriter, Logger, make_output_format
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 
 import sb3_vds  # registers the mazes
@@ -205,6 +205,8 @@ class EvalCheckpointCallback(BaseCallback):
             writer.writerow(row)
         for key, value in result.items():
             self.logger.record(f"eval/{key}", value)
+        # As SB3's EvalCallback does: the row says its step, which a resume's ContinuedCSVOutputFormat reads.
+        self.logger.record("time/total_timesteps", self.model.num_timesteps, exclude="tensorboard")
         self.logger.dump(self.model.num_timesteps)
         if self.verbose or self.run_config.get("verbose", 1):
             print(
@@ -505,6 +507,61 @@ def _trim_evaluations(log_dir: str, timesteps: int) -> None:
         writer.writerows(rows)
 
 
+#: SB3's CSV log of the training statistics, in the log directory.
+PROGRESS_FILE = "progress.csv"
+
+
+class ContinuedCSVOutputFormat(CSVOutputFormat):
+    """SB3's CSV log of a resumed run: the rows its checkpoint covers are kept, and the new rows follow them.
+
+    SB3's own format opens the file with ``"w+"``, which would drop the earlier part of the run. Rows logged
+    after the checkpoint (by a process that was stopped before its next one) are dropped: they will be redone.
+
+    :param filename: the CSV file to continue; a missing one is started afresh
+    :param timesteps: the checkpoint's step count (``time/total_timesteps``) that the run resumes from
+    """
+
+    def __init__(self, filename: str, timesteps: int) -> None:
+        header: list[str] = []
+        rows: list[list[str]] = []
+        if os.path.exists(filename):
+            with open(filename, newline="") as file:
+                reader = csv.reader(file)
+                header = next(reader, [])
+                rows = list(reader)
+        super().__init__(filename)
+        if "time/total_timesteps" in header:
+            column = header.index("time/total_timesteps")
+            # Rows are in step order; one without a step (a dump that recorded none) stays with those before it.
+            later = [i for i, row in enumerate(rows) if len(row) > column and row[column] and float(row[column]) > timesteps]
+            rows = rows[: later[0]] if later else rows
+        if header:
+            # SB3's writer rewrites these lines, padded, when a later row brings new keys.
+            writer = csv.writer(self.file, lineterminator="\n")
+            writer.writerow(header)
+            writer.writerows(rows)
+            self.file.flush()
+        self.keys = header
+
+
+def make_logger(log_dir: str, formats: Sequence[str], resumed_at: int | None = None) -> Logger:
+    """SB3's logger writing ``formats`` to ``log_dir``; a resumed run continues its ``progress.csv``.
+
+    :param log_dir: the run's log directory
+    :param formats: SB3's output format names, e.g. ``["csv", "tensorboard"]``
+    :param resumed_at: the checkpoint's step count when the run resumes one, else None (a new log)
+    :return: the logger, for ``model.set_logger``
+    """
+    os.makedirs(log_dir, exist_ok=True)
+    outputs: list[KVWriter] = [
+        ContinuedCSVOutputFormat(os.path.join(log_dir, PROGRESS_FILE), resumed_at)
+        if name == "csv" and resumed_at is not None
+        else make_output_format(name, log_dir)
+        for name in formats
+    ]
+    return Logger(log_dir, outputs)
+
+
 def _restore_random_state(checkpoint: str, model: BaseAlgorithm, eval_env: VecEnv, verbose: int) -> None:
     path = os.path.join(checkpoint, RANDOM_STATE_FILE)
     if not os.path.exists(path):
@@ -546,7 +603,7 @@ def run_config(args: argparse.Namespace, meta: dict[str, Any] | None = None) -> 
 
 
 #: What a run writes into its directory (``--overwrite`` removes them first).
-RUN_OUTPUTS = ("evaluations.csv", "summary.json", "final_model.zip", "heatmaps", CHECKPOINT_DIR)
+RUN_OUTPUTS = ("evaluations.csv", PROGRESS_FILE, "summary.json", "final_model.zip", "heatmaps", CHECKPOINT_DIR)
 
 
 def _clear_run(log_dir: str) -> None:
@@ -634,7 +691,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         vds = VDSCallback(**vds_kwargs(args)) if args.sampler == "vds" else None
         wall_offset = 0.0
     formats = ["csv"] + (["tensorboard"] if args.tensorboard else [])
-    model.set_logger(configure(log_dir, formats))
+    model.set_logger(make_logger(log_dir, formats, None if meta is None else int(meta["timesteps"])))
     eval_cb = EvalCheckpointCallback(
         log_dir, eval_env, eval_freq, args.eval_episodes, checkpoint_freq, vds, wall_offset, config, eval_offset
     )

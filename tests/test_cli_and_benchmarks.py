@@ -126,6 +126,29 @@ def test_random_state_survives_the_reseeding_of_load():
         set_random_state(model, eval_env, state)
 
 
+def test_resumed_run_continues_sb3s_progress_log(tmp_path):
+    """SB3 opens progress.csv with "w+": a resume must keep the rows its checkpoint covers, and only those."""
+    path = str(tmp_path / train.PROGRESS_FILE)
+    with open(path, "w") as file:
+        # The third row is a dump that recorded no step: it stays with the rows before it.
+        file.write("time/total_timesteps,rollout/success_rate\n100,0.1\n200,0.2\n,0.25\n300,0.3\n,0.35\n")
+    logger = train.make_logger(str(tmp_path), ["csv"], resumed_at=200)
+    logger.record("time/total_timesteps", 300)
+    logger.record("rollout/success_rate", 0.5)
+    logger.record("train/actor_loss", -1.5)  # a key the earlier part never logged
+    logger.dump(300)
+    logger.close()
+    rows = read_rows(path)
+    assert [row["time/total_timesteps"] for row in rows] == ["100", "200", "", "300"]
+    assert [row["rollout/success_rate"] for row in rows] == ["0.1", "0.2", "0.25", "0.5"]
+    assert [row["train/actor_loss"] for row in rows] == ["", "", "", "-1.5"]
+    # A new run starts the log afresh, as SB3 does; so does a resume whose log is missing.
+    train.make_logger(str(tmp_path), ["csv"]).close()
+    assert read_rows(path) == []
+    train.make_logger(str(tmp_path / "other"), ["csv"], resumed_at=200).close()
+    assert os.path.getsize(str(tmp_path / "other" / train.PROGRESS_FILE)) == 0
+
+
 def test_resumed_uniform_run_does_not_replay_its_goals(tmp_path):
     log_dir = str(tmp_path / "run")
     args = ["--env", "MazeA-v0", "--sampler", "uniform", "--timesteps", "200", "--eval-freq", "200", "--log-dir", log_dir]
