@@ -38,9 +38,14 @@ THRESHOLDS = (0.5, 0.9)
 BOOTSTRAP_SEED = 0
 #: Fewest paired seeds for a verdict of "ahead" or "no clear difference".
 MIN_VERDICT_SEEDS = 3
-#: Smallest mean difference called "ahead": one seed's mean success over >= 20 evaluations of 100 episodes
-#: has an evaluation noise of about 0.01 (binomial std <= 0.05 per evaluation), so less is within it.
-MIN_EFFECT = 0.02
+#: One seed's evaluation noise: its mean success over >= 20 evaluations of 100 episodes has a standard error
+#: of about 0.01 (binomial std <= 0.05 per evaluation).
+SEED_NOISE = 0.01
+#: Smallest mean difference called "ahead": twice one seed's evaluation noise, so less is within it.
+MIN_EFFECT = 2 * SEED_NOISE
+#: Runs that chose VDSCallback's ensemble defaults (ensemble-defaults-mazeb): (env, method) -> seeds. Comparisons
+#: on them favour the defaults, so a verdict that uses them says so and gives the other seeds' difference alone.
+SELECTION_SEEDS: dict[tuple[str, str], tuple[int, ...]] = {("MazeB-v0", "ddpg+her+vds"): (0, 1, 2)}
 
 
 def load(run: Run, results_dir: str = RESULTS_DIR) -> tuple[np.ndarray, np.ndarray, dict]:
@@ -138,6 +143,8 @@ class Verdict(NamedTuple):
 
     text: str
     leader: str | None
+    #: The mean over paired seeds of treatment minus base.
+    mean: float
 
 
 def paired_difference(data: dict[str, dict], base: str, treatment: str, field: str) -> tuple[list[int], np.ndarray]:
@@ -148,8 +155,15 @@ def paired_difference(data: dict[str, dict], base: str, treatment: str, field: s
     return seeds, np.array([data[treatment][field][s] - data[base][field][s] for s in seeds])
 
 
-def verdict(data: dict[str, dict], base: str, treatment: str) -> Verdict | None:
-    """Paired comparison over common seeds of the mean success over evaluations."""
+def _seed_list(seeds: Sequence[int], diff: np.ndarray) -> str:
+    return ", ".join(f"s{seed} {value:+.3f}" for seed, value in zip(seeds, diff, strict=True))
+
+
+def verdict(data: dict[str, dict], base: str, treatment: str, env: str | None = None) -> Verdict | None:
+    """Paired comparison over common seeds of the mean success over evaluations.
+
+    :param env: the env of the runs, which says whether some of them chose the defaults (``SELECTION_SEEDS``)
+    """
     seeds, diff = paired_difference(data, base, treatment, "area")
     if not seeds:
         return None
@@ -163,6 +177,10 @@ def verdict(data: dict[str, dict], base: str, treatment: str) -> Verdict | None:
     elif (low > 0 or high < 0) and abs(diff.mean()) >= MIN_EFFECT:
         leader = treatment if low > 0 else base
         word = f"**{leader} ahead**"
+        # Ahead on every seed, yet on some by no more than one seed's noise: the verdict rests on the others.
+        close = [f"s{seed}" for seed, value in zip(seeds, diff, strict=True) if abs(value) <= SEED_NOISE]
+        if close:
+            word += f" (by no more than one seed's noise, {SEED_NOISE}, on {', '.join(close)})"
     elif low > 0 or high < 0:
         word = f"**no clear difference** (every seed one way, by less than {MIN_EFFECT} on average)"
     else:
@@ -172,11 +190,27 @@ def verdict(data: dict[str, dict], base: str, treatment: str) -> Verdict | None:
     unpaired = [f"{method} " + ", ".join(f"s{seed}" for seed in left) for method, left in missing.items() if left]
     text = (
         f"{word}: {treatment} minus {base}, mean success over evaluations, {diff.mean():+.3f} "
-        f"(95% bootstrap [{low:+.3f}, {high:+.3f}], {paired}); wall-clock ratio {ratio:.2f}x "
-        "(these runs did not always share the machine alike: the cost section's ratios are measured side by side)."
+        f"(95% bootstrap [{low:+.3f}, {high:+.3f}], {paired}; per seed {_seed_list(seeds, diff)}); wall-clock "
+        f"ratio {ratio:.2f}x (these runs did not always share the machine alike; the cost section measures "
+        "the ratio side by side, on MazeA and FetchPush)."
         + (f" Finished but not compared until their twins finish: {'; '.join(unpaired)}." if unpaired else "")
+        + _selection_note(env, (base, treatment), seeds, diff)
     )
-    return Verdict(text, leader)
+    return Verdict(text, leader, float(diff.mean()))
+
+
+def _selection_note(env: str | None, methods: Sequence[str], seeds: Sequence[int], diff: np.ndarray) -> str:
+    """Which of the compared runs chose the defaults, and the difference on the other seeds alone."""
+    chose = {seed for method in methods for seed in SELECTION_SEEDS.get((env or "", method), ()) if seed in seeds}
+    if not chose:
+        return ""
+    names = " and ".join(method for method in methods if (env, method) in SELECTION_SEEDS)
+    note = f" {names}'s {', '.join(f's{seed}' for seed in sorted(chose))} chose VDSCallback's defaults"
+    held_out = [i for i, seed in enumerate(seeds) if seed not in chose]
+    if not held_out:
+        return note + ": every seed here is one they were chosen on."
+    rest = diff[held_out]
+    return note + f"; the other seeds alone: {rest.mean():+.3f} ({_seed_list([seeds[i] for i in held_out], rest)})."
 
 
 def pending(data: dict[str, dict], pairs: Sequence[tuple[str, str]]) -> str | None:
@@ -211,9 +245,17 @@ def baseline_choice(incumbent: str, challenger: str, users: str, compared: Verdi
             f"**Baseline choice**: {challenger} is ahead of {incumbent}, so {users} must switch to it "
             "(`BASE_ARGS` in `benchmarks/grids.py`) and rerun their runs."
         )
-    return (
+    text = (
         f"**Baseline choice**: {users} use {incumbent} for HER and HER+VDS alike. The rule keeps it unless "
-        f"{challenger} is ahead in the paired comparison above, and {challenger} is not."
+        f"{challenger} is ahead in the paired comparison above, and {challenger} is not"
+    )
+    if compared.leader == incumbent:
+        return text + f": {incumbent} is ahead."
+    # ``compared`` is incumbent minus challenger: a negative mean leans to the challenger, without a verdict.
+    leaning = f", though the mean leans to {challenger} ({-compared.mean:+.3f})" if compared.mean < 0 else ""
+    return (
+        text + f". The comparison is inconclusive{leaning}: {incumbent} stays by the rule, "
+        "not because it was shown the stronger."
     )
 
 
@@ -319,7 +361,7 @@ def grid_section(grid: str) -> list[str]:
         # Pairs from every method the grid defines, so that a comparison still waiting for runs says so.
         methods = {run.method for run in env_runs}
         pairs = PAIRS.get(grid, [pair for pair in default_pairs(sorted(methods)) if set(pair) <= methods])
-        verdicts = {pair: verdict(data, *pair) for pair in pairs}
+        verdicts = {pair: verdict(data, *pair, env=env) for pair in pairs}
         lines += [f"- {compared.text}" for compared in verdicts.values() if compared is not None]
         waiting_for = pending(data, pairs)
         lines += [f"- {waiting_for}"] if waiting_for else []
@@ -474,7 +516,7 @@ def main() -> int:
         "the grid says otherwise), never on the curriculum's goals; MazeC's `success_rate` counts reachable goals.",
         "Intervals are 95% percentile bootstrap intervals of the mean over seeds. A verdict needs 3 paired seeds;",
         'at 3 the interval of the mean difference spans the smallest to the largest per-seed difference, so "ahead"',
-        "there means ahead on every seed; with main-mazes' 5 seeds the interval is narrower than that range.",
+        "there means ahead on every seed; with 5 seeds the interval is narrower than that range.",
         f"A mean difference under {MIN_EFFECT} is never called ahead: it is within one seed's evaluation noise.",
         "",
         f"- Hardware: {os.cpu_count()} CPU cores ({platform.processor() or platform.machine()}), no GPU; "

@@ -607,18 +607,34 @@ def test_report_verdict_pairs_seeds_and_names_the_unpaired():
         "ddpg+her": {"area": {0: 0.1, 1: 0.3}, "wall": {0: 10.0, 1: 10.0}},
         "ddpg+her+vds": {"area": {0: 0.3, 1: 0.4, 2: 0.9, 3: 0.5}, "wall": {0: 12.0, 1: 11.0, 2: 10.0, 3: 10.0}},
     }
-    text, leader = verdict(data, "ddpg+her", "ddpg+her+vds")
+    text, leader, _ = verdict(data, "ddpg+her", "ddpg+her+vds")
     assert leader is None and text.startswith("**2 paired seeds: no verdict yet**")
     data["ddpg+her"]["area"][3] = 0.4
     data["ddpg+her"]["wall"][3] = 10.0
-    text, leader = verdict(data, "ddpg+her", "ddpg+her+vds")
+    text, leader, _ = verdict(data, "ddpg+her", "ddpg+her+vds")
     assert leader == "ddpg+her+vds"
     assert text.startswith("**ddpg+her+vds ahead**: ddpg+her+vds minus ddpg+her")
-    assert "+0.133 (95% bootstrap [+0.100, +0.200], 3 paired seeds); wall-clock ratio 1.10x" in text
+    assert "+0.133 (95% bootstrap [+0.100, +0.200], 3 paired seeds; per seed s0 +0.200, s1 +0.100, s3 +0.100)" in text
+    assert "wall-clock ratio 1.10x" in text
     assert text.endswith("Finished but not compared until their twins finish: ddpg+her+vds s2.")
     data["ddpg+her+vds"]["area"] = {0: 0.11, 1: 0.31, 3: 0.401}
-    text, leader = verdict(data, "ddpg+her", "ddpg+her+vds")
+    text, leader, _ = verdict(data, "ddpg+her", "ddpg+her+vds")
     assert leader is None and text.startswith("**no clear difference** (every seed one way, by less than 0.02")
+    # Ahead on every seed, but by no more than one seed's noise on one of them: the verdict says which.
+    data["ddpg+her+vds"]["area"] = {0: 0.2, 1: 0.305, 3: 0.5}
+    assert verdict(data, "ddpg+her", "ddpg+her+vds").text.startswith(
+        "**ddpg+her+vds ahead** (by no more than one seed's noise, 0.01, on s1)"
+    )
+    # The runs that chose the defaults say so, with the difference on the other seeds alone.
+    data["ddpg+her"]["area"][4] = 0.5
+    data["ddpg+her"]["wall"][4] = 10.0
+    data["ddpg+her+vds"]["area"][4] = 0.45
+    data["ddpg+her+vds"]["wall"][4] = 10.0
+    text = verdict(data, "ddpg+her", "ddpg+her+vds", env="MazeB-v0").text
+    assert text.endswith(
+        "ddpg+her+vds's s0, s1 chose VDSCallback's defaults; the other seeds alone: +0.025 (s3 +0.100, s4 -0.050)."
+    )
+    assert "chose" not in verdict(data, "ddpg+her", "ddpg+her+vds", env="MazeA-v0").text
     data["ddpg+her+vds"]["area"] = {2: 0.9}
     assert verdict(data, "ddpg+her", "ddpg+her+vds") is None
 
@@ -683,6 +699,14 @@ def test_report_baseline_choice_switches_only_when_the_challenger_is_ahead():
     assert mixed.leader is None
     text = baseline_choice("ddpg+her", "ddpg+her[paper]", "main-fetchpush's runs", mixed)
     assert text.startswith("**Baseline choice**: main-fetchpush's runs use ddpg+her")
+    assert text.endswith(
+        "The comparison is inconclusive, though the mean leans to ddpg+her[paper] (+0.150): ddpg+her stays by the "
+        "rule, not because it was shown the stronger."
+    )
+    data["ddpg+her[paper]"]["area"] = {0: 0.10, 1: 0.05, 2: 0.0}
+    assert baseline_choice("ddpg+her", "ddpg+her[paper]", "x", verdict(data, "ddpg+her[paper]", "ddpg+her")).endswith(
+        "and ddpg+her[paper] is not: ddpg+her is ahead."
+    )
     data["ddpg+her[paper]"]["area"] = {0: 0.50, 1: 0.40, 2: 0.90}
     ahead = verdict(data, "ddpg+her[paper]", "ddpg+her")
     assert ahead.leader == "ddpg+her[paper]"
