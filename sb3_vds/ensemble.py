@@ -162,16 +162,23 @@ class QEnsemble(nn.Module):
         return net(th.cat([features, actions], dim=-1)).squeeze(-1)
 
     @th.no_grad()
+    def clipped_values(self, observations: dict[str, np.ndarray]) -> th.Tensor:
+        """clip(Q_k(s0, g, pi(s0, g))) of every member, per row of ``observations``.
+
+        :param observations: dict of numpy arrays, one row per (start state, candidate goal)
+        :return: ``(K, B)`` member values clipped to :attr:`clip_range`
+        """
+        obs = obs_as_tensor(observations, self.device)  # type: ignore[arg-type]
+        features, actions = self.policy_inputs(obs)  # type: ignore[arg-type]
+        return self.q_values(features, actions).clamp(*self.clip_range)
+
     def disagreement(self, observations: dict[str, np.ndarray]) -> th.Tensor:
         """delta(s0, g): std over members of clip(Q_k(s0, g, pi(s0, g))), per row of ``observations``.
 
         :param observations: dict of numpy arrays, one row per (start state, candidate goal)
         :return: ``(B,)`` standard deviations
         """
-        obs = obs_as_tensor(observations, self.device)  # type: ignore[arg-type]
-        features, actions = self.policy_inputs(obs)  # type: ignore[arg-type]
-        q = self.q_values(features, actions).clamp(*self.clip_range)
-        return q.std(dim=0, correction=0)
+        return self.clipped_values(observations).std(dim=0, correction=0)
 
     def train_step(self, batch: DictReplayBufferSamples) -> float:
         """One gradient step of every member on its own slice of ``batch``; then the Polyak target update.

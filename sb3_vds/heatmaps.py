@@ -27,8 +27,6 @@ def goal_grid_maps(ensemble: QEnsemble, maze: Any, disagreement: Any = "std", re
     :return: ``p``, ``q_mean``, ``delta`` (NaN in walls) and the ``free`` mask, each ``(resolution, resolution)``
         with rows along p0 and columns along p1 (the layout's orientation)
     """
-    import torch as th
-
     coords = np.linspace(-1 + 1 / resolution, 1 - 1 / resolution, resolution)
     p0, p1 = np.meshgrid(coords, coords, indexing="ij")
     goals = np.stack([p0.ravel(), p1.ravel()], axis=1).astype(np.float32)
@@ -39,12 +37,9 @@ def goal_grid_maps(ensemble: QEnsemble, maze: Any, disagreement: Any = "std", re
         "achieved_goal": np.repeat(start[None], len(goals), axis=0),
         "desired_goal": goals,
     }
-    with th.no_grad():
-        tensors = {key: th.as_tensor(value, device=ensemble.device) for key, value in obs.items()}
-        features, actions = ensemble.policy_inputs(tensors)
-        q = ensemble.q_values(features, actions).clamp(*ensemble.clip_range)
-        delta = q.std(dim=0, correction=0)
-        weights = resolve_disagreement(disagreement)(delta).cpu().numpy().astype(np.float64)
+    q = ensemble.clipped_values(obs)
+    delta = q.std(dim=0, correction=0)
+    weights = resolve_disagreement(disagreement)(delta).cpu().numpy().astype(np.float64)
     weights = np.where(free, weights, 0.0)
     total = weights.sum()
     p = weights / total if total > 0 else free / free.sum()

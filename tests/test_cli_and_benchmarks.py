@@ -100,6 +100,9 @@ def test_random_state_survives_the_reseeding_of_load():
             "numpy": np.random.random_sample(),  # noqa: NPY002  (the global generator SB3 draws from)
             "torch": th.rand(1).numpy(),
             "action space": model.action_space.sample(),
+            # MazeA's start is fixed and the curriculum sets the goals: draw from the envs' own generators too.
+            "train envs": [generator.random() for generator in env.get_attr("np_random")],
+            "eval envs": [generator.random() for generator in eval_env.get_attr("np_random")],
             **{f"train {key}": value for key, value in train_obs.items()},
             **{f"eval {key}": value for key, value in eval_obs.items()},
         }

@@ -85,6 +85,10 @@ def test_uniform_fallback_when_weights_are_degenerate():
         with warnings.catch_warnings():
             warnings.simplefilter("error")  # warned once only
             sampler.probabilities(obs, np.zeros((2, 3, 2)))
+    # Only the degenerate row falls back: the other env keeps its own weights.
+    with pytest.warns(RuntimeWarning, match="uniformly"):
+        probs = FixedWeights([[0.0, 0.0, 0.0], [1.0, 3.0, 0.0]]).probabilities(obs, np.zeros((2, 3, 2)))
+    np.testing.assert_allclose(probs, [[1 / 3, 1 / 3, 1 / 3], [0.25, 0.75, 0.0]])
 
 
 def test_uniform_sampler_is_the_env_distribution():
@@ -156,6 +160,39 @@ def test_goal_injection_dummy_and_subproc_agree():
     assert len({tuple(g) for g in goals_dummy.reshape(-1, 2)}) > 20
 
 
+class LastCandidate(GoalSampler):
+    """All weight on the last candidate; remembers the candidates it was shown."""
+
+    def __init__(self):
+        super().__init__()
+        self.shown = []
+
+    def score(self, observations, candidates):
+        self.shown.append(candidates.copy())
+        weights = np.zeros(candidates.shape[:2])
+        weights[:, -1] = 1.0
+        return weights
+
+
+@pytest.mark.parametrize("vec_env_cls", [DummyVecEnv, SubprocVecEnv])
+def test_each_new_episode_gets_the_sampled_candidate(vec_env_cls):
+    env = make_curriculum(n_envs=2, vec_env_cls=vec_env_cls, n_candidates=16)
+    try:
+        env.sampler = sampler = LastCandidate()
+        obs = env.reset()
+        np.testing.assert_array_equal(obs["desired_goal"], sampler.shown[-1][:, -1].astype(np.float32))
+        for _ in range(120):
+            obs, _, dones, _ = env.step(np.zeros((2, 2), dtype=np.float32))
+            if dones.any():
+                # The resetting envs' start observations were scored; each got its last candidate.
+                assert len(sampler.shown[-1]) == dones.sum()
+                np.testing.assert_array_equal(obs["desired_goal"][dones], sampler.shown[-1][:, -1].astype(np.float32))
+        assert len(sampler.shown) == 1 + 120 // 50
+        np.testing.assert_array_equal(env.chosen_goals[-2:], sampler.shown[-1][:, -1])
+    finally:
+        env.close()
+
+
 def test_same_seed_same_goal_sequence_different_seed_differs():
     def sequence(seed):
         env = make_curriculum(n_envs=2, n_candidates=8, seed=seed)
@@ -212,8 +249,9 @@ def test_ensemble_td_targets_clipping_and_target_update():
         observations=obs,
         actions=th.zeros(6, 2),
         next_observations=obs,
-        rewards=th.tensor([[-1.0], [0.0], [-1.0], [-1.0], [0.0], [-1.0]]),
-        dones=th.tensor([[0.0], [0.0], [1.0], [0.0], [0.0], [1.0]]),
+        # Each member's slice differs, so training every member on the first slice changes the loss.
+        rewards=th.tensor([[-1.0], [0.0], [-1.0], [0.0], [-1.0], [-1.0]]),
+        dones=th.tensor([[0.0], [0.0], [1.0], [1.0], [0.0], [0.0]]),
     )
     from stable_baselines3.common.type_aliases import DictReplayBufferSamples
 
@@ -257,6 +295,63 @@ def test_disagreement_is_std_of_clipped_member_values():
     np.testing.assert_allclose(delta.numpy(), np.std([-10.0, -20.0, 0.0]), rtol=1e-5)
 
 
+@pytest.mark.parametrize("disagreement", [*DISAGREEMENT_FUNCTIONS, "callable"])
+def test_vds_score_is_f_of_each_candidates_disagreement(disagreement):
+    model = _ensemble_model()
+    ensemble = QEnsemble(model.policy, gamma=0.98, n_members=3, hidden_sizes=(8,))
+    with th.no_grad():
+        # Values around -5 (inside the clip range), different per member and per goal.
+        ensemble.q_net.net[-1].bias.copy_(th.tensor([[[-4.0]], [[-5.0]], [[-6.0]]]))
+    reference = (lambda delta: delta**3) if disagreement == "callable" else DISAGREEMENT_FUNCTIONS[disagreement]
+    f = reference if disagreement == "callable" else disagreement
+    rng = np.random.default_rng(0)
+    obs = {
+        key: rng.uniform(-0.9, 0.9, size=(2, 2)).astype(np.float32) for key in ("observation", "achieved_goal", "desired_goal")
+    }
+    candidates = rng.uniform(-0.9, 0.9, size=(2, 7, 2))
+    sampler = ValueDisagreementSampler(ensemble, disagreement=f)
+    weights = sampler.score(obs, candidates)
+    # Reference: each (env, candidate) scored on its own, the candidate in place of the desired goal.
+    expected = np.zeros((2, 7))
+    for i in range(2):
+        for j in range(7):
+            row = {key: value[i : i + 1].copy() for key, value in obs.items()}
+            row["desired_goal"] = candidates[i, j : j + 1].astype(np.float32)
+            expected[i, j] = float(reference(ensemble.disagreement(row))[0])
+    np.testing.assert_allclose(weights, expected, rtol=1e-5)
+    if disagreement != "uniform":
+        assert np.ptp(weights, axis=1).min() > 0  # the candidates are told apart
+        sampler.choose(obs, candidates, rng)
+        assert sampler.last_stats["p_entropy"] < 1
+    # Scoring in chunks of 3 rows (across envs) gives the same weights.
+    chunked = ValueDisagreementSampler(ensemble, f, score_batch_size=3).score(obs, candidates)
+    np.testing.assert_allclose(chunked, weights, rtol=1e-5)
+
+
+def test_heatmaps_are_the_samplers_disagreement_over_the_maze():
+    from sb3_vds.heatmaps import goal_grid_maps
+
+    model = _ensemble_model(env_id="MazeB-v0")
+    ensemble = QEnsemble(model.policy, gamma=0.98, n_members=3, hidden_sizes=(8,))
+    with th.no_grad():
+        ensemble.q_net.net[-1].bias.copy_(th.tensor([[[-4.0]], [[-5.0]], [[-6.0]]]))
+    maze = gym.make("MazeB-v0").unwrapped
+    maps = goal_grid_maps(ensemble, maze, "var", resolution=13)
+    coords = np.linspace(-1 + 1 / 13, 1 - 1 / 13, 13)
+    goals = np.stack(np.meshgrid(coords, coords, indexing="ij"), axis=-1).reshape(-1, 2).astype(np.float32)
+    free = maze.is_free(goals).reshape(13, 13)
+    # Rows along p0, columns along p1 (MazeB is not symmetric, so a transposed map fails this).
+    assert free.any() and (~free).any() and not np.array_equal(free, free.T)
+    np.testing.assert_array_equal(maps["free"], free)
+    for key in ("p", "q_mean", "delta"):
+        np.testing.assert_array_equal(np.isnan(maps[key]), ~free)
+    start = np.repeat(maze.start_position.astype(np.float32)[None], free.sum(), axis=0)
+    obs = {"observation": start, "achieved_goal": start, "desired_goal": goals[free.ravel()]}
+    np.testing.assert_allclose(maps["delta"][free], ensemble.disagreement(obs).numpy(), rtol=1e-5)
+    # p is f(delta) = delta^2 normalised over the free cells, as the sampler weighs candidates.
+    np.testing.assert_allclose(maps["p"][free], maps["delta"][free] ** 2 / np.sum(maps["delta"][free] ** 2), rtol=1e-5)
+
+
 def test_ensemble_batches_are_real_shuffled_and_split():
     model = _ensemble_model()
     model.learn(400)
@@ -273,8 +368,19 @@ def test_ensemble_batches_are_real_shuffled_and_split():
         indices=[0],
     )[0]
     np.testing.assert_array_equal(real.rewards.numpy().ravel(), recomputed)
+    buffer = model.replay_buffer
+    stored = {tuple(goal) for goal in buffer.observations["desired_goal"][: buffer.pos].reshape(-1, 2)}
+
+    def is_stored(batch):
+        return np.array([tuple(goal) in stored for goal in batch.observations["desired_goal"].numpy()])
+
+    # Real transitions only: every goal is one the env gave an episode (relabelled goals are achieved positions).
+    assert is_stored(real).all()
     relabelled = sample_ensemble_batch(model.replay_buffer, 3, 50, rng, relabel=True)
     assert relabelled.actions.shape == (150, 2)
+    # HER's 4 relabelled per real transition, shuffled before the split: every member gets both kinds.
+    for member in is_stored(relabelled).reshape(3, 50):
+        assert 0 < member.sum() < 25
     with pytest.raises(TypeError, match="dict-observation replay buffer"):
         sample_ensemble_batch(object(), 3, 50, rng)  # type: ignore[arg-type]
 
@@ -340,6 +446,26 @@ def test_every_algorithm_trains_with_vds(algo_index, her):
     assert len(env.chosen_goals) == 2 + 2 * 3  # first reset, then 3 auto-resets per env in 150 vec steps
 
 
+def test_paper_preset_builds_the_papers_ensemble_and_trains_it_every_policy_step():
+    from sb3_vds import train
+    from sb3_vds.callback import PAPER_VDS_KWARGS
+
+    # Reference facts, "The value ensemble": K=3 critic-sized 3 x 256 members, 1000 per member, Adam 1e-3.
+    args = train.build_parser().parse_args(["--env", "MazeA-v0", "--vds-preset", "paper"])
+    assert train.vds_kwargs(args) == PAPER_VDS_KWARGS
+    env = make_curriculum()
+    model = DDPG(env=env, seed=0, replay_buffer_class=HerReplayBuffer, **tiny())
+    callback = VDSCallback(**{**PAPER_VDS_KWARGS, "n_candidates": 16})
+    model.learn(300, callback=callback)
+    ensemble = callback.ensemble
+    shapes = [layer.weight.shape for layer in ensemble.q_net.net if not isinstance(layer, nn.ReLU)]
+    assert [shape[0] for shape in shapes] == [3] * 4 and [shape[2] for shape in shapes] == [256, 256, 256, 1]
+    assert ensemble.tau == 0.05 and ensemble.optimizer.param_groups[0]["lr"] == 1e-3
+    assert callback.batch_size == 1000 and env.n_candidates == 16
+    # One ensemble update per policy gradient step (updates_per_step=1.0).
+    assert callback.n_ensemble_updates == model._n_updates > 0
+
+
 def test_logging_under_vds_prefix():
     env = make_curriculum()
     model = DDPG(env=env, seed=0, replay_buffer_class=HerReplayBuffer, **tiny())
@@ -370,7 +496,7 @@ def test_same_seed_same_training():
 def test_save_load_continue_gives_identical_ensemble_and_goals(tmp_path):
     env = make_curriculum()
     model = DDPG(env=env, seed=0, replay_buffer_class=HerReplayBuffer, **tiny())
-    callback = VDSCallback(**TINY_VDS)
+    callback = VDSCallback(**{**TINY_VDS, "updates_per_step": 0.3})  # 4 gradient steps a call leave a fraction
     model.learn(300, callback=callback)
     path = tmp_path / "model"
     model.save(path)
@@ -380,6 +506,9 @@ def test_save_load_continue_gives_identical_ensemble_and_goals(tmp_path):
     loaded = DDPG.load(path, env=env2)
     restored = VDSCallback.load(path, model=loaded)
     assert restored.n_ensemble_updates == callback.n_ensemble_updates
+    # The ensemble's batch stream and the fraction of an update owed continue where they were.
+    assert restored._rng.bit_generator.state == callback._rng.bit_generator.state
+    assert callback._update_budget > 0 and restored._update_budget == pytest.approx(callback._update_budget)
     obs = {
         key: np.random.default_rng(0).uniform(-0.5, 0.5, size=(20, 2)).astype(np.float32)
         for key in env.observation_space.spaces
