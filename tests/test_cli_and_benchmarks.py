@@ -158,12 +158,22 @@ def test_resumed_uniform_run_does_not_replay_its_goals(tmp_path):
     assert train.main([*args, *TINY_CLI]) == 0
     assert os.path.exists(os.path.join(log_dir, "checkpoint", train.RANDOM_STATE_FILE))
     goals = np.load(os.path.join(log_dir, "checkpoint", train.CHOSEN_GOALS_FILE))
+    with open(os.path.join(log_dir, "checkpoint", train.RANDOM_STATE_FILE), "rb") as file:
+        state = pickle.load(file)
     args[args.index("--timesteps") + 1] = "300"
     assert train.main([*args, *TINY_CLI, "--resume"]) == 0
     resumed = np.load(os.path.join(log_dir, "checkpoint", train.CHOSEN_GOALS_FILE))
     # The resumed process's first reset chooses 2 goals: from the checkpoint's stream, not the seed's again.
     assert len(resumed) > len(goals) + 2
     assert not np.array_equal(resumed[len(goals) : len(goals) + 2], goals[:2])
+    # Exactly the goals that the checkpoint's curriculum stream draws next.
+    from stable_baselines3.common.env_util import make_vec_env
+
+    from sb3_vds import VecGoalCurriculum
+
+    fresh = VecGoalCurriculum(make_vec_env("MazeA-v0", n_envs=2, seed=0), n_candidates=1)
+    fresh.set_curriculum_state(state["curriculum"])
+    np.testing.assert_array_equal(fresh.reset()["desired_goal"], resumed[len(goals) : len(goals) + 2].astype(np.float32))
 
 
 def test_cli_refuses_to_lose_or_mix_runs(tmp_path, capsys):

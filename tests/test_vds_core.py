@@ -477,6 +477,26 @@ def test_logging_under_vds_prefix():
     assert logged["vds/disagreement_max"] >= logged["vds/disagreement_mean"] >= 0
 
 
+def test_relabelled_batches_unclipped_targets_and_curriculum_timings(monkeypatch):
+    import sb3_vds.callback
+
+    relabel_flags = []
+
+    def recording(*args, relabel, **kwargs):
+        relabel_flags.append(relabel)
+        return sample_ensemble_batch(*args, relabel=relabel, **kwargs)
+
+    monkeypatch.setattr(sb3_vds.callback, "sample_ensemble_batch", recording)
+    env = make_curriculum()
+    model = DDPG(env=env, seed=0, replay_buffer_class=HerReplayBuffer, **tiny())
+    callback = VDSCallback(**TINY_VDS, relabel=True, clip_return=False)
+    model.learn(300, callback=callback)
+    assert relabel_flags and all(relabel_flags) and len(relabel_flags) == callback.n_ensemble_updates
+    assert callback.ensemble.clip_range == (-np.inf, np.inf)
+    # Every part of choosing a goal is timed (the cost section's breakdown).
+    assert all(seconds > 0 for seconds in env.timings.values()), env.timings
+
+
 def test_same_seed_same_training():
     def train(seed):
         env = make_curriculum(seed=seed)
