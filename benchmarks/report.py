@@ -91,11 +91,11 @@ def fmt_interval(values: Sequence[float], digits: int = 2, scale: float = 1.0) -
     return f"{array.mean():.{digits}f} [{low:.{digits}f}, {high:.{digits}f}]"
 
 
-def method_table(env: str, runs: list[Run]) -> tuple[list[str], dict[str, dict]]:
+def method_table(env: str, runs: list[Run], results_dir: str = RESULTS_DIR) -> tuple[list[str], dict[str, dict]]:
     """Markdown rows per method of one env, and per-method data for verdicts."""
     by_method: dict[str, list[Run]] = defaultdict(list)
     for run in runs:
-        if is_finished(run):
+        if is_finished(run, results_dir):
             by_method[run.method].append(run)
     lines = [
         "| method | seeds | steps to 0.5 | steps to 0.9 | success at budget | mean success over evaluations "
@@ -104,7 +104,7 @@ def method_table(env: str, runs: list[Run]) -> tuple[list[str], dict[str, dict]]
     ]
     data: dict[str, dict] = {}
     for method, method_runs in sorted(by_method.items()):
-        curves = [load(run) for run in method_runs]
+        curves = [load(run, results_dir) for run in method_runs]
         cells = []
         for threshold in THRESHOLDS:
             reached = [steps_to(steps, success, threshold) for steps, success, _ in curves]
@@ -145,6 +145,14 @@ class Verdict(NamedTuple):
     leader: str | None
     #: The mean over paired seeds of treatment minus base.
     mean: float
+    #: The verdict's first words as the text prints them (Markdown), e.g. ``**ddpg+her+vds ahead**``.
+    headline: str = ""
+    #: The 95% bootstrap interval of ``mean``.
+    interval: tuple[float, float] = (np.nan, np.nan)
+    #: The paired seeds.
+    seeds: tuple[int, ...] = ()
+    #: The mean over paired seeds of treatment's wall-clock over base's.
+    ratio: float = np.nan
 
 
 def paired_difference(data: dict[str, dict], base: str, treatment: str, field: str) -> tuple[list[int], np.ndarray]:
@@ -196,7 +204,7 @@ def verdict(data: dict[str, dict], base: str, treatment: str, env: str | None = 
         + (f" Finished but not compared until their twins finish: {'; '.join(unpaired)}." if unpaired else "")
         + _selection_note(env, (base, treatment), seeds, diff)
     )
-    return Verdict(text, leader, float(diff.mean()))
+    return Verdict(text, leader, float(diff.mean()), word, (float(low), float(high)), tuple(seeds), float(ratio))
 
 
 def _selection_note(env: str | None, methods: Sequence[str], seeds: Sequence[int], diff: np.ndarray) -> str:
@@ -257,6 +265,61 @@ def baseline_choice(incumbent: str, challenger: str, users: str, compared: Verdi
         text + f". The comparison is inconclusive{leaning}: {incumbent} stays by the rule, "
         "not because it was shown the stronger."
     )
+
+
+def vds_twins(grids: dict[str, list[Run]] = GRIDS, order: Sequence[str] = DEFAULT_ORDER) -> list[tuple[str, str, str, str]]:
+    """Every (env, HER method, its ``+vds`` twin) that a grid defines, once, with the grid that defines the most
+    runs of it (``main-mazes``' 5 MazeB seeds rather than an ablation's 3): ``(env, base, treatment, grid)``."""
+    best: dict[tuple[str, str, str], tuple[int, str]] = {}
+    for grid in order:
+        counts: dict[tuple[str, str], int] = defaultdict(int)
+        for run in grids[grid]:
+            counts[(run.env, run.method)] += 1
+        for (env, method), n in counts.items():
+            base = method[: -len("+vds")] if method.endswith("+vds") else None
+            if base is None or (env, base) not in counts:
+                continue
+            key = (env, base, method)
+            total = n + counts[(env, base)]
+            if key not in best or total > best[key][0]:
+                best[key] = (total, grid)
+    twins = [(env, base, treatment, grid) for (env, base, treatment), (_, grid) in best.items()]
+    return sorted(twins, key=lambda twin: list(order).index(twin[3]))
+
+
+def verdicts_section(
+    grids: dict[str, list[Run]] = GRIDS, order: Sequence[str] = DEFAULT_ORDER, results_dir: str = RESULTS_DIR
+) -> list[str]:
+    """One row per task: VDS against its HER twin, as the task's section compares them."""
+    lines = [
+        "## Verdicts: VDS against its HER twin",
+        "",
+        "Each task's comparison from the grid with most runs of it (the section of that grid has the per-seed",
+        "differences and the notes); mean success over evaluations, on the paired seeds. The wall-clock ratios come",
+        "from runs that did not always share the machine alike: the cost section measures them side by side.",
+        "",
+        "| env | methods | grid | paired seeds | HER | +VDS | +VDS minus HER (95% bootstrap) | verdict | wall-clock ratio |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for env, base, treatment, grid in vds_twins(grids, order):
+        runs = [run for run in grids[grid] if run.env == env and run.method in (base, treatment)]
+        _, data = method_table(env, runs, results_dir)
+        compared = verdict(data, base, treatment, env=env)
+        if compared is None:
+            finished = sum(is_finished(run, results_dir) for run in runs)
+            lines.append(
+                f"| {env} | {base} vs +vds | {grid} | 0 | | | | pending ({finished} of {len(runs)} runs finished) | |"
+            )
+            continue
+        means = [float(np.mean([data[method]["area"][seed] for seed in compared.seeds])) for method in (base, treatment)]
+        low, high = compared.interval
+        chose = sorted(set(SELECTION_SEEDS.get((env, treatment), ())) & set(compared.seeds))
+        note = f" ({', '.join(f's{seed}' for seed in chose)} chose the defaults)" if chose else ""
+        lines.append(
+            f"| {env} | {base} vs +vds | {grid} | {len(compared.seeds)} | {means[0]:.2f} | {means[1]:.2f} | "
+            f"{compared.mean:+.3f} [{low:+.3f}, {high:+.3f}] | {compared.headline}{note} | {compared.ratio:.2f}x |"
+        )
+    return [*lines, ""]
 
 
 def versions() -> str:
@@ -538,6 +601,7 @@ def main() -> int:
         "main-mazes' MazeB s3-s4 and the other envs took no part in the choice.",
         "",
     ]
+    lines += verdicts_section()
     lines += time_section()
     lines += cost_section()
     lines += candidates_section()

@@ -620,18 +620,18 @@ def test_report_verdict_pairs_seeds_and_names_the_unpaired():
         "ddpg+her": {"area": {0: 0.1, 1: 0.3}, "wall": {0: 10.0, 1: 10.0}},
         "ddpg+her+vds": {"area": {0: 0.3, 1: 0.4, 2: 0.9, 3: 0.5}, "wall": {0: 12.0, 1: 11.0, 2: 10.0, 3: 10.0}},
     }
-    text, leader, _ = verdict(data, "ddpg+her", "ddpg+her+vds")
+    text, leader = verdict(data, "ddpg+her", "ddpg+her+vds")[:2]
     assert leader is None and text.startswith("**2 paired seeds: no verdict yet**")
     data["ddpg+her"]["area"][3] = 0.4
     data["ddpg+her"]["wall"][3] = 10.0
-    text, leader, _ = verdict(data, "ddpg+her", "ddpg+her+vds")
+    text, leader = verdict(data, "ddpg+her", "ddpg+her+vds")[:2]
     assert leader == "ddpg+her+vds"
     assert text.startswith("**ddpg+her+vds ahead**: ddpg+her+vds minus ddpg+her")
     assert "+0.133 (95% bootstrap [+0.100, +0.200], 3 paired seeds; per seed s0 +0.200, s1 +0.100, s3 +0.100)" in text
     assert "wall-clock ratio 1.10x" in text
     assert text.endswith("Finished but not compared until their twins finish: ddpg+her+vds s2.")
     data["ddpg+her+vds"]["area"] = {0: 0.11, 1: 0.31, 3: 0.401}
-    text, leader, _ = verdict(data, "ddpg+her", "ddpg+her+vds")
+    text, leader = verdict(data, "ddpg+her", "ddpg+her+vds")[:2]
     assert leader is None and text.startswith("**no clear difference** (every seed one way, by less than 0.02")
     # Ahead on every seed, but by no more than one seed's noise on one of them: the verdict says which.
     data["ddpg+her+vds"]["area"] = {0: 0.2, 1: 0.305, 3: 0.5}
@@ -699,6 +699,32 @@ def test_report_time_table_counts_each_run_once_and_lists_other_runs(tmp_path):
         "| all | 2 distinct | 2 | 2.5 | 0.0 |",
     ]
     assert other_runs_section(grids, results_dir)[-2] == "- `MazeA-v0/ddpg+her/s7`: 200 steps, 1.0 min. Superseded."
+
+
+def test_report_verdicts_take_each_vds_twin_once_from_its_largest_grid(tmp_path):
+    from benchmarks.report import vds_twins, verdicts_section
+
+    def pair(env, seeds, algo="ddpg"):
+        return [Run(env, algo=algo, vds=vds, seed=seed, timesteps=200) for seed in seeds for vds in (False, True)]
+
+    grids = {
+        "small": [*pair("MazeA-v0", range(3)), Run("MazeA-v0", vds=True, variant="k=5", timesteps=200)],
+        "large": pair("MazeA-v0", range(5)) + pair("MazeB-v0", range(2), algo="sac"),
+        "vds-only": [Run("MazeC-v0", vds=True, timesteps=200)],  # no HER twin: no comparison
+    }
+    order = ("small", "large", "vds-only")
+    assert vds_twins(grids, order) == [
+        ("MazeA-v0", "ddpg+her", "ddpg+her+vds", "large"),
+        ("MazeB-v0", "sac+her", "sac+her+vds", "large"),
+    ]
+    for run in grids["large"][-4:]:  # the SAC pair's 2 seeds, HER at 10 min a run, VDS at 12
+        _fake_result(str(tmp_path), run, [(100, 300.0 + 60 * run.vds), (200, 600.0 + 120 * run.vds)])
+    rows = [line for line in verdicts_section(grids, order, str(tmp_path)) if line.startswith("| Maze")]
+    assert rows == [
+        "| MazeA-v0 | ddpg+her vs +vds | large | 0 | | | | pending (0 of 10 runs finished) | |",
+        "| MazeB-v0 | sac+her vs +vds | large | 2 | 0.50 | 0.50 | +0.000 [+0.000, +0.000] "
+        "| **2 paired seeds: no verdict yet** | 1.20x |",
+    ]
 
 
 def test_report_baseline_choice_switches_only_when_the_challenger_is_ahead():
