@@ -193,8 +193,17 @@ def test_paper_preset_trains_with_every_algorithm(name):
     model.learn(300, callback=callback)
     assert model.policy.obs_normalizer is not None
     assert isinstance(model.replay_buffer, HerReplayBuffer)
-    # The VDS ensemble sees the policy's normalised features.
+    # The VDS ensemble sees the policy's normalised features: each key (mean/std of the shared statistics,
+    # which have seen data by now), in the observation space's key order.
     assert callback.ensemble.policy[0] is model.policy
+    normalizer = model.policy.obs_normalizer
+    obs = {key: th.rand(5, *space.shape) * 2 - 1 for key, space in model.observation_space.spaces.items()}
+    expected = th.cat(
+        [((obs[key] - normalizer.stats[key].mean) / normalizer.stats[key].std).clamp(-5, 5) for key in obs], dim=1
+    )
+    features = callback.ensemble.features(obs)
+    th.testing.assert_close(features, expected)
+    assert not th.allclose(features, th.cat(list(obs.values()), dim=1))
 
 
 def test_presets_spell_out_the_original_settings():
