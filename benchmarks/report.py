@@ -138,6 +138,18 @@ def method_table(env: str, runs: list[Run], results_dir: str = RESULTS_DIR) -> t
     return lines, data
 
 
+#: :func:`method_table` of each env of a grid, by env (the env's Markdown rows and per-method data).
+Tables = dict[str, tuple[list[str], dict[str, dict]]]
+
+
+def env_tables(runs: Sequence[Run], results_dir: str = RESULTS_DIR) -> Tables:
+    """:func:`method_table` of each env of a grid's runs, read once for every section that shows them."""
+    by_env: dict[str, list[Run]] = defaultdict(list)
+    for run in runs:
+        by_env[run.env].append(run)
+    return {env: method_table(env, env_runs, results_dir) for env, env_runs in by_env.items()}
+
+
 class Verdict(NamedTuple):
     """A paired comparison as the report prints it, and the method it puts ahead (``None``: neither)."""
 
@@ -153,6 +165,8 @@ class Verdict(NamedTuple):
     seeds: tuple[int, ...] = ()
     #: The mean over paired seeds of treatment's wall-clock over base's.
     ratio: float = np.nan
+    #: The paired seeds on which one of the methods chose the defaults (``SELECTION_SEEDS``).
+    chose: tuple[int, ...] = ()
 
 
 def paired_difference(data: dict[str, dict], base: str, treatment: str, field: str) -> tuple[list[int], np.ndarray]:
@@ -175,6 +189,9 @@ def verdict(data: dict[str, dict], base: str, treatment: str, env: str | None = 
     seeds, diff = paired_difference(data, base, treatment, "area")
     if not seeds:
         return None
+    chose = tuple(
+        sorted({seed for method in (base, treatment) for seed in SELECTION_SEEDS.get((env or "", method), ())} & set(seeds))
+    )
     ratio = np.mean([data[treatment]["wall"][s] / data[base]["wall"][s] for s in seeds])
     low, high = bootstrap_interval(diff, np.random.default_rng(BOOTSTRAP_SEED))
     paired = f"{len(seeds)} paired seed{'s' * (len(seeds) > 1)}"
@@ -202,18 +219,21 @@ def verdict(data: dict[str, dict], base: str, treatment: str, env: str | None = 
         f"ratio {ratio:.2f}x (these runs did not always share the machine alike; the cost section measures "
         "the ratio side by side, on MazeA and FetchPush)."
         + (f" Finished but not compared until their twins finish: {'; '.join(unpaired)}." if unpaired else "")
-        + _selection_note(env, (base, treatment), seeds, diff)
+        + _selection_note(env, (base, treatment), seeds, diff, chose)
     )
-    return Verdict(text, leader, float(diff.mean()), word, (float(low), float(high)), tuple(seeds), float(ratio))
+    interval = (float(low), float(high))
+    return Verdict(text, leader, float(diff.mean()), word, interval, tuple(seeds), float(ratio), chose)
 
 
-def _selection_note(env: str | None, methods: Sequence[str], seeds: Sequence[int], diff: np.ndarray) -> str:
-    """Which of the compared runs chose the defaults, and the difference on the other seeds alone."""
-    chose = {seed for method in methods for seed in SELECTION_SEEDS.get((env or "", method), ()) if seed in seeds}
+def _selection_note(
+    env: str | None, methods: Sequence[str], seeds: Sequence[int], diff: np.ndarray, chose: Sequence[int]
+) -> str:
+    """Which of the compared runs chose the defaults (``chose``, of ``seeds``), and the difference on the other
+    seeds alone."""
     if not chose:
         return ""
     names = " and ".join(method for method in methods if (env, method) in SELECTION_SEEDS)
-    note = f" {names}'s {', '.join(f's{seed}' for seed in sorted(chose))} chose VDSCallback's defaults"
+    note = f" {names}'s {', '.join(f's{seed}' for seed in chose)} chose VDSCallback's defaults"
     held_out = [i for i, seed in enumerate(seeds) if seed not in chose]
     if not held_out:
         return note + ": every seed here is one they were chosen on."
@@ -275,22 +295,30 @@ def vds_twins(grids: dict[str, list[Run]] = GRIDS, order: Sequence[str] = DEFAUL
         counts: dict[tuple[str, str], int] = defaultdict(int)
         for run in grids[grid]:
             counts[(run.env, run.method)] += 1
-        for (env, method), n in counts.items():
-            base = method[: -len("+vds")] if method.endswith("+vds") else None
-            if base is None or (env, base) not in counts:
-                continue
-            key = (env, base, method)
-            total = n + counts[(env, base)]
-            if key not in best or total > best[key][0]:
-                best[key] = (total, grid)
+        for env in dict.fromkeys(env for env, _ in counts):
+            methods = [method for run_env, method in counts if run_env == env]
+            # default_pairs' variant-free pairs are the twins; a variant is compared in its grid's own section.
+            pairs = [(base, vds) for base, vds in default_pairs(methods) if vds == f"{base}+vds" and base in methods]
+            for base, treatment in pairs:
+                key = (env, base, treatment)
+                total = counts[(env, treatment)] + counts[(env, base)]
+                if key not in best or total > best[key][0]:
+                    best[key] = (total, grid)
     twins = [(env, base, treatment, grid) for (env, base, treatment), (_, grid) in best.items()]
     return sorted(twins, key=lambda twin: list(order).index(twin[3]))
 
 
 def verdicts_section(
-    grids: dict[str, list[Run]] = GRIDS, order: Sequence[str] = DEFAULT_ORDER, results_dir: str = RESULTS_DIR
+    grids: dict[str, list[Run]] = GRIDS,
+    order: Sequence[str] = DEFAULT_ORDER,
+    results_dir: str = RESULTS_DIR,
+    tables: dict[str, Tables] | None = None,
 ) -> list[str]:
-    """One row per task: VDS against its HER twin, as the task's section compares them."""
+    """One row per task: VDS against its HER twin, as the task's section compares them.
+
+    :param tables: :func:`env_tables` by grid, where the caller has read them already; read here otherwise
+    """
+    tables = dict(tables or {})
     lines = [
         "## Verdicts: VDS against its HER twin",
         "",
@@ -303,7 +331,9 @@ def verdicts_section(
     ]
     for env, base, treatment, grid in vds_twins(grids, order):
         runs = [run for run in grids[grid] if run.env == env and run.method in (base, treatment)]
-        _, data = method_table(env, runs, results_dir)
+        if grid not in tables:
+            tables[grid] = env_tables(grids[grid], results_dir)
+        _, data = tables[grid][env]
         compared = verdict(data, base, treatment, env=env)
         if compared is None:
             finished = sum(is_finished(run, results_dir) for run in runs)
@@ -313,8 +343,8 @@ def verdicts_section(
             continue
         means = [float(np.mean([data[method]["area"][seed] for seed in compared.seeds])) for method in (base, treatment)]
         low, high = compared.interval
-        chose = sorted(set(SELECTION_SEEDS.get((env, treatment), ())) & set(compared.seeds))
-        note = f" ({', '.join(f's{seed}' for seed in chose)} chose the defaults)" if chose else ""
+        chose = ", ".join(f"s{seed}" for seed in compared.chose)
+        note = f" ({chose} chose the defaults)" if chose else ""
         lines.append(
             f"| {env} | {base} vs +vds | {grid} | {len(compared.seeds)} | {means[0]:.2f} | {means[1]:.2f} | "
             f"{compared.mean:+.3f} [{low:+.3f}, {high:+.3f}] | {compared.headline}{note} | {compared.ratio:.2f}x |"
@@ -392,7 +422,11 @@ def finished_versions(summaries: Sequence[dict]) -> str:
     return ", ".join(f"{version} for {count}" for version, count in sorted(counts.items()))
 
 
-def grid_section(grid: str) -> list[str]:
+def grid_section(grid: str, tables: Tables | None = None) -> list[str]:
+    """The grid's section: a table, a plot and the verdicts per env.
+
+    :param tables: the grid's :func:`env_tables`, where the caller has read them already; read here otherwise
+    """
     runs = GRIDS[grid]
     finished = [run for run in runs if is_finished(run)]
     lines = [f"## {grid}", ""]
@@ -407,8 +441,9 @@ def grid_section(grid: str) -> list[str]:
     by_env: dict[str, list[Run]] = defaultdict(list)
     for run in runs:
         by_env[run.env].append(run)
+    tables = tables if tables is not None else env_tables(runs)
     for env, env_runs in by_env.items():
-        table, data = method_table(env, env_runs)
+        table, data = tables[env]
         if not data:
             continue
         lines += [f"### {env}", "", *table, ""]
@@ -601,12 +636,13 @@ def main() -> int:
         "main-mazes' MazeB s3-s4 and the other envs took no part in the choice.",
         "",
     ]
-    lines += verdicts_section()
+    tables = {grid: env_tables(GRIDS[grid]) for grid in DEFAULT_ORDER}
+    lines += verdicts_section(tables=tables)
     lines += time_section()
     lines += cost_section()
     lines += candidates_section()
     for grid in DEFAULT_ORDER:
-        lines += grid_section(grid)
+        lines += grid_section(grid, tables[grid])
     lines += other_runs_section()
     with open(os.path.join(HERE, "RESULTS.md"), "w") as file:
         file.write("\n".join(lines).rstrip() + "\n")

@@ -643,11 +643,14 @@ def test_report_verdict_pairs_seeds_and_names_the_unpaired():
     data["ddpg+her"]["wall"][4] = 10.0
     data["ddpg+her+vds"]["area"][4] = 0.45
     data["ddpg+her+vds"]["wall"][4] = 10.0
-    text = verdict(data, "ddpg+her", "ddpg+her+vds", env="MazeB-v0").text
+    selected = verdict(data, "ddpg+her", "ddpg+her+vds", env="MazeB-v0")
+    text = selected.text
+    assert selected.chose == (0, 1)  # of SELECTION_SEEDS' 0-2, the paired ones: s2 has no twin here
     assert text.endswith(
         "ddpg+her+vds's s0, s1 chose VDSCallback's defaults; the other seeds alone: +0.025 (s3 +0.100, s4 -0.050)."
     )
-    assert "chose" not in verdict(data, "ddpg+her", "ddpg+her+vds", env="MazeA-v0").text
+    elsewhere = verdict(data, "ddpg+her", "ddpg+her+vds", env="MazeA-v0")
+    assert "chose" not in elsewhere.text and elsewhere.chose == ()
     data["ddpg+her+vds"]["area"] = {2: 0.9}
     assert verdict(data, "ddpg+her", "ddpg+her+vds") is None
 
@@ -702,7 +705,7 @@ def test_report_time_table_counts_each_run_once_and_lists_other_runs(tmp_path):
 
 
 def test_report_verdicts_take_each_vds_twin_once_from_its_largest_grid(tmp_path):
-    from benchmarks.report import vds_twins, verdicts_section
+    from benchmarks.report import env_tables, vds_twins, verdicts_section
 
     def pair(env, seeds, algo="ddpg"):
         return [Run(env, algo=algo, vds=vds, seed=seed, timesteps=200) for seed in seeds for vds in (False, True)]
@@ -725,6 +728,9 @@ def test_report_verdicts_take_each_vds_twin_once_from_its_largest_grid(tmp_path)
         "| MazeB-v0 | sac+her vs +vds | large | 2 | 0.50 | 0.50 | +0.000 [+0.000, +0.000] "
         "| **2 paired seeds: no verdict yet** | 1.20x |",
     ]
+    # Tables the caller read already (as main() passes them to every section) give the same rows.
+    tables = {"large": env_tables(grids["large"], str(tmp_path))}
+    assert [line for line in verdicts_section(grids, order, str(tmp_path), tables) if line.startswith("| Maze")] == rows
 
 
 def test_report_baseline_choice_switches_only_when_the_challenger_is_ahead():
