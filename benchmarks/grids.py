@@ -128,7 +128,11 @@ GRIDS: dict[str, list[Run]] = {
         )
         for seed in range(3)
         for k in (2, 3, 5, 8)
-    ],
+    ]
+    # K=2 was ahead of the default K=3 on seeds 0-2, the seeds that chose the defaults: seeds 3-4 (K=3's are
+    # main-mazes runs, shared) say whether that holds on seeds that took no part in any choice.
+    + [Run("MazeB-v0", vds=True, seed=seed, variant="k=2", extra_args=("--ensemble-size", "2")) for seed in (3, 4)]
+    + [Run("MazeB-v0", vds=True, seed=seed) for seed in (3, 4)],
     "ablation-her-vds": [
         Run(env, her=her, vds=vds, seed=seed, timesteps=steps, eval_freq=freq)
         for env, steps, freq in (("MazeB-v0", 100_000, 5_000), ("FetchReach-v4", 20_000, 500))
