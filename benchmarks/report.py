@@ -181,10 +181,18 @@ def _seed_list(seeds: Sequence[int], diff: np.ndarray) -> str:
     return ", ".join(f"s{seed} {value:+.3f}" for seed, value in zip(seeds, diff, strict=True))
 
 
-def verdict(data: dict[str, dict], base: str, treatment: str, env: str | None = None) -> Verdict | None:
+def verdict(
+    data: dict[str, dict],
+    base: str,
+    treatment: str,
+    env: str | None = None,
+    defined: dict[str, set[int]] | None = None,
+) -> Verdict | None:
     """Paired comparison over common seeds of the mean success over evaluations.
 
     :param env: the env of the runs, which says whether some of them chose the defaults (``SELECTION_SEEDS``)
+    :param defined: the seeds the grid defines per method, which say whether an unpaired finished run's twin
+        is still to come; None: every twin is taken to be defined
     """
     seeds, diff = paired_difference(data, base, treatment, "area")
     if not seeds:
@@ -211,14 +219,22 @@ def verdict(data: dict[str, dict], base: str, treatment: str, env: str | None = 
     else:
         word = "**no clear difference**"
     # A finished seed whose twin has not run yet is in the table above but not in this comparison: say so.
-    missing = {method: sorted(set(data[method]["area"]) - set(seeds)) for method in (base, treatment)}
-    unpaired = [f"{method} " + ", ".join(f"s{seed}" for seed in left) for method, left in missing.items() if left]
+    waiting: list[str] = []
+    twinless: list[str] = []
+    for method, other in ((base, treatment), (treatment, base)):
+        left = sorted(set(data[method]["area"]) - set(seeds))
+        # A shared run (another grid's seed) may have no twin in this grid at all: it will never be compared here.
+        coming = [seed for seed in left if defined is None or seed in defined.get(other, set())]
+        never = [seed for seed in left if seed not in coming]
+        waiting += [f"{method} " + ", ".join(f"s{seed}" for seed in coming)] if coming else []
+        twinless += [f"{method} " + ", ".join(f"s{seed}" for seed in never)] if never else []
     text = (
         f"{word}: {treatment} minus {base}, mean success over evaluations, {diff.mean():+.3f} "
         f"(95% bootstrap [{low:+.3f}, {high:+.3f}], {paired}; per seed {_seed_list(seeds, diff)}); wall-clock "
         f"ratio {ratio:.2f}x (these runs did not always share the machine alike; the cost section measures "
         "the ratio side by side, on MazeA and FetchPush)."
-        + (f" Finished but not compared until their twins finish: {'; '.join(unpaired)}." if unpaired else "")
+        + (f" Finished but not compared until their twins finish: {'; '.join(waiting)}." if waiting else "")
+        + (f" Finished, with no twin in this grid: {'; '.join(twinless)}." if twinless else "")
         + _selection_note(env, (base, treatment), seeds, diff, chose)
     )
     interval = (float(low), float(high))
@@ -459,7 +475,10 @@ def grid_section(grid: str, tables: Tables | None = None) -> list[str]:
         # Pairs from every method the grid defines, so that a comparison still waiting for runs says so.
         methods = {run.method for run in env_runs}
         pairs = PAIRS.get(grid, [pair for pair in default_pairs(sorted(methods)) if set(pair) <= methods])
-        verdicts = {pair: verdict(data, *pair, env=env) for pair in pairs}
+        defined: dict[str, set[int]] = defaultdict(set)
+        for run in env_runs:
+            defined[run.method].add(run.seed)
+        verdicts = {pair: verdict(data, *pair, env=env, defined=defined) for pair in pairs}
         lines += [f"- {compared.text}" for compared in verdicts.values() if compared is not None]
         waiting_for = pending(data, pairs)
         lines += [f"- {waiting_for}"] if waiting_for else []
