@@ -204,7 +204,11 @@ def verdict(
     low, high = bootstrap_interval(diff, np.random.default_rng(BOOTSTRAP_SEED))
     paired = f"{len(seeds)} paired seed{'s' * (len(seeds) > 1)}"
     leader = None
-    if len(seeds) < MIN_VERDICT_SEEDS:
+    planned = len(defined.get(base, set()) & defined.get(treatment, set())) if defined is not None else None
+    if planned is not None and planned < MIN_VERDICT_SEEDS:
+        # hand-short's one seed shows that a task runs and what VDS costs there; it can never give a verdict.
+        word = f"**{paired}: no verdict** (the grid defines {planned}; a verdict needs {MIN_VERDICT_SEEDS})"
+    elif len(seeds) < MIN_VERDICT_SEEDS:
         # Two seeds' percentile interval is just the span of the two differences: no verdict below three.
         word = f"**{paired}: no verdict yet**"
     elif (low > 0 or high < 0) and abs(diff.mean()) >= MIN_EFFECT:
@@ -347,10 +351,11 @@ def verdicts_section(
     ]
     for env, base, treatment, grid in vds_twins(grids, order):
         runs = [run for run in grids[grid] if run.env == env and run.method in (base, treatment)]
+        defined = {method: {run.seed for run in runs if run.method == method} for method in (base, treatment)}
         if grid not in tables:
             tables[grid] = env_tables(grids[grid], results_dir)
         _, data = tables[grid][env]
-        compared = verdict(data, base, treatment, env=env)
+        compared = verdict(data, base, treatment, env=env, defined=defined)
         if compared is None:
             finished = sum(is_finished(run, results_dir) for run in runs)
             lines.append(
@@ -384,6 +389,14 @@ def versions() -> str:
 PAIRS = {
     "baseline-mazeb": [("ddpg+her[sb3]", "ddpg+her"), ("ddpg+her[paper]", "ddpg+her")],
     "baseline-fetchpush": [("ddpg+her[sb3]", "ddpg+her"), ("ddpg+her[paper]", "ddpg+her")],
+}
+
+
+#: What a grid is for, where its tables alone would mislead: printed under its heading.
+PURPOSES = {
+    "hand-short": "One seed per task at 50k steps with 20 evaluation episodes: it shows that every hand task trains "
+    "with VDS and measures what VDS costs there. The paper trained these tasks for millions of steps (grid "
+    "`hand-paper`, for a Ray cluster), so success near 0 here says nothing about either method.",
 }
 
 
@@ -446,6 +459,8 @@ def grid_section(grid: str, tables: Tables | None = None) -> list[str]:
     runs = GRIDS[grid]
     finished = [run for run in runs if is_finished(run)]
     lines = [f"## {grid}", ""]
+    if grid in PURPOSES:
+        lines += [PURPOSES[grid], ""]
     if not finished:
         return [*lines, f"No finished run yet ({len(runs)} defined): `python benchmarks/run_grid.py --grid {grid}`.", ""]
     lines.append(f"{len(finished)} of {len(runs)} runs finished. Command: `python benchmarks/run_grid.py --grid {grid}`; "

@@ -622,6 +622,13 @@ def test_report_verdict_pairs_seeds_and_names_the_unpaired():
     }
     text, leader = verdict(data, "ddpg+her", "ddpg+her+vds")[:2]
     assert leader is None and text.startswith("**2 paired seeds: no verdict yet**")
+    # Where the grid itself defines fewer than 3 paired seeds, no verdict will ever come: it says so.
+    planned = {"ddpg+her": {0, 1}, "ddpg+her+vds": {0, 1, 2, 3}}
+    assert verdict(data, "ddpg+her", "ddpg+her+vds", defined=planned).text.startswith(
+        "**2 paired seeds: no verdict** (the grid defines 2; a verdict needs 3)"
+    )
+    planned["ddpg+her"] |= {3}
+    assert "no verdict yet" in verdict(data, "ddpg+her", "ddpg+her+vds", defined=planned).text
     data["ddpg+her"]["area"][3] = 0.4
     data["ddpg+her"]["wall"][3] = 10.0
     text, leader = verdict(data, "ddpg+her", "ddpg+her+vds")[:2]
@@ -732,7 +739,7 @@ def test_report_verdicts_take_each_vds_twin_once_from_its_largest_grid(tmp_path)
     assert rows == [
         "| MazeA-v0 | ddpg+her vs +vds | large | 0 | | | | pending (0 of 10 runs finished) | |",
         "| MazeB-v0 | sac+her vs +vds | large | 2 | 0.50 | 0.50 | +0.000 [+0.000, +0.000] "
-        "| **2 paired seeds: no verdict yet** | 1.20x |",
+        "| **2 paired seeds: no verdict** (the grid defines 2; a verdict needs 3) | 1.20x |",
     ]
     # Tables the caller read already (as main() passes them to every section) give the same rows.
     tables = {"large": env_tables(grids["large"], str(tmp_path))}
