@@ -150,6 +150,15 @@ def env_tables(runs: Sequence[Run], results_dir: str = RESULTS_DIR) -> Tables:
     return {env: method_table(env, env_runs, results_dir) for env, env_runs in by_env.items()}
 
 
+def defined_seeds(runs: Sequence[Run]) -> dict[str, set[int]]:
+    """The seeds that ``runs`` (a grid's, of one env) define per method, finished or not: :func:`verdict`'s
+    ``defined``."""
+    seeds: dict[str, set[int]] = defaultdict(set)
+    for run in runs:
+        seeds[run.method].add(run.seed)
+    return dict(seeds)
+
+
 class Verdict(NamedTuple):
     """A paired comparison as the report prints it, and the method it puts ahead (``None``: neither)."""
 
@@ -351,11 +360,10 @@ def verdicts_section(
     ]
     for env, base, treatment, grid in vds_twins(grids, order):
         runs = [run for run in grids[grid] if run.env == env and run.method in (base, treatment)]
-        defined = {method: {run.seed for run in runs if run.method == method} for method in (base, treatment)}
         if grid not in tables:
             tables[grid] = env_tables(grids[grid], results_dir)
         _, data = tables[grid][env]
-        compared = verdict(data, base, treatment, env=env, defined=defined)
+        compared = verdict(data, base, treatment, env=env, defined=defined_seeds(runs))
         if compared is None:
             finished = sum(is_finished(run, results_dir) for run in runs)
             lines.append(
@@ -490,9 +498,7 @@ def grid_section(grid: str, tables: Tables | None = None) -> list[str]:
         # Pairs from every method the grid defines, so that a comparison still waiting for runs says so.
         methods = {run.method for run in env_runs}
         pairs = PAIRS.get(grid, [pair for pair in default_pairs(sorted(methods)) if set(pair) <= methods])
-        defined: dict[str, set[int]] = defaultdict(set)
-        for run in env_runs:
-            defined[run.method].add(run.seed)
+        defined = defined_seeds(env_runs)
         verdicts = {pair: verdict(data, *pair, env=env, defined=defined) for pair in pairs}
         lines += [f"- {compared.text}" for compared in verdicts.values() if compared is not None]
         waiting_for = pending(data, pairs)
