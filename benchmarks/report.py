@@ -516,7 +516,8 @@ def grid_section(grid: str, tables: Tables | None = None) -> list[str]:
         waiting = unfinished(env_runs)
         lines += [waiting] if waiting else []
         lines.append("")
-    summaries = [load(run)[2] for run in finished]
+    # method_table read every finished run's summary already (env_tables): no second read of the files.
+    summaries = [summary for _, data in tables.values() for d in data.values() for summary in d["summaries"]]
     hours = sum(summary["wall_seconds"] for summary in summaries) / 3600
     eval_hours = sum(summary.get("eval_seconds", 0.0) for summary in summaries) / 3600
     lines += [
