@@ -142,12 +142,17 @@ def method_table(env: str, runs: list[Run], results_dir: str = RESULTS_DIR) -> t
 Tables = dict[str, tuple[list[str], dict[str, dict]]]
 
 
-def env_tables(runs: Sequence[Run], results_dir: str = RESULTS_DIR) -> Tables:
-    """:func:`method_table` of each env of a grid's runs, read once for every section that shows them."""
+def runs_by_env(runs: Sequence[Run]) -> dict[str, list[Run]]:
+    """A grid's runs grouped by env, in the grid's order."""
     by_env: dict[str, list[Run]] = defaultdict(list)
     for run in runs:
         by_env[run.env].append(run)
-    return {env: method_table(env, env_runs, results_dir) for env, env_runs in by_env.items()}
+    return dict(by_env)
+
+
+def env_tables(runs: Sequence[Run], results_dir: str = RESULTS_DIR) -> Tables:
+    """:func:`method_table` of each env of a grid's runs, read once for every section that shows them."""
+    return {env: method_table(env, env_runs, results_dir) for env, env_runs in runs_by_env(runs).items()}
 
 
 def defined_seeds(runs: Sequence[Run]) -> dict[str, set[int]]:
@@ -477,11 +482,8 @@ def grid_section(grid: str, tables: Tables | None = None) -> list[str]:
     if example:
         lines += ["", f"For example: `{example}`"]
     lines.append("")
-    by_env: dict[str, list[Run]] = defaultdict(list)
-    for run in runs:
-        by_env[run.env].append(run)
     tables = tables if tables is not None else env_tables(runs)
-    for env, env_runs in by_env.items():
+    for env, env_runs in runs_by_env(runs).items():
         table, data = tables[env]
         if not data:
             continue
