@@ -7,6 +7,7 @@
     python benchmarks/run_grid.py --grid baseline-fetchpush --match '*/ddpg+her[[]sb3]/*'   # '[[]': a literal '['
     python benchmarks/run_grid.py --grid main-mazes --time-budget 90   # only the runs expected to end in 90 min
     python benchmarks/run_grid.py --grid main-fetchpush --stop-after 150   # end (resumably) in 150 min
+    python benchmarks/run_grid.py --grid main-fetchpush --jobs 1 --torch-threads 2   # one run on both cores
 
 Each run trains with ``python -m sb3_vds.train --resume`` in ``benchmarks/runs/<env>/<method>/s<seed>``
 (checkpoints, TensorBoard; not committed). A finished run copies its ``evaluations.csv`` and
@@ -68,9 +69,14 @@ def read_evaluations(run: Run, results_dir: str = RESULTS_DIR) -> list[dict[str,
         return [row for row in csv.DictReader(file) if int(row["timesteps"]) <= run.timesteps]
 
 
-def run_command(run: Run, runs_dir: str = RUNS_DIR) -> list[str]:
-    """The exact command that trains ``run`` (recorded in its summary and in the report)."""
-    return [sys.executable, "-m", "sb3_vds.train", *run.train_args(os.path.join(runs_dir, run.key))]
+def run_command(run: Run, runs_dir: str = RUNS_DIR, torch_threads: int = 1) -> list[str]:
+    """The exact command that trains ``run`` (recorded in its summary and in the report).
+
+    :param torch_threads: torch's intra-op threads; only a run given the machine to itself should take
+        more than one (two runs at a time on two cores each take one)
+    """
+    threads = [] if torch_threads == 1 else ["--torch-threads", str(torch_threads)]
+    return [sys.executable, "-m", "sb3_vds.train", *run.train_args(os.path.join(runs_dir, run.key)), *threads]
 
 
 LOCK_FILE = "runner.lock"
@@ -162,6 +168,7 @@ def execute(
     results_dir: str = RESULTS_DIR,
     deadline: float | None = None,
     stop_at: float | None = None,
+    torch_threads: int = 1,
 ) -> str:
     """Train one run to its budget (resuming if it was interrupted) and publish its results.
 
@@ -169,6 +176,7 @@ def execute(
         (see :func:`estimated_seconds`; a run with no estimate is not started either)
     :param stop_at: a ``time.time()`` at which the training process is ended, however far it got (the next
         call resumes it from its last checkpoint); after it, the run is not started
+    :param torch_threads: torch's threads in the training process (see :func:`run_command`)
     :return: a one-line status
     """
     if is_finished(run, results_dir):
@@ -192,14 +200,17 @@ def execute(
     try:
         if is_finished(run, results_dir):  # finished by that other runner while this one waited
             return f"done already: {run.key}"
-        return _train_and_publish(run, log_dir, runs_dir, results_dir, stop_at)
+        return _train_and_publish(run, log_dir, runs_dir, results_dir, stop_at, torch_threads)
     finally:
         release_lock(log_dir)
 
 
-def _train_and_publish(run: Run, log_dir: str, runs_dir: str, results_dir: str, stop_at: float | None = None) -> str:
-    command = run_command(run, runs_dir)
-    env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "PYTHONPATH": ROOT}
+def _train_and_publish(
+    run: Run, log_dir: str, runs_dir: str, results_dir: str, stop_at: float | None = None, torch_threads: int = 1
+) -> str:
+    command = run_command(run, runs_dir, torch_threads)
+    threads = str(torch_threads)
+    env = {**os.environ, "OMP_NUM_THREADS": threads, "MKL_NUM_THREADS": threads, "PYTHONPATH": ROOT}
     start = time.time()
     with open(os.path.join(log_dir, "train.log"), "a") as log:
         process = subprocess.Popen(command, cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT)
@@ -370,8 +381,18 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="end the training processes MINUTES from now, however far they got, and start no run after that "
         "(for a time-limited machine: each resumes from its last checkpoint on the next call, on the same disk)",
     )
+    parser.add_argument(
+        "--torch-threads",
+        type=int,
+        default=1,
+        metavar="N",
+        help="torch threads per training process (default 1; give one run the whole machine with --jobs 1 "
+        "--torch-threads 2, e.g. a run that does not fit a time-limited session at one thread)",
+    )
     parser.add_argument("--match", default="*", help="only the runs whose key (<env>/<method>/s<seed>) matches this glob")
     args = parser.parse_args(argv)
+    if args.torch_threads < 1:
+        parser.error(f"--torch-threads must be at least 1, got {args.torch_threads}")
     grids = list(DEFAULT_ORDER) if args.grid == ["all"] else args.grid
     unknown = [grid for grid in grids if grid not in GRIDS]
     if unknown:
@@ -387,14 +408,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not args.collect_only:
         todo = [run for run in runs if not is_finished(run)]
         if args.ray_address:
-            if args.time_budget is not None or args.stop_after is not None:
-                parser.error("--time-budget and --stop-after are for this machine's runs, not for Ray")
+            if args.time_budget is not None or args.stop_after is not None or args.torch_threads != 1:
+                parser.error("--time-budget, --stop-after and --torch-threads are for this machine's runs, not for Ray")
             run_ray(todo, args.ray_address, args.jobs)
         else:
             now = time.time()
             deadline = None if args.time_budget is None else now + 60 * args.time_budget
             stop_at = None if args.stop_after is None else now + 60 * args.stop_after
-            run_local(todo, args.jobs, functools.partial(execute, deadline=deadline, stop_at=stop_at))
+            executor = functools.partial(execute, deadline=deadline, stop_at=stop_at, torch_threads=args.torch_threads)
+            run_local(todo, args.jobs, executor)
     for grid in grids:
         print("wrote", collect(grid, GRIDS[grid]))
     return 0

@@ -784,3 +784,29 @@ def test_runner_stop_after_ends_a_run_resumably(tmp_path, monkeypatch):
     assert not run_grid.is_finished(run, results_dir)
     assert not os.path.exists(os.path.join(runs_dir, run.key, run_grid.LOCK_FILE))  # released for the next call
     assert run_grid.execute(run, runs_dir, results_dir, stop_at=time.time()) == f"not started {run.key}: past --stop-after"
+
+
+def test_runner_torch_threads_reach_the_training_process(tmp_path, monkeypatch, capsys):
+    runs_dir, results_dir = str(tmp_path / "runs"), str(tmp_path / "results")
+    run = _tiny_runs()[0]
+    assert "--torch-threads" not in run_grid.run_command(run, runs_dir)  # the default keeps commands as they were
+    assert run_grid.run_command(run, runs_dir, torch_threads=2)[-2:] == ["--torch-threads", "2"]
+    seen = tmp_path / "seen.txt"
+    recorded: list[int] = []
+
+    def command(run, runs_dir, torch_threads=1):
+        recorded.append(torch_threads)
+        script = f"import os; open({str(seen)!r}, 'w').write(os.environ['OMP_NUM_THREADS']); raise SystemExit(3)"
+        return [sys.executable, "-c", script]
+
+    monkeypatch.setattr(run_grid, "run_command", command)
+    status = run_grid.execute(run, runs_dir, results_dir, torch_threads=2)
+    assert status.startswith(f"FAILED (3) {run.key}")
+    assert recorded == [2] and seen.read_text() == "2"
+    for argv, message in [
+        (["--torch-threads", "0"], "--torch-threads must be at least 1, got 0"),
+        (["--torch-threads", "2", "--ray-address", "local"], "--torch-threads are for this machine's runs"),
+    ]:
+        with pytest.raises(SystemExit):
+            run_grid.main(["--grid", "ablation-her-vds", *argv])
+        assert message in capsys.readouterr().err, message
