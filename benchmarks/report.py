@@ -15,7 +15,7 @@ import platform
 import re
 import sys
 from collections import defaultdict
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from importlib import metadata
 from typing import NamedTuple
 
@@ -48,6 +48,30 @@ MIN_EFFECT = 2 * SEED_NOISE
 SELECTION_SEEDS: dict[tuple[str, str], tuple[int, ...]] = {("MazeB-v0", "ddpg+her+vds"): (0, 1, 2)}
 
 
+def torch_threads(summary: dict) -> int:
+    """The torch threads a finished run trained with: its command's ``--torch-threads``, else one.
+
+    Runs with one thread shared the 2 cores two at a time; a run with more held as many cores, so its
+    wall-clock compares with no one-thread run's (the runner keeps a run's threads across resumes).
+    """
+    found = re.search(r"--torch-threads (\d+)", summary.get("command") or "")
+    return int(found.group(1)) if found else 1
+
+
+def _seed_names(seeds: Iterable[int]) -> str:
+    return ", ".join(f"s{seed}" for seed in seeds)
+
+
+def core_seconds(summary: dict) -> tuple[float, float]:
+    """Training and evaluation core-seconds of a finished run: its wall-clock times the cores it held."""
+    cores = torch_threads(summary)
+    return summary["wall_seconds"] * cores, summary.get("eval_seconds", 0.0) * cores
+
+
+def _ratio_cell(ratio: float) -> str:
+    return "n/a" if np.isnan(ratio) else f"{ratio:.2f}x"
+
+
 def load(run: Run, results_dir: str = RESULTS_DIR) -> tuple[np.ndarray, np.ndarray, dict]:
     """Steps, success rates and summary of a finished run, up to the run's budget.
 
@@ -68,9 +92,9 @@ def load(run: Run, results_dir: str = RESULTS_DIR) -> tuple[np.ndarray, np.ndarr
             "eval_seconds": summary.get("eval_seconds", 0.0) * run.timesteps / summary["timesteps"],
         }
         # The command that trained it up to this budget, when the run was published at it before.
-        produced = [c["command"] for c in summary.get("earlier_commands", []) if c["timesteps"] >= run.timesteps]
+        produced = [c for c in summary.get("earlier_commands", []) if c["timesteps"] >= run.timesteps]
         if produced:
-            summary["command"] = produced[0]
+            summary["command"] = produced[0]["command"]
     steps = np.array([int(row["timesteps"]) for row in rows])
     success = np.array([float(row["success_rate"]) for row in rows])
     return steps, success, summary
@@ -118,16 +142,27 @@ def method_table(env: str, runs: list[Run], results_dir: str = RESULTS_DIR) -> t
                 cells.append(f"{fmt_interval(hits, 1, 1000)}k")
         final = [success[-1] for _, success, _ in curves]
         area = [success.mean() for _, success, _ in curves]
-        wall = [summary["wall_seconds"] / 60 for _, _, summary in curves]
+        # Wall-clock figures compare only the runs that had one core each (see torch_threads).
+        wall = {
+            run.seed: summary["wall_seconds"] / 60
+            for run, (_, _, summary) in zip(method_runs, curves, strict=True)
+            if torch_threads(summary) == 1
+        }
+        alone = [
+            f"s{run.seed} on {torch_threads(summary)} threads: {summary['wall_seconds'] / 60:.1f}"
+            for run, (_, _, summary) in zip(method_runs, curves, strict=True)
+            if torch_threads(summary) != 1
+        ]
+        wall_cell = "; ".join(([fmt_interval(list(wall.values()), 1)] if wall else []) + alone)
         budget = max(int(steps[-1]) for steps, _, _ in curves)
         lines.append(
             f"| {method} | {len(curves)} | {cells[0]} | {cells[1]} | {fmt_interval(final)} at {budget // 1000}k | "
-            f"{fmt_interval(area)} | {fmt_interval(wall, 1)} |"
+            f"{fmt_interval(area)} | {wall_cell} |"
         )
         data[method] = {
             "runs": method_runs,
             "area": dict(zip([r.seed for r in method_runs], area, strict=True)),
-            "wall": dict(zip([r.seed for r in method_runs], wall, strict=True)),
+            "wall": wall,
             "summaries": [summary for _, _, summary in curves],
             "infeasible": {
                 run.seed: summary["infeasible_goal_share"]
@@ -177,7 +212,8 @@ class Verdict(NamedTuple):
     interval: tuple[float, float] = (np.nan, np.nan)
     #: The paired seeds.
     seeds: tuple[int, ...] = ()
-    #: The mean over paired seeds of treatment's wall-clock over base's.
+    #: The mean of treatment's wall-clock over base's, over the paired seeds where both trained on one thread
+    #: (NaN: on none).
     ratio: float = np.nan
     #: The paired seeds on which one of the methods chose the defaults (``SELECTION_SEEDS``).
     chose: tuple[int, ...] = ()
@@ -214,7 +250,20 @@ def verdict(
     chose = tuple(
         sorted({seed for method in (base, treatment) for seed in SELECTION_SEEDS.get((env or "", method), ())} & set(seeds))
     )
-    ratio = np.mean([data[treatment]["wall"][s] / data[base]["wall"][s] for s in seeds])
+    # A seed where either run had more than one thread (torch_threads) has no comparable wall-clock ratio.
+    timed = [s for s in seeds if s in data[treatment]["wall"] and s in data[base]["wall"]]
+    ratio = np.mean([data[treatment]["wall"][s] / data[base]["wall"][s] for s in timed]) if timed else np.nan
+    untimed = [s for s in seeds if s not in timed]
+    if timed:
+        clock = (
+            f"wall-clock ratio {ratio:.2f}x" + (f" over {_seed_names(timed)}" if untimed else "")
+            + " (these runs did not always share the machine alike; the cost section measures the ratio side by "
+            "side, on MazeA and FetchPush)"
+        )  # fmt: skip
+        if untimed:
+            clock += f"; {_seed_names(untimed)} left out of it: a twin trained on more than one thread"
+    else:
+        clock = f"no wall-clock ratio: on {_seed_names(untimed)} a twin trained on more than one thread"
     low, high = bootstrap_interval(diff, np.random.default_rng(BOOTSTRAP_SEED))
     paired = f"{len(seeds)} paired seed{'s' * (len(seeds) > 1)}"
     leader = None
@@ -248,9 +297,7 @@ def verdict(
         twinless += [f"{method} " + ", ".join(f"s{seed}" for seed in never)] if never else []
     text = (
         f"{word}: {treatment} minus {base}, mean success over evaluations, {diff.mean():+.3f} "
-        f"(95% bootstrap [{low:+.3f}, {high:+.3f}], {paired}; per seed {_seed_list(seeds, diff)}); wall-clock "
-        f"ratio {ratio:.2f}x (these runs did not always share the machine alike; the cost section measures "
-        "the ratio side by side, on MazeA and FetchPush)."
+        f"(95% bootstrap [{low:+.3f}, {high:+.3f}], {paired}; per seed {_seed_list(seeds, diff)}); {clock}."
         + (f" Finished but not compared until their twins finish: {'; '.join(waiting)}." if waiting else "")
         + (f" Finished, with no twin in this grid: {'; '.join(twinless)}." if twinless else "")
         + _selection_note(env, (base, treatment), seeds, diff, chose)
@@ -358,7 +405,8 @@ def verdicts_section(
         "",
         "Each task's comparison from the grid with most runs of it (the section of that grid has the per-seed",
         "differences and the notes); mean success over evaluations, on the paired seeds. The wall-clock ratios come",
-        "from runs that did not always share the machine alike: the cost section measures them side by side.",
+        "from runs that did not always share the machine alike (the cost section measures them side by side), on",
+        "the seeds where both twins trained on one thread; n/a: on none.",
         "",
         "| env | methods | grid | paired seeds | HER | +VDS | +VDS minus HER (95% bootstrap) | verdict | wall-clock ratio |",
         "|---|---|---|---|---|---|---|---|---|",
@@ -381,7 +429,7 @@ def verdicts_section(
         note = f" ({chose} chose the defaults)" if chose else ""
         lines.append(
             f"| {env} | {base} vs +vds | {grid} | {len(compared.seeds)} | {means[0]:.2f} | {means[1]:.2f} | "
-            f"{compared.mean:+.3f} [{low:+.3f}, {high:+.3f}] | {compared.headline}{note} | {compared.ratio:.2f}x |"
+            f"{compared.mean:+.3f} [{low:+.3f}, {high:+.3f}] | {compared.headline}{note} | {_ratio_cell(compared.ratio)} |"
         )
     return [*lines, ""]
 
@@ -520,12 +568,12 @@ def grid_section(grid: str, tables: Tables | None = None) -> list[str]:
         lines.append("")
     # method_table read every finished run's summary already (env_tables): no second read of the files.
     summaries = [summary for _, data in tables.values() for d in data.values() for summary in d["summaries"]]
-    hours = sum(summary["wall_seconds"] for summary in summaries) / 3600
-    eval_hours = sum(summary.get("eval_seconds", 0.0) for summary in summaries) / 3600
+    hours = sum(core_seconds(summary)[0] for summary in summaries) / 3600
+    eval_hours = sum(core_seconds(summary)[1] for summary in summaries) / 3600
     lines += [
         f"Time of the finished runs: {hours:.1f} CPU-hours of training and {eval_hours:.1f} of evaluation "
-        "(one core each, two runs at a time; runs shared with other grids count in each, see the time table "
-        f"at the top). sb3_vds version at the end of each run: {finished_versions(summaries)}.",
+        "(counted as in the time table at the top; runs shared with other grids count in each). "
+        f"sb3_vds version at the end of each run: {finished_versions(summaries)}.",
         "",
     ]
     return lines
@@ -544,7 +592,7 @@ def time_section(
         for run in finished:
             summary = load(run, results_dir)[2]
             before = counted.get(run.key, (0.0, 0.0))
-            now = (summary["wall_seconds"], summary.get("eval_seconds", 0.0))
+            now = core_seconds(summary)
             if now[0] > before[0]:
                 new_runs += run.key not in counted
                 train += now[0] - before[0]
@@ -556,8 +604,9 @@ def time_section(
     return [
         "## Time per grid",
         "",
-        "CPU-hours of the finished runs (one core each, two runs at a time), each run counted once: in the first",
-        "grid below that has it; a run that a later grid continues to a larger budget counts its extra steps there.",
+        "CPU-hours of the finished runs (one core each, two runs at a time; a run given more torch threads",
+        "counts a core per thread), each run counted once: in the first grid below that has",
+        "it; a run that a later grid continues to a larger budget counts its extra steps there.",
         "",
         "| grid | runs finished | runs first counted here | training CPU-hours | evaluation CPU-hours |",
         "|---|---|---|---|---|",
@@ -578,7 +627,8 @@ def other_runs_section(grids: dict[str, list[Run]] = GRIDS, results_dir: str = R
             with open(os.path.join(dirpath, "summary.json")) as file:
                 summary = json.load(file)
             note = f" {summary['note'][0].upper()}{summary['note'][1:]}." if summary.get("note") else ""
-            found.append(f"- `{key}`: {summary['timesteps']} steps, {summary['wall_seconds'] / 60:.1f} min.{note}")
+            threads = f" on {torch_threads(summary)} threads" if torch_threads(summary) != 1 else ""
+            found.append(f"- `{key}`: {summary['timesteps']} steps, {summary['wall_seconds'] / 60:.1f} min{threads}.{note}")
     if not found:
         return []
     return [

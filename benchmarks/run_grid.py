@@ -176,7 +176,8 @@ def execute(
         (see :func:`estimated_seconds`; a run with no estimate is not started either)
     :param stop_at: a ``time.time()`` at which the training process is ended, however far it got (the next
         call resumes it from its last checkpoint); after it, the run is not started
-    :param torch_threads: torch's threads in the training process (see :func:`run_command`)
+    :param torch_threads: torch's threads in the training process (see :func:`run_command`); a run resumed
+        from a checkpoint keeps the threads it was trained with
     :return: a one-line status
     """
     if is_finished(run, results_dir):
@@ -208,6 +209,11 @@ def execute(
 def _train_and_publish(
     run: Run, log_dir: str, runs_dir: str, results_dir: str, stop_at: float | None = None, torch_threads: int = 1
 ) -> str:
+    checkpoint = read_checkpoint(log_dir)
+    if checkpoint is not None:
+        # A resumed run keeps the threads it started with: its wall-clock then means one thing (the report
+        # compares only one-thread runs'), and torch's sums do not change order mid-run.
+        torch_threads = int(checkpoint.get("config", {}).get("torch_threads", 1))
     command = run_command(run, runs_dir, torch_threads)
     threads = str(torch_threads)
     env = {**os.environ, "OMP_NUM_THREADS": threads, "MKL_NUM_THREADS": threads, "PYTHONPATH": ROOT}
@@ -393,6 +399,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.torch_threads < 1:
         parser.error(f"--torch-threads must be at least 1, got {args.torch_threads}")
+    cores = os.cpu_count() or 1
+    if args.torch_threads > 1 and not args.ray_address and args.jobs * args.torch_threads > cores:
+        parser.error(
+            f"--jobs {args.jobs} x --torch-threads {args.torch_threads} asks for more than this machine's {cores} cores: "
+            "lower one of them (the report counts a core per thread)"
+        )
     grids = list(DEFAULT_ORDER) if args.grid == ["all"] else args.grid
     unknown = [grid for grid in grids if grid not in GRIDS]
     if unknown:

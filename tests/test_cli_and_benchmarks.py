@@ -803,10 +803,61 @@ def test_runner_torch_threads_reach_the_training_process(tmp_path, monkeypatch, 
     status = run_grid.execute(run, runs_dir, results_dir, torch_threads=2)
     assert status.startswith(f"FAILED (3) {run.key}")
     assert recorded == [2] and seen.read_text() == "2"
+    # A run resumed from a checkpoint keeps the threads it was trained with, whatever this call asks.
+    os.makedirs(os.path.join(runs_dir, run.key, train.CHECKPOINT_DIR))
+    with open(os.path.join(runs_dir, run.key, train.CHECKPOINT_DIR, "meta.json"), "w") as file:
+        json.dump({"timesteps": 100, "wall_seconds": 1.0, "config": {"torch_threads": 1}}, file)
+    run_grid.execute(run, runs_dir, results_dir, torch_threads=2)
+    assert recorded == [2, 1] and seen.read_text() == "1"
     for argv, message in [
         (["--torch-threads", "0"], "--torch-threads must be at least 1, got 0"),
         (["--torch-threads", "2", "--ray-address", "local"], "--torch-threads are for this machine's runs"),
+        (["--jobs", str(os.cpu_count()), "--torch-threads", "2"], "asks for more than this machine's"),
     ]:
         with pytest.raises(SystemExit):
             run_grid.main(["--grid", "ablation-her-vds", *argv])
         assert message in capsys.readouterr().err, message
+
+
+def test_report_leaves_runs_with_more_cores_out_of_wall_clock_comparisons(tmp_path):
+    from benchmarks.report import core_seconds, load, method_table, time_section, torch_threads, verdict, verdicts_section
+
+    # A run trained alone on 2 threads held both cores: its time counts twice, and its wall-clock compares
+    # with no one-core run's.
+    alone = {"command": "python -m sb3_vds.train --env MazeA-v0 --torch-threads 2"}
+    assert core_seconds({"wall_seconds": 10.0, "eval_seconds": 2.0, **alone}) == (20.0, 4.0)
+    assert core_seconds({"wall_seconds": 10.0, "command": "python -m sb3_vds.train --env MazeA-v0"}) == (10.0, 0.0)
+    results_dir = str(tmp_path)
+    runs = [Run("MazeA-v0", vds=vds, seed=seed, timesteps=200) for seed in range(3) for vds in (False, True)]
+    for run in runs:
+        on_two = run.vds and run.seed == 2
+        wall = 1200.0 if on_two else 600.0 + 60.0 * run.vds
+        _fake_result(results_dir, run, [(100, wall / 2), (200, wall)], **(alone if on_two else {}))
+    lines, data = method_table("MazeA-v0", runs, results_dir)
+    assert lines[3].endswith("| 11.0 [11.0, 11.0]; s2 on 2 threads: 20.0 |")
+    assert data["ddpg+her+vds"]["wall"] == {0: 11.0, 1: 11.0}
+    text = verdict(data, "ddpg+her", "ddpg+her+vds").text
+    assert "wall-clock ratio 1.10x over s0, s1 (these runs" in text
+    assert text.endswith("; s2 left out of it: a twin trained on more than one thread.")
+    data["ddpg+her+vds"]["wall"] = {}
+    none = verdict(data, "ddpg+her", "ddpg+her+vds")
+    assert np.isnan(none.ratio)
+    assert none.text.endswith("; no wall-clock ratio: on s0, s1, s2 a twin trained on more than one thread.")
+    rows = [line for line in time_section(("g",), {"g": runs}, results_dir) if line.startswith("| g ")]
+    assert rows == [f"| g | 6 of 6 | 6 | {(3 * 600 + 2 * 660 + 2 * 1200) / 3600:.1f} | 0.0 |"]
+    # A run continued past this budget on other threads is read with the command that produced this budget.
+    longer = Run("MazeA-v0", seed=0, timesteps=100)
+    assert torch_threads(load(longer, results_dir)[2]) == 1
+    with open(os.path.join(run_grid.result_dir(longer, results_dir), "summary.json")) as file:
+        summary = json.load(file)
+    summary["earlier_commands"] = [{"timesteps": 100, "command": alone["command"]}]
+    with open(os.path.join(run_grid.result_dir(longer, results_dir), "summary.json"), "w") as file:
+        json.dump(summary, file)
+    assert torch_threads(load(longer, results_dir)[2]) == 2
+    # The verdicts table prints the ratio over the one-thread seeds, and n/a where there are none.
+    rows = [line for line in verdicts_section({"g": runs}, ("g",), results_dir) if line.startswith("| MazeA")]
+    assert rows[0].endswith("| 1.10x |")
+    for run in runs:
+        _fake_result(str(tmp_path / "alone"), run, [(100, 300.0), (200, 600.0)], **(alone if run.vds else {}))
+    rows = [line for line in verdicts_section({"g": runs}, ("g",), str(tmp_path / "alone")) if line.startswith("| MazeA")]
+    assert rows[0].endswith("| n/a |")
