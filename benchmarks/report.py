@@ -27,7 +27,7 @@ if ROOT not in sys.path:
     sys.path.insert(0, ROOT)
 
 from benchmarks.grids import DEFAULT_ORDER, GRIDS, Run  # noqa: E402
-from benchmarks.run_grid import RESULTS_DIR, is_finished, read_evaluations, result_dir  # noqa: E402
+from benchmarks.run_grid import RESULTS_DIR, command_threads, is_finished, read_evaluations, result_dir  # noqa: E402
 from sb3_vds import __version__  # noqa: E402
 from sb3_vds.plot import bootstrap_interval, plot_runs  # noqa: E402
 
@@ -48,23 +48,13 @@ MIN_EFFECT = 2 * SEED_NOISE
 SELECTION_SEEDS: dict[tuple[str, str], tuple[int, ...]] = {("MazeB-v0", "ddpg+her+vds"): (0, 1, 2)}
 
 
-def torch_threads(summary: dict) -> int:
-    """The torch threads a finished run trained with: its command's ``--torch-threads``, else one.
-
-    Runs with one thread shared the 2 cores two at a time; a run with more held as many cores, so its
-    wall-clock compares with no one-thread run's (the runner keeps a run's threads across resumes).
-    """
-    found = re.search(r"--torch-threads (\d+)", summary.get("command") or "")
-    return int(found.group(1)) if found else 1
-
-
 def _seed_names(seeds: Iterable[int]) -> str:
     return ", ".join(f"s{seed}" for seed in seeds)
 
 
 def core_seconds(summary: dict) -> tuple[float, float]:
     """Training and evaluation core-seconds of a finished run: its wall-clock times the cores it held."""
-    cores = torch_threads(summary)
+    cores = command_threads(summary)
     return summary["wall_seconds"] * cores, summary.get("eval_seconds", 0.0) * cores
 
 
@@ -142,16 +132,16 @@ def method_table(env: str, runs: list[Run], results_dir: str = RESULTS_DIR) -> t
                 cells.append(f"{fmt_interval(hits, 1, 1000)}k")
         final = [success[-1] for _, success, _ in curves]
         area = [success.mean() for _, success, _ in curves]
-        # Wall-clock figures compare only the runs that had one core each (see torch_threads).
+        # Wall-clock figures compare only the runs that had one core each (see command_threads).
         wall = {
             run.seed: summary["wall_seconds"] / 60
             for run, (_, _, summary) in zip(method_runs, curves, strict=True)
-            if torch_threads(summary) == 1
+            if command_threads(summary) == 1
         }
         alone = [
-            f"s{run.seed} on {torch_threads(summary)} threads: {summary['wall_seconds'] / 60:.1f}"
+            f"s{run.seed} on {command_threads(summary)} threads: {summary['wall_seconds'] / 60:.1f}"
             for run, (_, _, summary) in zip(method_runs, curves, strict=True)
-            if torch_threads(summary) != 1
+            if command_threads(summary) != 1
         ]
         wall_cell = "; ".join(([fmt_interval(list(wall.values()), 1)] if wall else []) + alone)
         budget = max(int(steps[-1]) for steps, _, _ in curves)
@@ -250,7 +240,7 @@ def verdict(
     chose = tuple(
         sorted({seed for method in (base, treatment) for seed in SELECTION_SEEDS.get((env or "", method), ())} & set(seeds))
     )
-    # A seed where either run had more than one thread (torch_threads) has no comparable wall-clock ratio.
+    # A seed where either run had more than one thread (command_threads) has no comparable wall-clock ratio.
     timed = [s for s in seeds if s in data[treatment]["wall"] and s in data[base]["wall"]]
     ratio = np.mean([data[treatment]["wall"][s] / data[base]["wall"][s] for s in timed]) if timed else np.nan
     untimed = [s for s in seeds if s not in timed]
@@ -627,7 +617,7 @@ def other_runs_section(grids: dict[str, list[Run]] = GRIDS, results_dir: str = R
             with open(os.path.join(dirpath, "summary.json")) as file:
                 summary = json.load(file)
             note = f" {summary['note'][0].upper()}{summary['note'][1:]}." if summary.get("note") else ""
-            threads = f" on {torch_threads(summary)} threads" if torch_threads(summary) != 1 else ""
+            threads = f" on {command_threads(summary)} threads" if command_threads(summary) != 1 else ""
             found.append(f"- `{key}`: {summary['timesteps']} steps, {summary['wall_seconds'] / 60:.1f} min{threads}.{note}")
     if not found:
         return []

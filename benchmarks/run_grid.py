@@ -24,12 +24,14 @@ import fnmatch
 import functools
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
 import time
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ThreadPoolExecutor
+from typing import Any
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
@@ -135,26 +137,56 @@ def release_lock(log_dir: str) -> None:
         os.remove(path)
 
 
-def estimated_seconds(run: Run, runs_dir: str = RUNS_DIR, results_dir: str = RESULTS_DIR) -> float | None:
+def command_threads(summary: dict[str, Any]) -> int:
+    """The torch threads a finished run trained with: its command's ``--torch-threads``, else one.
+
+    Runs with one thread shared the 2 cores two at a time; a run with more held as many cores, so the report
+    compares its wall-clock with no one-thread run's and counts a core per thread.
+    """
+    found = re.search(r"--torch-threads (\d+)", summary.get("command") or "")
+    return int(found.group(1)) if found else 1
+
+
+def kept_threads(log_dir: str, torch_threads: int) -> int:
+    """The torch threads a run in ``log_dir`` trains with: a resumed run keeps its checkpoint's, else ``torch_threads``.
+
+    Keeping them makes a run's wall-clock mean one thing (the report compares only one-thread runs'), and
+    torch's sums do not change order mid-run.
+    """
+    checkpoint = read_checkpoint(log_dir)
+    return torch_threads if checkpoint is None else int(checkpoint.get("config", {}).get("torch_threads", 1))
+
+
+def estimated_seconds(
+    run: Run, runs_dir: str = RUNS_DIR, results_dir: str = RESULTS_DIR, torch_threads: int = 1
+) -> float | None:
     """Wall-clock seconds ``run`` still needs, estimated from the finished runs in ``results_dir``.
 
     Seconds per step (training plus evaluation, from each ``summary.json``) are the median over the finished
     runs of the same env and method, or of the same env when that method has none; the steps left discount
     what the checkpoint a resume in ``runs_dir`` starts from has done. Runs that shared the machine alike estimate best.
 
+    :param torch_threads: the run's torch threads: runs trained with as many estimate it, where there are any
     :return: the estimate, or None when no run of this env has finished
     """
     env_dir = os.path.dirname(os.path.dirname(result_dir(run, results_dir)))
-    per_step: dict[str, list[float]] = {}
+    alike: dict[str, list[float]] = {}
+    every: dict[str, list[float]] = {}
     for method in sorted(os.listdir(env_dir)) if os.path.isdir(env_dir) else []:
         for seed_dir in sorted(os.listdir(os.path.join(env_dir, method))):
             path = os.path.join(env_dir, method, seed_dir, "summary.json")
             if os.path.exists(path):
                 with open(path) as file:
                     summary = json.load(file)
-                seconds = summary["wall_seconds"] + summary.get("eval_seconds", 0.0)
-                per_step.setdefault(method, []).append(seconds / summary["timesteps"])
-    rates = per_step.get(run.method) or [rate for rates in per_step.values() for rate in rates]
+                rate = (summary["wall_seconds"] + summary.get("eval_seconds", 0.0)) / summary["timesteps"]
+                every.setdefault(method, []).append(rate)
+                if command_threads(summary) == torch_threads:
+                    alike.setdefault(method, []).append(rate)
+    rates: list[float] = []
+    for per_step in (alike, every):
+        rates = per_step.get(run.method) or [rate for rates in per_step.values() for rate in rates]
+        if rates:
+            break
     if not rates:
         return None
     checkpoint = read_checkpoint(os.path.join(runs_dir, run.key))
@@ -177,15 +209,17 @@ def execute(
     :param stop_at: a ``time.time()`` at which the training process is ended, however far it got (the next
         call resumes it from its last checkpoint); after it, the run is not started
     :param torch_threads: torch's threads in the training process (see :func:`run_command`); a run resumed
-        from a checkpoint keeps the threads it was trained with
+        from a checkpoint keeps the threads it was trained with (:func:`kept_threads`)
     :return: a one-line status
     """
     if is_finished(run, results_dir):
         return f"done already: {run.key}"
     if stop_at is not None and time.time() >= stop_at:
         return f"not started {run.key}: past --stop-after"
+    log_dir = os.path.join(runs_dir, run.key)
+    torch_threads = kept_threads(log_dir, torch_threads)
     if deadline is not None:
-        needed = estimated_seconds(run, runs_dir, results_dir)
+        needed = estimated_seconds(run, runs_dir, results_dir, torch_threads)
         left = deadline - time.time()
         if needed is None:
             return (
@@ -194,7 +228,6 @@ def execute(
             )
         if needed > left:
             return f"not started {run.key}: needs about {needed / 60:.0f} min, {max(0.0, left) / 60:.0f} min left"
-    log_dir = os.path.join(runs_dir, run.key)
     os.makedirs(log_dir, exist_ok=True)
     if not acquire_lock(log_dir):
         return f"skipped {run.key}: another runner is training it"
@@ -209,11 +242,6 @@ def execute(
 def _train_and_publish(
     run: Run, log_dir: str, runs_dir: str, results_dir: str, stop_at: float | None = None, torch_threads: int = 1
 ) -> str:
-    checkpoint = read_checkpoint(log_dir)
-    if checkpoint is not None:
-        # A resumed run keeps the threads it started with: its wall-clock then means one thing (the report
-        # compares only one-thread runs'), and torch's sums do not change order mid-run.
-        torch_threads = int(checkpoint.get("config", {}).get("torch_threads", 1))
     command = run_command(run, runs_dir, torch_threads)
     threads = str(torch_threads)
     env = {**os.environ, "OMP_NUM_THREADS": threads, "MKL_NUM_THREADS": threads, "PYTHONPATH": ROOT}

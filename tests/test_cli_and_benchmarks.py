@@ -521,6 +521,17 @@ def test_runner_time_budget_starts_only_the_runs_that_fit(tmp_path):
     with open(os.path.join(runs_dir, vds.key, train.CHECKPOINT_DIR, "meta.json"), "w") as file:
         json.dump({"timesteps": 75_000, "wall_seconds": 1400.0}, file)
     assert run_grid.estimated_seconds(vds, runs_dir, results_dir) == pytest.approx(500.0)
+    # A run on 2 threads is estimated from the runs trained on 2 where there are any, from all the others if not.
+    assert run_grid.estimated_seconds(her, runs_dir, results_dir, torch_threads=2) == pytest.approx(1100.0)
+    two = run_grid.result_dir(Run("MazeB-v0", seed=2), results_dir)
+    _write_result(two, 100_000, 500.0, 100.0)
+    with open(os.path.join(two, "summary.json")) as file:
+        summary = {**json.load(file), "command": "python -m sb3_vds.train --env MazeB-v0 --torch-threads 2"}
+    with open(os.path.join(two, "summary.json"), "w") as file:
+        json.dump(summary, file)
+    assert run_grid.estimated_seconds(her, runs_dir, results_dir, torch_threads=2) == pytest.approx(600.0)
+    assert run_grid.estimated_seconds(her, runs_dir, results_dir) == pytest.approx(1100.0)
+    shutil.rmtree(two)
     # 600 s left: the HER run (about 1100 s) is not started, and nothing is written for it.
     deadline = time.time() + 600
     status = run_grid.execute(her, runs_dir, results_dir, deadline=deadline)
@@ -820,7 +831,7 @@ def test_runner_torch_threads_reach_the_training_process(tmp_path, monkeypatch, 
 
 
 def test_report_leaves_runs_with_more_cores_out_of_wall_clock_comparisons(tmp_path):
-    from benchmarks.report import core_seconds, load, method_table, time_section, torch_threads, verdict, verdicts_section
+    from benchmarks.report import core_seconds, load, method_table, time_section, verdict, verdicts_section
 
     # A run trained alone on 2 threads held both cores: its time counts twice, and its wall-clock compares
     # with no one-core run's.
@@ -847,13 +858,13 @@ def test_report_leaves_runs_with_more_cores_out_of_wall_clock_comparisons(tmp_pa
     assert rows == [f"| g | 6 of 6 | 6 | {(3 * 600 + 2 * 660 + 2 * 1200) / 3600:.1f} | 0.0 |"]
     # A run continued past this budget on other threads is read with the command that produced this budget.
     longer = Run("MazeA-v0", seed=0, timesteps=100)
-    assert torch_threads(load(longer, results_dir)[2]) == 1
+    assert run_grid.command_threads(load(longer, results_dir)[2]) == 1
     with open(os.path.join(run_grid.result_dir(longer, results_dir), "summary.json")) as file:
         summary = json.load(file)
     summary["earlier_commands"] = [{"timesteps": 100, "command": alone["command"]}]
     with open(os.path.join(run_grid.result_dir(longer, results_dir), "summary.json"), "w") as file:
         json.dump(summary, file)
-    assert torch_threads(load(longer, results_dir)[2]) == 2
+    assert run_grid.command_threads(load(longer, results_dir)[2]) == 2
     # The verdicts table prints the ratio over the one-thread seeds, and n/a where there are none.
     rows = [line for line in verdicts_section({"g": runs}, ("g",), results_dir) if line.startswith("| MazeA")]
     assert rows[0].endswith("| 1.10x |")
