@@ -82,9 +82,9 @@ def load(run: Run, results_dir: str = RESULTS_DIR) -> tuple[np.ndarray, np.ndarr
             "eval_seconds": summary.get("eval_seconds", 0.0) * run.timesteps / summary["timesteps"],
         }
         # The command that trained it up to this budget, when the run was published at it before.
-        produced = [c for c in summary.get("earlier_commands", []) if c["timesteps"] >= run.timesteps]
+        produced = [c["command"] for c in summary.get("earlier_commands", []) if c["timesteps"] >= run.timesteps]
         if produced:
-            summary["command"] = produced[0]["command"]
+            summary["command"] = produced[0]
     steps = np.array([int(row["timesteps"]) for row in rows])
     success = np.array([float(row["success_rate"]) for row in rows])
     return steps, success, summary
@@ -133,16 +133,14 @@ def method_table(env: str, runs: list[Run], results_dir: str = RESULTS_DIR) -> t
         final = [success[-1] for _, success, _ in curves]
         area = [success.mean() for _, success, _ in curves]
         # Wall-clock figures compare only the runs that had one core each (see command_threads).
-        wall = {
-            run.seed: summary["wall_seconds"] / 60
-            for run, (_, _, summary) in zip(method_runs, curves, strict=True)
-            if command_threads(summary) == 1
-        }
-        alone = [
-            f"s{run.seed} on {command_threads(summary)} threads: {summary['wall_seconds'] / 60:.1f}"
-            for run, (_, _, summary) in zip(method_runs, curves, strict=True)
-            if command_threads(summary) != 1
-        ]
+        wall: dict[int, float] = {}
+        alone = []
+        for run, (_, _, summary) in zip(method_runs, curves, strict=True):
+            threads, minutes = command_threads(summary), summary["wall_seconds"] / 60
+            if threads == 1:
+                wall[run.seed] = minutes
+            else:
+                alone.append(f"s{run.seed} on {threads} threads: {minutes:.1f}")
         wall_cell = "; ".join(([fmt_interval(list(wall.values()), 1)] if wall else []) + alone)
         budget = max(int(steps[-1]) for steps, _, _ in curves)
         lines.append(
@@ -283,8 +281,8 @@ def verdict(
         # A shared run (another grid's seed) may have no twin in this grid at all: it will never be compared here.
         coming = [seed for seed in left if defined is None or seed in defined.get(other, set())]
         never = [seed for seed in left if seed not in coming]
-        waiting += [f"{method} " + ", ".join(f"s{seed}" for seed in coming)] if coming else []
-        twinless += [f"{method} " + ", ".join(f"s{seed}" for seed in never)] if never else []
+        waiting += [f"{method} {_seed_names(coming)}"] if coming else []
+        twinless += [f"{method} {_seed_names(never)}"] if never else []
     text = (
         f"{word}: {treatment} minus {base}, mean success over evaluations, {diff.mean():+.3f} "
         f"(95% bootstrap [{low:+.3f}, {high:+.3f}], {paired}; per seed {_seed_list(seeds, diff)}); {clock}."
@@ -304,7 +302,7 @@ def _selection_note(
     if not chose:
         return ""
     names = " and ".join(method for method in methods if (env, method) in SELECTION_SEEDS)
-    note = f" {names}'s {', '.join(f's{seed}' for seed in chose)} chose VDSCallback's defaults"
+    note = f" {names}'s {_seed_names(chose)} chose VDSCallback's defaults"
     held_out = [i for i, seed in enumerate(seeds) if seed not in chose]
     if not held_out:
         return note + ": every seed here is one they were chosen on."
@@ -415,7 +413,7 @@ def verdicts_section(
             continue
         means = [float(np.mean([data[method]["area"][seed] for seed in compared.seeds])) for method in (base, treatment)]
         low, high = compared.interval
-        chose = ", ".join(f"s{seed}" for seed in compared.chose)
+        chose = _seed_names(compared.chose)
         note = f" ({chose} chose the defaults)" if chose else ""
         lines.append(
             f"| {env} | {base} vs +vds | {grid} | {len(compared.seeds)} | {means[0]:.2f} | {means[1]:.2f} | "
@@ -617,7 +615,8 @@ def other_runs_section(grids: dict[str, list[Run]] = GRIDS, results_dir: str = R
             with open(os.path.join(dirpath, "summary.json")) as file:
                 summary = json.load(file)
             note = f" {summary['note'][0].upper()}{summary['note'][1:]}." if summary.get("note") else ""
-            threads = f" on {command_threads(summary)} threads" if command_threads(summary) != 1 else ""
+            cores = command_threads(summary)
+            threads = f" on {cores} threads" if cores != 1 else ""
             found.append(f"- `{key}`: {summary['timesteps']} steps, {summary['wall_seconds'] / 60:.1f} min{threads}.{note}")
     if not found:
         return []
