@@ -39,7 +39,7 @@ if ROOT not in sys.path:
     sys.path.insert(0, ROOT)
 
 from benchmarks.grids import DEFAULT_ORDER, GRIDS, Run  # noqa: E402
-from sb3_vds.train import read_checkpoint  # noqa: E402
+from sb3_vds.train import _positive_int, read_checkpoint  # noqa: E402
 
 RUNS_DIR = os.path.join(HERE, "runs")
 RESULTS_DIR = os.path.join(HERE, "results")
@@ -417,7 +417,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     parser.add_argument(
         "--torch-threads",
-        type=int,
+        type=_positive_int,
         default=1,
         metavar="N",
         help="torch threads per training process (default 1; give one run the whole machine with --jobs 1 "
@@ -425,8 +425,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     parser.add_argument("--match", default="*", help="only the runs whose key (<env>/<method>/s<seed>) matches this glob")
     args = parser.parse_args(argv)
-    if args.torch_threads < 1:
-        parser.error(f"--torch-threads must be at least 1, got {args.torch_threads}")
     cores = os.cpu_count() or 1
     if args.torch_threads > 1 and not args.ray_address and args.jobs * args.torch_threads > cores:
         parser.error(

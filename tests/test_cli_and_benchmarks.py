@@ -821,7 +821,7 @@ def test_runner_torch_threads_reach_the_training_process(tmp_path, monkeypatch, 
     run_grid.execute(run, runs_dir, results_dir, torch_threads=2)
     assert recorded == [2, 1] and seen.read_text() == "1"
     for argv, message in [
-        (["--torch-threads", "0"], "--torch-threads must be at least 1, got 0"),
+        (["--torch-threads", "0"], "argument --torch-threads: must be a positive integer, got 0"),
         (["--torch-threads", "2", "--ray-address", "local"], "--torch-threads are for this machine's runs"),
         (["--jobs", str(os.cpu_count()), "--torch-threads", "2"], "asks for more than this machine's"),
     ]:
