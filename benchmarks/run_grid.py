@@ -157,17 +157,24 @@ def kept_threads(log_dir: str, torch_threads: int) -> int:
     return torch_threads if checkpoint is None else int(checkpoint.get("config", {}).get("torch_threads", 1))
 
 
+def method_algo(method: str) -> str:
+    """The algorithm of a method label: ``sac`` for ``sac+her+vds``, ``ddpg`` for ``ddpg[sb3]``."""
+    return re.split(r"[+\[]", method, maxsplit=1)[0]
+
+
 def estimated_seconds(
     run: Run, runs_dir: str = RUNS_DIR, results_dir: str = RESULTS_DIR, torch_threads: int = 1
 ) -> float | None:
     """Wall-clock seconds ``run`` still needs, estimated from the finished runs in ``results_dir``.
 
     Seconds per step (training plus evaluation, from each ``summary.json``) are the median over the finished
-    runs of the same env and method, or of the same env when that method has none; the steps left discount
-    what the checkpoint a resume in ``runs_dir`` starts from has done. Runs that shared the machine alike estimate best.
+    runs of the same env and method, or of the same env and algorithm when that method has none (a variant
+    borrows its plain twin's pace). Another algorithm's runs do not estimate it: SAC's batch of 1000 and one env
+    make its steps several times DDPG's. The steps left discount what the checkpoint a resume in ``runs_dir``
+    starts from has done. Runs that shared the machine alike estimate best.
 
     :param torch_threads: the run's torch threads: runs trained with as many estimate it, where there are any
-    :return: the estimate, or None when no run of this env has finished
+    :return: the estimate, or None when no run of this env and algorithm has finished
     """
     env_dir = os.path.dirname(os.path.dirname(result_dir(run, results_dir)))
     alike: dict[str, list[float]] = {}
@@ -184,7 +191,8 @@ def estimated_seconds(
                     alike.setdefault(method, []).append(rate)
     rates: list[float] = []
     for per_step in (alike, every):
-        rates = per_step.get(run.method) or [rate for rates in per_step.values() for rate in rates]
+        same_algo = [rate for method, rates in per_step.items() if method_algo(method) == run.algo for rate in rates]
+        rates = per_step.get(run.method) or same_algo
         if rates:
             break
     if not rates:
@@ -223,7 +231,7 @@ def execute(
         left = deadline - time.time()
         if needed is None:
             return (
-                f"not started {run.key}: no finished {run.env} run to estimate its duration from "
+                f"not started {run.key}: no finished {run.env} {run.algo} run to estimate its duration from "
                 "(--stop-after needs no estimate)"
             )
         if needed > left:

@@ -514,9 +514,16 @@ def test_runner_time_budget_starts_only_the_runs_that_fit(tmp_path):
     _write_result(run_grid.result_dir(Run("MazeB-v0", vds=True, seed=0), results_dir), 100_000, 1900.0, 100.0)
     assert run_grid.estimated_seconds(her, runs_dir, results_dir) == pytest.approx(1100.0)
     assert run_grid.estimated_seconds(vds, runs_dir, results_dir) == pytest.approx(2000.0)
-    # A method with no finished run borrows the env's other runs; a checkpointed run needs only its rest.
-    sac = Run("MazeB-v0", algo="sac", seed=0)
-    assert run_grid.estimated_seconds(sac, runs_dir, results_dir) == pytest.approx(1100.0)
+    # A variant with no finished run borrows the runs of its algorithm (both ddpg methods here, median 0.011);
+    # another algorithm's runs do not estimate it. A checkpointed run needs only its rest.
+    k5 = Run("MazeB-v0", vds=True, seed=0, variant="k=5")
+    assert run_grid.estimated_seconds(k5, runs_dir, results_dir) == pytest.approx(1100.0)
+    sac, sac_vds = Run("MazeB-v0", algo="sac", seed=0), Run("MazeB-v0", algo="sac", vds=True, seed=0)
+    assert run_grid.estimated_seconds(sac_vds, runs_dir, results_dir) is None
+    _write_result(run_grid.result_dir(sac, results_dir), 100_000, 4000.0, 100.0)
+    assert run_grid.estimated_seconds(sac_vds, runs_dir, results_dir) == pytest.approx(4100.0)
+    assert run_grid.estimated_seconds(k5, runs_dir, results_dir) == pytest.approx(1100.0)
+    shutil.rmtree(run_grid.result_dir(sac, results_dir))
     os.makedirs(os.path.join(runs_dir, vds.key, train.CHECKPOINT_DIR))
     with open(os.path.join(runs_dir, vds.key, train.CHECKPOINT_DIR, "meta.json"), "w") as file:
         json.dump({"timesteps": 75_000, "wall_seconds": 1400.0}, file)
@@ -539,7 +546,7 @@ def test_runner_time_budget_starts_only_the_runs_that_fit(tmp_path):
     assert not os.path.exists(os.path.join(runs_dir, her.key))
     fetch = Run("FetchReach-v4", seed=0)
     status = run_grid.execute(fetch, runs_dir, results_dir, deadline=deadline)
-    assert "no finished FetchReach-v4 run" in status and status.endswith("(--stop-after needs no estimate)")
+    assert "no finished FetchReach-v4 ddpg run" in status and status.endswith("(--stop-after needs no estimate)")
     with pytest.raises(SystemExit):
         run_grid.main(["--grid", "main-mazes", "--ray-address", "local", "--time-budget", "10"])
 
@@ -576,9 +583,10 @@ def test_readme_commands_run(tmp_path):
         tiny = README_TINY[kind]
         if kind == "-m sb3_vds.train" and "uniform" not in words:
             tiny = [*tiny, "--heatmap-freq", "200", *TINY_NETS]  # small ensembles (a uniform run has none)
-        # The same command with a tiny budget, in tmp_path (its runs/, plots/ and logs/ land there).
+        # The same command with a tiny budget, in tmp_path (its runs/, plots/ and logs/ land there). The
+        # timeout catches a hang; each takes seconds alone but up to minutes beside two benchmark processes.
         status = subprocess.run(
-            [sys.executable, *words, *tiny], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300
+            [sys.executable, *words, *tiny], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600
         )
         assert status.returncode == 0, (command, status.stdout[-1000:], status.stderr[-2000:])
     assert (tmp_path / "plots" / "mazeb.png").exists()
