@@ -1,7 +1,8 @@
-"""Wall-clock cost of VDS: DDPG+HER+VDS against the same DDPG+HER run, side by side in one invocation.
+"""Wall-clock cost of VDS: HER+VDS against the same HER run, side by side in one invocation.
 
     python benchmarks/cost.py --env MazeA-v0 FetchPush-v4 --timesteps 20000
     python benchmarks/cost.py --env MazeA-v0 --timesteps 10000 --vds-args "--ensemble-updates-per-step 1"
+    python benchmarks/cost.py --algo sac --env MazeB-v0 --timesteps 10000
 
 For each env both runs start at the same time as separate processes (1 torch thread each), so that they
 share the machine alike; the ratio of their training wall-clock is the cost of VDS, and the VDS run's
@@ -23,8 +24,14 @@ from collections.abc import Sequence
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
+if ROOT not in sys.path:
+    sys.path.insert(0, ROOT)
+
+from sb3_vds.presets import ALGORITHMS  # noqa: E402
+
 FIELDS = (
     "sb3_vds",
+    "algo",
     "env",
     "vec_env",
     "timesteps",
@@ -46,7 +53,13 @@ def _version() -> str:
 
 
 def measure(
-    env_id: str, timesteps: int, vds_preset: str, vec_env: str, extra: Sequence[str] = (), vds_args: Sequence[str] = ()
+    env_id: str,
+    timesteps: int,
+    vds_preset: str,
+    vec_env: str,
+    extra: Sequence[str] = (),
+    vds_args: Sequence[str] = (),
+    algo: str = "ddpg",
 ) -> dict[str, object]:
     """Train HER and HER+VDS side by side; return the row of ``cost.csv``.
 
@@ -56,10 +69,11 @@ def measure(
     :param vec_env: ``dummy`` or ``subproc``
     :param extra: CLI arguments of both runs
     :param vds_args: CLI arguments of the VDS run only (ensemble settings)
+    :param algo: the algorithm of both runs (``--algo`` of the CLI)
     """
     with tempfile.TemporaryDirectory() as tmp:
         base = [
-            sys.executable, "-m", "sb3_vds.train", "--env", env_id, "--timesteps", str(timesteps),
+            sys.executable, "-m", "sb3_vds.train", "--env", env_id, "--algo", algo, "--timesteps", str(timesteps),
             "--eval-freq", str(timesteps), "--eval-episodes", "10", "--no-progress-bar", "--no-tensorboard",
             "--checkpoint-freq", "0", "--vec-env", vec_env, "--tau", "0.05", "--verbose", "0", *extra,
         ]  # fmt: skip
@@ -82,6 +96,7 @@ def measure(
     her, vds = summaries["her"], summaries["vds"]
     return {
         "sb3_vds": _version(),
+        "algo": algo,
         "env": env_id,
         "vec_env": vec_env,
         "timesteps": timesteps,
@@ -93,8 +108,9 @@ def measure(
         "scoring_seconds": round(vds["curriculum_scoring_seconds"], 1),
         "candidate_seconds": round(vds["curriculum_candidates_seconds"], 2),
         "set_goal_seconds": round(vds["curriculum_set_goal_seconds"], 2),
-        "command": " ".join(["python", "benchmarks/cost.py", "--env", env_id, "--timesteps", str(timesteps),
-                             "--vds-preset", vds_preset, "--vec-env", vec_env]
+        "command": " ".join(["python", "benchmarks/cost.py"] + (["--algo", algo] if algo != "ddpg" else [])
+                            + ["--env", env_id, "--timesteps", str(timesteps), "--vds-preset", vds_preset,
+                               "--vec-env", vec_env]
                             + (["--vds-args", shlex.quote(" ".join(vds_args))] if vds_args else [])),
     }  # fmt: skip
 
@@ -102,6 +118,7 @@ def measure(
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point."""
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--algo", default="ddpg", choices=ALGORITHMS)
     parser.add_argument("--env", nargs="+", default=["MazeA-v0", "FetchPush-v4"])
     parser.add_argument("--timesteps", type=int, default=20_000)
     parser.add_argument("--vds-preset", default="default", choices=("default", "paper"))
@@ -110,7 +127,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--output", default=os.path.join(HERE, "results", "cost.csv"))
     args = parser.parse_args(argv)
     vds_args = shlex.split(args.vds_args)
-    rows = [measure(env_id, args.timesteps, args.vds_preset, args.vec_env, vds_args=vds_args) for env_id in args.env]
+    rows = [
+        measure(env_id, args.timesteps, args.vds_preset, args.vec_env, vds_args=vds_args, algo=args.algo)
+        for env_id in args.env
+    ]
     existing = []
     if os.path.exists(args.output):
         with open(args.output, newline="") as file:

@@ -650,13 +650,14 @@ def cost_section() -> list[str]:
         "thread each); wall-clock excludes evaluation. The breakdown is the VDS run's. sb3_vds 0.1.0 also ran",
         "the actor on the current observations of every ensemble batch, which 0.2.0 no longer does.",
         "",
-        "| sb3_vds | env | vec env | steps | VDS settings | HER s | HER+VDS s | ratio | ensemble updates s | scoring s "
-        "| candidates s | set goal s |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| sb3_vds | algo | env | vec env | steps | VDS settings | HER s | HER+VDS s | ratio | ensemble updates s "
+        "| scoring s | candidates s | set goal s |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for row in rows:
         lines.append(
-            f"| {row.get('sb3_vds', '')} | {row['env']} | {row['vec_env']} | {row['timesteps']} | {row['vds_preset']} | "
+            f"| {row.get('sb3_vds', '')} | {row['algo']} | {row['env']} | {row['vec_env']} | {row['timesteps']} | "
+            f"{row['vds_preset']} | "
             f"{row['her_seconds']} | {row['vds_seconds']} | {row['ratio']} | {row['ensemble_update_seconds']} | "
             f"{row['scoring_seconds']} | {row['candidate_seconds']} | {row['set_goal_seconds']} |"
         )

@@ -604,6 +604,26 @@ def test_readme_python_snippets_run(tmp_path, monkeypatch):
     assert namespace["model"].num_timesteps > 0
 
 
+def test_cost_benchmark_names_the_algorithm_it_measured(tmp_path, monkeypatch):
+    from benchmarks import cost
+
+    output = tmp_path / "cost.csv"
+    # An older file's DDPG row, kept beside the new one.
+    with open(output, "w", newline="") as file:
+        writer = csv.DictWriter(file, fieldnames=cost.FIELDS)
+        writer.writeheader()
+        writer.writerow({**dict.fromkeys(cost.FIELDS, "1"), "algo": "ddpg", "command": "python benchmarks/cost.py"})
+    tiny = ["--timesteps", "120", "--vds-args", " ".join(TINY_NETS), "--output", str(output)]
+    assert cost.main(["--algo", "sac", "--env", "MazeA-v0", *tiny]) == 0
+    with open(output, newline="") as file:
+        rows = list(csv.DictReader(file))
+    assert [row["algo"] for row in rows] == ["ddpg", "sac"]
+    assert rows[1]["command"].startswith("python benchmarks/cost.py --algo sac --env MazeA-v0 --timesteps 120")
+    assert float(rows[1]["her_seconds"]) > 0 and float(rows[1]["ensemble_update_seconds"]) > 0
+    monkeypatch.setattr(report, "read_result_rows", lambda name: rows)
+    assert any(line.startswith("| 0.") and "| sac | MazeA-v0 |" in line for line in report.cost_section())
+
+
 def test_git_keeps_result_files_and_ignores_run_directories():
     if shutil.which("git") is None or not os.path.isdir(os.path.join(ROOT, ".git")):
         pytest.skip("not a git checkout")
