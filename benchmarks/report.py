@@ -246,7 +246,7 @@ def verdict(
         clock = (
             f"wall-clock ratio {ratio:.2f}x" + (f" over {_seed_names(timed)}" if untimed else "")
             + " (these runs did not always share the machine alike; the cost section measures the ratio side by "
-            "side, on MazeA and FetchPush)"
+            "side)"
         )  # fmt: skip
         if untimed:
             clock += f"; {_seed_names(untimed)} left out of it: a twin trained on more than one thread"
@@ -648,7 +648,8 @@ def cost_section() -> list[str]:
         "",
         "HER and HER+VDS trained side by side in one invocation (separate processes started together, 1 torch",
         "thread each); wall-clock excludes evaluation. The breakdown is the VDS run's. sb3_vds 0.1.0 also ran",
-        "the actor on the current observations of every ensemble batch, which 0.2.0 no longer does.",
+        "the actor on the current observations of every ensemble batch, which 0.2.0 no longer does. VDS settings:",
+        "`default` is the VDSCallback defaults of the row's sb3_vds, then the options its command changed.",
         "",
         "| sb3_vds | algo | env | vec env | steps | VDS settings | HER s | HER+VDS s | ratio | ensemble updates s "
         "| scoring s | candidates s | set goal s |",

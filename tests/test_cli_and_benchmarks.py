@@ -680,8 +680,7 @@ def test_report_verdict_pairs_seeds_and_names_the_unpaired():
     grid_seeds = {"ddpg+her": {0, 1, 3}, "ddpg+her+vds": {0, 1, 2, 3}}
     twinless = verdict(data, "ddpg+her", "ddpg+her+vds", defined=grid_seeds).text
     assert twinless.endswith("(these runs did not always share the machine alike; the cost section measures the "
-                             "ratio side by side, on MazeA and FetchPush). Finished, with no twin in this grid: "
-                             "ddpg+her+vds s2.")  # fmt: skip
+                             "ratio side by side). Finished, with no twin in this grid: ddpg+her+vds s2.")  # fmt: skip
     data["ddpg+her+vds"]["area"] = {0: 0.11, 1: 0.31, 3: 0.401}
     text, leader = verdict(data, "ddpg+her", "ddpg+her+vds")[:2]
     assert leader is None and text.startswith("**no clear difference** (every seed one way, by less than 0.02")
