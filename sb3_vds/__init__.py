@@ -3,17 +3,27 @@
 import multiprocessing.forkserver
 import os
 
+from sb3_vds import _quiet_import  # noqa: F401  (first: gymnasium-robotics imported without its notice)
+from sb3_vds._deprecation import module_getattr
 from sb3_vds.buffers import grow_replay_buffer, sample_ensemble_batch
-from sb3_vds.callback import PAPER_VDS_KWARGS, VDSCallback
+from sb3_vds.callback import VDSCallback
 from sb3_vds.ensemble import BatchedMLP, QEnsemble
 from sb3_vds.envs import MazeEnv, register_envs
 from sb3_vds.evaluation import evaluate_success
 from sb3_vds.goal_sources import CurriculumGoalWrapper, GoalSource
+from sb3_vds.naming import Method, format_method, parse_method
 from sb3_vds.policies import HerSACPolicy, HerTD3Policy
-from sb3_vds.presets import her_paper_kwargs, paper_n_envs
+from sb3_vds.presets import (
+    ENSEMBLE_PRESETS,
+    PAPER_ENSEMBLE_KWARGS,
+    her_kwargs,
+    her_original_kwargs,
+    her_paper_kwargs,
+    paper_n_envs,
+)
 from sb3_vds.random_state import get_random_state, set_random_state
-from sb3_vds.samplers import DISAGREEMENT_FUNCTIONS, GoalSampler, UniformGoalSampler, ValueDisagreementSampler
-from sb3_vds.wrapper import VecGoalCurriculum
+from sb3_vds.selectors import DISAGREEMENT_FUNCTIONS, GoalSelector, UniformGoalSelector, ValueDisagreementSelector
+from sb3_vds.wrapper import VecGoalCurriculum, find_curriculum
 
 register_envs()
 
@@ -33,27 +43,36 @@ _preload_in_forkserver()
 with open(os.path.join(os.path.dirname(__file__), "version.txt")) as file_handler:
     __version__ = file_handler.read().strip()
 
+__getattr__ = module_getattr(__name__, ("GoalSampler", "UniformGoalSampler", "ValueDisagreementSampler", "PAPER_VDS_KWARGS"))
+
 __all__ = [
     "DISAGREEMENT_FUNCTIONS",
-    "PAPER_VDS_KWARGS",
+    "ENSEMBLE_PRESETS",
+    "PAPER_ENSEMBLE_KWARGS",
     "BatchedMLP",
     "CurriculumGoalWrapper",
-    "GoalSampler",
+    "GoalSelector",
     "GoalSource",
     "HerSACPolicy",
     "HerTD3Policy",
     "MazeEnv",
+    "Method",
     "QEnsemble",
-    "UniformGoalSampler",
+    "UniformGoalSelector",
     "VDSCallback",
-    "ValueDisagreementSampler",
+    "ValueDisagreementSelector",
     "VecGoalCurriculum",
     "__version__",
     "evaluate_success",
+    "find_curriculum",
+    "format_method",
     "get_random_state",
     "grow_replay_buffer",
+    "her_kwargs",
+    "her_original_kwargs",
     "her_paper_kwargs",
     "paper_n_envs",
+    "parse_method",
     "register_envs",
     "sample_ensemble_batch",
     "set_random_state",

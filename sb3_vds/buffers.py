@@ -1,8 +1,8 @@
 """Serving the value ensemble from the model's own replay buffer (``HerReplayBuffer`` or ``DictReplayBuffer``).
 
 The ensemble trains on the same transitions as the agent, without a second buffer: one large sample of
-``K * B`` transitions is drawn and shuffled, and member k takes the k-th slice (reference facts: disjoint
-minibatches plus separate initialisation are what make the members disagree where data is scarce).
+``K * B`` transitions is drawn and shuffled, and member k takes the k-th slice (Section 3.2 of
+the paper: disjoint minibatches plus separate initialisation make the members disagree where data is scarce).
 
 :func:`grow_replay_buffer` lets a resumed run train past the budget its buffer was sized for.
 """

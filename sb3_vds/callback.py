@@ -1,4 +1,4 @@
-"""``VDSCallback``: owns and trains the value ensemble and plugs its sampler into ``VecGoalCurriculum``."""
+"""``VDSCallback``: owns and trains the value ensemble and plugs its selector into ``VecGoalCurriculum``."""
 
 from __future__ import annotations
 
@@ -14,46 +14,15 @@ import torch as th
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
-from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 
+from sb3_vds._deprecation import module_getattr
 from sb3_vds.buffers import sample_ensemble_batch
 from sb3_vds.ensemble import QEnsemble
-from sb3_vds.samplers import ValueDisagreementSampler, resolve_disagreement
-from sb3_vds.wrapper import VecGoalCurriculum
+from sb3_vds.selectors import ValueDisagreementSelector, resolve_disagreement
+from sb3_vds.wrapper import VecGoalCurriculum, find_curriculum
 
 #: Name of the curriculum's entry in the model's zip (not ``.pth``: SB3's ``load`` matches those exactly).
 STATE_ENTRY = "vds_curriculum.pt"
-
-#: The ensemble as in the paper (Appendix D; reference facts): the critic's 3 x 256, 1000 transitions per
-#: member, one ensemble update per policy gradient step, Polyak 0.95 as tau 0.05 after every update (as the
-#: facts give it; see QEnsemble's ``tau``). ``VDSCallback(**PAPER_VDS_KWARGS)``.
-PAPER_VDS_KWARGS: dict[str, Any] = {
-    "ensemble_size": 3,
-    "n_candidates": 1000,
-    "hidden_sizes": (256, 256, 256),
-    "batch_size": 1000,
-    "updates_per_step": 1.0,
-    "learning_rate": 1e-3,
-    "tau": 0.05,
-}
-
-
-def find_curriculum(env: VecEnv | None, needed_by: str = "VDSCallback") -> VecGoalCurriculum:
-    """The ``VecGoalCurriculum`` in a chain of vec-env wrappers, or a ValueError that says how to add it.
-
-    :param env: the model's env
-    :param needed_by: what asks, named in the error
-    :return: the curriculum wrapper
-    """
-    layer = env
-    while isinstance(layer, VecEnvWrapper):
-        if isinstance(layer, VecGoalCurriculum):
-            return layer
-        layer = layer.venv
-    raise ValueError(
-        f"{needed_by} needs the model's env to be wrapped in VecGoalCurriculum: "
-        "env = VecGoalCurriculum(make_vec_env(env_id, n_envs=2)), then pass that env to the model."
-    )
 
 
 class VDSCallback(BaseCallback):
@@ -67,9 +36,9 @@ class VDSCallback(BaseCallback):
 
     The ensemble trains on the model's replay buffer right before each of the model's training phases, with
     ``updates_per_step`` ensemble updates per policy gradient step. The defaults are cheaper than the paper's
-    settings (:data:`PAPER_VDS_KWARGS`) and were chosen by measurement on MazeB (``benchmarks/RESULTS.md``,
-    grid ``ensemble-defaults-mazeb``): small members trained every second policy step beat HER (3 seeds) at
-    about 1.12x HER's wall-clock; trained every fourth step, the curriculum did no better than HER;
+    settings (:data:`sb3_vds.presets.PAPER_ENSEMBLE_KWARGS`) and were chosen by measurement on MazeB
+    (``benchmarks/RESULTS.md``, grid ``ensemble-defaults-mazeb``): small members trained every second policy
+    step beat HER (3 seeds) at about 1.12x HER's wall-clock; trained every fourth step, the curriculum did no better than HER;
     ``updates_per_step=1.0`` was not clearly better than every second step (its interval spans zero) and
     cost about 1.24x.
 
@@ -164,7 +133,7 @@ class VDSCallback(BaseCallback):
         )
         # Seeded from the model's seed, apart from SB3's own streams: same seed, same run.
         self._rng = np.random.default_rng(None if model.seed is None else [model.seed, 0x454E53])
-        self.curriculum.sampler = ValueDisagreementSampler(self.ensemble, self.disagreement)
+        self.curriculum.selector = ValueDisagreementSelector(self.ensemble, self.disagreement)
         if self.n_candidates is not None:
             self.curriculum.n_candidates = self.n_candidates
         if self._pending_state is not None:
@@ -283,7 +252,7 @@ class VDSCallback(BaseCallback):
     @classmethod
     def load(cls, path: str | os.PathLike[str], model: BaseAlgorithm | None = None, **kwargs: Any) -> VDSCallback:
         """Rebuild the callback saved by :meth:`save`; with ``model``, attach it now so that the restored
-        sampler already chooses the goals of the first episode of the next ``learn``.
+        selector already chooses the goals of the first episode of the next ``learn``.
 
         :param path: the model's file
         :param model: the loaded model (``Model.load(path, env=VecGoalCurriculum(...))``)
@@ -301,7 +270,7 @@ class VDSCallback(BaseCallback):
         callback = cls(**config)
         callback._pending_state = state
         if model is not None:
-            # The next learn() resets the env before callbacks start: attached now, the restored sampler
+            # The next learn() resets the env before callbacks start: attached now, the restored selector
             # already chooses those goals.
             callback.init_callback(model)
         return callback
@@ -310,3 +279,6 @@ class VDSCallback(BaseCallback):
 def _zip_path(path: str | os.PathLike[str]) -> str:
     path = os.fspath(path)
     return path if path.endswith(".zip") else path + ".zip"
+
+
+__getattr__ = module_getattr(__name__, ("PAPER_VDS_KWARGS",))

@@ -81,7 +81,7 @@ class QEnsemble(nn.Module):
     :param hidden_sizes: hidden sizes of every member (paper: the critic's 3 x 256)
     :param learning_rate: Adam learning rate (paper: 1e-3)
     :param tau: Polyak coefficient of the targets, SB3 convention, applied after every ensemble update (the
-        reference facts: the paper's 0.95, i.e. tau = 0.05; an update once per 40-step cycle, as the original
+        paper's Polyak 0.95, Appendix D, i.e. tau = 0.05; an update once per 40-step cycle, as the original
         HER did for its policy, would be about 0.0013 per update, see ``sb3_vds.presets.CYCLE_EQUIVALENT_TAU``)
     :param clip_return: clip targets and scores to ``[-1/(1-gamma), 0]`` (sparse -1/0 rewards)
     """
@@ -146,7 +146,7 @@ class QEnsemble(nn.Module):
         :return: features ``(B, F)`` and actions ``(B, A)`` in the buffer's [-1, 1] scale
         """
         features = self.features(observations)
-        # Deterministic action: DDPG/TD3's actor output, SAC/TQC's squashed mean (reference facts, step 3).
+        # Deterministic action: DDPG/TD3's actor output, SAC/TQC's squashed mean (Section 3.2: Q_k(s0, g, pi(s0, g))).
         actions = self.policy[0]._predict(observations, deterministic=True)
         return features, actions.float().reshape(len(features), -1)
 
@@ -204,7 +204,7 @@ class QEnsemble(nn.Module):
             rewards = per_member(batch.rewards).squeeze(-1)
             not_done = 1.0 - per_member(batch.dones).squeeze(-1)
             discounts = per_member(batch.discounts).squeeze(-1) if batch.discounts is not None else self.gamma
-            # Clipped TD target of the reference facts: clip(r + gamma Q'(o', g, pi(o', g)), -1/(1-gamma), 0).
+            # Clipped TD target, as the original HER clips its critic's: clip(r + gamma Q'(o', g, pi(o', g)), -1/(1-gamma), 0).
             targets = (rewards + not_done * discounts * next_q).clamp(*self.clip_range)
         q = self.q_values(per_member(features), per_member(actions))
         # Sum over members of each member's mean squared error: each member's gradient is its own loss's.

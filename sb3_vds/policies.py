@@ -1,8 +1,8 @@
 """Policies with the original HER's stabilisers, for SB3's DDPG/TD3/SAC and sb3-contrib's TQC.
 
 OpenAI baselines' HER, on which the paper's numbers rest, differs from SB3's DDPG in ways that decide
-whether learning works (reference facts, "DDPG + HER settings of the original"). These policies add them
-without touching SB3's training loops:
+whether learning works (Appendix D: "all hyperparameters inherit from the official implementation of HER").
+These policies add them without touching SB3's training loops:
 
 - observation and goal normalisation inside the networks (:mod:`sb3_vds.normalization`), the statistics
   updated from every actor-training batch (HER-relabelled goals included) and shared by actor, critic and

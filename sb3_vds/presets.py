@@ -1,16 +1,27 @@
-"""One-line configurations: the original HER's settings ("paper" preset) and plain SB3's, per algorithm.
+"""One-line configurations: the agent's configurations, the ensemble's presets and per-env defaults.
 
-``DDPG(env=env, **her_paper_kwargs("ddpg"))`` gives DDPG+HER as OpenAI baselines ran it for the paper
-(reference facts, "DDPG + HER settings of the original"): 3 x 256 networks, learning rate 1e-3, batch 256,
-buffer 1e6, gamma = 1 - 1/T, HER 'future' with k = 4, cycles of one episode per env followed by 40
-gradient steps, Polyak 0.95 once per cycle (SB3: ``tau = 1 - 0.95 ** (1 / 40)`` after every step), and the
-stabilisers of :mod:`sb3_vds.policies`.
+Agent configurations (:data:`CONFIGS`), for ``Algo(env=env, **her_kwargs(algo, T, config=...))``:
+
+- ``"default"``: the original HER's stabilisers (:mod:`sb3_vds.policies`) and sizes, with SB3's per-step
+  Polyak ``tau = 0.05``. It is the benchmarks' DDPG+HER baseline: the original's slow target schedule learned
+  several times slower on MazeB (``benchmarks/RESULTS.md``, grid ``baseline-mazeb``).
+- ``"original-her"``: DDPG+HER exactly as OpenAI baselines ran it for the paper (Appendix D): 3 x 256
+  networks, learning rate 1e-3, batch 256, buffer 1e6, gamma = 1 - 1/T, HER 'future' with k = 4, cycles of
+  one episode per env followed by 40 gradient steps, Polyak 0.95 once per cycle (SB3:
+  ``tau = 1 - 0.95 ** (1 / 40)`` after every step).
+- ``"sb3"``: plain SB3 at the same sizes and schedule, none of the stabilisers.
+
+Ensemble presets (:data:`ENSEMBLE_PRESETS`), for ``VDSCallback(**ENSEMBLE_PRESETS[name])``: ``"default"``
+(``VDSCallback``'s own, cheaper, defaults) and ``"paper"`` (the paper's ensemble, Appendix D).
 """
 
 from __future__ import annotations
 
+import warnings
+from dataclasses import dataclass
 from typing import Any
 
+import gymnasium as gym
 from stable_baselines3 import DDPG, SAC, TD3, HerReplayBuffer
 from stable_baselines3.common.noise import NormalActionNoise
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
@@ -23,7 +34,120 @@ POLYAK_PER_CYCLE = 0.95
 #: SB3's per-step tau equivalent to one Polyak update of 0.95 per 40-step cycle.
 CYCLE_EQUIVALENT_TAU = 1.0 - POLYAK_PER_CYCLE ** (1.0 / GRADIENT_STEPS_PER_CYCLE)
 
+#: SB3's per-step Polyak coefficient of the default configuration: on MazeB it learned several times faster
+#: than the original's once-per-cycle schedule (``benchmarks/RESULTS.md``, grid ``baseline-mazeb``).
+DEFAULT_TAU = 0.05
+
 ALGORITHMS = ("ddpg", "td3", "sac", "tqc")
+#: The agent's configurations (see the module's docstring); the first is the default.
+CONFIGS = ("default", "original-her", "sb3")
+#: How training goals are chosen: ``"uniform"`` is the env's own goal distribution (plain HER).
+CURRICULA = ("uniform", "vds")
+
+#: ``VDSCallback``'s own ensemble settings (checked against its signature by the tests), with N = 1000 candidates.
+ENSEMBLE_DEFAULTS: dict[str, Any] = {
+    "ensemble_size": 3,
+    "n_candidates": 1000,
+    "disagreement": "std",
+    "hidden_sizes": (64, 64),
+    "batch_size": 256,
+    "updates_per_step": 0.5,
+}
+
+#: The ensemble as in the paper (Appendix D): the critic's 3 x 256, 1000 transitions per member, one ensemble
+#: update per policy gradient step, Polyak 0.95 as tau 0.05 after every update. ``VDSCallback(**PAPER_ENSEMBLE_KWARGS)``.
+PAPER_ENSEMBLE_KWARGS: dict[str, Any] = {
+    "ensemble_size": 3,
+    "n_candidates": 1000,
+    "hidden_sizes": (256, 256, 256),
+    "batch_size": 1000,
+    "updates_per_step": 1.0,
+    "learning_rate": 1e-3,
+    "tau": 0.05,
+}
+
+#: Named ensembles for ``VDSCallback(**ENSEMBLE_PRESETS[name])`` (``--ensemble-preset`` in the CLI).
+ENSEMBLE_PRESETS: dict[str, dict[str, Any]] = {"default": {}, "paper": PAPER_ENSEMBLE_KWARGS}
+
+
+@dataclass(frozen=True)
+class EnvDefaults:
+    """Per-env defaults of the CLI, the zoo conf and the examples (budgets sized for the paper's figures).
+
+    :param timesteps: default budget in env steps
+    :param max_episode_steps: T, the episode length
+    :param eval_freq: env steps between evaluations
+    """
+
+    timesteps: int
+    max_episode_steps: int
+    eval_freq: int = 5_000
+
+
+#: The paper's environments with their episode length T and a default budget in env steps.
+ENV_DEFAULTS: dict[str, EnvDefaults] = {
+    "MazeA-v0": EnvDefaults(100_000, 50),
+    "MazeB-v0": EnvDefaults(100_000, 50),
+    "MazeC-v0": EnvDefaults(100_000, 50),
+    "FetchReach-v4": EnvDefaults(20_000, 50, 2_000),
+    "FetchPush-v4": EnvDefaults(1_000_000, 50, 10_000),
+    "FetchPickAndPlace-v4": EnvDefaults(1_000_000, 50, 10_000),
+    "FetchSlide-v4": EnvDefaults(1_000_000, 50, 10_000),
+    "HandReach-v3": EnvDefaults(2_000_000, 50, 20_000),
+    "HandManipulateBlock-v1": EnvDefaults(2_000_000, 100, 20_000),
+    "HandManipulateBlockRotateParallel-v1": EnvDefaults(2_000_000, 100, 20_000),
+    "HandManipulateBlockRotateXYZ-v1": EnvDefaults(2_000_000, 100, 20_000),
+    "HandManipulateBlockRotateZ-v1": EnvDefaults(2_000_000, 100, 20_000),
+    "HandManipulateEgg-v1": EnvDefaults(2_000_000, 100, 20_000),
+    "HandManipulateEggRotate-v1": EnvDefaults(2_000_000, 100, 20_000),
+    "HandManipulatePen-v1": EnvDefaults(2_000_000, 100, 20_000),
+    "HandManipulatePenRotate-v1": EnvDefaults(2_000_000, 100, 20_000),
+}
+
+
+def ensure_env_registered(env_id: str) -> None:
+    """Register gymnasium-robotics' envs when one of its ids is asked for (sb3_vds's mazes already are).
+
+    :param env_id: a gymnasium id
+    """
+    if env_id not in gym.registry:
+        import gymnasium_robotics
+
+        gym.register_envs(gymnasium_robotics)
+    if env_id not in gym.registry:
+        raise ValueError(
+            f"Unknown env {env_id!r}: register it first (import its package), or use one of {sorted(ENV_DEFAULTS)}."
+        )
+
+
+def env_defaults(env_id: str) -> EnvDefaults:
+    """The defaults of ``env_id``: :data:`ENV_DEFAULTS`' entry, else 100k steps and the spec's time limit.
+
+    :param env_id: a registered gymnasium id
+    :return: the defaults
+    """
+    if env_id in ENV_DEFAULTS:
+        return ENV_DEFAULTS[env_id]
+    ensure_env_registered(env_id)
+    steps = gym.spec(env_id).max_episode_steps
+    if steps is None:
+        raise ValueError(
+            f"{env_id} has no max_episode_steps: goal envs need a time limit (gym.register(..., max_episode_steps=T))."
+        )
+    return EnvDefaults(100_000, int(steps))
+
+
+def config_tau(config: str, algo: str) -> float:
+    """The Polyak coefficient (SB3 convention) that configuration ``config`` gives ``algo``.
+
+    :param config: a name of :data:`CONFIGS`
+    :param algo: a name of :data:`ALGORITHMS`
+    :return: tau
+    """
+    if config == "original-her":
+        # SAC/TQC keep SB3's own tau in the original's preset: the original HER (DDPG) defined no SAC schedule.
+        return CYCLE_EQUIVALENT_TAU if algo in ("ddpg", "td3") else 0.005
+    return DEFAULT_TAU
 
 
 def paper_n_envs(algo: str) -> int:
@@ -72,8 +196,46 @@ def _check_episode_steps(max_episode_steps: int) -> None:
         )
 
 
+def her_kwargs(
+    algo: str = "ddpg", max_episode_steps: int = 50, her: bool = True, config: str = "default", n_actions: int | None = None
+) -> dict[str, Any]:
+    """Constructor arguments of configuration ``config`` for ``algo`` (see :data:`CONFIGS`).
+
+    ``DDPG(env=env, seed=0, **her_kwargs("ddpg", max_episode_steps=50))`` is the default: the original
+    HER's stabilisers and sizes with SB3's per-step ``tau = 0.05``.
+
+    :param algo: ``"ddpg"``, ``"td3"``, ``"sac"`` or ``"tqc"``
+    :param max_episode_steps: T, the episode length (gamma = 1 - 1/T; one cycle is T steps per env)
+    :param her: use ``HerReplayBuffer`` (else SB3's plain ``DictReplayBuffer``: the "no HER" ablation)
+    :param config: ``"default"``, ``"original-her"`` or ``"sb3"``
+    :param n_actions: the action dimension (``"sb3"`` only: DDPG/TD3's Gaussian action noise)
+    :return: keyword arguments for ``Algo(env=env, **kwargs)``, including ``policy``
+    """
+    if config == "sb3":
+        if n_actions is None:
+            raise ValueError("her_kwargs(config='sb3') needs n_actions (the env's action dimension) for the action noise.")
+        return sb3_plain_kwargs(algo, max_episode_steps, her=her, n_actions=n_actions)
+    if config not in CONFIGS:
+        raise ValueError(f"Unknown configuration {config!r}: use one of {list(CONFIGS)}.")
+    kwargs = her_original_kwargs(algo, max_episode_steps, her=her)
+    if config == "default":
+        kwargs["tau"] = DEFAULT_TAU
+    return kwargs
+
+
 def her_paper_kwargs(algo: str = "ddpg", max_episode_steps: int = 50, her: bool = True) -> dict[str, Any]:
-    """Constructor arguments of the original HER's configuration for ``algo``.
+    """Deprecated alias of :func:`her_original_kwargs` (removed in 0.6)."""
+    warnings.warn(
+        "her_paper_kwargs is deprecated: use her_original_kwargs (the original HER's exact settings) or her_kwargs "
+        "(the default configuration).",
+        DeprecationWarning,
+        stacklevel=2,
+    )
+    return her_original_kwargs(algo, max_episode_steps, her)
+
+
+def her_original_kwargs(algo: str = "ddpg", max_episode_steps: int = 50, her: bool = True) -> dict[str, Any]:
+    """Constructor arguments of the original HER's exact configuration for ``algo`` (``"original-her"``).
 
     DDPG/TD3 get every stabiliser (normalisation, action L2 1.0, clipped targets, epsilon-random plus
     Gaussian exploration); SAC/TQC get normalisation and clipped targets (their exploration is their own),
@@ -133,9 +295,9 @@ def her_paper_kwargs(algo: str = "ddpg", max_episode_steps: int = 50, her: bool 
 
 
 def sb3_plain_kwargs(algo: str = "ddpg", max_episode_steps: int = 50, her: bool = True, n_actions: int = 2) -> dict[str, Any]:
-    """Plain SB3 with the paper's sizes and schedule but none of the original's stabilisers.
+    """Plain SB3 with the paper's sizes and schedule but none of the original's stabilisers (``"sb3"``).
 
-    The configuration "Measured here" in the reference facts: ``MultiInputPolicy`` 3 x 256, batch 256,
+    ``MultiInputPolicy`` 3 x 256, batch 256,
     40 gradient steps per cycle, Gaussian action noise 0.2 (DDPG/TD3), SB3's tau 0.05.
 
     :param algo: ``"ddpg"``, ``"td3"``, ``"sac"`` or ``"tqc"``

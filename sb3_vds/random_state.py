@@ -14,7 +14,7 @@ import torch as th
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.vec_env import VecEnv
 
-from sb3_vds.callback import find_curriculum
+from sb3_vds.wrapper import find_curriculum
 
 
 def _env_streams(venv: VecEnv) -> list[dict[str, Any]]:

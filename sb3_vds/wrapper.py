@@ -1,8 +1,9 @@
-"""``VecGoalCurriculum``: a vec-env wrapper that chooses every training episode's goal through a sampler."""
+"""``VecGoalCurriculum``: a vec-env wrapper that chooses every training episode's goal through a selector."""
 
 from __future__ import annotations
 
 import time
+import warnings
 from typing import Any
 
 import numpy as np
@@ -10,7 +11,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecEnvWrapper,
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepReturn
 
 from sb3_vds.goal_sources import CandidateSampler, GoalSource
-from sb3_vds.samplers import GoalSampler, UniformGoalSampler
+from sb3_vds.selectors import GoalSelector, UniformGoalSelector
 
 GOAL_KEYS = ("observation", "achieved_goal", "desired_goal")
 
@@ -46,31 +47,41 @@ class VecGoalCurriculum(VecEnvWrapper):
     """Choose each training episode's goal among candidates from the env's own goal distribution.
 
     At every episode start (the first ``reset()`` and SB3's auto-resets inside ``step()``), each starting
-    env draws ``n_candidates`` goals from its own goal distribution, the sampler scores them from the start
+    env proposes ``n_candidates`` goals from its own goal distribution, the selector scores them from the start
     observation, one goal is drawn with probability proportional to the score, set in the env (so rewards
     and ``info["is_success"]`` follow it) and written into the observation the algorithm receives. The
     terminal observation of the finished episode keeps its old goal. With the default
-    :class:`~sb3_vds.samplers.UniformGoalSampler` this is plain HER; a :class:`~sb3_vds.VDSCallback` plugs
-    in the value-disagreement sampler when training starts.
+    :class:`~sb3_vds.selectors.UniformGoalSelector` this is plain HER; a :class:`~sb3_vds.VDSCallback` plugs
+    in the value-disagreement selector when training starts.
 
     :param venv: the vec env (``DummyVecEnv``, or ``SubprocVecEnv`` whose envs have ``sample_goals`` and
         ``set_goal``: the mazes do, other envs get them from :class:`~sb3_vds.CurriculumGoalWrapper`)
-    :param sampler: scores candidates; uniform by default
+    :param selector: scores the candidates and selects one; uniform by default
     :param n_candidates: N, candidates per episode start (paper: 1000); a ``VDSCallback`` given its own
         ``n_candidates`` replaces it when training starts
-    :param candidate_sampler: ``fn(env, n, rng) -> goals`` for goal envs sb3_vds does not know (``DummyVecEnv``)
+    :param candidate_sampler: ``fn(env, n, rng) -> goals`` proposing candidates for goal envs sb3_vds does not
+        know (``DummyVecEnv``)
     :param seed: seed of the curriculum's generator (default: the wrapped env's pending seed, if any); the
         model's seed replaces it (SB3 calls ``env.seed``)
+    :param sampler: deprecated name of ``selector`` (removed in 0.6)
     """
 
     def __init__(
         self,
         venv: VecEnv,
-        sampler: GoalSampler | None = None,
+        selector: GoalSelector | None = None,
         n_candidates: int = 1000,
         candidate_sampler: CandidateSampler | None = None,
         seed: int | None = None,
+        sampler: GoalSelector | None = None,
     ) -> None:
+        if sampler is not None:
+            warnings.warn(
+                "VecGoalCurriculum(sampler=...) is deprecated (removed in 0.6): pass selector=...",
+                DeprecationWarning,
+                stacklevel=2,
+            )
+            selector = sampler if selector is None else selector
         check_goal_observation_space(venv)
         if n_candidates < 1:
             raise ValueError(f"n_candidates must be at least 1, got {n_candidates}.")
@@ -84,7 +95,7 @@ class VecGoalCurriculum(VecEnvWrapper):
                 )
             layer = layer.venv
         super().__init__(venv)
-        self.sampler: GoalSampler = sampler if sampler is not None else UniformGoalSampler()
+        self.selector: GoalSelector = selector if selector is not None else UniformGoalSelector()
         self.n_candidates = n_candidates
         if seed is None:
             # make_vec_env(..., seed=s) leaves [s, s + 1, ...] for the first reset: derive the curriculum's
@@ -147,7 +158,7 @@ class VecGoalCurriculum(VecEnvWrapper):
         )
         start_obs = {key: np.asarray(value)[indices] for key, value in obs.items()}
         sampled = time.perf_counter()
-        chosen = self.sampler.choose(start_obs, candidates, self._rng)
+        chosen = self.selector.select(start_obs, candidates, self._rng)
         goals = candidates[np.arange(len(indices)), chosen]
         scored = time.perf_counter()
         for i, goal in zip(indices, goals, strict=True):
@@ -161,10 +172,25 @@ class VecGoalCurriculum(VecEnvWrapper):
             start_obs["achieved_goal"].reshape(len(indices), -1) - goals.reshape(len(indices), -1), axis=1
         )
         for distance in distances:
-            self._pending_stats.append({"goal_distance": float(distance), **self.sampler.last_stats})
+            self._pending_stats.append({"goal_distance": float(distance), **self.selector.last_stats})
+
+    @property
+    def sampler(self) -> GoalSelector:
+        """Deprecated name of :attr:`selector` (removed in 0.6)."""
+        warnings.warn(
+            "VecGoalCurriculum.sampler is deprecated (removed in 0.6): use .selector", DeprecationWarning, stacklevel=2
+        )
+        return self.selector
+
+    @sampler.setter
+    def sampler(self, selector: GoalSelector) -> None:
+        warnings.warn(
+            "VecGoalCurriculum.sampler is deprecated (removed in 0.6): use .selector", DeprecationWarning, stacklevel=2
+        )
+        self.selector = selector
 
     def pop_goal_stats(self) -> list[dict[str, float]]:
-        """Statistics of the goals chosen since the last call (distance from the start, sampler statistics)."""
+        """Statistics of the goals chosen since the last call (distance from the start, selector statistics)."""
         stats, self._pending_stats = self._pending_stats, []
         return stats
 
@@ -182,3 +208,21 @@ class VecGoalCurriculum(VecEnvWrapper):
         """
         self._rng.bit_generator.state = state["rng_state"]
         self.n_candidates = int(state["n_candidates"])
+
+
+def find_curriculum(env: VecEnv | None, needed_by: str = "VDSCallback") -> VecGoalCurriculum:
+    """The ``VecGoalCurriculum`` in a chain of vec-env wrappers, or a ValueError that says how to add it.
+
+    :param env: the model's env
+    :param needed_by: what asks, named in the error
+    :return: the curriculum wrapper
+    """
+    layer = env
+    while isinstance(layer, VecEnvWrapper):
+        if isinstance(layer, VecGoalCurriculum):
+            return layer
+        layer = layer.venv
+    raise ValueError(
+        f"{needed_by} needs the model's env to be wrapped in VecGoalCurriculum: "
+        "env = VecGoalCurriculum(make_vec_env(env_id, n_envs=2)), then pass that env to the model."
+    )
