@@ -1,6 +1,6 @@
 """Cost of drawing VDS candidates on the 13 robotics tasks: vectorised samplers vs ``_sample_goal`` calls.
 
-    python benchmarks/candidates.py --n 1000
+    python -m benchmarks.candidates --n 1000
 
 For each task: time to draw N candidates with sb3_vds's vectorised sampler and with N calls of the env's
 own ``_sample_goal``, and the env time of one episode (T random-action steps), so the share of an episode
@@ -19,14 +19,11 @@ from collections.abc import Sequence
 import gymnasium as gym
 import numpy as np
 
-HERE = os.path.dirname(os.path.abspath(__file__))
-ROOT = os.path.dirname(HERE)
-if ROOT not in sys.path:
-    sys.path.insert(0, ROOT)
+import sb3_vds  # noqa: F401  (registers gymnasium-robotics)
+from benchmarks.grids import FETCH_TASKS, HAND_TASKS
+from sb3_vds.goal_sources import _looped_goals, builtin_candidate_sampler
 
-import sb3_vds  # noqa: E402, F401  (registers gymnasium-robotics)
-from benchmarks.grids import FETCH_TASKS, HAND_TASKS  # noqa: E402
-from sb3_vds.goal_sources import _looped_goals, builtin_candidate_sampler  # noqa: E402
+HERE = os.path.dirname(os.path.abspath(__file__))
 
 FIELDS = ("env", "n_candidates", "vectorised_ms", "looped_ms", "episode_env_ms", "vectorised_share_of_episode")
 

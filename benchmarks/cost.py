@@ -1,8 +1,8 @@
 """Wall-clock cost of VDS: HER+VDS against the same HER run, side by side in one invocation.
 
-    python benchmarks/cost.py --env MazeA-v0 FetchPush-v4 --timesteps 20000
-    python benchmarks/cost.py --env MazeA-v0 --timesteps 10000 --vds-args "--ensemble-updates-per-step 1"
-    python benchmarks/cost.py --algo sac --env MazeB-v0 --timesteps 10000
+    python -m benchmarks.cost --env MazeA-v0 FetchPush-v4 --timesteps 20000
+    python -m benchmarks.cost --env MazeA-v0 --timesteps 10000 --vds-args "--ensemble-updates-per-step 1"
+    python -m benchmarks.cost --algo sac --env MazeB-v0 --timesteps 10000
 
 For each env both runs start at the same time as separate processes (1 torch thread each), so that they
 share the machine alike; the ratio of their training wall-clock is the cost of VDS, and the VDS run's
@@ -22,12 +22,10 @@ import sys
 import tempfile
 from collections.abc import Sequence
 
+from sb3_vds.presets import ALGORITHMS
+
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
-if ROOT not in sys.path:
-    sys.path.insert(0, ROOT)
-
-from sb3_vds.presets import ALGORITHMS  # noqa: E402
 
 FIELDS = (
     "sb3_vds",
@@ -35,7 +33,7 @@ FIELDS = (
     "env",
     "vec_env",
     "timesteps",
-    "vds_preset",
+    "ensemble_preset",
     "her_seconds",
     "vds_seconds",
     "ratio",
@@ -55,7 +53,7 @@ def _version() -> str:
 def measure(
     env_id: str,
     timesteps: int,
-    vds_preset: str,
+    ensemble_preset: str,
     vec_env: str,
     extra: Sequence[str] = (),
     vds_args: Sequence[str] = (),
@@ -65,7 +63,7 @@ def measure(
 
     :param env_id: the env
     :param timesteps: env steps of each run
-    :param vds_preset: ``default`` or ``paper`` (``--vds-preset`` of the CLI)
+    :param ensemble_preset: ``default`` or ``paper`` (``--ensemble-preset`` of the CLI)
     :param vec_env: ``dummy`` or ``subproc``
     :param extra: CLI arguments of both runs
     :param vds_args: CLI arguments of the VDS run only (ensemble settings)
@@ -75,11 +73,20 @@ def measure(
         base = [
             sys.executable, "-m", "sb3_vds.train", "--env", env_id, "--algo", algo, "--timesteps", str(timesteps),
             "--eval-freq", str(timesteps), "--eval-episodes", "10", "--no-progress-bar", "--no-tensorboard",
-            "--checkpoint-freq", "0", "--vec-env", vec_env, "--tau", "0.05", "--verbose", "0", *extra,
+            "--checkpoint-freq", "0", "--vec-env", vec_env, "--verbose", "0", *extra,
         ]  # fmt: skip
         commands = {
-            "her": [*base, "--sampler", "uniform", "--log-dir", os.path.join(tmp, "her")],
-            "vds": [*base, "--sampler", "vds", "--vds-preset", vds_preset, *vds_args, "--log-dir", os.path.join(tmp, "vds")],
+            "her": [*base, "--curriculum", "uniform", "--log-dir", os.path.join(tmp, "her")],
+            "vds": [
+                *base,
+                "--curriculum",
+                "vds",
+                "--ensemble-preset",
+                ensemble_preset,
+                *vds_args,
+                "--log-dir",
+                os.path.join(tmp, "vds"),
+            ],
         }
         env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": ROOT}
         processes = {
@@ -100,7 +107,7 @@ def measure(
         "env": env_id,
         "vec_env": vec_env,
         "timesteps": timesteps,
-        "vds_preset": " ".join([vds_preset, *vds_args]),
+        "ensemble_preset": " ".join([ensemble_preset, *vds_args]),
         "her_seconds": round(her["wall_seconds"], 1),
         "vds_seconds": round(vds["wall_seconds"], 1),
         "ratio": round(vds["wall_seconds"] / her["wall_seconds"], 3),
@@ -109,7 +116,7 @@ def measure(
         "candidate_seconds": round(vds["curriculum_candidates_seconds"], 2),
         "set_goal_seconds": round(vds["curriculum_set_goal_seconds"], 2),
         "command": " ".join(["python", "benchmarks/cost.py"] + (["--algo", algo] if algo != "ddpg" else [])
-                            + ["--env", env_id, "--timesteps", str(timesteps), "--vds-preset", vds_preset,
+                            + ["--env", env_id, "--timesteps", str(timesteps), "--ensemble-preset", ensemble_preset,
                                "--vec-env", vec_env]
                             + (["--vds-args", shlex.quote(" ".join(vds_args))] if vds_args else [])),
     }  # fmt: skip
@@ -121,14 +128,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--algo", default="ddpg", choices=ALGORITHMS)
     parser.add_argument("--env", nargs="+", default=["MazeA-v0", "FetchPush-v4"])
     parser.add_argument("--timesteps", type=int, default=20_000)
-    parser.add_argument("--vds-preset", default="default", choices=("default", "paper"))
+    parser.add_argument("--ensemble-preset", default="default", choices=("default", "paper"))
+    # sb3_vds < 0.5's name, which the older rows of cost.csv record.
+    parser.add_argument("--vds-preset", dest="ensemble_preset", choices=("default", "paper"), help=argparse.SUPPRESS)
     parser.add_argument("--vec-env", default="dummy", choices=("dummy", "subproc"))
     parser.add_argument("--vds-args", default="", help='CLI arguments of the VDS run only, e.g. "--ensemble-batch 512"')
     parser.add_argument("--output", default=os.path.join(HERE, "results", "cost.csv"))
     args = parser.parse_args(argv)
     vds_args = shlex.split(args.vds_args)
     rows = [
-        measure(env_id, args.timesteps, args.vds_preset, args.vec_env, vds_args=vds_args, algo=args.algo)
+        measure(env_id, args.timesteps, args.ensemble_preset, args.vec_env, vds_args=vds_args, algo=args.algo)
         for env_id in args.env
     ]
     existing = []

@@ -1,28 +1,41 @@
 """Benchmark grids: which (env, method, seed) runs each comparison of the paper needs.
 
-A run is a set of ``python -m sb3_vds.train`` arguments; its method label spells the combination
-(``ddpg+her``, ``ddpg+her+vds``, ``sac+her+vds``, ``ddpg+vds``, ``ddpg``), with variants in brackets
-(``ddpg+her+vds[f=tanh]``, ``ddpg+her+vds[k=5]``, ``ddpg+her[sb3]``).
+A run is a set of ``python -m sb3_vds.train`` arguments; its method is a :class:`sb3_vds.naming.Method`,
+named by :func:`sb3_vds.naming.format_method` exactly as the CLI names it (``ddpg+her``, ``ddpg+her+vds``,
+``sac+her+vds``, ``ddpg+vds``, ``ddpg``, with the settings that differ from the defaults in brackets:
+``ddpg+her+vds[f=tanh]``, ``ddpg+her+vds[k=5]``, ``ddpg+her[original-her]``, ``ddpg+her[sb3]``).
 
-The runs without a bracket use the fair baseline chosen by ``baseline-mazeb``: the original HER's
-stabilisers (``her_paper_kwargs``) with SB3's per-step Polyak ``tau = 0.05`` (:data:`BASE_ARGS`) instead of
-the original's once-per-cycle 0.95 (``[paper]``), which learned several times slower on MazeB; plain SB3
-(``[sb3]``) failed outright on one of five seeds. See ``RESULTS.md``.
+The runs without a bracket use the default configuration, the fair baseline chosen by ``baseline-mazeb``:
+the original HER's stabilisers with SB3's per-step Polyak ``tau = 0.05`` instead of the original's
+once-per-cycle 0.95 (``[original-her]``), which learned several times slower on MazeB; plain SB3 (``[sb3]``)
+failed outright on one of five seeds. See ``RESULTS.md``.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
-from sb3_vds.train import ENV_DEFAULTS
-
-#: Arguments of every run on top of its own: the fair baseline's target schedule.
-BASE_ARGS: tuple[str, ...] = ("--tau", "0.05")
+from sb3_vds.naming import Method, format_method
+from sb3_vds.presets import ENV_DEFAULTS
 
 
 @dataclass(frozen=True)
 class Run:
-    """One training run of a grid."""
+    """One training run of a grid.
+
+    :param env: the env id
+    :param algo: the algorithm
+    :param her: hindsight relabelling
+    :param vds: the VDS curriculum (else uniform goals)
+    :param seed: the seed
+    :param timesteps: the budget
+    :param eval_freq: env steps between evaluations
+    :param eval_episodes: episodes per evaluation
+    :param config: the agent's configuration (``sb3_vds.presets.CONFIGS``)
+    :param ensemble_preset: the ensemble's preset (``sb3_vds.presets.ENSEMBLE_PRESETS``)
+    :param ensemble: ensemble settings, as ``(VDSCallback argument, value)`` pairs
+    """
 
     env: str
     algo: str = "ddpg"
@@ -32,15 +45,26 @@ class Run:
     timesteps: int = 100_000
     eval_freq: int = 5_000
     eval_episodes: int = 100
-    variant: str = ""
-    extra_args: tuple[str, ...] = field(default_factory=tuple)
-    base_args: tuple[str, ...] = BASE_ARGS
+    config: str = "default"
+    ensemble_preset: str = "default"
+    ensemble: tuple[tuple[str, Any], ...] = field(default_factory=tuple)
+
+    @property
+    def spec(self) -> Method:
+        """What the run trains."""
+        return Method(
+            algo=self.algo,
+            her=self.her,
+            curriculum="vds" if self.vds else "uniform",
+            config=self.config,
+            ensemble_preset=self.ensemble_preset,
+            ensemble=self.ensemble,
+        )
 
     @property
     def method(self) -> str:
-        """The combination, e.g. ``ddpg+her+vds[k=5]``."""
-        label = "+".join([self.algo] + (["her"] if self.her else []) + (["vds"] if self.vds else []))
-        return f"{label}[{self.variant}]" if self.variant else label
+        """The method's name, as the CLI names it, e.g. ``ddpg+her+vds[k=5]``."""
+        return format_method(self.spec)
 
     @property
     def key(self) -> str:
@@ -49,17 +73,14 @@ class Run:
 
     def train_args(self, log_dir: str) -> list[str]:
         """Arguments of ``python -m sb3_vds.train`` for this run."""
-        args = [
-            "--env", self.env, "--algo", self.algo, "--sampler", "vds" if self.vds else "uniform",
+        return [
+            "--env", self.env, *self.spec.cli_args(),
             "--seed", str(self.seed), "--timesteps", str(self.timesteps), "--eval-freq", str(self.eval_freq),
-            "--eval-episodes", str(self.eval_episodes), "--log-dir", log_dir, "--resume", "--no-progress-bar",
+            "--eval-episodes", str(self.eval_episodes), "--log-dir", log_dir,
             # The buffer never wraps within these budgets, so a budget-sized buffer trains identically to
             # the paper's 1e6 and keeps checkpoints small.
-            "--buffer-size", str(min(1_000_000, self.timesteps)),
+            "--buffer-size", str(min(1_000_000, self.timesteps)), "--resume", "--no-progress-bar",
         ]  # fmt: skip
-        if not self.her:
-            args.append("--no-her")
-        return args + list(self.base_args) + list(self.extra_args)
 
 
 def _pair(env: str, seeds: range, timesteps: int, eval_freq: int = 5_000, algo: str = "ddpg", **kw: object) -> list[Run]:
@@ -71,12 +92,9 @@ def _pair(env: str, seeds: range, timesteps: int, eval_freq: int = 5_000, algo: 
     ]
 
 
-def _ensemble_args(hidden: tuple[int, ...], updates_per_step: str, batch: int = 256) -> tuple[str, ...]:
-    """CLI arguments that spell out an ensemble's members, batch per member and updates per policy step."""
-    return (
-        "--ensemble-hidden", *map(str, hidden), "--ensemble-batch", str(batch),
-        "--ensemble-updates-per-step", updates_per_step,
-    )  # fmt: skip
+def _ensemble(hidden: tuple[int, ...], updates_per_step: float, batch: int = 256) -> tuple[tuple[str, Any], ...]:
+    """An ensemble's members, batch per member and updates per policy step."""
+    return (("hidden_sizes", hidden), ("batch_size", batch), ("updates_per_step", updates_per_step))
 
 
 MAZES = tuple(env_id for env_id in ENV_DEFAULTS if env_id.startswith("Maze"))
@@ -84,21 +102,19 @@ FETCH_TASKS = tuple(env_id for env_id in ENV_DEFAULTS if env_id.startswith("Fetc
 HAND_TASKS = tuple(env_id for env_id in ENV_DEFAULTS if env_id.startswith("Hand"))
 
 GRIDS: dict[str, list[Run]] = {
-    # Issue "stabilisers" / benchmarks item 2. Plain SB3 ([sb3]: its own tau 0.05), the original HER's preset
-    # as it is ([paper]: the stabilisers and the original's slow target schedule), and the stabilisers with
-    # tau 0.05 (no bracket: the baseline of every other grid).
+    # Plain SB3 ([sb3]: its own tau 0.05), the original HER's preset as it is ([original-her]: the stabilisers
+    # and the original's slow target schedule), and the stabilisers with tau 0.05 (no bracket: the default
+    # configuration, the baseline of every other grid).
     "baseline-mazeb": [
-        Run("MazeB-v0", seed=seed, variant=variant, base_args=base, extra_args=args)
-        for seed in range(5)
-        for variant, base, args in (("sb3", (), ("--config", "sb3")), ("paper", (), ()), ("", BASE_ARGS, ()))
+        Run("MazeB-v0", seed=seed, config=config) for seed in range(5) for config in ("sb3", "original-her", "default")
     ],
     # About 65-95 min per run here, two at a time (the report's table has each). Seed by seed, all three
     # configurations: which of the baseline and [paper] is stronger on FetchPush decides main-fetchpush's
     # settings, so every seed compares them.
     "baseline-fetchpush": [
-        Run("FetchPush-v4", seed=seed, timesteps=500_000, eval_freq=10_000, variant=variant, base_args=base, extra_args=args)
+        Run("FetchPush-v4", seed=seed, timesteps=500_000, eval_freq=10_000, config=config)
         for seed in range(3)
-        for variant, base, args in (("", BASE_ARGS, ()), ("sb3", (), ("--config", "sb3")), ("paper", (), ()))
+        for config in ("default", "sb3", "original-her")
     ],
     "main-mazes": [run for maze in MAZES for run in _pair(maze, range(5), 100_000)],
     # FetchReach is solved within 2k steps by both: evaluations every 500 steps show how fast.
@@ -110,28 +126,20 @@ GRIDS: dict[str, list[Run]] = {
     "sac-mazeb": _pair("MazeB-v0", range(3), 100_000, algo="sac"),
     # The defaults (f=std, K=3) and f=uniform (plain HER) are the main grid's runs, shared, not rerun.
     "ablation-f-disagreement": [
-        Run("MazeB-v0", vds=vds, seed=seed, variant=variant, extra_args=args)
+        Run("MazeB-v0", vds=vds, seed=seed, ensemble=ensemble)
         for seed in range(3)
-        for vds, variant, args in (
-            (False, "", ()),
-            (True, "", ()),
-            *((True, f"f={f}", ("--disagreement", f)) for f in ("var", "tanh", "exp")),
+        for vds, ensemble in (
+            (False, ()),
+            (True, ()),
+            *((True, (("disagreement", f),)) for f in ("var", "tanh", "exp")),
         )
     ],
     "ablation-k-ensemble": [
-        Run(
-            "MazeB-v0",
-            vds=True,
-            seed=seed,
-            variant="" if k == 3 else f"k={k}",
-            extra_args=() if k == 3 else ("--ensemble-size", str(k)),
-        )
-        for seed in range(3)
-        for k in (2, 3, 5, 8)
+        Run("MazeB-v0", vds=True, seed=seed, ensemble=(("ensemble_size", k),)) for seed in range(3) for k in (2, 3, 5, 8)
     ]
     # K=2 was ahead of the default K=3 on seeds 0-2, the seeds that chose the defaults: seeds 3-4 (K=3's are
     # main-mazes runs, shared) say whether that holds on seeds that took no part in any choice.
-    + [Run("MazeB-v0", vds=True, seed=seed, variant="k=2", extra_args=("--ensemble-size", "2")) for seed in (3, 4)]
+    + [Run("MazeB-v0", vds=True, seed=seed, ensemble=(("ensemble_size", 2),)) for seed in (3, 4)]
     + [Run("MazeB-v0", vds=True, seed=seed) for seed in (3, 4)],
     "ablation-her-vds": [
         Run(env, her=her, vds=vds, seed=seed, timesteps=steps, eval_freq=freq)
@@ -147,23 +155,23 @@ GRIDS: dict[str, list[Run]] = {
         for seed in range(3)
         for run in (
             *_pair("MazeB-v0", range(seed, seed + 1), 100_000),
-            Run("MazeB-v0", vds=True, seed=seed, variant="paper-ensemble", extra_args=("--vds-preset", "paper")),
+            Run("MazeB-v0", vds=True, seed=seed, ensemble_preset="paper"),
         )
     ],
     # How much ensemble the curriculum needs on MazeB, which chose VDSCallback's defaults (2 x 64 members, 256
     # per member, one update every second policy update; no bracket, shared with main-mazes): the same
-    # members trained every fourth step (sb3_vds 0.1.0's defaults, [small-ensemble]) and every step ([u=1]),
-    # and the authors' maze configuration ([maze-ensemble]: critic-sized 3 x 256 members, 256 per member,
+    # members trained every fourth step (sb3_vds 0.1.0's defaults, [u=0.25]) and every step ([u=1]), and the
+    # authors' maze configuration ([hidden=256x256x256,u=1]: critic-sized 3 x 256 members, 256 per member,
     # one update per policy update).
     "ensemble-defaults-mazeb": [
-        Run("MazeB-v0", vds=vds, seed=seed, variant=variant, extra_args=args)
+        Run("MazeB-v0", vds=vds, seed=seed, ensemble=ensemble)
         for seed in range(3)
-        for vds, variant, args in (
-            (False, "", ()),
-            (True, "small-ensemble", _ensemble_args((64, 64), "0.25")),
-            (True, "", ()),
-            (True, "u=1", _ensemble_args((64, 64), "1")),
-            (True, "maze-ensemble", _ensemble_args((256, 256, 256), "1")),
+        for vds, ensemble in (
+            (False, ()),
+            (True, _ensemble((64, 64), 0.25)),
+            (True, ()),
+            (True, _ensemble((64, 64), 1.0)),
+            (True, _ensemble((256, 256, 256), 1.0)),
         )
     ],
     # Short budgets here; the paper's millions of steps are for machines with more cores (--ray-address).

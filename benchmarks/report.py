@@ -1,6 +1,6 @@
 """Generate ``benchmarks/RESULTS.md`` and its plots from the committed result files.
 
-    python benchmarks/report.py
+    python -m benchmarks.report
 
 Every number comes from ``benchmarks/results/`` (``runs/<env>/<method>/s<seed>/{evaluations.csv,
 summary.json}`` and ``cost.csv``); each table names the command that produced its runs.
@@ -9,10 +9,10 @@ summary.json}`` and ``cost.csv``); each table names the command that produced it
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import os
 import platform
-import re
 import sys
 from collections import defaultdict
 from collections.abc import Iterable, Sequence
@@ -21,15 +21,13 @@ from typing import NamedTuple
 
 import numpy as np
 
-HERE = os.path.dirname(os.path.abspath(__file__))
-ROOT = os.path.dirname(HERE)
-if ROOT not in sys.path:
-    sys.path.insert(0, ROOT)
+from benchmarks.grids import DEFAULT_ORDER, GRIDS, Run
+from benchmarks.run_grid import RESULTS_DIR, command_threads, is_finished, read_evaluations, result_dir
+from sb3_vds import __version__
+from sb3_vds.naming import format_method, her_twin, parse_method
+from sb3_vds.plot import bootstrap_interval, plot_runs
 
-from benchmarks.grids import DEFAULT_ORDER, GRIDS, Run  # noqa: E402
-from benchmarks.run_grid import RESULTS_DIR, command_threads, is_finished, read_evaluations, result_dir  # noqa: E402
-from sb3_vds import __version__  # noqa: E402
-from sb3_vds.plot import bootstrap_interval, plot_runs  # noqa: E402
+HERE = os.path.dirname(os.path.abspath(__file__))
 
 PLOTS_DIR = os.path.join(HERE, "plots")
 THRESHOLDS = (0.5, 0.9)
@@ -436,8 +434,8 @@ def versions() -> str:
 
 #: Comparisons of the grids whose methods :func:`default_pairs` does not pair (the baselines, without VDS).
 PAIRS = {
-    "baseline-mazeb": [("ddpg+her[sb3]", "ddpg+her"), ("ddpg+her[paper]", "ddpg+her")],
-    "baseline-fetchpush": [("ddpg+her[sb3]", "ddpg+her"), ("ddpg+her[paper]", "ddpg+her")],
+    "baseline-mazeb": [("ddpg+her[sb3]", "ddpg+her"), ("ddpg+her[original-her]", "ddpg+her")],
+    "baseline-fetchpush": [("ddpg+her[sb3]", "ddpg+her"), ("ddpg+her[original-her]", "ddpg+her")],
 }
 
 
@@ -451,8 +449,8 @@ PURPOSES = {
 
 #: The baseline grids decide the configuration of the others' HER runs: (incumbent, challenger, who uses it).
 BASELINE_CHOICES = {
-    "baseline-mazeb": ("ddpg+her", "ddpg+her[paper]", "main-mazes and the MazeB grids"),
-    "baseline-fetchpush": ("ddpg+her", "ddpg+her[paper]", "main-fetchpush's runs"),
+    "baseline-mazeb": ("ddpg+her", "ddpg+her[original-her]", "main-mazes and the MazeB grids"),
+    "baseline-fetchpush": ("ddpg+her", "ddpg+her[original-her]", "main-fetchpush's runs"),
 }
 
 
@@ -461,12 +459,13 @@ def default_pairs(methods: Sequence[str]) -> list[tuple[str, str]]:
     variant against the default VDS (``ddpg+her+vds``)."""
     pairs = []
     for method in sorted(methods):
-        match = re.fullmatch(r"(.*)\+vds(\[.*\])?", method)
-        if match is None:
+        twin = her_twin(method)
+        if twin is None:
             continue
-        pairs.append((match.group(1), method))
-        if match.group(2):
-            pairs.append((f"{match.group(1)}+vds", method))
+        pairs.append((twin, method))
+        plain = format_method(dataclasses.replace(parse_method(method), ensemble_preset="default", ensemble=()))
+        if plain != method:
+            pairs.append((plain, method))
     return pairs
 
 
@@ -511,8 +510,8 @@ def grid_section(grid: str, tables: Tables | None = None) -> list[str]:
     if grid in PURPOSES:
         lines += [PURPOSES[grid], ""]
     if not finished:
-        return [*lines, f"No finished run yet ({len(runs)} defined): `python benchmarks/run_grid.py --grid {grid}`.", ""]
-    lines.append(f"{len(finished)} of {len(runs)} runs finished. Command: `python benchmarks/run_grid.py --grid {grid}`; "
+        return [*lines, f"No finished run yet ({len(runs)} defined): `python -m benchmarks.run_grid --grid {grid}`.", ""]
+    lines.append(f"{len(finished)} of {len(runs)} runs finished. Command: `python -m benchmarks.run_grid --grid {grid}`; "
                  "each run's exact command is in its `summary.json`.")  # fmt: skip
     example = load(finished[0])[2].get("command")
     if example:
@@ -658,7 +657,7 @@ def cost_section() -> list[str]:
     for row in rows:
         lines.append(
             f"| {row.get('sb3_vds', '')} | {row['algo']} | {row['env']} | {row['vec_env']} | {row['timesteps']} | "
-            f"{row['vds_preset']} | "
+            f"{row['ensemble_preset']} | "
             f"{row['her_seconds']} | {row['vds_seconds']} | {row['ratio']} | {row['ensemble_update_seconds']} | "
             f"{row['scoring_seconds']} | {row['candidate_seconds']} | {row['set_goal_seconds']} |"
         )
@@ -674,7 +673,7 @@ def candidates_section() -> list[str]:
         "## Drawing candidates on the robotics tasks",
         "",
         "N candidates per episode start with sb3_vds's vectorised samplers against N calls of the env's own",
-        "`_sample_goal`, and the env time of one episode of random actions (`python benchmarks/candidates.py`).",
+        "`_sample_goal`, and the env time of one episode of random actions (`python -m benchmarks.candidates`).",
         "",
         "| env | N | vectorised ms | N x _sample_goal ms | episode env ms | vectorised share of the episode |",
         "|---|---|---|---|---|---|",
@@ -693,7 +692,7 @@ def main() -> int:
     lines = [
         "# sb3_vds benchmark results",
         "",
-        "Generated by `python benchmarks/report.py` from the files in `benchmarks/results/`; do not edit by hand.",
+        "Generated by `python -m benchmarks.report` from the files in `benchmarks/results/`; do not edit by hand.",
         "Success is measured on the environment's own uniform goal distribution (100 evaluation episodes unless",
         "the grid says otherwise), never on the curriculum's goals; MazeC's `success_rate` counts reachable goals.",
         "Intervals are 95% percentile bootstrap intervals of the mean over seeds. A verdict needs 3 paired seeds;",
@@ -705,13 +704,15 @@ def main() -> int:
         "two runs at a time, one torch thread each.",
         f"- Versions where this report was generated: Python {platform.python_version()}, {versions()}. Each "
         "section says which sb3_vds its runs finished with.",
-        "- Runner: `python benchmarks/run_grid.py --grid <grid>` (resumable); report: `python benchmarks/report.py`.",
-        "- Methods: `ddpg+her` and every method without a bracket use the original HER's stabilisers (the "
-        "`paper` preset) with SB3's per-step target update `--tau 0.05`; `[paper]` is the preset as it is, whose "
-        "per-step tau equals the original's Polyak 0.95 once per 40-step cycle; `[sb3]` is plain SB3 DDPG "
-        "(`--config sb3`). The baseline sections say why the grids use the first. Every VDS ensemble (defaults "
-        "and `[paper-ensemble]`) updates its targets with tau 0.05 after each of its updates, the reference facts' "
-        "reading of the paper's Polyak 0.95.",
+        "- Runner: `python -m benchmarks.run_grid --grid <grid>` (resumable); report: `python -m benchmarks.report`.",
+        "- Methods are named as `python -m sb3_vds.train` names them (`sb3_vds.naming`): `ddpg+her` and every method "
+        "without a bracket use the default configuration, the original HER's stabilisers with SB3's per-step target "
+        "update tau 0.05; `[original-her]` is the original's exact settings (`--config original-her`), whose per-step "
+        "tau equals its Polyak 0.95 once per 40-step cycle; `[sb3]` is plain SB3 DDPG (`--config sb3`); other brackets "
+        "name the ensemble settings that differ from VDSCallback's defaults (`u=0.25`: one update every fourth policy "
+        "step; `hidden=256x256x256`; `paper-ensemble`: the paper's ensemble). The baseline sections say why the "
+        "grids use the default. Every VDS ensemble updates its targets with tau 0.05 after each of its updates, the "
+        "paper's Polyak 0.95 (Appendix D).",
         "- Resumes: checkpoints before sb3_vds 0.3.0 kept only VDS's own generators, so a run resumed from one "
         "drew its starts, exploration noise, relabelling and (with uniform goals) its goals from its seed again, "
         "repeating its first episodes' draws on new weights and data; from 0.3.0 every stream continues.",

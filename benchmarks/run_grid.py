@@ -1,13 +1,13 @@
 """Run a benchmark grid as separate processes, resumably; collect results into CSV.
 
-    python benchmarks/run_grid.py --grid main-mazes            # two runs at a time on this machine
-    python benchmarks/run_grid.py --grid all --jobs 2          # every grid of DEFAULT_ORDER
-    python benchmarks/run_grid.py --grid hand-paper --ray-address auto   # one Ray task per run
-    python benchmarks/run_grid.py --grid main-mazes --match 'MazeB-v0/*' --jobs 1   # a subset of a grid
-    python benchmarks/run_grid.py --grid baseline-fetchpush --match '*/ddpg+her[[]sb3]/*'   # '[[]': a literal '['
-    python benchmarks/run_grid.py --grid main-mazes --time-budget 90   # only the runs expected to end in 90 min
-    python benchmarks/run_grid.py --grid main-fetchpush --stop-after 150   # end (resumably) in 150 min
-    python benchmarks/run_grid.py --grid main-fetchpush --jobs 1 --torch-threads 2   # one run on both cores
+    python -m benchmarks.run_grid --grid main-mazes            # two runs at a time on this machine
+    python -m benchmarks.run_grid --grid all --jobs 2          # every grid of DEFAULT_ORDER
+    python -m benchmarks.run_grid --grid hand-paper --ray-address auto   # one Ray task per run
+    python -m benchmarks.run_grid --grid main-mazes --match 'MazeB-v0/*' --jobs 1   # a subset of a grid
+    python -m benchmarks.run_grid --grid baseline-fetchpush --match '*/ddpg+her[[]sb3]/*'   # '[[]': a literal '['
+    python -m benchmarks.run_grid --grid main-mazes --time-budget 90   # only the runs expected to end in 90 min
+    python -m benchmarks.run_grid --grid main-fetchpush --stop-after 150   # end (resumably) in 150 min
+    python -m benchmarks.run_grid --grid main-fetchpush --jobs 1 --torch-threads 2   # one run on both cores
 
 Each run trains with ``python -m sb3_vds.train --resume`` in ``benchmarks/runs/<env>/<method>/s<seed>``
 (checkpoints, TensorBoard; not committed). A finished run copies its ``evaluations.csv`` and
@@ -33,13 +33,19 @@ from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
+from benchmarks.grids import DEFAULT_ORDER, GRIDS, Run
+from sb3_vds.arguments import positive_int
+from sb3_vds.naming import method_algo
+from sb3_vds.run_dir import EVALUATIONS_FILE, SUMMARY_FILE, RunDirectory
+
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
-if ROOT not in sys.path:
-    sys.path.insert(0, ROOT)
 
-from benchmarks.grids import DEFAULT_ORDER, GRIDS, Run  # noqa: E402
-from sb3_vds.train import _positive_int, read_checkpoint  # noqa: E402
+
+def read_checkpoint(log_dir: str) -> dict[str, Any] | None:
+    """The metadata of the newest complete checkpoint in ``log_dir``, or None."""
+    return RunDirectory(log_dir).read_checkpoint_meta()
+
 
 RUNS_DIR = os.path.join(HERE, "runs")
 RESULTS_DIR = os.path.join(HERE, "results")
@@ -53,7 +59,7 @@ def result_dir(run: Run, results_dir: str = RESULTS_DIR) -> str:
 
 def is_finished(run: Run, results_dir: str = RESULTS_DIR) -> bool:
     """Whether the run reached its budget (its summary is in the results)."""
-    path = os.path.join(result_dir(run, results_dir), "summary.json")
+    path = os.path.join(result_dir(run, results_dir), SUMMARY_FILE)
     if not os.path.exists(path):
         return False
     with open(path) as file:
@@ -67,7 +73,7 @@ def read_evaluations(run: Run, results_dir: str = RESULTS_DIR) -> list[dict[str,
     baseline continued to 1M for the main comparison) keeps one result directory: each grid reads its own
     budget's part of it.
     """
-    with open(os.path.join(result_dir(run, results_dir), "evaluations.csv"), newline="") as file:
+    with open(os.path.join(result_dir(run, results_dir), EVALUATIONS_FILE), newline="") as file:
         return [row for row in csv.DictReader(file) if int(row["timesteps"]) <= run.timesteps]
 
 
@@ -157,11 +163,6 @@ def kept_threads(log_dir: str, torch_threads: int) -> int:
     return torch_threads if checkpoint is None else int(checkpoint.get("config", {}).get("torch_threads", 1))
 
 
-def method_algo(method: str) -> str:
-    """The algorithm of a method label: ``sac`` for ``sac+her+vds``, ``ddpg`` for ``ddpg[sb3]``."""
-    return re.split(r"[+\[]", method, maxsplit=1)[0]
-
-
 def estimated_seconds(
     run: Run, runs_dir: str = RUNS_DIR, results_dir: str = RESULTS_DIR, torch_threads: int = 1
 ) -> float | None:
@@ -181,7 +182,7 @@ def estimated_seconds(
     every: dict[str, list[float]] = {}
     for method in sorted(os.listdir(env_dir)) if os.path.isdir(env_dir) else []:
         for seed_dir in sorted(os.listdir(os.path.join(env_dir, method))):
-            path = os.path.join(env_dir, method, seed_dir, "summary.json")
+            path = os.path.join(env_dir, method, seed_dir, SUMMARY_FILE)
             if os.path.exists(path):
                 with open(path) as file:
                     summary = json.load(file)
@@ -259,7 +260,7 @@ def _train_and_publish(
         try:
             returncode = process.wait(timeout=None if stop_at is None else max(0.0, stop_at - time.time()))
         except subprocess.TimeoutExpired:
-            # A kill mid-checkpoint is safe: the next --resume recovers the swap (sb3_vds.train.recover_checkpoint).
+            # A kill mid-checkpoint is safe: the next --resume recovers the swap (RunDirectory.recover_checkpoint).
             process.terminate()
             try:
                 process.wait(timeout=60)
@@ -273,12 +274,12 @@ def _train_and_publish(
         return f"FAILED ({returncode}) {run.key}: see {log_dir}/train.log"
     target = result_dir(run, results_dir)
     os.makedirs(target, exist_ok=True)
-    shutil.copy(os.path.join(log_dir, "evaluations.csv"), os.path.join(target, "evaluations.csv"))
-    with open(os.path.join(log_dir, "summary.json")) as file:
+    shutil.copy(os.path.join(log_dir, EVALUATIONS_FILE), os.path.join(target, EVALUATIONS_FILE))
+    with open(os.path.join(log_dir, SUMMARY_FILE)) as file:
         summary = json.load(file)
     summary["method"] = run.method  # the grid's label, variant included
     summary["command"] = " ".join(["python", *command[1:]]).replace(ROOT + os.sep, "")
-    published = os.path.join(target, "summary.json")
+    published = os.path.join(target, SUMMARY_FILE)
     if os.path.exists(published):
         # A run continued to a larger budget: its first part came from the earlier command(s).
         with open(published) as file:
@@ -288,7 +289,7 @@ def _train_and_publish(
             earlier = [*earlier, {"timesteps": before["timesteps"], "command": before.get("command")}]
         if earlier:
             summary["earlier_commands"] = earlier
-    with open(os.path.join(target, "summary.json"), "w") as file:
+    with open(os.path.join(target, SUMMARY_FILE), "w") as file:
         json.dump(summary, file, indent=1)
     return f"finished {run.key} in {time.time() - start:.0f}s"
 
@@ -319,7 +320,7 @@ def run_local(runs: Sequence[Run], jobs: int, executor: Callable[[Run], str] = e
 
 
 #: A finished run's files, which a Ray task sends back to the driver.
-RESULT_FILES = ("evaluations.csv", "summary.json")
+RESULT_FILES = (EVALUATIONS_FILE, SUMMARY_FILE)
 #: What a Ray cluster's workers do not need of this checkout (the rest is uploaded as their working dir).
 RAY_EXCLUDES = [".git", ".venv", "runs", "benchmarks/runs", "benchmarks/results", "benchmarks/plots"]
 
@@ -425,7 +426,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     parser.add_argument(
         "--torch-threads",
-        type=_positive_int,
+        type=positive_int,
         default=1,
         metavar="N",
         help="torch threads per training process (default 1; give one run the whole machine with --jobs 1 "

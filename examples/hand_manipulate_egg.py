@@ -1,22 +1,26 @@
-"""Reproduce DDPG + HER + VDS (Value Disagreement Sampling) on HandManipulateEgg-v1 with the paper's settings.
+"""DDPG + HER + VDS (Value Disagreement Sampling) on HandManipulateEgg-v1, sb3_vds's default settings.
 
-Trains DDPG with hindsight experience replay in the original HER's configuration (2 envs, episode
-length T = 100) and the VDS goal curriculum (K = 3 Q-functions, N = 1000 candidates, f = std; the
-ensemble's own sizes are VDSCallback's defaults, sb3_vds.PAPER_VDS_KWARGS has the paper's), then
-reports success on the env's own uniform goal distribution, from a separate env without curriculum.
+Trains DDPG with hindsight experience replay in the default configuration (the original HER's stabilisers
+and sizes, 2 envs, episode length T = 100, SB3's per-step tau = 0.05: the benchmarks' baseline) and, with
+``--curriculum vds`` (the default), the VDS goal curriculum (K = 3 Q-functions, N = 1000 candidates,
+f = std; the ensemble's own sizes are VDSCallback's defaults, sb3_vds.PAPER_ENSEMBLE_KWARGS has the
+paper's); ``--curriculum uniform`` trains plain HER. Then reports success on the env's own uniform goal
+distribution, from a separate env without curriculum.
 
 Usage: python examples/hand_manipulate_egg.py [--timesteps N] [--seed S] [--eval-episodes E]
+       [--curriculum vds|uniform]
 """
 
 import argparse
 
 from stable_baselines3 import DDPG, HerReplayBuffer
+from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.env_util import make_vec_env
 
 from sb3_vds import VDSCallback, VecGoalCurriculum  # importing sb3_vds registers the mazes, Fetch and Hand envs
 from sb3_vds.evaluation import evaluate_success
 from sb3_vds.policies import HerTD3Policy
-from sb3_vds.train import ENV_DEFAULTS
+from sb3_vds.presets import CURRICULA, ENV_DEFAULTS
 
 ENV_ID = "HandManipulateEgg-v1"
 T = 100  # episode length
@@ -26,6 +30,7 @@ if __name__ == "__main__":
     parser.add_argument("--timesteps", type=int, default=ENV_DEFAULTS[ENV_ID].timesteps)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--eval-episodes", type=int, default=100)
+    parser.add_argument("--curriculum", default="vds", choices=CURRICULA, help="vds, or uniform (plain HER)")
     args = parser.parse_args()
 
     gamma = 1 - 1 / T
@@ -45,7 +50,7 @@ if __name__ == "__main__":
         buffer_size=1_000_000,
         batch_size=256,
         gamma=gamma,
-        tau=1 - 0.95 ** (1 / 40),  # the original: 0.95 once per cycle; tau=0.05 learned faster on MazeB (RESULTS.md)
+        tau=0.05,  # per step; the original's 0.95 once per cycle learned several times slower on MazeB (RESULTS.md)
         train_freq=(T, "step"),
         gradient_steps=40,
         learning_starts=T,
@@ -53,12 +58,14 @@ if __name__ == "__main__":
         replay_buffer_kwargs=dict(n_sampled_goal=4, goal_selection_strategy="future"),
         seed=args.seed,
     )
-    vds = VDSCallback(ensemble_size=3, n_candidates=1000, disagreement="std")  # sb3_vds: the VDS sampler
-    model.learn(args.timesteps, callback=vds)
+    callback: BaseCallback | None = None
+    if args.curriculum == "vds":
+        callback = VDSCallback(ensemble_size=3, n_candidates=1000, disagreement="std")  # sb3_vds: the VDS selector
+    model.learn(args.timesteps, callback=callback)
 
     eval_env = make_vec_env(ENV_ID, n_envs=5, seed=args.seed + 10_000)  # no curriculum: uniform goals
     result = evaluate_success(model, eval_env, args.eval_episodes)
     print(
-        f"{ENV_ID} after {args.timesteps} steps, {args.eval_episodes} episodes on uniform goals: "
+        f"{ENV_ID} ({args.curriculum}) after {args.timesteps} steps, {args.eval_episodes} episodes on uniform goals: "
         f"success rate {result['success_rate']:.2f}, mean return {result['mean_return']:.1f}"
     )

@@ -62,12 +62,11 @@ def render_maps(maps: dict[str, np.ndarray], title: str = "") -> Any:
     :param title: figure title (e.g. the env and step)
     :return: the figure
     """
-    import matplotlib
+    # A Figure outside pyplot: no backend is selected or changed (a notebook's stays as it is).
+    from matplotlib.figure import Figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(1, 3, figsize=(11, 3.6))
+    fig = Figure(figsize=(11, 3.6))
+    axes = fig.subplots(1, 3)
     for ax, (key, label) in zip(axes, (("p", "p(g)"), ("q_mean", "mean Q(s0, g)"), ("delta", "disagreement")), strict=True):
         ax.imshow(~maps["free"], cmap="Greys", vmin=0, vmax=3, extent=(-1, 1, 1, -1))
         image = ax.imshow(maps[key], extent=(-1, 1, 1, -1), cmap="viridis")
@@ -83,8 +82,11 @@ def render_maps(maps: dict[str, np.ndarray], title: str = "") -> Any:
 
 def figure_to_array(fig: Any) -> np.ndarray:
     """RGB ``(H, W, 3)`` uint8 array of a matplotlib figure (for TensorBoard images)."""
-    fig.canvas.draw()
-    return np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    canvas = FigureCanvasAgg(fig)
+    canvas.draw()
+    return np.asarray(canvas.buffer_rgba())[..., :3].copy()
 
 
 def save_maps(path: str, maps: dict[str, np.ndarray], step: int) -> None:
@@ -123,7 +125,6 @@ class HeatmapCallback(BaseCallback):
 
     def snapshot(self, step: int) -> dict[str, np.ndarray]:
         """Compute, save and log the maps now."""
-        import matplotlib.pyplot as plt
         from stable_baselines3.common.logger import Image
 
         maps = goal_grid_maps(self.vds_callback.ensemble, self.maze, self.vds_callback.disagreement)
@@ -132,5 +133,4 @@ class HeatmapCallback(BaseCallback):
         fig = render_maps(maps, f"{self.maze.maze_name} at {step} steps")
         fig.savefig(os.path.join(self.out_dir, f"step_{step}.png"), dpi=80)
         self.logger.record("vds/frontier", Image(figure_to_array(fig), "HWC"), exclude=("stdout", "log", "json", "csv"))
-        plt.close(fig)
         return maps

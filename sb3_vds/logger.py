@@ -57,6 +57,8 @@ class RunCSVOutputFormat(KVWriter):
 
     def _flush(self) -> None:
         def write(file: IO[Any]) -> None:
+            if not self.keys:
+                return  # nothing logged yet: an empty file, as SB3's
             writer = csv.DictWriter(file, fieldnames=self.keys, lineterminator="\n")
             writer.writeheader()
             writer.writerows(self.rows)

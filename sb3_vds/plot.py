@@ -74,10 +74,8 @@ def plot_runs(
     :param max_timesteps: plot evaluations up to this step only (a run trained past the budget compared)
     :return: per line (the method, or ``"<env>: <method>"`` for several envs), the plotted steps, mean, low and high
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    # A Figure outside pyplot: no backend is selected or changed (a notebook's stays as it is).
+    from matplotlib.figure import Figure
 
     by_run: dict[tuple[str, str], list[dict[int, float]]] = defaultdict(list)
     for run_dir in run_dirs:
@@ -91,7 +89,8 @@ def plot_runs(
     envs = {env for env, _ in by_run}
     grouped = {(method if len(envs) == 1 else f"{env}: {method}"): curves for (env, method), curves in by_run.items()}
     stats = {label: method_curves(curves) for label, curves in sorted(grouped.items())}
-    fig, ax = plt.subplots(figsize=(6, 4))
+    fig = Figure(figsize=(6, 4))
+    ax = fig.subplots()
     for label, line in stats.items():
         n_seeds = len(grouped[label])
         ax.plot(line["steps"], line["mean"], label=f"{label} ({n_seeds} seed{'s' if n_seeds > 1 else ''})")
@@ -105,14 +104,11 @@ def plot_runs(
     fig.tight_layout()
     os.makedirs(os.path.dirname(os.path.abspath(output)), exist_ok=True)
     fig.savefig(output, dpi=100)
-    plt.close(fig)
     return stats
 
 
 def render_heatmaps(run_dirs: Sequence[str], output: str, steps: Sequence[int] | None = None) -> list[str]:
     """Render the saved frontier maps of each run (all steps, or the chosen ones) next to ``output``."""
-    import matplotlib.pyplot as plt
-
     from sb3_vds.heatmaps import render_maps
 
     written = []
@@ -128,7 +124,6 @@ def render_heatmaps(run_dirs: Sequence[str], output: str, steps: Sequence[int] |
             os.makedirs(out_dir, exist_ok=True)
             name = os.path.join(out_dir, f"{os.path.basename(os.path.normpath(run_dir))}_step_{step}.png")
             fig.savefig(name, dpi=80)
-            plt.close(fig)
             written.append(name)
     return written
 

@@ -23,6 +23,7 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 import sb3_vds
+from sb3_vds.arguments import non_negative_int, positive_int
 from sb3_vds.envs import MazeEnv
 from sb3_vds.experiment import (
     RunParts,
@@ -52,28 +53,6 @@ from sb3_vds.selectors import DISAGREEMENT_FUNCTIONS
 
 class UsageError(ValueError):
     """Arguments that cannot train the run asked for; the message names the option to change."""
-
-
-def positive_int(text: str) -> int:
-    """argparse type: an integer of at least 1."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be a positive integer, got {value}")
-    return value
-
-
-def non_negative_int(text: str) -> int:
-    """argparse type: an integer of at least 0."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be 0 or more, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be 0 or more, got {value}")
-    return value
 
 
 #: Deprecated spellings of option values (sb3_vds 0.4), removed in 0.6: ``--config paper`` was the original HER.

@@ -4,9 +4,10 @@
 
 ``--gym-packages sb3_vds`` registers the mazes and gymnasium-robotics' Fetch ``-v4`` and Hand envs;
 ``--conf-file sb3_vds.zoo`` makes the zoo read :data:`hyperparams` here, one entry per env of
-:data:`sb3_vds.train.ENV_DEFAULTS`: the original HER's settings (:func:`sb3_vds.presets.her_paper_kwargs`,
-the paper's number of envs, :func:`sb3_vds.presets.paper_n_envs`: 2 for ddpg/td3, 1 for sac/tqc, and the
-default budget), the training env wrapped in a :class:`~sb3_vds.VecGoalCurriculum`
+:data:`sb3_vds.presets.ENV_DEFAULTS` and one for the zoo's ``--env`` if it is another registered goal env
+(its episode length from its spec): the default configuration (:func:`sb3_vds.presets.her_kwargs`, the
+benchmarks' DDPG+HER baseline), the paper's number of envs (:func:`sb3_vds.presets.paper_n_envs`: 2 for
+ddpg/td3, 1 for sac/tqc), the default budget, the training env wrapped in a :class:`~sb3_vds.VecGoalCurriculum`
 (``vec_env_wrapper``) driven by a :class:`~sb3_vds.VDSCallback` (``callback``), and ``is_success`` written
 to the monitor files (``monitor_kwargs``; the zoo does so only for old robotics entry points).
 
@@ -30,12 +31,12 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Sequence
 from typing import Any
 
 from stable_baselines3.common.vec_env import VecEnv
 
-from sb3_vds.presets import ALGORITHMS, her_paper_kwargs, paper_n_envs
-from sb3_vds.train import ENV_DEFAULTS
+from sb3_vds.presets import ALGORITHMS, ENV_DEFAULTS, env_defaults, her_kwargs, paper_n_envs
 from sb3_vds.wrapper import VecGoalCurriculum
 
 #: The VDS callback of every entry (K, N and f of the paper; the ensemble's other settings: VDSCallback's defaults).
@@ -61,21 +62,23 @@ def _class_path(cls: type) -> str:
     return f"{cls.__module__}.{cls.__qualname__}"
 
 
-def zoo_hyperparams(algo: str) -> dict[str, dict[str, Any]]:
-    """The zoo's hyperparameters of ``algo`` for every env of :data:`~sb3_vds.train.ENV_DEFAULTS`.
+def zoo_hyperparams(algo: str, env_ids: Sequence[str] = ()) -> dict[str, dict[str, Any]]:
+    """The zoo's hyperparameters of ``algo`` for every env of :data:`~sb3_vds.presets.ENV_DEFAULTS` and ``env_ids``.
 
     Classes are given by name (as the zoo's YAML files do), so that the zoo's saved ``config.yml`` stays
     readable; every call builds new dicts (the zoo edits the entry it reads).
 
     :param algo: ``"ddpg"``, ``"td3"``, ``"sac"`` or ``"tqc"``
+    :param env_ids: other registered goal envs (their episode length and budget: :func:`~sb3_vds.presets.env_defaults`)
     :return: ``{env_id: hyperparameters}``
     """
     algo = algo.lower()
     if algo not in ALGORITHMS:
         raise ValueError(f"sb3_vds.zoo: VDS supports --algo {' | '.join(ALGORITHMS)}, got {algo!r}.")
     entries: dict[str, dict[str, Any]] = {}
-    for env_id, defaults in ENV_DEFAULTS.items():
-        kwargs = her_paper_kwargs(algo, defaults.max_episode_steps)
+    every = {**ENV_DEFAULTS, **{env_id: env_defaults(env_id) for env_id in env_ids if env_id not in ENV_DEFAULTS}}
+    for env_id, defaults in every.items():
+        kwargs = her_kwargs(algo, defaults.max_episode_steps)
         policy = kwargs.pop("policy")
         kwargs.pop("replay_buffer_class")
         entries[env_id] = {
@@ -101,21 +104,27 @@ def command_line_algo(argv: list[str] | None = None) -> str:
     :param argv: the arguments (default: ``sys.argv[1:]``)
     :return: the algorithm's name
     """
+    return _command_line(argv)[0]
+
+
+def _command_line(argv: list[str] | None = None) -> tuple[str, str | None]:
     parser = argparse.ArgumentParser(add_help=False)
     parser.add_argument("--algo", default="ppo")
+    parser.add_argument("--env", default=None)
     known, _ = parser.parse_known_args(sys.argv[1:] if argv is None else argv)
-    return str(known.algo)
+    return str(known.algo), known.env
 
 
 def __getattr__(name: str) -> Any:
     # ``hyperparams`` is built on access, for the algorithm the zoo runs: ``--conf-file sb3_vds.zoo`` makes
     # the zoo read ``importlib.import_module("sb3_vds.zoo").hyperparams`` after parsing its command line.
     if name == "hyperparams":
-        algo = command_line_algo()
+        algo, env_id = _command_line()
         if algo.lower() not in ALGORITHMS:
             raise ValueError(
                 f"sb3_vds.zoo builds its hyperparameters for the zoo's --algo, which must be one of {list(ALGORITHMS)} "
                 f"(got {algo!r}). Outside the zoo's command line, use sb3_vds.zoo.zoo_hyperparams(algo)."
             )
-        return zoo_hyperparams(algo)
+        # The zoo imported its --gym-packages before reading the conf: a goal env of theirs is registered now.
+        return zoo_hyperparams(algo, [env_id] if env_id is not None else [])
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

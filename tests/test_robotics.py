@@ -9,7 +9,7 @@ from stable_baselines3.common.vec_env import SubprocVecEnv
 import sb3_vds  # noqa: F401  (also registers gymnasium_robotics)
 from sb3_vds import CurriculumGoalWrapper, GoalSource, VecGoalCurriculum
 from sb3_vds.goal_sources import _looped_goals, builtin_candidate_sampler
-from sb3_vds.train import ENV_DEFAULTS
+from sb3_vds.presets import ENV_DEFAULTS
 
 FETCH = [env_id for env_id in ENV_DEFAULTS if env_id.startswith("Fetch")]
 HAND = [env_id for env_id in ENV_DEFAULTS if env_id.startswith("Hand")]

@@ -9,11 +9,11 @@ import sb3_vds  # noqa: F401
 from sb3_vds import VDSCallback, VecGoalCurriculum
 from sb3_vds.normalization import NormalizedCombinedExtractor, ObsNormalizer, RunningMeanStd
 from sb3_vds.policies import HerSACPolicy, HerTD3Policy
-from sb3_vds.presets import CYCLE_EQUIVALENT_TAU, her_paper_kwargs, paper_n_envs, sb3_plain_kwargs
+from sb3_vds.presets import CYCLE_EQUIVALENT_TAU, her_original_kwargs, paper_n_envs, sb3_plain_kwargs
 
 
 def small_paper_kwargs(algo="ddpg"):
-    kwargs = her_paper_kwargs(algo)
+    kwargs = her_original_kwargs(algo)
     kwargs["policy_kwargs"]["net_arch"] = [16, 16]
     kwargs.update(buffer_size=5_000, batch_size=32, gradient_steps=4)
     return kwargs
@@ -207,22 +207,22 @@ def test_paper_preset_trains_with_every_algorithm(name):
 
 
 def test_presets_spell_out_the_original_settings():
-    kwargs = her_paper_kwargs("ddpg", max_episode_steps=50)
+    kwargs = her_original_kwargs("ddpg", max_episode_steps=50)
     assert kwargs["gamma"] == pytest.approx(0.98)
     assert kwargs["batch_size"] == 256 and kwargs["buffer_size"] == 1_000_000 and kwargs["learning_rate"] == 1e-3
     assert kwargs["train_freq"] == (50, "step") and kwargs["gradient_steps"] == 40
     assert kwargs["replay_buffer_kwargs"] == {"n_sampled_goal": 4, "goal_selection_strategy": "future"}
     assert kwargs["policy_kwargs"]["net_arch"] == [256, 256, 256]
     assert kwargs["policy_kwargs"]["action_l2"] == 1.0
-    assert her_paper_kwargs("sac")["batch_size"] == 1000
+    assert her_original_kwargs("sac")["batch_size"] == 1000
     # Appendix D: the original HER's 2 envs for DDPG, "a single environment" for SAC.
     assert [paper_n_envs(algo) for algo in ("ddpg", "td3", "sac", "tqc")] == [2, 2, 1, 1]
-    assert "replay_buffer_class" not in her_paper_kwargs("ddpg", her=False)
+    assert "replay_buffer_class" not in her_original_kwargs("ddpg", her=False)
     assert sb3_plain_kwargs("ddpg")["tau"] == 0.05
-    for preset in (her_paper_kwargs, paper_n_envs):
+    for preset in (her_original_kwargs, paper_n_envs):
         with pytest.raises(ValueError, match="Unsupported algorithm"):
             preset("ppo")
-    for preset in (her_paper_kwargs, sb3_plain_kwargs):
+    for preset in (her_original_kwargs, sb3_plain_kwargs):
         with pytest.raises(ValueError, match="episode length T of at least 2"):
             preset("ddpg", max_episode_steps=0)
 

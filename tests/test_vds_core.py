@@ -12,16 +12,16 @@ from torch import nn
 import sb3_vds  # noqa: F401
 from sb3_vds import (
     BatchedMLP,
-    GoalSampler,
+    GoalSelector,
     QEnsemble,
-    UniformGoalSampler,
-    ValueDisagreementSampler,
+    UniformGoalSelector,
+    ValueDisagreementSelector,
     VDSCallback,
     VecGoalCurriculum,
     get_random_state,
 )
 from sb3_vds.buffers import grow_replay_buffer, sample_ensemble_batch
-from sb3_vds.samplers import DISAGREEMENT_FUNCTIONS
+from sb3_vds.selectors import DISAGREEMENT_FUNCTIONS
 
 
 def tiny():
@@ -40,7 +40,7 @@ def tiny():
 TINY_VDS = dict(ensemble_size=3, n_candidates=64, hidden_sizes=(16,), batch_size=16, updates_per_step=1.0)
 
 
-class FixedWeights(GoalSampler):
+class FixedWeights(GoalSelector):
     """A scorer with given weights, to test the weighted draw itself."""
 
     def __init__(self, weights):
@@ -66,7 +66,7 @@ def test_choice_frequencies_match_probabilities():
     rng = np.random.default_rng(0)
     counts = np.zeros(len(weights))
     for _ in range(5):
-        np.add.at(counts, sampler.choose(obs, candidates, rng), 1)
+        np.add.at(counts, sampler.select(obs, candidates, rng), 1)
     expected = weights / weights.sum() * counts.sum()
     assert counts[0] == 0
     chi2 = np.sum((counts[1:] - expected[1:]) ** 2 / expected[1:])
@@ -93,7 +93,7 @@ def test_uniform_fallback_when_weights_are_degenerate():
 
 def test_uniform_sampler_is_the_env_distribution():
     env = make_curriculum(n_envs=1)
-    assert isinstance(env.sampler, UniformGoalSampler)
+    assert isinstance(env.selector, UniformGoalSelector)
     env.seed(0)
     goals = []
     env.reset()
@@ -113,7 +113,7 @@ def test_uniform_sampler_is_the_env_distribution():
 
 def _check_injection(env, steps=600):
     """Run random actions through many auto-resets and check every consistency the wrapper promises."""
-    env.sampler = FixedWeights(np.linspace(0.0, 1.0, env.n_candidates))
+    env.selector = FixedWeights(np.linspace(0.0, 1.0, env.n_candidates))
     env.seed(3)
     obs = env.reset()
     rng = np.random.default_rng(0)
@@ -160,7 +160,7 @@ def test_goal_injection_dummy_and_subproc_agree():
     assert len({tuple(g) for g in goals_dummy.reshape(-1, 2)}) > 20
 
 
-class LastCandidate(GoalSampler):
+class LastCandidate(GoalSelector):
     """All weight on the last candidate; remembers the candidates it was shown."""
 
     def __init__(self):
@@ -178,7 +178,7 @@ class LastCandidate(GoalSampler):
 def test_each_new_episode_gets_the_sampled_candidate(vec_env_cls):
     env = make_curriculum(n_envs=2, vec_env_cls=vec_env_cls, n_candidates=16)
     try:
-        env.sampler = sampler = LastCandidate()
+        env.selector = sampler = LastCandidate()
         obs = env.reset()
         np.testing.assert_array_equal(obs["desired_goal"], sampler.shown[-1][:, -1].astype(np.float32))
         for _ in range(120):
@@ -309,7 +309,7 @@ def test_vds_score_is_f_of_each_candidates_disagreement(disagreement):
         key: rng.uniform(-0.9, 0.9, size=(2, 2)).astype(np.float32) for key in ("observation", "achieved_goal", "desired_goal")
     }
     candidates = rng.uniform(-0.9, 0.9, size=(2, 7, 2))
-    sampler = ValueDisagreementSampler(ensemble, disagreement=f)
+    sampler = ValueDisagreementSelector(ensemble, disagreement=f)
     weights = sampler.score(obs, candidates)
     # Reference: each (env, candidate) scored on its own, the candidate in place of the desired goal.
     expected = np.zeros((2, 7))
@@ -321,10 +321,10 @@ def test_vds_score_is_f_of_each_candidates_disagreement(disagreement):
     np.testing.assert_allclose(weights, expected, rtol=1e-5)
     if disagreement != "uniform":
         assert np.ptp(weights, axis=1).min() > 0  # the candidates are told apart
-        sampler.choose(obs, candidates, rng)
+        sampler.select(obs, candidates, rng)
         assert sampler.last_stats["p_entropy"] < 1
     # Scoring in chunks of 3 rows (across envs) gives the same weights.
-    chunked = ValueDisagreementSampler(ensemble, f, score_batch_size=3).score(obs, candidates)
+    chunked = ValueDisagreementSelector(ensemble, f, score_batch_size=3).score(obs, candidates)
     np.testing.assert_allclose(chunked, weights, rtol=1e-5)
 
 
@@ -439,7 +439,7 @@ def test_every_algorithm_trains_with_vds(algo_index, her):
     model = algo(env=env, seed=0, **kwargs)
     callback = VDSCallback(**TINY_VDS)
     model.learn(300, callback=callback)
-    assert isinstance(env.sampler, ValueDisagreementSampler)
+    assert isinstance(env.selector, ValueDisagreementSelector)
     # One ensemble update per policy gradient step (updates_per_step=1): 2 training phases of 4 steps.
     assert callback.n_ensemble_updates == model._n_updates == 8
     assert model.logger.name_to_value["vds/ensemble_loss"] > 0
@@ -448,11 +448,12 @@ def test_every_algorithm_trains_with_vds(algo_index, her):
 
 def test_paper_preset_builds_the_papers_ensemble_and_trains_it_every_policy_step():
     from sb3_vds import train
-    from sb3_vds.callback import PAPER_VDS_KWARGS
+    from sb3_vds.presets import PAPER_ENSEMBLE_KWARGS as PAPER_VDS_KWARGS
 
-    # Reference facts, "The value ensemble": K=3 critic-sized 3 x 256 members, 1000 per member, Adam 1e-3.
-    args = train.build_parser().parse_args(["--env", "MazeA-v0", "--vds-preset", "paper"])
-    assert train.vds_kwargs(args) == PAPER_VDS_KWARGS
+    # Appendix D: K=3 critic-sized 3 x 256 members, 1000 per member, Adam 1e-3.
+    args = train.build_parser().parse_args(["--env", "MazeA-v0", "--ensemble-preset", "paper"])
+    train.complete_args(args, None)
+    assert train.method_from_args(args).ensemble_kwargs() == PAPER_VDS_KWARGS
     env = make_curriculum()
     model = DDPG(env=env, seed=0, replay_buffer_class=HerReplayBuffer, **tiny())
     callback = VDSCallback(**{**PAPER_VDS_KWARGS, "n_candidates": 16})
@@ -540,7 +541,7 @@ def test_save_load_continue_gives_identical_ensemble_and_goals(tmp_path):
     # The same start state and candidates give the same goals with the restored generators.
     candidates = np.random.default_rng(1).uniform(-0.5, 0.5, size=(2, 32, 2))
     start = {key: value[:2] for key, value in obs.items()}
-    picks = env.sampler.choose(start, candidates, env._rng), env2.sampler.choose(start, candidates, env2._rng)
+    picks = env.selector.select(start, candidates, env._rng), env2.selector.select(start, candidates, env2._rng)
     np.testing.assert_array_equal(*picks)
     assert env2.get_curriculum_state() == env.get_curriculum_state()
     # And training goes on.

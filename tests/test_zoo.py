@@ -14,9 +14,9 @@ from stable_baselines3.common.env_util import make_vec_env
 
 import sb3_vds.zoo
 from sb3_vds import VDSCallback
-from sb3_vds.callback import find_curriculum
-from sb3_vds.presets import ALGORITHMS, her_paper_kwargs
-from sb3_vds.samplers import UniformGoalSampler, ValueDisagreementSampler
+from sb3_vds.presets import ALGORITHMS, her_original_kwargs
+from sb3_vds.selectors import UniformGoalSelector, ValueDisagreementSelector
+from sb3_vds.wrapper import find_curriculum
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 ZOO_ENVS = ["MazeA-v0", "MazeB-v0", "MazeC-v0", "FetchReach-v4", "FetchPush-v4", "FetchPickAndPlace-v4", "FetchSlide-v4"]
@@ -37,7 +37,7 @@ def test_hyperparams_per_algo(algo):
     assert set(ZOO_ENVS) <= set(entries)
     for env_id, entry in entries.items():
         # The zoo imports dotted policy names; the class must be the one of the algorithm.
-        assert get_class_by_name(entry["policy"]) is her_paper_kwargs(algo)["policy"]
+        assert get_class_by_name(entry["policy"]) is her_original_kwargs(algo)["policy"]
         assert entry["replay_buffer_class"] == "HerReplayBuffer" and entry["n_envs"] == (2 if algo in ("ddpg", "td3") else 1)
         assert entry["monitor_kwargs"] == {"info_keywords": ("is_success",)}
         assert entry["callback"] == [{"sb3_vds.VDSCallback": sb3_vds.zoo.VDS_KWARGS}]
@@ -60,7 +60,7 @@ def test_goal_curriculum_is_uniform_and_seeded():
     goals = []
     for seed in (3, 3, 4):
         curriculum = sb3_vds.zoo.goal_curriculum(make_vec_env("MazeA-v0", n_envs=2, seed=seed))
-        assert isinstance(curriculum.sampler, UniformGoalSampler) and curriculum.n_candidates == 1
+        assert isinstance(curriculum.selector, UniformGoalSelector) and curriculum.n_candidates == 1
         goals.append(curriculum.reset()["desired_goal"])
     np.testing.assert_array_equal(goals[0], goals[1])
     assert not np.array_equal(goals[0], goals[2])
@@ -107,10 +107,10 @@ def test_vds_drives_the_training_env_only(tmp_path, monkeypatch):
     assert isinstance(vds, VDSCallback) and vds.n_ensemble_updates > 0
     train_curriculum = find_curriculum(model.get_env())
     assert vds.curriculum is train_curriculum
-    assert isinstance(train_curriculum.sampler, ValueDisagreementSampler) and train_curriculum.n_candidates == 1000
+    assert isinstance(train_curriculum.selector, ValueDisagreementSelector) and train_curriculum.n_candidates == 1000
     (eval_callback,) = [callback for callback in callbacks if isinstance(callback, EvalCallback)]
     eval_curriculum = find_curriculum(eval_callback.eval_env)
     assert eval_curriculum is not train_curriculum
     # The eval env, wrapped too by the zoo, stayed on the env's own goal distribution.
-    assert isinstance(eval_curriculum.sampler, UniformGoalSampler) and eval_curriculum.n_candidates == 1
+    assert isinstance(eval_curriculum.selector, UniformGoalSelector) and eval_curriculum.n_candidates == 1
     assert len(eval_curriculum.chosen_goals) >= 2

@@ -1,0 +1,489 @@
+"""The benchmark grids, their runner, the cost benchmark and the report."""
+
+import csv
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+from conftest import TINY_CLI, TINY_NETS, read_rows
+
+from benchmarks import report, run_grid
+from benchmarks.grids import GRIDS, Run
+from sb3_vds import run_dir
+
+
+def test_grid_methods_are_spelled_as_combinations():
+    methods = {run.method for runs in GRIDS.values() for run in runs}
+    assert {
+        "ddpg+her",
+        "ddpg+her+vds",
+        "sac+her+vds",
+        "ddpg+vds",
+        "ddpg",
+        "ddpg+her+vds[f=tanh]",
+        "ddpg+her+vds[k=5]",
+    } <= methods
+    main = GRIDS["main-mazes"]
+    assert len(main) == 30 and {run.timesteps for run in main} == {100_000}
+    run = Run("MazeB-v0", vds=True, seed=2, variant="k=5", extra_args=("--ensemble-size", "5"))
+    args = run.train_args("logs")
+    assert args[args.index("--ensemble-size") + 1] == "5" and "--resume" in args
+
+
+def test_runner_match_selects_a_subset(capsys):
+    assert run_grid.main(["--grid", "main-mazes", "--match", "MazeB-v0/*vds/s[01]", "--list"]) == 0
+    keys = [line.split()[1] for line in capsys.readouterr().out.splitlines() if line.startswith(("done", "todo"))]
+    assert keys == ["MazeB-v0/ddpg+her+vds/s0", "MazeB-v0/ddpg+her+vds/s1"]
+    with pytest.raises(SystemExit):
+        run_grid.main(["--grid", "main-mazes", "--match", "MazeZ-v0/*", "--list"])
+    assert "see --list for the keys" in capsys.readouterr().err
+    # A variant's brackets are a glob class: the error says how to write them literally, and that works.
+    with pytest.raises(SystemExit):
+        run_grid.main(["--grid", "baseline-mazeb", "--match", "MazeB-v0/ddpg+her[sb3]/*", "--list"])
+    assert "write '[[]' for a literal '['" in capsys.readouterr().err
+    assert run_grid.main(["--grid", "baseline-mazeb", "--match", "MazeB-v0/ddpg+her[[]sb3]/s4", "--list"]) == 0
+    assert capsys.readouterr().out.split()[1:2] == ["MazeB-v0/ddpg+her[sb3]/s4"]
+
+
+def _tiny_runs():
+    return [
+        Run(
+            "MazeA-v0",
+            vds=vds,
+            seed=0,
+            timesteps=200,
+            eval_freq=100,
+            eval_episodes=2,
+            extra_args=tuple(TINY_CLI + (TINY_NETS if vds else [])),
+        )
+        for vds in (False, True)
+    ]
+
+
+def test_runner_runs_resumes_and_collects(tmp_path):
+    runs_dir, results_dir = str(tmp_path / "runs"), str(tmp_path / "results")
+
+    def execute(run):
+        return run_grid.execute(run, runs_dir, results_dir)
+
+    statuses = run_grid.run_local(_tiny_runs(), jobs=2, executor=execute)
+    assert all(status.startswith("finished") for status in statuses), statuses
+    assert all(run_grid.is_finished(run, results_dir) for run in _tiny_runs())
+    # Finished work is never redone.
+    assert run_grid.run_local(_tiny_runs(), jobs=1, executor=execute)[0].startswith("done already")
+    path = run_grid.collect("tiny", _tiny_runs(), results_dir)
+    rows = read_rows(path)
+    assert set(rows[0]) == set(run_grid.RESULT_FIELDS)
+    assert {row["method"] for row in rows} == {"ddpg+her", "ddpg+her+vds"}
+    assert [int(row["timesteps"]) for row in rows] == [100, 200, 100, 200]
+    with open(os.path.join(run_grid.result_dir(_tiny_runs()[1], results_dir), "summary.json")) as file:
+        command = json.load(file)["command"]
+    assert command.startswith("python -m sb3_vds.train --env MazeA-v0") and "--sampler vds" in command
+    # An interrupted run (budget raised) resumes from its checkpoint rather than starting over.
+    longer = Run(
+        "MazeA-v0", vds=True, seed=0, timesteps=300, eval_freq=100, eval_episodes=2, extra_args=_tiny_runs()[1].extra_args
+    )
+    before = read_rows(os.path.join(run_grid.result_dir(longer, results_dir), "evaluations.csv"))
+    assert execute(longer).startswith("finished")
+    after = read_rows(os.path.join(run_grid.result_dir(longer, results_dir), "evaluations.csv"))
+    assert [int(row["timesteps"]) for row in after] == [100, 200, 300]
+    assert after[:2] == before  # the first 200 steps were not redone (same rows, same wall-clock)
+    # The 200-step grid still reads its own budget's part of the shared run, and the command that made it.
+    with open(os.path.join(run_grid.result_dir(longer, results_dir), "summary.json")) as file:
+        summary = json.load(file)
+    assert summary["earlier_commands"] == [{"timesteps": 200, "command": command}]
+    assert [int(row["timesteps"]) for row in read_rows(run_grid.collect("tiny", _tiny_runs(), results_dir))] == [100, 200] * 2
+    steps, _, short = report.load(_tiny_runs()[1], results_dir)
+    assert list(steps) == [100, 200] and short["timesteps"] == 200 and short["command"] == command
+    assert short["wall_seconds"] == float(before[1]["wall_seconds"]) < summary["wall_seconds"]
+
+
+def test_runner_on_a_local_ray_instance(tmp_path):
+    pytest.importorskip("ray")
+    runs_dir, worker_results = str(tmp_path / "runs"), str(tmp_path / "worker_results")
+    results_dir = str(tmp_path / "results")
+    run = _tiny_runs()[1]
+    statuses = run_grid.run_ray(
+        [run],
+        "local",
+        jobs=1,
+        executor=lambda r: run_grid.execute(r, runs_dir, worker_results),
+        results_dir=results_dir,
+        worker_results_dir=worker_results,
+    )
+    assert statuses[0].startswith("finished")
+    # The task's result files came back to the driver's results (as they must from a node without shared disk).
+    assert run_grid.is_finished(run, results_dir)
+    for name in run_grid.RESULT_FILES:
+        with open(os.path.join(run_grid.result_dir(run, results_dir), name)) as mine:
+            with open(os.path.join(run_grid.result_dir(run, worker_results), name)) as theirs:
+                assert mine.read() == theirs.read()
+
+
+def test_runner_lock_skips_a_run_another_runner_holds(tmp_path):
+    log_dir = str(tmp_path)
+    assert run_grid.acquire_lock(log_dir)
+    assert not run_grid.acquire_lock(log_dir)  # held by a live process (this one)
+    run_grid.release_lock(log_dir)
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    with open(os.path.join(log_dir, run_grid.LOCK_FILE), "w") as file:
+        file.write(dead.stdout.strip())
+    assert run_grid.acquire_lock(log_dir)  # a killed runner's lock is taken over
+    with open(os.path.join(log_dir, run_grid.LOCK_FILE)) as file:
+        pid, identity = file.read().split()
+    assert int(pid) == os.getpid() and identity == run_grid.process_identity(os.getpid())
+    assert not run_grid.acquire_lock(log_dir)
+    run_grid.release_lock(log_dir)
+    # A lock from before a restart: its pid is alive again, but as another process (here: this one).
+    with open(os.path.join(log_dir, run_grid.LOCK_FILE), "w") as file:
+        file.write(f"{os.getpid()} {identity.split(':')[0]}:1")
+    assert run_grid.acquire_lock(log_dir)
+    run_grid.release_lock(log_dir)
+    runs_dir = str(tmp_path / "runs")
+    run = _tiny_runs()[0]
+    os.makedirs(os.path.join(runs_dir, run.key))
+    assert run_grid.acquire_lock(os.path.join(runs_dir, run.key))
+    status = run_grid.execute(run, runs_dir, str(tmp_path / "results"))
+    assert status.startswith("skipped") and not os.path.exists(os.path.join(runs_dir, run.key, "train.log"))
+
+
+def _write_result(directory, timesteps, wall_seconds, eval_seconds):
+    os.makedirs(directory, exist_ok=True)
+    with open(os.path.join(directory, "summary.json"), "w") as file:
+        json.dump({"timesteps": timesteps, "wall_seconds": wall_seconds, "eval_seconds": eval_seconds}, file)
+
+
+def test_runner_time_budget_starts_only_the_runs_that_fit(tmp_path):
+    runs_dir, results_dir = str(tmp_path / "runs"), str(tmp_path / "results")
+    her = Run("MazeB-v0", seed=3)  # 100k steps
+    vds = Run("MazeB-v0", vds=True, seed=3)
+    assert run_grid.estimated_seconds(her, runs_dir, results_dir) is None
+    # Finished HER runs at 0.009 and 0.011 s per step, evaluation included (median of two: the upper one),
+    # VDS at 0.02.
+    _write_result(run_grid.result_dir(Run("MazeB-v0", seed=0), results_dir), 100_000, 800.0, 100.0)
+    _write_result(run_grid.result_dir(Run("MazeB-v0", seed=1), results_dir), 100_000, 1000.0, 100.0)
+    _write_result(run_grid.result_dir(Run("MazeB-v0", vds=True, seed=0), results_dir), 100_000, 1900.0, 100.0)
+    assert run_grid.estimated_seconds(her, runs_dir, results_dir) == pytest.approx(1100.0)
+    assert run_grid.estimated_seconds(vds, runs_dir, results_dir) == pytest.approx(2000.0)
+    # A variant with no finished run borrows the runs of its algorithm (both ddpg methods here, median 0.011);
+    # another algorithm's runs do not estimate it. A checkpointed run needs only its rest.
+    k5 = Run("MazeB-v0", vds=True, seed=0, variant="k=5")
+    assert run_grid.estimated_seconds(k5, runs_dir, results_dir) == pytest.approx(1100.0)
+    sac, sac_vds = Run("MazeB-v0", algo="sac", seed=0), Run("MazeB-v0", algo="sac", vds=True, seed=0)
+    assert run_grid.estimated_seconds(sac_vds, runs_dir, results_dir) is None
+    _write_result(run_grid.result_dir(sac, results_dir), 100_000, 4000.0, 100.0)
+    assert run_grid.estimated_seconds(sac_vds, runs_dir, results_dir) == pytest.approx(4100.0)
+    assert run_grid.estimated_seconds(k5, runs_dir, results_dir) == pytest.approx(1100.0)
+    shutil.rmtree(run_grid.result_dir(sac, results_dir))
+    os.makedirs(os.path.join(runs_dir, vds.key, run_dir.CHECKPOINT_DIR))
+    with open(os.path.join(runs_dir, vds.key, run_dir.CHECKPOINT_DIR, "meta.json"), "w") as file:
+        json.dump({"timesteps": 75_000, "wall_seconds": 1400.0, "files": {}}, file)
+    assert run_grid.estimated_seconds(vds, runs_dir, results_dir) == pytest.approx(500.0)
+    # A run on 2 threads is estimated from the runs trained on 2 where there are any, from all the others if not.
+    assert run_grid.estimated_seconds(her, runs_dir, results_dir, torch_threads=2) == pytest.approx(1100.0)
+    two = run_grid.result_dir(Run("MazeB-v0", seed=2), results_dir)
+    _write_result(two, 100_000, 500.0, 100.0)
+    with open(os.path.join(two, "summary.json")) as file:
+        summary = {**json.load(file), "command": "python -m sb3_vds.train --env MazeB-v0 --torch-threads 2"}
+    with open(os.path.join(two, "summary.json"), "w") as file:
+        json.dump(summary, file)
+    assert run_grid.estimated_seconds(her, runs_dir, results_dir, torch_threads=2) == pytest.approx(600.0)
+    assert run_grid.estimated_seconds(her, runs_dir, results_dir) == pytest.approx(1100.0)
+    shutil.rmtree(two)
+    # 600 s left: the HER run (about 1100 s) is not started, and nothing is written for it.
+    deadline = time.time() + 600
+    status = run_grid.execute(her, runs_dir, results_dir, deadline=deadline)
+    assert status.startswith("not started MazeB-v0/ddpg+her/s3: needs about 18 min")
+    assert not os.path.exists(os.path.join(runs_dir, her.key))
+    fetch = Run("FetchReach-v4", seed=0)
+    status = run_grid.execute(fetch, runs_dir, results_dir, deadline=deadline)
+    assert "no finished FetchReach-v4 ddpg run" in status and status.endswith("(--stop-after needs no estimate)")
+    with pytest.raises(SystemExit):
+        run_grid.main(["--grid", "main-mazes", "--ray-address", "local", "--time-budget", "10"])
+
+
+def test_cost_benchmark_names_the_algorithm_it_measured(tmp_path, monkeypatch):
+    from benchmarks import cost
+
+    output = tmp_path / "cost.csv"
+    # An older file's DDPG row, kept beside the new one.
+    with open(output, "w", newline="") as file:
+        writer = csv.DictWriter(file, fieldnames=cost.FIELDS)
+        writer.writeheader()
+        writer.writerow({**dict.fromkeys(cost.FIELDS, "1"), "algo": "ddpg", "command": "python benchmarks/cost.py"})
+    tiny = ["--timesteps", "120", "--vds-args", " ".join(TINY_NETS), "--output", str(output)]
+    assert cost.main(["--algo", "sac", "--env", "MazeA-v0", *tiny]) == 0
+    with open(output, newline="") as file:
+        rows = list(csv.DictReader(file))
+    assert [row["algo"] for row in rows] == ["ddpg", "sac"]
+    assert rows[1]["command"].startswith("python benchmarks/cost.py --algo sac --env MazeA-v0 --timesteps 120")
+    assert float(rows[1]["her_seconds"]) > 0 and float(rows[1]["ensemble_update_seconds"]) > 0
+    monkeypatch.setattr(report, "read_result_rows", lambda name: rows)
+    assert any(line.startswith("| 0.") and "| sac | MazeA-v0 |" in line for line in report.cost_section())
+
+
+def test_report_pairs_every_vds_variant_with_its_twins():
+    from benchmarks.report import default_pairs
+
+    methods = ["ddpg", "ddpg+vds", "ddpg+her", "ddpg+her+vds", "ddpg+her+vds[k=5]", "ddpg+her[sb3]", "sac+her+vds"]
+    assert default_pairs(methods) == [
+        ("ddpg+her", "ddpg+her+vds"),
+        ("ddpg+her", "ddpg+her+vds[k=5]"),
+        ("ddpg+her+vds", "ddpg+her+vds[k=5]"),
+        ("ddpg", "ddpg+vds"),
+        ("sac+her", "sac+her+vds"),
+    ]
+
+
+def test_report_verdict_pairs_seeds_and_names_the_unpaired():
+    from benchmarks.report import verdict
+
+    data = {
+        "ddpg+her": {"area": {0: 0.1, 1: 0.3}, "wall": {0: 10.0, 1: 10.0}},
+        "ddpg+her+vds": {"area": {0: 0.3, 1: 0.4, 2: 0.9, 3: 0.5}, "wall": {0: 12.0, 1: 11.0, 2: 10.0, 3: 10.0}},
+    }
+    text, leader = verdict(data, "ddpg+her", "ddpg+her+vds")[:2]
+    assert leader is None and text.startswith("**2 paired seeds: no verdict yet**")
+    # Where the grid itself defines fewer than 3 paired seeds, no verdict will ever come: it says so.
+    planned = {"ddpg+her": {0, 1}, "ddpg+her+vds": {0, 1, 2, 3}}
+    assert verdict(data, "ddpg+her", "ddpg+her+vds", defined=planned).text.startswith(
+        "**2 paired seeds: no verdict** (the grid defines 2; a verdict needs 3)"
+    )
+    planned["ddpg+her"] |= {3}
+    assert "no verdict yet" in verdict(data, "ddpg+her", "ddpg+her+vds", defined=planned).text
+    data["ddpg+her"]["area"][3] = 0.4
+    data["ddpg+her"]["wall"][3] = 10.0
+    text, leader = verdict(data, "ddpg+her", "ddpg+her+vds")[:2]
+    assert leader == "ddpg+her+vds"
+    assert text.startswith("**ddpg+her+vds ahead**: ddpg+her+vds minus ddpg+her")
+    assert "+0.133 (95% bootstrap [+0.100, +0.200], 3 paired seeds; per seed s0 +0.200, s1 +0.100, s3 +0.100)" in text
+    assert "wall-clock ratio 1.10x" in text
+    assert text.endswith("Finished but not compared until their twins finish: ddpg+her+vds s2.")
+    # s2's twin is not in the grid (a run shared with another grid): it will never be compared here.
+    grid_seeds = {"ddpg+her": {0, 1, 3}, "ddpg+her+vds": {0, 1, 2, 3}}
+    twinless = verdict(data, "ddpg+her", "ddpg+her+vds", defined=grid_seeds).text
+    assert twinless.endswith("(these runs did not always share the machine alike; the cost section measures the "
+                             "ratio side by side). Finished, with no twin in this grid: ddpg+her+vds s2.")  # fmt: skip
+    data["ddpg+her+vds"]["area"] = {0: 0.11, 1: 0.31, 3: 0.401}
+    text, leader = verdict(data, "ddpg+her", "ddpg+her+vds")[:2]
+    assert leader is None and text.startswith("**no clear difference** (every seed one way, by less than 0.02")
+    # Ahead on every seed, but by no more than one seed's noise on one of them: the verdict says which.
+    data["ddpg+her+vds"]["area"] = {0: 0.2, 1: 0.305, 3: 0.5}
+    assert verdict(data, "ddpg+her", "ddpg+her+vds").text.startswith(
+        "**ddpg+her+vds ahead** (by no more than one seed's noise, 0.01, on s1)"
+    )
+    # The runs that chose the defaults say so, with the difference on the other seeds alone.
+    data["ddpg+her"]["area"][4] = 0.5
+    data["ddpg+her"]["wall"][4] = 10.0
+    data["ddpg+her+vds"]["area"][4] = 0.45
+    data["ddpg+her+vds"]["wall"][4] = 10.0
+    selected = verdict(data, "ddpg+her", "ddpg+her+vds", env="MazeB-v0")
+    text = selected.text
+    assert selected.chose == (0, 1)  # of SELECTION_SEEDS' 0-2, the paired ones: s2 has no twin here
+    assert text.endswith(
+        "ddpg+her+vds's s0, s1 chose VDSCallback's defaults; the other seeds alone: +0.025 (s3 +0.100, s4 -0.050)."
+    )
+    elsewhere = verdict(data, "ddpg+her", "ddpg+her+vds", env="MazeA-v0")
+    assert "chose" not in elsewhere.text and elsewhere.chose == ()
+    data["ddpg+her+vds"]["area"] = {2: 0.9}
+    assert verdict(data, "ddpg+her", "ddpg+her+vds") is None
+
+
+def test_report_names_waiting_comparisons_and_pairs_unreachable_shares():
+    from benchmarks.report import pending, share_difference
+
+    data = {
+        "ddpg+her": {"area": {0: 0.5}, "infeasible": {0: 0.25, 1: 0.24, 2: 0.26}},
+        "ddpg+her+vds": {"area": {0: 0.6}, "infeasible": {0: 0.20, 1: 0.21, 2: 0.19}},
+    }
+    pairs = [("ddpg+her", "ddpg+her+vds"), ("ddpg+her", "ddpg+her+vds[k=5]"), ("ddpg+her+vds", "ddpg+her+vds[k=5]")]
+    assert (
+        pending(data, pairs) == "**no verdict yet** for the comparisons of ddpg+her+vds[k=5]: none of its runs has finished."
+    )
+    assert pending(data, pairs[:1]) is None
+    text = share_difference(data, "ddpg+her", "ddpg+her+vds")
+    assert text.startswith("Unreachable share, ddpg+her+vds minus ddpg+her: -0.050 (95% bootstrap [-0.070, -0.030]")
+    assert text.endswith("3 paired seeds): ddpg+her+vds chose fewer unreachable goals.")
+    data["ddpg+her"]["infeasible"] = {0: 0.0, 1: 0.0, 2: 0.0}
+    assert share_difference(data, "ddpg+her", "ddpg+her+vds") is None  # no unreachable goal in this env
+
+
+def _fake_result(results_dir, run, rows, **summary):
+    directory = run_grid.result_dir(run, results_dir)
+    os.makedirs(directory)
+    with open(os.path.join(directory, "evaluations.csv"), "w") as file:
+        file.write("timesteps,success_rate,wall_seconds\n" + "".join(f"{t},0.5,{w}\n" for t, w in rows))
+    with open(os.path.join(directory, "summary.json"), "w") as file:
+        json.dump({"timesteps": rows[-1][0], "wall_seconds": rows[-1][1], "eval_seconds": 0.0, **summary}, file)
+
+
+def test_report_time_table_counts_each_run_once_and_lists_other_runs(tmp_path):
+    from benchmarks.report import other_runs_section, time_section
+
+    results_dir = str(tmp_path)
+    short, other = Run("MazeA-v0", seed=0, timesteps=200), Run("MazeA-v0", seed=1, timesteps=200)
+    longer = Run("MazeA-v0", seed=0, timesteps=400)
+    _fake_result(results_dir, longer, [(200, 1800.0), (400, 5400.0)])
+    _fake_result(results_dir, other, [(200, 3600.0)])
+    _fake_result(results_dir, Run("MazeA-v0", seed=7, timesteps=200), [(200, 60.0)], note="superseded")
+    grids = {"short": [short, other], "again": [other], "long": [longer]}
+    rows = [line for line in time_section(("short", "again", "long"), grids, results_dir) if line.startswith("| ")]
+    # The continued run counts its first 200 steps (0.5 h) in "short" and its extra 1 h in "long".
+    assert rows[1:] == [
+        "| short | 2 of 2 | 2 | 1.5 | 0.0 |",
+        "| again | 1 of 1 | 0 | 0.0 | 0.0 |",
+        "| long | 1 of 1 | 0 | 1.0 | 0.0 |",
+        "| all | 2 distinct | 2 | 2.5 | 0.0 |",
+    ]
+    assert other_runs_section(grids, results_dir)[-2] == "- `MazeA-v0/ddpg+her/s7`: 200 steps, 1.0 min. Superseded."
+
+
+def test_report_verdicts_take_each_vds_twin_once_from_its_largest_grid(tmp_path):
+    from benchmarks.report import env_tables, vds_twins, verdicts_section
+
+    def pair(env, seeds, algo="ddpg"):
+        return [Run(env, algo=algo, vds=vds, seed=seed, timesteps=200) for seed in seeds for vds in (False, True)]
+
+    grids = {
+        "small": [*pair("MazeA-v0", range(3)), Run("MazeA-v0", vds=True, variant="k=5", timesteps=200)],
+        "large": pair("MazeA-v0", range(5)) + pair("MazeB-v0", range(2), algo="sac"),
+        "vds-only": [Run("MazeC-v0", vds=True, timesteps=200)],  # no HER twin: no comparison
+    }
+    order = ("small", "large", "vds-only")
+    assert vds_twins(grids, order) == [
+        ("MazeA-v0", "ddpg+her", "ddpg+her+vds", "large"),
+        ("MazeB-v0", "sac+her", "sac+her+vds", "large"),
+    ]
+    for run in grids["large"][-4:]:  # the SAC pair's 2 seeds, HER at 10 min a run, VDS at 12
+        _fake_result(str(tmp_path), run, [(100, 300.0 + 60 * run.vds), (200, 600.0 + 120 * run.vds)])
+    rows = [line for line in verdicts_section(grids, order, str(tmp_path)) if line.startswith("| Maze")]
+    assert rows == [
+        "| MazeA-v0 | ddpg+her vs +vds | large | 0 | | | | pending (0 of 10 runs finished) | |",
+        "| MazeB-v0 | sac+her vs +vds | large | 2 | 0.50 | 0.50 | +0.000 [+0.000, +0.000] "
+        "| **2 paired seeds: no verdict** (the grid defines 2; a verdict needs 3) | 1.20x |",
+    ]
+    # Tables the caller read already (as main() passes them to every section) give the same rows.
+    tables = {"large": env_tables(grids["large"], str(tmp_path))}
+    assert [line for line in verdicts_section(grids, order, str(tmp_path), tables) if line.startswith("| Maze")] == rows
+
+
+def test_report_baseline_choice_switches_only_when_the_challenger_is_ahead():
+    from benchmarks.report import baseline_choice, verdict
+
+    data = {
+        "ddpg+her": {"area": {0: 0.30, 1: 0.20, 2: 0.10}, "wall": {0: 1.0, 1: 1.0, 2: 1.0}},
+        "ddpg+her[paper]": {"area": {0: 0.10, 1: 0.05, 2: 0.90}, "wall": {0: 1.0, 1: 1.0, 2: 1.0}},
+    }
+    mixed = verdict(data, "ddpg+her[paper]", "ddpg+her")
+    assert mixed.leader is None
+    text = baseline_choice("ddpg+her", "ddpg+her[paper]", "main-fetchpush's runs", mixed)
+    assert text.startswith("**Baseline choice**: main-fetchpush's runs use ddpg+her")
+    assert text.endswith(
+        "The comparison is inconclusive, though the mean leans to ddpg+her[paper] (+0.150): ddpg+her stays by the "
+        "rule, not because it was shown the stronger."
+    )
+    data["ddpg+her[paper]"]["area"] = {0: 0.10, 1: 0.05, 2: 0.0}
+    assert baseline_choice("ddpg+her", "ddpg+her[paper]", "x", verdict(data, "ddpg+her[paper]", "ddpg+her")).endswith(
+        "and ddpg+her[paper] is not: ddpg+her is ahead."
+    )
+    data["ddpg+her[paper]"]["area"] = {0: 0.50, 1: 0.40, 2: 0.90}
+    ahead = verdict(data, "ddpg+her[paper]", "ddpg+her")
+    assert ahead.leader == "ddpg+her[paper]"
+    text = baseline_choice("ddpg+her", "ddpg+her[paper]", "main-fetchpush's runs", ahead)
+    assert "ddpg+her[paper] is ahead of ddpg+her, so main-fetchpush's runs must switch" in text
+    assert "not made yet" in baseline_choice("ddpg+her", "ddpg+her[paper]", "x", None)
+
+
+def test_runner_stop_after_ends_a_run_resumably(tmp_path, monkeypatch):
+    runs_dir, results_dir = str(tmp_path / "runs"), str(tmp_path / "results")
+    run = _tiny_runs()[0]
+    monkeypatch.setattr(run_grid, "run_command", lambda *args: [sys.executable, "-c", "import time; time.sleep(60)"])
+    start = time.time()
+    status = run_grid.execute(run, runs_dir, results_dir, stop_at=start + 1.0)
+    assert 1.0 <= time.time() - start < 30
+    assert status == f"stopped {run.key} at --stop-after: the next call resumes it from the start (no checkpoint yet)"
+    assert not run_grid.is_finished(run, results_dir)
+    assert not os.path.exists(os.path.join(runs_dir, run.key, run_grid.LOCK_FILE))  # released for the next call
+    assert run_grid.execute(run, runs_dir, results_dir, stop_at=time.time()) == f"not started {run.key}: past --stop-after"
+
+
+def test_runner_torch_threads_reach_the_training_process(tmp_path, monkeypatch, capsys):
+    runs_dir, results_dir = str(tmp_path / "runs"), str(tmp_path / "results")
+    run = _tiny_runs()[0]
+    assert "--torch-threads" not in run_grid.run_command(run, runs_dir)  # the default keeps commands as they were
+    assert run_grid.run_command(run, runs_dir, torch_threads=2)[-2:] == ["--torch-threads", "2"]
+    seen = tmp_path / "seen.txt"
+    recorded: list[int] = []
+
+    def command(run, runs_dir, torch_threads=1):
+        recorded.append(torch_threads)
+        script = f"import os; open({str(seen)!r}, 'w').write(os.environ['OMP_NUM_THREADS']); raise SystemExit(3)"
+        return [sys.executable, "-c", script]
+
+    monkeypatch.setattr(run_grid, "run_command", command)
+    status = run_grid.execute(run, runs_dir, results_dir, torch_threads=2)
+    assert status.startswith(f"FAILED (3) {run.key}")
+    assert recorded == [2] and seen.read_text() == "2"
+    # A run resumed from a checkpoint keeps the threads it was trained with, whatever this call asks.
+    os.makedirs(os.path.join(runs_dir, run.key, run_dir.CHECKPOINT_DIR))
+    with open(os.path.join(runs_dir, run.key, run_dir.CHECKPOINT_DIR, "meta.json"), "w") as file:
+        json.dump({"timesteps": 100, "wall_seconds": 1.0, "config": {"torch_threads": 1}, "files": {}}, file)
+    run_grid.execute(run, runs_dir, results_dir, torch_threads=2)
+    assert recorded == [2, 1] and seen.read_text() == "1"
+    for argv, message in [
+        (["--torch-threads", "0"], "argument --torch-threads: must be a positive integer, got 0"),
+        (["--torch-threads", "2", "--ray-address", "local"], "--torch-threads are for this machine's runs"),
+        (["--jobs", str(os.cpu_count()), "--torch-threads", "2"], "asks for more than this machine's"),
+    ]:
+        with pytest.raises(SystemExit):
+            run_grid.main(["--grid", "ablation-her-vds", *argv])
+        assert message in capsys.readouterr().err, message
+
+
+def test_report_leaves_runs_with_more_cores_out_of_wall_clock_comparisons(tmp_path):
+    from benchmarks.report import core_seconds, load, method_table, time_section, verdict, verdicts_section
+
+    # A run trained alone on 2 threads held both cores: its time counts twice, and its wall-clock compares
+    # with no one-core run's.
+    alone = {"command": "python -m sb3_vds.train --env MazeA-v0 --torch-threads 2"}
+    assert core_seconds({"wall_seconds": 10.0, "eval_seconds": 2.0, **alone}) == (20.0, 4.0)
+    assert core_seconds({"wall_seconds": 10.0, "command": "python -m sb3_vds.train --env MazeA-v0"}) == (10.0, 0.0)
+    results_dir = str(tmp_path)
+    runs = [Run("MazeA-v0", vds=vds, seed=seed, timesteps=200) for seed in range(3) for vds in (False, True)]
+    for run in runs:
+        on_two = run.vds and run.seed == 2
+        wall = 1200.0 if on_two else 600.0 + 60.0 * run.vds
+        _fake_result(results_dir, run, [(100, wall / 2), (200, wall)], **(alone if on_two else {}))
+    lines, data = method_table("MazeA-v0", runs, results_dir)
+    assert lines[3].endswith("| 11.0 [11.0, 11.0]; s2 on 2 threads: 20.0 |")
+    assert data["ddpg+her+vds"]["wall"] == {0: 11.0, 1: 11.0}
+    text = verdict(data, "ddpg+her", "ddpg+her+vds").text
+    assert "wall-clock ratio 1.10x over s0, s1 (these runs" in text
+    assert text.endswith("; s2 left out of it: a twin trained on more than one thread.")
+    data["ddpg+her+vds"]["wall"] = {}
+    none = verdict(data, "ddpg+her", "ddpg+her+vds")
+    assert np.isnan(none.ratio)
+    assert none.text.endswith("; no wall-clock ratio: on s0, s1, s2 a twin trained on more than one thread.")
+    rows = [line for line in time_section(("g",), {"g": runs}, results_dir) if line.startswith("| g ")]
+    assert rows == [f"| g | 6 of 6 | 6 | {(3 * 600 + 2 * 660 + 2 * 1200) / 3600:.1f} | 0.0 |"]
+    # A run continued past this budget on other threads is read with the command that produced this budget.
+    longer = Run("MazeA-v0", seed=0, timesteps=100)
+    assert run_grid.command_threads(load(longer, results_dir)[2]) == 1
+    with open(os.path.join(run_grid.result_dir(longer, results_dir), "summary.json")) as file:
+        summary = json.load(file)
+    summary["earlier_commands"] = [{"timesteps": 100, "command": alone["command"]}]
+    with open(os.path.join(run_grid.result_dir(longer, results_dir), "summary.json"), "w") as file:
+        json.dump(summary, file)
+    assert run_grid.command_threads(load(longer, results_dir)[2]) == 2
+    # The verdicts table prints the ratio over the one-thread seeds, and n/a where there are none.
+    rows = [line for line in verdicts_section({"g": runs}, ("g",), results_dir) if line.startswith("| MazeA")]
+    assert rows[0].endswith("| 1.10x |")
+    for run in runs:
+        _fake_result(str(tmp_path / "alone"), run, [(100, 300.0), (200, 600.0)], **(alone if run.vds else {}))
+    rows = [line for line in verdicts_section({"g": runs}, ("g",), str(tmp_path / "alone")) if line.startswith("| MazeA")]
+    assert rows[0].endswith("| n/a |")

@@ -1,0 +1,339 @@
+"""The training CLI: train, evaluate, checkpoint, resume, refuse to lose or mix runs, name methods."""
+
+import json
+import os
+import pickle
+
+import numpy as np
+import pytest
+from conftest import TINY_CLI, TINY_NETS, TINY_VARIANT, read_rows
+
+from sb3_vds import __version__, experiment, logger, run_dir, train
+from sb3_vds.eval_checkpoint import EvalCheckpointCallback
+from sb3_vds.evaluation import evaluate_success
+from sb3_vds.naming import format_method
+
+
+def test_cli_trains_evaluates_checkpoints_and_resumes(tmp_path):
+    log_dir = str(tmp_path / "run")
+    args = ["--env", "MazeA-v0", "--timesteps", "400", "--eval-freq", "200", "--log-dir", log_dir, "--buffer-size", "400"]
+    args += [*TINY_CLI, *TINY_NETS]
+    assert train.main(args) == 0
+    rows = read_rows(os.path.join(log_dir, "evaluations.csv"))
+    assert [int(row["timesteps"]) for row in rows] == [200, 400]
+    assert set(rows[0]) == set(run_dir.EVAL_FIELDS)
+    assert all(0 <= float(row["success_rate"]) <= 1 for row in rows)
+    assert os.path.exists(os.path.join(log_dir, "checkpoint", "model.zip"))
+    assert os.path.exists(os.path.join(log_dir, "checkpoint", "replay_buffer.pkl"))
+    with open(os.path.join(log_dir, "summary.json")) as file:
+        summary = json.load(file)
+    assert summary["method"] == f"ddpg+her+vds[{TINY_VARIANT}]" and summary["timesteps"] == 400
+    assert summary["vds_update_seconds"] > 0 and summary["counters_since_timesteps"] == 0
+    assert summary["sb3_vds_version"] == __version__
+    goals = np.load(os.path.join(log_dir, "checkpoint", run_dir.CHOSEN_GOALS_FILE))
+    assert goals.shape == (2 + 2 * (400 // 2 // 50), 2)  # 2 envs: a first reset each, then one per 50-step episode
+    # Resume continues from the checkpoint's step count and curriculum, and its summary covers the whole run.
+    # The budget and the buffer grow together: the checkpoint's 400-transition buffer must not wrap.
+    # And the checkpoint is found even as a killed process's swap left it: moved aside, its successor unwritten.
+    os.rename(os.path.join(log_dir, "checkpoint"), os.path.join(log_dir, "checkpoint.old"))
+    assert run_dir.RunDirectory(log_dir).read_checkpoint_meta()["timesteps"] == 400
+    assert train.main([*args[:2], "--timesteps", "600", *args[4:], "--resume", "--buffer-size", "600"]) == 0
+    with open(os.path.join(log_dir, "checkpoint", "replay_buffer.pkl"), "rb") as file:
+        buffer = pickle.load(file)
+    assert buffer.buffer_size == 300  # per env (2 envs), and now exactly full again: pos 0, nothing overwritten
+    rows = read_rows(os.path.join(log_dir, "evaluations.csv"))
+    assert [int(row["timesteps"]) for row in rows] == [200, 400, 600]
+    assert float(rows[2]["wall_seconds"]) > float(rows[1]["wall_seconds"])
+    with open(os.path.join(log_dir, "summary.json")) as file:
+        resumed = json.load(file)
+    assert resumed["timesteps"] == 600 and resumed["counters_since_timesteps"] == 0
+    for key in ("eval_seconds", "vds_update_seconds", "curriculum_scoring_seconds", "curriculum_candidates_seconds"):
+        assert resumed[key] > summary[key], key
+    resumed_goals = np.load(os.path.join(log_dir, "checkpoint", run_dir.CHOSEN_GOALS_FILE))
+    # The resumed process resets both envs (2 new goals) and runs 100 more steps in each (2 episode ends each).
+    assert resumed_goals.shape == (len(goals) + 2 + 2 * (200 // 2 // 50), 2)
+    np.testing.assert_array_equal(resumed_goals[: len(goals)], goals)
+
+
+def test_random_state_survives_the_reseeding_of_load():
+    import torch as th
+    from stable_baselines3 import DDPG, HerReplayBuffer
+    from stable_baselines3.common.env_util import make_vec_env
+
+    from sb3_vds import VecGoalCurriculum, evaluate_success, get_random_state, set_random_state
+
+    env = VecGoalCurriculum(make_vec_env("MazeA-v0", n_envs=2, seed=0), n_candidates=8)
+    eval_env = make_vec_env("MazeA-v0", n_envs=2, seed=10_000)
+    model = DDPG(
+        "MultiInputPolicy",
+        env,
+        replay_buffer_class=HerReplayBuffer,
+        policy_kwargs=dict(net_arch=[8]),
+        learning_starts=100,
+        batch_size=16,
+        buffer_size=1_000,
+        train_freq=(50, "step"),
+        gradient_steps=1,
+        seed=0,
+    )
+    model.learn(200)
+    evaluate_success(model, eval_env, 2)
+
+    def draws():
+        train_obs, eval_obs = env.reset(), eval_env.reset()
+        return {
+            "numpy": np.random.random_sample(),  # noqa: NPY002  (the global generator SB3 draws from)
+            "torch": th.rand(1).numpy(),
+            "action space": model.action_space.sample(),
+            # MazeA's start is fixed and the curriculum sets the goals: draw from the envs' own generators too.
+            "train envs": [generator.random() for generator in env.get_attr("np_random")],
+            "eval envs": [generator.random() for generator in eval_env.get_attr("np_random")],
+            **{f"train {key}": value for key, value in train_obs.items()},
+            **{f"eval {key}": value for key, value in eval_obs.items()},
+        }
+
+    state = pickle.loads(pickle.dumps(get_random_state(model, eval_env)))
+    expected = draws()
+
+    def reseed():  # what Model.load and a fresh evaluation env do
+        model.set_random_seed(0)
+        eval_env.seed(10_000)
+
+    reseed()
+    restarted = draws()
+    reseed()
+    set_random_state(model, eval_env, state)
+    restored = draws()
+    for name, value in expected.items():
+        np.testing.assert_array_equal(restored[name], value, err_msg=name)
+    # Without the restore, the reseeded streams give other goals (those of the run's first reset).
+    for name in ("train desired_goal", "eval desired_goal"):
+        assert not np.array_equal(restarted[name], expected[name]), name
+    state["train_envs"] = state["train_envs"][:1]
+    with pytest.raises(ValueError, match="--n-envs"):
+        set_random_state(model, eval_env, state)
+
+
+def test_resumed_run_continues_sb3s_progress_log(tmp_path):
+    """SB3 opens progress.csv with "w+": a resume must keep the rows its checkpoint covers, and only those."""
+    path = str(tmp_path / run_dir.PROGRESS_FILE)
+    with open(path, "w") as file:
+        # The third row is a dump that recorded no step: it stays with the rows before it.
+        file.write("time/total_timesteps,rollout/success_rate\n100,0.1\n200,0.2\n,0.25\n300,0.3\n,0.35\n")
+    log = logger.make_logger(str(tmp_path), ["csv"], resumed_at=200)
+    log.record("time/total_timesteps", 300)
+    log.record("rollout/success_rate", 0.5)
+    log.record("train/actor_loss", -1.5)  # a key the earlier part never logged
+    log.dump(300)
+    log.close()
+    rows = read_rows(path)
+    assert [row["time/total_timesteps"] for row in rows] == ["100", "200", "", "300"]
+    assert [row["rollout/success_rate"] for row in rows] == ["0.1", "0.2", "0.25", "0.5"]
+    assert [row["train/actor_loss"] for row in rows] == ["", "", "", "-1.5"]
+    # A new run starts the log afresh, as SB3 does; so does a resume whose log is missing.
+    logger.make_logger(str(tmp_path), ["csv"]).close()
+    assert read_rows(path) == []
+    logger.make_logger(str(tmp_path / "other"), ["csv"], resumed_at=200).close()
+    assert os.path.getsize(str(tmp_path / "other" / run_dir.PROGRESS_FILE)) == 0
+
+
+def test_resumed_uniform_run_does_not_replay_its_goals(tmp_path):
+    log_dir = str(tmp_path / "run")
+    args = ["--env", "MazeA-v0", "--curriculum", "uniform", "--timesteps", "200", "--eval-freq", "200", "--log-dir", log_dir]
+    assert train.main([*args, *TINY_CLI]) == 0
+    assert os.path.exists(os.path.join(log_dir, "checkpoint", run_dir.RANDOM_STATE_FILE))
+    goals = np.load(os.path.join(log_dir, "checkpoint", run_dir.CHOSEN_GOALS_FILE))
+    with open(os.path.join(log_dir, "checkpoint", run_dir.RANDOM_STATE_FILE), "rb") as file:
+        state = pickle.load(file)
+    args[args.index("--timesteps") + 1] = "300"
+    assert train.main([*args, *TINY_CLI, "--resume"]) == 0
+    resumed = np.load(os.path.join(log_dir, "checkpoint", run_dir.CHOSEN_GOALS_FILE))
+    # The resumed process's first reset chooses 2 goals: from the checkpoint's stream, not the seed's again.
+    assert len(resumed) > len(goals) + 2
+    assert not np.array_equal(resumed[len(goals) : len(goals) + 2], goals[:2])
+    # Exactly the goals that the checkpoint's curriculum stream draws next.
+    from stable_baselines3.common.env_util import make_vec_env
+
+    from sb3_vds import VecGoalCurriculum
+
+    fresh = VecGoalCurriculum(make_vec_env("MazeA-v0", n_envs=2, seed=0), n_candidates=1)
+    fresh.set_curriculum_state(state["curriculum"])
+    np.testing.assert_array_equal(fresh.reset()["desired_goal"], resumed[len(goals) : len(goals) + 2].astype(np.float32))
+
+
+def test_cli_refuses_to_lose_or_mix_runs(tmp_path, capsys):
+    log_dir = str(tmp_path / "run")
+    args = ["--env", "MazeA-v0", "--curriculum", "uniform", "--timesteps", "100", "--eval-freq", "100", "--log-dir", log_dir]
+    args += TINY_CLI
+
+    def refused(extra, message):
+        with pytest.raises(SystemExit):
+            train.main([*args, *extra])
+        assert message in capsys.readouterr().err, message
+
+    assert train.main(args) == 0
+    before = read_rows(os.path.join(log_dir, "evaluations.csv"))
+    # A second new run in the same directory would delete the first one's results.
+    refused([], "already holds a run: pass --resume to continue it, --overwrite to replace it")
+    assert read_rows(os.path.join(log_dir, "evaluations.csv")) == before
+    # A resume with options the checkpoint was not trained with would train another method on its results.
+    refused(["--resume", "--curriculum", "vds"], "--curriculum vds differs from the checkpoint")
+    refused(["--resume", "--algo", "td3"], "trained with --algo ddpg: pass that to continue the run")
+    refused(["--resume", "--seed", "1"], "--seed 1 differs")
+    refused(["--resume", "--tau", "0.01"], "trained with no --tau")
+    refused(["--resume", "--no-her"], "--no-her differs from the checkpoint")
+    # Options that would be ignored, and values that cannot work.
+    refused(["--ensemble-size", "5", "--overwrite"], "--ensemble-size: only --curriculum vds has an ensemble to set")
+    refused(["--resume", "--overwrite"], "pass one of them")
+    refused(["--eval-freq", "0"], "must be a positive integer")
+    refused(["--tau", "1.5"], "must be in (0, 1]")
+    # Options left out keep the checkpoint's; --overwrite starts the run again.
+    assert train.main([*args, "--resume", "--timesteps", "200"]) == 0
+    assert len(read_rows(os.path.join(log_dir, "evaluations.csv"))) == 2
+    assert train.main([*args, "--overwrite"]) == 0
+    assert len(read_rows(os.path.join(log_dir, "evaluations.csv"))) == 1
+
+
+def test_method_names_spell_the_variant():
+    def name(*argv):
+        args = train.build_parser().parse_args(list(argv))
+        train.complete_args(args, None)
+        return format_method(train.method_from_args(args))
+
+    assert name() == "ddpg+her+vds"
+    assert name("--curriculum", "uniform", "--config", "sb3") == "ddpg+her[sb3]"
+    assert name("--curriculum", "uniform", "--config", "original-her") == "ddpg+her[original-her]"
+    assert name("--disagreement", "tanh", "--ensemble-size", "5") == "ddpg+her+vds[k=5,f=tanh]"
+    assert name("--algo", "sac", "--tau", "0.01", "--ensemble-preset", "paper") == "sac+her+vds[tau=0.01,paper-ensemble]"
+    # A setting equal to its default names the same configuration, so the same method.
+    assert name("--tau", "0.05", "--ensemble-hidden", "64", "64", "--ensemble-updates-per-step", "0.5") == "ddpg+her+vds"
+    assert name("--ensemble-hidden", "32", "--ensemble-updates-per-step", "1") == "ddpg+her+vds[hidden=32,u=1]"
+    # The deprecated spellings of 0.4 still train what they named then.
+    with pytest.warns(DeprecationWarning):
+        assert name("--sampler", "uniform", "--config", "paper") == "ddpg+her[original-her]"
+
+
+def test_recover_checkpoint_prefers_the_finished_swap(tmp_path):
+    directory = run_dir.RunDirectory(str(tmp_path))
+    os.makedirs(tmp_path / "checkpoint.old")
+    (tmp_path / "checkpoint.old" / "meta.json").write_text(json.dumps({"timesteps": 100, "files": {}}))
+    os.makedirs(tmp_path / "checkpoint.tmp")
+    (tmp_path / "checkpoint.tmp" / "model.zip").write_text("12345")
+    assert directory.read_checkpoint_meta()["timesteps"] == 100  # a .tmp without meta.json is half-written
+    (tmp_path / "checkpoint.tmp" / "meta.json").write_text("")  # killed while meta.json was still empty
+    assert directory.read_checkpoint_meta()["timesteps"] == 100
+    # meta.json lists a file that is not there, or not whole: not complete either.
+    (tmp_path / "checkpoint.tmp" / "meta.json").write_text(json.dumps({"timesteps": 200, "files": {"model.zip": 6}}))
+    assert directory.read_checkpoint_meta()["timesteps"] == 100
+    (tmp_path / "checkpoint.tmp" / "meta.json").write_text(json.dumps({"timesteps": 200, "files": {"model.zip": 5}}))
+    assert directory.read_checkpoint_meta()["timesteps"] == 200
+    directory.recover_checkpoint()
+    assert sorted(os.listdir(tmp_path)) == ["checkpoint"]
+    assert sorted(os.listdir(tmp_path / "checkpoint")) == ["meta.json", "model.zip"]
+    assert directory.read_checkpoint_meta()["timesteps"] == 200
+    os.remove(tmp_path / "checkpoint" / "model.zip")
+    assert directory.read_checkpoint_meta() is None
+    assert "model.zip is missing" in directory.damaged_checkpoint()
+
+
+def test_mid_run_checkpoint_holds_whole_episodes(tmp_path):
+    from stable_baselines3 import DDPG
+
+    from sb3_vds.presets import her_original_kwargs
+
+    env = experiment.make_train_env("MazeA-v0", 2, 0, "dummy")
+    eval_env = experiment.make_vec_env("MazeA-v0", n_envs=2, seed=1)
+    kwargs = her_original_kwargs("ddpg", 50)
+    kwargs.update(buffer_size=1000, gradient_steps=1)
+    kwargs["policy_kwargs"]["net_arch"] = [8]
+    model = DDPG(env=env, seed=0, **kwargs)
+    callback = EvalCheckpointCallback(
+        run_dir=run_dir.RunDirectory(str(tmp_path)),
+        eval_env=eval_env,
+        eval_freq=10_000,
+        n_eval_episodes=2,
+        checkpoint_freq=200,
+    )
+    # The checkpoint at 200 steps is the last one written (learn() alone writes no final one).
+    model.learn(300, callback=callback)
+    with open(tmp_path / "checkpoint" / "replay_buffer.pkl", "rb") as file:
+        buffer = pickle.load(file)
+    with open(tmp_path / "checkpoint" / "meta.json") as file:
+        assert json.load(file)["timesteps"] == 200
+    # 100 transitions per env: both envs' second episode is stored whole, its last step included.
+    assert buffer.pos == 100
+    np.testing.assert_array_equal(buffer.ep_length[:100], 50)
+    np.testing.assert_array_equal(buffer.ep_start[50:100], 50)
+    # And after the gradient steps of the cycle that ended there (one per 100-step cycle from 100 steps on).
+    assert DDPG.load(tmp_path / "checkpoint" / "model.zip", env=env)._n_updates == 2
+
+
+@pytest.mark.parametrize(
+    "extra, method",
+    [
+        (["--curriculum", "uniform", "--no-her"], "ddpg"),
+        (["--algo", "sac", "--vec-env", "subproc", *TINY_NETS], f"sac+her+vds[{TINY_VARIANT}]"),
+        (["--config", "sb3", "--algo", "td3", "--heatmap-freq", "200", *TINY_NETS], f"td3+her+vds[sb3,{TINY_VARIANT}]"),
+    ],
+)
+def test_cli_variants(tmp_path, extra, method):
+    log_dir = str(tmp_path / "run")
+    args = [
+        "--env",
+        "MazeC-v0",
+        "--timesteps",
+        "200",
+        "--eval-freq",
+        "200",
+        "--log-dir",
+        log_dir,
+        *TINY_CLI,
+        *extra,
+    ]
+    assert train.main(args) == 0
+    with open(os.path.join(log_dir, "summary.json")) as file:
+        assert json.load(file)["method"] == method
+    with open(os.path.join(log_dir, "checkpoint", "meta.json")) as file:
+        # --n-envs defaults to the paper's: a single env for SAC (Appendix D), 2 for DDPG/TD3.
+        assert json.load(file)["config"]["n_envs"] == (1 if method.startswith("sac") else 2)
+    row = read_rows(os.path.join(log_dir, "evaluations.csv"))[0]
+    assert 0 <= float(row["success_rate_all"]) <= 1
+    if "--heatmap-freq" in extra:
+        assert os.path.exists(os.path.join(log_dir, "heatmaps", "step_200.npz"))
+
+
+def test_n_envs_defaults_to_the_papers_or_the_checkpoints():
+    def n_envs(argv, saved=None):
+        args = train.build_parser().parse_args(argv)
+        train.complete_args(args, saved)
+        return args.n_envs
+
+    assert n_envs(["--algo", "sac"]) == 1
+    assert n_envs(["--algo", "td3"]) == 2
+    # Resuming a SAC run that was started with 2 envs keeps 2 (its replay buffer is laid out per env).
+    assert n_envs(["--algo", "sac"], {"algo": "sac", "n_envs": 2}) == 2
+    with pytest.raises(train.UsageError, match="--n-envs 3 differs from the checkpoint"):
+        n_envs(["--algo", "sac", "--n-envs", "3"], {"algo": "sac", "n_envs": 2})
+
+
+def test_evaluation_counts_reachable_goals_only():
+    from stable_baselines3.common.env_util import make_vec_env
+
+    class StayAtStart:
+        def predict(self, obs, deterministic=True):
+            return np.zeros((len(obs["observation"]), 2), dtype=np.float32), None
+
+    env = make_vec_env("MazeC-v0", n_envs=4, seed=0)
+    maze = env.envs[0].unwrapped
+    # Staying at the start succeeds only for goals within 0.1 of it, all reachable.
+    result = evaluate_success(StayAtStart(), env, 400)
+    assert result["mean_return"] <= -49
+    env.seed(0)
+    obs = env.reset()
+    reachable = [maze.is_reachable(goal) for goal in obs["desired_goal"]]
+    assert len(reachable) == 4
+    # With all goals reachable the two rates agree; with MazeC's centre they differ by the share 72/97.
+    success_all, success_reachable = result["success_rate_all"], result["success_rate"]
+    assert success_reachable >= success_all
+    if success_all > 0:
+        assert success_all / success_reachable == pytest.approx(72 / 97, abs=0.15)

@@ -1,0 +1,112 @@
+"""One name per configuration: method names built and parsed in one place; the layout of the library."""
+
+import ast
+import inspect
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+from conftest import ROOT
+
+from benchmarks.grids import GRIDS
+from benchmarks.run_grid import result_dir, run_command
+from sb3_vds import VDSCallback
+from sb3_vds.naming import Method, format_method, her_twin, parse_method
+from sb3_vds.presets import ENSEMBLE_DEFAULTS
+
+NAMES = [
+    "ddpg",
+    "ddpg+her",
+    "ddpg+vds",
+    "ddpg+her+vds",
+    "ddpg+her[original-her]",
+    "ddpg+her[sb3]",
+    "td3+her+vds[sb3,n=32,hidden=8,batch=16]",
+    "sac+her+vds[tau=0.01,paper-ensemble,u=2]",
+    "ddpg+her+vds[k=5,f=tanh]",
+    "ddpg+her+vds[hidden=256x256x256,u=1]",
+]
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_names_parse_back_to_themselves(name):
+    assert format_method(parse_method(name)) == name
+
+
+def test_defaults_are_left_out_and_bad_names_refused():
+    assert format_method(Method(tau=0.05, ensemble=(("ensemble_size", 3), ("hidden_sizes", [64, 64])), curriculum="vds")) == (
+        "ddpg+her+vds"
+    )
+    assert her_twin("ddpg+her+vds[k=5]") == "ddpg+her" and her_twin("ddpg+her") is None
+    for bad, message in [
+        ("ppo+her", "Unknown algorithm"),
+        ("ddpg+her[k=5]", "Only the vds curriculum"),
+        ("ddpg+her+vds[q=5]", "unknown setting 'q=5'"),
+        ("ddpg+her+vds+mega", "more than one curriculum"),
+        ("DDPG", "not a method name"),
+    ]:
+        with pytest.raises(ValueError, match=message):
+            parse_method(bad)
+
+
+def test_ensemble_defaults_are_vds_callbacks():
+    signature = inspect.signature(VDSCallback)
+    defaults = {name: signature.parameters[name].default for name in ENSEMBLE_DEFAULTS if name != "n_candidates"}
+    assert defaults == {name: value for name, value in ENSEMBLE_DEFAULTS.items() if name != "n_candidates"}
+
+
+def test_every_committed_result_is_named_and_commanded_as_the_cli_names_it():
+    checked = 0
+    for run in [run for runs in GRIDS.values() for run in runs]:
+        path = os.path.join(result_dir(run), "summary.json")
+        if not os.path.exists(path):
+            continue
+        with open(path) as file:
+            summary = json.load(file)
+        if summary["timesteps"] < run.timesteps:
+            continue  # a grid whose budget the shared run has not reached yet (hand-paper)
+        assert summary["method"] == run.method == format_method(parse_method(summary["method"]))
+        command = " ".join(["python", *run_command(run)[1:]]).replace(ROOT + os.sep, "")
+        commands = [summary["command"].replace(" --torch-threads 2", "")]
+        commands += [earlier["command"] for earlier in summary.get("earlier_commands", [])]
+        assert command in commands, run.key
+        checked += 1
+    assert checked >= 130  # runs shared by several grids count once per grid
+
+
+def _imports(path):
+    tree = ast.parse(open(path).read())
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and node.module:
+            yield node.module
+        elif isinstance(node, ast.Import):
+            yield from (alias.name for alias in node.names)
+
+
+def test_library_never_imports_the_cli_and_files_stay_small():
+    package = os.path.join(ROOT, "sb3_vds")
+    for root, _, files in os.walk(package):
+        for name in files:
+            if name.endswith(".py") and name != "train.py":
+                path = os.path.join(root, name)
+                assert "sb3_vds.train" not in set(_imports(path)), path
+                with open(path) as file:
+                    assert len(file.readlines()) <= 400, path
+
+
+def test_import_prints_nothing():
+    result = subprocess.run([sys.executable, "-c", "import sb3_vds"], capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert result.returncode == 0 and result.stdout == "" and result.stderr == ""
+
+
+def test_old_names_still_work_with_a_warning():
+    import sb3_vds
+
+    with pytest.warns(DeprecationWarning, match="GoalSelector"):
+        assert sb3_vds.GoalSampler is sb3_vds.GoalSelector
+    with pytest.warns(DeprecationWarning, match="PAPER_ENSEMBLE_KWARGS"):
+        assert sb3_vds.PAPER_VDS_KWARGS is sb3_vds.PAPER_ENSEMBLE_KWARGS
+    with pytest.warns(DeprecationWarning, match="her_original_kwargs"):
+        assert sb3_vds.her_paper_kwargs("ddpg", 50) == sb3_vds.her_original_kwargs("ddpg", 50)

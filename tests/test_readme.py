@@ -1,0 +1,78 @@
+"""Every command and Python snippet of the README runs (tiny budgets); git keeps results, not run dirs."""
+
+import os
+import re
+import shutil
+import subprocess
+import sys
+
+import pytest
+from conftest import ROOT, TINY_CLI, TINY_NETS
+
+
+def _readme_blocks(language):
+    with open(os.path.join(ROOT, "README.md")) as file:
+        text = file.read()
+    return re.findall(rf"```{language}\n(.*?)```", text, flags=re.S)
+
+
+#: How the README's commands are shortened for the tests (argparse keeps the last value of a repeated option).
+README_TINY = {
+    "-m sb3_vds.train": ["--timesteps", "200", "--eval-freq", "200", *TINY_CLI],
+    "-m sb3_vds.plot": [],
+    "examples/": ["--timesteps", "300", "--eval-episodes", "5"],
+    "-m rl_zoo3.train": ["-n", "300", "--eval-freq", "200", "--eval-episodes", "2", "--num-threads", "1"],
+    "-m rl_zoo3.enjoy": [],
+    "benchmarks/run_grid.py": ["--list"],
+    "benchmarks/cost.py": ["--timesteps", "200", "--output", "cost.csv"],
+}
+
+
+def test_readme_commands_run(tmp_path):
+    commands = [line for block in _readme_blocks("bash") for line in block.splitlines() if line.startswith("python ")]
+    assert len(commands) >= 10
+    env = {**os.environ, "PYTHONPATH": ROOT, "OMP_NUM_THREADS": "1"}
+    for command in commands:
+        words = command.split("#")[0].split()[1:]
+        kind = next(key for key in README_TINY if " ".join(words).startswith(key))
+        if kind.startswith(("examples/", "benchmarks/")):
+            words[0] = os.path.join(ROOT, words[0])
+        if kind == "benchmarks/cost.py":
+            words = [w for w in words if w != "FetchPush-v4"]  # one env is enough to exercise the command
+        tiny = README_TINY[kind]
+        if kind == "-m sb3_vds.train" and "uniform" not in words:
+            tiny = [*tiny, "--heatmap-freq", "200", *TINY_NETS]  # small ensembles (a uniform run has none)
+        # The same command with a tiny budget, in tmp_path (its runs/, plots/ and logs/ land there). The
+        # timeout catches a hang; each takes seconds alone but up to minutes beside two benchmark processes.
+        status = subprocess.run(
+            [sys.executable, *words, *tiny], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600
+        )
+        assert status.returncode == 0, (command, status.stdout[-1000:], status.stderr[-2000:])
+    assert (tmp_path / "plots" / "mazeb.png").exists()
+    assert list((tmp_path / "plots" / "mazec_heatmaps").glob("*.png"))
+
+
+def test_readme_python_snippets_run(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    namespace: dict = {}
+    for block in _readme_blocks("python"):
+        # Same code, tiny budgets: training lengths become 300 steps, candidates 32.
+        code = re.sub(r"learn\((\d[\d_]*)", "learn(300", block)
+        code = code.replace("n_candidates=1000", "n_candidates=32")
+        exec(compile(code, "README.md", "exec"), namespace)
+    assert namespace["model"].num_timesteps > 0
+
+
+def test_git_keeps_result_files_and_ignores_run_directories():
+    if shutil.which("git") is None or not os.path.isdir(os.path.join(ROOT, ".git")):
+        pytest.skip("not a git checkout")
+
+    def ignored(path):
+        return subprocess.run(["git", "check-ignore", "-q", path], cwd=ROOT, check=False).returncode == 0
+
+    # The committed evidence: every finished run's files and the grids' CSVs.
+    assert not ignored("benchmarks/results/runs/MazeB-v0/ddpg+her/s0/summary.json")
+    assert not ignored("benchmarks/results/main-mazes.csv")
+    # Checkpoints, TensorBoard files and users' own runs stay out.
+    assert ignored("benchmarks/runs/MazeB-v0/ddpg+her/s0/checkpoint/model.zip")
+    assert ignored("runs/demo/evaluations.csv")
