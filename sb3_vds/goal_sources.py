@@ -6,8 +6,11 @@ environment and does two things: ``sample(n, seed)`` draws ``n`` i.i.d. goals, a
 
 Supported out of the box: the sb3_vds mazes (they have ``sample_goals``/``set_goal`` methods), the four
 gymnasium-robotics Fetch tasks and the nine Hand tasks (vectorised re-implementations of their
-``_sample_goal``, checked against it by the tests), and any env with ``_sample_goal`` and ``goal`` (one
-call per candidate). Other goal envs take a ``candidate_sampler`` callable.
+``_sample_goal``, checked against it by the tests), gymnasium-robotics' PointMaze/AntMaze
+(:mod:`sb3_vds.robotics_mazes`), panda-gym's goal tasks (:mod:`sb3_vds.panda`), and any env with
+``_sample_goal`` and ``goal`` (one call per candidate). Any other goal env follows one protocol: the env, or
+a gym wrapper around it, has ``sample_goals(n, rng) -> (n, goal_dim)`` and ``set_goal(goal)``; for the
+simplest case a ``candidate_sampler`` callable replaces ``sample_goals``.
 """
 
 from __future__ import annotations
@@ -17,6 +20,11 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+
+from sb3_vds.goal_checks import OWN_GOAL_ENV_ROUTE, check_candidates
+from sb3_vds.panda import is_panda_task_env, panda_goals, set_panda_goal
+from sb3_vds.robotics_mazes import is_robotics_maze, robotics_maze_goals, set_robotics_maze_goal
+from sb3_vds.worker_errors import WorkerError, run_captured
 
 #: ``candidate_sampler(env, n, rng) -> goals (n, goal_dim)``: draws candidates for an unsupported env
 #: (``env`` is the unwrapped environment, already reset for the new episode).
@@ -133,6 +141,10 @@ def builtin_candidate_sampler(env: gym.Env) -> CandidateSampler | None:
         hasattr(unwrapped, name) for name in ("target_position", "target_rotation", "target_position_range", "_sample_goal")
     ):
         return _hand_manipulate_goals
+    if is_robotics_maze(env):
+        return robotics_maze_goals
+    if is_panda_task_env(env):
+        return panda_goals
     if hasattr(unwrapped, "_sample_goal") and hasattr(unwrapped, "goal"):
         return _looped_goals
     return None
@@ -140,6 +152,12 @@ def builtin_candidate_sampler(env: gym.Env) -> CandidateSampler | None:
 
 class GoalSource:
     """Candidate drawing and goal setting for one environment living in this process.
+
+    Candidates come from the env's own ``sample_goals(n, rng)`` (the env's, or a gym wrapper's, together with
+    ``set_goal``), else from ``candidate_sampler``, else from sb3_vds's built-in sampler for the env
+    (:func:`builtin_candidate_sampler`); they are checked (shape, finite, inside the ``desired_goal`` space,
+    outside the walls of the sb3_vds mazes) before the curriculum scores them. Goals are set through the env's
+    own ``set_goal`` when it has one (also with a ``candidate_sampler``), else as the built-in env needs.
 
     :param env: the environment (any gymnasium wrappers around it are fine)
     :param candidate_sampler: how to draw candidates, for envs sb3_vds does not know; it is called with the
@@ -149,16 +167,25 @@ class GoalSource:
     def __init__(self, env: gym.Env, candidate_sampler: CandidateSampler | None = None) -> None:
         self.env = env
         unwrapped: Any = env.unwrapped
+        self._own_set_goal = env.has_wrapper_attr("set_goal")
         # The env's own methods, or those of a wrapper such as CurriculumGoalWrapper (then with its sampler).
-        self._native = candidate_sampler is None and env.has_wrapper_attr("sample_goals") and env.has_wrapper_attr("set_goal")
+        self._native = candidate_sampler is None and env.has_wrapper_attr("sample_goals") and self._own_set_goal
         self._sampler = candidate_sampler if candidate_sampler is not None else builtin_candidate_sampler(env)
         if not self._native and self._sampler is None:
             raise ValueError(
                 f"sb3_vds cannot draw candidate goals for {type(unwrapped).__name__}: it has neither "
-                "sample_goals()/set_goal() nor gymnasium-robotics' _sample_goal(). "
-                "Pass candidate_sampler=fn(env, n, rng) -> goals (n, goal_dim) to VecGoalCurriculum "
-                "(or to CurriculumGoalWrapper for SubprocVecEnv)."
+                f"sample_goals()/set_goal() nor a goal distribution sb3_vds knows. To fix it, {OWN_GOAL_ENV_ROUTE}."
             )
+        if self._native:
+            self.origin = f"{type(env).__name__}.sample_goals"
+        elif candidate_sampler is not None:
+            self.origin = f"candidate_sampler {getattr(candidate_sampler, '__qualname__', repr(candidate_sampler))}"
+        else:
+            self.origin = f"sb3_vds's built-in sampler for {type(unwrapped).__name__}"
+        spaces = getattr(env.observation_space, "spaces", None)
+        self._goal_space = spaces.get("desired_goal") if isinstance(spaces, dict) else None
+        # The sb3_vds mazes know their walls: candidates inside them are refused whoever drew them.
+        self._is_free = getattr(unwrapped, "is_free", None) if hasattr(unwrapped, "free_mask") else None
 
     def sample(self, n: int, seed: int | np.random.Generator) -> np.ndarray:
         """Draw ``n`` candidate goals with a generator seeded by ``seed``.
@@ -175,35 +202,43 @@ class GoalSource:
         else:
             assert self._sampler is not None
             goals = self._sampler(unwrapped, n, rng)
-        goals = np.asarray(goals)
-        if goals.ndim != 2 or goals.shape[0] != n:
-            raise ValueError(f"The candidate sampler must return an array of shape (n={n}, goal_dim), got {goals.shape}.")
-        return goals
+        return check_candidates(goals, n, self._goal_space, self.origin, self._is_free)
 
-    def set_goal(self, goal: np.ndarray) -> None:
+    def set_goal(self, goal: np.ndarray) -> dict[str, np.ndarray] | None:
         """Make ``goal`` the running episode's goal, in the env itself (rewards and success follow it).
 
         :param goal: one goal ``(goal_dim,)``
+        :return: the episode's new start observation when setting the goal moved the start (gymnasium-robotics
+            mazes keep their start more than half a cell from the goal), else None
         """
         unwrapped: Any = self.env.unwrapped
-        if self._native:
-            self.env.get_wrapper_attr("set_goal")(goal)
-        elif not hasattr(unwrapped, "goal"):
+        if self._own_set_goal:
+            return self.env.get_wrapper_attr("set_goal")(goal)
+        if is_robotics_maze(self.env):
+            return set_robotics_maze_goal(unwrapped, goal)
+        if is_panda_task_env(self.env):
+            set_panda_goal(unwrapped, goal)
+            return None
+        if not hasattr(unwrapped, "goal"):
             raise ValueError(
                 f"{type(unwrapped).__name__} has no set_goal(goal) method and no `goal` attribute: sb3_vds cannot set an "
-                "episode's goal. Give the env a set_goal(goal) method."
+                f"episode's goal. To fix it, {OWN_GOAL_ENV_ROUTE}."
             )
-        else:
-            # gymnasium-robotics: reset() set self.goal = self._sample_goal(); step() reads self.goal.
-            unwrapped.goal = np.array(goal, dtype=np.asarray(unwrapped.goal).dtype).reshape(np.shape(unwrapped.goal))
+        # gymnasium-robotics: reset() set self.goal = self._sample_goal(); step() reads self.goal.
+        unwrapped.goal = np.array(goal, dtype=np.asarray(unwrapped.goal).dtype).reshape(np.shape(unwrapped.goal))
+        return None
 
 
 class CurriculumGoalWrapper(gym.Wrapper):
     """Gym wrapper that lets a :class:`~sb3_vds.VecGoalCurriculum` draw candidates and set goals in a subprocess.
 
-    Needed for gymnasium-robotics (and custom) envs under ``SubprocVecEnv``; pass it to ``make_vec_env``::
+    Needed for gymnasium-robotics, panda-gym (and custom) envs under ``SubprocVecEnv``; pass it to
+    ``make_vec_env``::
 
         make_vec_env("FetchPush-v4", n_envs=2, vec_env_cls=SubprocVecEnv, wrapper_class=CurriculumGoalWrapper)
+
+    Inside a worker process, its errors (an env it cannot serve, a sampler that fails) reach the main process
+    with their own message through :meth:`curriculum_call`, instead of killing the worker.
 
     :param env: the environment
     :param candidate_sampler: see :class:`GoalSource`
@@ -211,7 +246,19 @@ class CurriculumGoalWrapper(gym.Wrapper):
 
     def __init__(self, env: gym.Env, candidate_sampler: CandidateSampler | None = None) -> None:
         super().__init__(env)
-        self._goal_source = GoalSource(env, candidate_sampler)
+        # In the main process the error is raised here; in a worker it would be lost with the process.
+        created = (
+            run_captured(GoalSource, env, candidate_sampler) if _in_worker_process() else GoalSource(env, candidate_sampler)
+        )
+        #: The error of building the goal source in a worker, re-raised by the curriculum in the main process.
+        self._creation_error = created if isinstance(created, WorkerError) else None
+        self._goal_source = created if isinstance(created, GoalSource) else None
+
+    def _source(self) -> GoalSource:
+        if self._goal_source is None:
+            assert self._creation_error is not None
+            raise self._creation_error.to_exception("CurriculumGoalWrapper")
+        return self._goal_source
 
     def sample_goals(self, n: int, seed: int | np.random.Generator) -> np.ndarray:
         """Draw ``n`` candidates from the env's goal distribution (see :meth:`GoalSource.sample`).
@@ -220,11 +267,35 @@ class CurriculumGoalWrapper(gym.Wrapper):
         :param seed: a seed for a fresh generator, or a generator to draw from
         :return: candidates ``(n, goal_dim)``
         """
-        return self._goal_source.sample(n, seed)
+        return self._source().sample(n, seed)
 
-    def set_goal(self, goal: np.ndarray) -> None:
+    def set_goal(self, goal: np.ndarray) -> dict[str, np.ndarray] | None:
         """Set the running episode's goal (see :meth:`GoalSource.set_goal`).
 
         :param goal: one goal ``(goal_dim,)``
+        :return: the new start observation if the start moved, else None
         """
-        self._goal_source.set_goal(goal)
+        return self._source().set_goal(goal)
+
+    def curriculum_call(self, name: str, *args: Any) -> Any:
+        """Call ``sample_goals`` or ``set_goal`` for a curriculum in another process, returning errors.
+
+        An exception would kill a ``SubprocVecEnv`` worker and reach the main process as a bare ``EOFError``:
+        it comes back as a :class:`~sb3_vds.worker_errors.WorkerError`, which the curriculum re-raises.
+
+        :param name: ``"sample_goals"``, ``"set_goal"``, or ``"check"`` (the error of building the wrapper, or None)
+        :param args: the call's arguments
+        :return: the call's result, or the error it raised
+        """
+        if name == "check":
+            return self._creation_error
+        if name not in ("sample_goals", "set_goal"):
+            return WorkerError("ValueError", f"curriculum_call: unknown call {name!r}.", "")
+        return run_captured(getattr(self, name), *args)
+
+
+def _in_worker_process() -> bool:
+    """Whether this is a child process (a ``SubprocVecEnv`` worker), where a raised error would be lost."""
+    import multiprocessing
+
+    return multiprocessing.parent_process() is not None

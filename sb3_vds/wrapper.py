@@ -9,8 +9,23 @@ import numpy as np
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecEnvWrapper, VecNormalize
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepReturn
 
+from sb3_vds.goal_checks import check_candidates
 from sb3_vds.goal_sources import CandidateSampler, GoalSource
 from sb3_vds.samplers import GoalSampler, UniformGoalSampler
+from sb3_vds.worker_errors import raise_worker_error
+
+#: What a SubprocVecEnv worker's death looks like in the main process.
+_WORKER_DIED = (EOFError, ConnectionError, BrokenPipeError)
+
+
+def _worker_died(call: str, venv: VecEnv) -> RuntimeError:
+    return RuntimeError(
+        f"A {type(venv).__name__} worker process died during {call}: the real error is the traceback printed in its "
+        "stderr above. To get it raised in this process, build the vec env with vec_env_cls=DummyVecEnv, or wrap each "
+        "env in sb3_vds.CurriculumGoalWrapper (make_vec_env(..., wrapper_class=CurriculumGoalWrapper)), which sends "
+        "the errors of sample_goals/set_goal back here."
+    )
+
 
 GOAL_KEYS = ("observation", "achieved_goal", "desired_goal")
 
@@ -21,12 +36,31 @@ class _RemoteGoalSource:
     def __init__(self, venv: VecEnv, index: int) -> None:
         self.venv = venv
         self.index = index
+        # CurriculumGoalWrapper returns its errors instead of dying; an env's own methods cannot.
+        self._captured = bool(venv.has_attr("curriculum_call"))
+        spaces = getattr(venv.observation_space, "spaces", {})
+        self._goal_space = spaces.get("desired_goal")
+        if self._captured:
+            self._call("check")
+
+    def _call(self, name: str, *args: Any) -> Any:
+        call = f"{name} of env {self.index}"
+        try:
+            if self._captured:
+                result = self.venv.env_method("curriculum_call", name, *args, indices=[self.index])[0]
+                return raise_worker_error(result, call)
+            return self.venv.env_method(name, *args, indices=[self.index])[0]
+        except _WORKER_DIED as error:
+            raise _worker_died(call, self.venv) from error
 
     def sample(self, n: int, seed: int) -> np.ndarray:
-        return np.asarray(self.venv.env_method("sample_goals", n, seed, indices=[self.index])[0])
+        goals = self._call("sample_goals", n, seed)
+        if self._captured:
+            return np.asarray(goals)  # checked in the worker, walls included
+        return check_candidates(goals, n, self._goal_space, f"sample_goals of env {self.index}")
 
-    def set_goal(self, goal: np.ndarray) -> None:
-        self.venv.env_method("set_goal", goal, indices=[self.index])
+    def set_goal(self, goal: np.ndarray) -> dict[str, np.ndarray] | None:
+        return self._call("set_goal", goal)
 
 
 def check_goal_observation_space(venv: VecEnv) -> None:
@@ -48,7 +82,8 @@ class VecGoalCurriculum(VecEnvWrapper):
     At every episode start (the first ``reset()`` and SB3's auto-resets inside ``step()``), each starting
     env draws ``n_candidates`` goals from its own goal distribution, the sampler scores them from the start
     observation, one goal is drawn with probability proportional to the score, set in the env (so rewards
-    and ``info["is_success"]`` follow it) and written into the observation the algorithm receives. The
+    and ``info["is_success"]`` follow it) and written into the observation the algorithm receives (with the
+    start too, when the env's start rule made it re-draw the start for that goal). The
     terminal observation of the finished episode keeps its old goal. With the default
     :class:`~sb3_vds.samplers.UniformGoalSampler` this is plain HER; a :class:`~sb3_vds.VDSCallback` plugs
     in the value-disagreement sampler when training starts.
@@ -127,13 +162,19 @@ class VecGoalCurriculum(VecEnvWrapper):
 
     def reset(self) -> VecEnvObs:
         """Reset all envs and choose every env's goal."""
-        obs = self.venv.reset()
+        try:
+            obs = self.venv.reset()
+        except _WORKER_DIED as error:
+            raise _worker_died("reset()", self.venv) from error
         self._choose_goals(obs, np.arange(self.num_envs))  # type: ignore[arg-type]
         return obs
 
     def step_wait(self) -> VecEnvStepReturn:
         """Step; envs that auto-reset get their new episode's goal (``terminal_observation`` keeps the old one)."""
-        obs, rewards, dones, infos = self.venv.step_wait()
+        try:
+            obs, rewards, dones, infos = self.venv.step_wait()
+        except _WORKER_DIED as error:
+            raise _worker_died("step()", self.venv) from error
         starting = np.flatnonzero(dones)
         if len(starting) > 0:
             self._choose_goals(obs, starting)  # type: ignore[arg-type]
@@ -151,7 +192,11 @@ class VecGoalCurriculum(VecEnvWrapper):
         goals = candidates[np.arange(len(indices)), chosen]
         scored = time.perf_counter()
         for i, goal in zip(indices, goals, strict=True):
-            self._sources[i].set_goal(goal)
+            moved_start = self._sources[i].set_goal(goal)
+            if moved_start is not None:
+                # The env re-drew the start for this goal (gymnasium-robotics mazes' start rule).
+                for key, value in moved_start.items():
+                    obs[key][i] = value
             obs["desired_goal"][i] = goal
             self.chosen_goals.append(np.array(goal, copy=True))
         self.timings["candidates"] += sampled - start
