@@ -18,6 +18,7 @@ from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 
 from sb3_vds.buffers import sample_ensemble_batch
 from sb3_vds.ensemble import QEnsemble
+from sb3_vds.rewards import check_target_clip, env_target_clip
 from sb3_vds.samplers import ValueDisagreementSampler, resolve_disagreement
 from sb3_vds.wrapper import VecGoalCurriculum
 
@@ -84,7 +85,9 @@ class VDSCallback(BaseCallback):
     :param learning_rate: Adam learning rate of the ensemble
     :param tau: Polyak coefficient of the ensemble's targets (SB3 convention)
     :param relabel: train the ensemble on HER-relabelled transitions too (the original: real ones only)
-    :param clip_return: clip targets and scores to ``[-1/(1-gamma), 0]``
+    :param clip_return: clip targets and scores to the discounted return's range under the env's sparse rewards:
+        ``[-1/(1-gamma), 0]`` for -1/0 rewards, ``[0, 1/(1-gamma)]`` for 0/1 rewards (PointMaze/AntMaze); other
+        rewards are refused (pass ``clip_return=False``), see :func:`sb3_vds.rewards.reward_convention`
     :param verbose: verbosity
     """
 
@@ -146,6 +149,8 @@ class VDSCallback(BaseCallback):
                 f"got {type(model).__name__}."
             )
         self.curriculum = find_curriculum(model.get_env())
+        # The policy's own target clip must fit the env's rewards too (e.g. not (-T, 0) on 0/1 rewards).
+        check_target_clip(getattr(model.policy, "target_q_clip", None), self.curriculum, model.gamma)
         normalize_env = model._vec_normalize_env
         if normalize_env is not None and normalize_env.norm_obs:
             raise ValueError(
@@ -161,6 +166,7 @@ class VDSCallback(BaseCallback):
             learning_rate=self.learning_rate,
             tau=self.tau,
             clip_return=self.clip_return,
+            clip_range=env_target_clip(self.curriculum, model.gamma) if self.clip_return else None,
         )
         # Seeded from the model's seed, apart from SB3's own streams: same seed, same run.
         self._rng = np.random.default_rng(None if model.seed is None else [model.seed, 0x454E53])

@@ -83,7 +83,9 @@ class QEnsemble(nn.Module):
     :param tau: Polyak coefficient of the targets, SB3 convention, applied after every ensemble update (the
         reference facts: the paper's 0.95, i.e. tau = 0.05; an update once per 40-step cycle, as the original
         HER did for its policy, would be about 0.0013 per update, see ``sb3_vds.presets.CYCLE_EQUIVALENT_TAU``)
-    :param clip_return: clip targets and scores to ``[-1/(1-gamma), 0]`` (sparse -1/0 rewards)
+    :param clip_return: clip targets and scores to ``clip_range``
+    :param clip_range: the discounted return's range under the env's rewards (:func:`sb3_vds.rewards.target_clip`);
+        default ``(-1/(1-gamma), 0)``, sparse -1/0 rewards
     """
 
     def __init__(
@@ -95,6 +97,7 @@ class QEnsemble(nn.Module):
         learning_rate: float = 1e-3,
         tau: float = 0.05,
         clip_return: bool = True,
+        clip_range: tuple[float, float] | None = None,
     ) -> None:
         super().__init__()
         actor = self._actor(policy)
@@ -105,7 +108,8 @@ class QEnsemble(nn.Module):
         self.n_members = n_members
         self.hidden_sizes = tuple(hidden_sizes)
         self.tau = tau
-        self.clip_range = (-1.0 / (1.0 - gamma), 0.0) if clip_return else (-math.inf, math.inf)
+        default_range = (-1.0 / (1.0 - gamma), 0.0) if clip_range is None else (float(clip_range[0]), float(clip_range[1]))
+        self.clip_range = default_range if clip_return else (-math.inf, math.inf)
         self.q_net = BatchedMLP(n_members, in_features, self.hidden_sizes)
         self.q_target = BatchedMLP(n_members, in_features, self.hidden_sizes)
         self.q_target.load_state_dict(self.q_net.state_dict())

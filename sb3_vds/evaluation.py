@@ -6,9 +6,12 @@ import numpy as np
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.vec_env import VecEnv
 
+from sb3_vds.rewards import info_success
+
 
 def evaluate_success(model: BaseAlgorithm, env: VecEnv, n_episodes: int) -> dict[str, float]:
-    """Deterministic episodes on the env's own goal distribution; success is ``is_success`` at the last step.
+    """Deterministic episodes on the env's own goal distribution; success is ``is_success`` at the last step
+    (``success`` for envs that report that key, such as PointMaze/AntMaze).
 
     For mazes with unreachable cells (MazeC), ``success_rate`` counts only the episodes whose goal is
     reachable from the start and ``success_rate_all`` counts all of them; elsewhere both are equal.
@@ -35,7 +38,7 @@ def evaluate_success(model: BaseAlgorithm, env: VecEnv, n_episodes: int) -> dict
         returns += rewards
         for i in np.flatnonzero(dones):
             if done_counts[i] < quotas[i]:
-                successes.append(float(infos[i].get("is_success", 0.0)))
+                successes.append(info_success(infos[i]))
                 episode_returns.append(float(returns[i]))
                 reachable.append(bool(checkers[i](goals[i])) if checkers is not None else True)
                 done_counts[i] += 1

@@ -11,11 +11,14 @@ from __future__ import annotations
 
 from typing import Any
 
+import gymnasium as gym
 from stable_baselines3 import DDPG, SAC, TD3, HerReplayBuffer
 from stable_baselines3.common.noise import NormalActionNoise
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_vds.policies import HerSACPolicy, HerTD3Policy
+from sb3_vds.rewards import env_target_clip
 
 #: Gradient steps per cycle of the original (n_batches) and its per-cycle Polyak coefficient.
 GRADIENT_STEPS_PER_CYCLE = 40
@@ -72,23 +75,54 @@ def _check_episode_steps(max_episode_steps: int) -> None:
         )
 
 
-def her_paper_kwargs(algo: str = "ddpg", max_episode_steps: int = 50, her: bool = True) -> dict[str, Any]:
+def _env_episodes(env: gym.Env | VecEnv | None, max_episode_steps: int | None) -> tuple[int, int]:
+    """T and the number of parallel envs: the env's time limit and ``num_envs``, or 50 and 1 without an env."""
+    if env is None:
+        return (50 if max_episode_steps is None else max_episode_steps), 1
+    spec = env.get_attr("spec", indices=[0])[0] if isinstance(env, VecEnv) else env.spec
+    limit = getattr(spec, "max_episode_steps", None)
+    if max_episode_steps is None:
+        if limit is None:
+            raise ValueError("The env has no time limit (spec.max_episode_steps): pass max_episode_steps=T.")
+        max_episode_steps = int(limit)
+    elif limit is not None and int(limit) != max_episode_steps:
+        raise ValueError(
+            f"max_episode_steps={max_episode_steps}, but the env's episodes last {limit} steps: pass "
+            f"max_episode_steps={limit} (or leave it out to take the env's)."
+        )
+    return max_episode_steps, (env.num_envs if isinstance(env, VecEnv) else 1)
+
+
+def her_paper_kwargs(
+    algo: str = "ddpg",
+    max_episode_steps: int | None = None,
+    her: bool = True,
+    env: gym.Env | VecEnv | None = None,
+) -> dict[str, Any]:
     """Constructor arguments of the original HER's configuration for ``algo``.
 
     DDPG/TD3 get every stabiliser (normalisation, action L2 1.0, clipped targets, epsilon-random plus
     Gaussian exploration); SAC/TQC get normalisation and clipped targets (their exploration is their own),
     with the paper's SAC sizes (learning rate 1e-3, buffer 2e6, batch 1000).
 
+    Given the training ``env``, the settings follow it: T is its time limit, the targets are clipped to its
+    rewards' return range (``(0, 1/(1-gamma))`` for the 0/1 rewards of PointMaze/AntMaze, see
+    :func:`sb3_vds.rewards.reward_convention`; other than -1/0 or 0/1 sparse rewards are refused) and
+    ``learning_starts`` covers one full episode per env (T x ``num_envs``).
+
     :param algo: ``"ddpg"``, ``"td3"``, ``"sac"`` or ``"tqc"``
-    :param max_episode_steps: T, the episode length (gamma = 1 - 1/T; one cycle is T steps per env)
+    :param max_episode_steps: T, the episode length (gamma = 1 - 1/T; one cycle is T steps per env); default:
+        the env's time limit, or 50 without an env
     :param her: use ``HerReplayBuffer`` (else SB3's plain ``DictReplayBuffer``: the "no HER" ablation)
+    :param env: the training env (a goal env or vec env); None: -1/0 rewards, ``learning_starts=T``
     :return: keyword arguments for ``Algo(env=env, **kwargs)``, including ``policy``
     """
     algo = algo.lower()
     algorithm_class(algo)
+    max_episode_steps, n_envs = _env_episodes(env, max_episode_steps)
     _check_episode_steps(max_episode_steps)
     gamma = 1.0 - 1.0 / max_episode_steps
-    clip = (-1.0 / (1.0 - gamma), 0.0)
+    clip = (-1.0 / (1.0 - gamma), 0.0) if env is None else env_target_clip(env, gamma)
     common: dict[str, Any] = {
         "learning_rate": 1e-3,
         "gamma": gamma,
@@ -97,8 +131,9 @@ def her_paper_kwargs(algo: str = "ddpg", max_episode_steps: int = 50, her: bool 
         "gradient_steps": GRADIENT_STEPS_PER_CYCLE,
         # HER samples only finished episodes; the first cycle fills the buffer. SB3 acts uniformly at random
         # before learning_starts, where the original explored eps-greedily from the first step: the first
-        # T / n_envs steps of each env's first episode (25 of 50 with 2 envs) differ.
-        "learning_starts": max_episode_steps,
+        # T / n_envs steps of each env's first episode (25 of 50 with 2 envs) differ. Given the env: a whole
+        # episode per env, so that HER never samples before the first episodes end, whatever train_freq.
+        "learning_starts": max_episode_steps * n_envs,
         **_her_buffer(her),
     }
     if algo in ("ddpg", "td3"):
@@ -132,7 +167,13 @@ def her_paper_kwargs(algo: str = "ddpg", max_episode_steps: int = 50, her: bool 
     }
 
 
-def sb3_plain_kwargs(algo: str = "ddpg", max_episode_steps: int = 50, her: bool = True, n_actions: int = 2) -> dict[str, Any]:
+def sb3_plain_kwargs(
+    algo: str = "ddpg",
+    max_episode_steps: int | None = None,
+    her: bool = True,
+    n_actions: int = 2,
+    env: gym.Env | VecEnv | None = None,
+) -> dict[str, Any]:
     """Plain SB3 with the paper's sizes and schedule but none of the original's stabilisers.
 
     The configuration "Measured here" in the reference facts: ``MultiInputPolicy`` 3 x 256, batch 256,
@@ -142,12 +183,15 @@ def sb3_plain_kwargs(algo: str = "ddpg", max_episode_steps: int = 50, her: bool 
     :param max_episode_steps: T
     :param her: use ``HerReplayBuffer``
     :param n_actions: action dimension (for the Gaussian noise of DDPG/TD3)
+    :param env: the training env: T from its time limit, ``learning_starts`` one episode per env (as
+        :func:`her_paper_kwargs`)
     :return: keyword arguments for ``Algo(env=env, **kwargs)``, including ``policy``
     """
     import numpy as np
 
     algo = algo.lower()
     algorithm_class(algo)
+    max_episode_steps, n_envs = _env_episodes(env, max_episode_steps)
     _check_episode_steps(max_episode_steps)
     kwargs: dict[str, Any] = {
         "policy": "MultiInputPolicy",
@@ -159,7 +203,7 @@ def sb3_plain_kwargs(algo: str = "ddpg", max_episode_steps: int = 50, her: bool 
         "tau": 0.05,
         "train_freq": (max_episode_steps, "step"),
         "gradient_steps": GRADIENT_STEPS_PER_CYCLE,
-        "learning_starts": max_episode_steps,
+        "learning_starts": max_episode_steps * n_envs,
         **_her_buffer(her),
     }
     if algo in ("ddpg", "td3"):
