@@ -6,7 +6,7 @@ gymnasium-robotics' ``maze_v4.MazeEnv`` rule for an episode's start (gymnasium-r
 1. the goal cell is drawn uniformly from ``maze.unique_goal_locations`` (cell centres), and uniform noise of
    ``position_noise_range * maze_size_scaling`` is added to each coordinate;
 2. the start cell is drawn uniformly from ``maze.unique_reset_locations`` among those more than
-   ``0.5 * maze_size_scaling`` from the (noisy) goal, and noised the same way.
+   ``0.5 * maze_size_scaling`` from the (noisy) goal (0.5 in AntMaze v3), and noised the same way.
 
 VDS scores candidates from the episode's start observation (paper, Section 4), so the start the env drew at
 ``reset()`` is kept and the candidates are drawn from the env's goal distribution *given that start*:
@@ -68,11 +68,22 @@ def _start_centre(unwrapped: Any) -> np.ndarray:
     return _cell_centre(unwrapped, np.asarray(unwrapped.reset_pos, dtype=np.float64))
 
 
+def start_radius(unwrapped: Any) -> float:
+    """The env's minimum start-goal distance: half a cell (``maze_v4``), or 0.5 in AntMaze v3's older ``maze.MazeEnv``.
+
+    :param unwrapped: the unwrapped maze env
+    :return: the distance a reset cell's centre must exceed from the goal
+    """
+    if type(unwrapped).generate_reset_pos.__module__.endswith(".maze.maze"):
+        return 0.5
+    return 0.5 * float(unwrapped.maze.maze_size_scaling)
+
+
 def _allowed_resets(unwrapped: Any, goals: np.ndarray) -> np.ndarray:
     """``|A(g)|``: reset cells more than half a cell from each goal ``(n, 2)``, as counts ``(n,)``."""
     resets = np.asarray(unwrapped.maze.unique_reset_locations, dtype=np.float64).reshape(-1, 2)
     distances = np.linalg.norm(goals[:, None, :] - resets[None, :, :], axis=-1)
-    return np.sum(distances > 0.5 * unwrapped.maze.maze_size_scaling, axis=1)
+    return np.sum(distances > start_radius(unwrapped), axis=1)
 
 
 def _env_goal_draws(unwrapped: Any, n: int, rng: np.random.Generator) -> np.ndarray:
@@ -92,7 +103,7 @@ def robotics_maze_goals(env: Any, n: int, rng: np.random.Generator) -> np.ndarra
     :return: goals ``(n, 2)``, float64 like the env's
     """
     start = _start_centre(env)
-    scale = env.maze.maze_size_scaling
+    radius = start_radius(env)
     resets = np.asarray(env.maze.unique_reset_locations, dtype=np.float64).reshape(-1, 2)
     start_is_a_reset_cell = bool(np.any(np.all(np.isclose(resets, start), axis=1)))
     # A disc of radius s/2 holds at most 2 cell centres: |A(g)| >= |R| - 2 for every goal, so this bound keeps
@@ -102,7 +113,7 @@ def robotics_maze_goals(env: Any, n: int, rng: np.random.Generator) -> np.ndarra
     remaining = n
     for _ in range(_MAX_ROUNDS):
         draws = _env_goal_draws(env, max(2 * remaining, 16), rng)
-        keep = np.linalg.norm(draws - start, axis=1) > 0.5 * scale
+        keep = np.linalg.norm(draws - start, axis=1) > radius
         if start_is_a_reset_cell:
             # The env drew the start uniformly among A(g): weight each goal by 1 / |A(g)|.
             allowed = np.maximum(_allowed_resets(env, draws), 1)
@@ -127,7 +138,7 @@ def set_robotics_maze_goal(env: Any, goal: np.ndarray) -> dict[str, np.ndarray] 
     """
     env.goal = np.array(goal, dtype=np.float64).reshape(2)
     env.update_target_site_pos()
-    if np.linalg.norm(_start_centre(env) - env.goal) > 0.5 * env.maze.maze_size_scaling:
+    if np.linalg.norm(_start_centre(env) - env.goal) > start_radius(env):
         return None
     # The env's own rule: a reset cell more than half a cell from the goal, plus noise (MazeEnv.reset).
     env.reset_pos = env.add_xy_position_noise(env.generate_reset_pos())

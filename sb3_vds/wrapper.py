@@ -54,7 +54,8 @@ class _RemoteGoalSource:
             raise _worker_died(call, self.venv) from error
 
     def sample(self, n: int, seed: int) -> np.ndarray:
-        goals = self._call("sample_goals", n, seed)
+        # The protocol's sample_goals(n, rng) takes a generator (picklable; the same draws as in a DummyVecEnv).
+        goals = self._call("sample_goals", n, np.random.default_rng(seed))
         if self._captured:
             return np.asarray(goals)  # checked in the worker, walls included
         return check_candidates(goals, n, self._goal_space, f"sample_goals of env {self.index}")
