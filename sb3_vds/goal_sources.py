@@ -212,6 +212,12 @@ class GoalSource:
             mazes keep their start more than half a cell from the goal), else None
         """
         unwrapped: Any = self.env.unwrapped
+        goal_shape = None if self._goal_space is None else self._goal_space.shape
+        if goal_shape is not None and np.size(goal) != int(np.prod(goal_shape)):
+            raise ValueError(
+                f"set_goal got a goal of shape {np.shape(goal)}, but {type(unwrapped).__name__}'s desired_goal has shape "
+                f"{goal_shape}: pass one goal of the env's goal shape (as sample_goals/the candidate sampler return them)."
+            )
         if self._own_set_goal:
             return self.env.get_wrapper_attr("set_goal")(goal)
         if is_robotics_maze(self.env):

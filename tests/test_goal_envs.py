@@ -430,6 +430,23 @@ def test_worker_errors_reach_the_main_process():
         broken.close()
 
 
+class BreaksInStep(gym.Wrapper):
+    def step(self, action):
+        raise RuntimeError("the env's own step failed")
+
+
+def test_a_worker_that_dies_in_step_is_reported_with_the_way_to_its_error():
+    venv = make_vec_env("MazeA-v0", n_envs=1, vec_env_cls=SubprocVecEnv, wrapper_class=BreaksInStep)
+    env = VecGoalCurriculum(venv, n_candidates=4)
+    env.reset()
+    with pytest.raises(RuntimeError, match=r"worker process died during step\(\).*stderr.*DummyVecEnv"):
+        env.step(np.zeros((1, 2)))
+    for process in venv.processes:
+        process.join(timeout=10)
+    with pytest.raises(ValueError, match=r"set_goal got a goal of shape \(2,\).*has shape \(3,\)"):
+        GoalSource(gym.make("FetchReach-v4")).set_goal(np.zeros(2))
+
+
 # Reward and success conventions; long episodes ----------------------------------------------------------
 
 
