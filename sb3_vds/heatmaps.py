@@ -14,7 +14,7 @@ import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_vds.ensemble import QEnsemble
-from sb3_vds.samplers import resolve_disagreement
+from sb3_vds.selectors import resolve_disagreement
 
 
 def goal_grid_maps(ensemble: QEnsemble, maze: Any, disagreement: Any = "std", resolution: int = 65) -> dict[str, np.ndarray]:
