@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import inspect
 import io
+import math
 import os
+import pickle
 import time
+import warnings
 import zipfile
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -16,6 +20,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 
+from sb3_vds._validation import check_bool, check_float, check_int
 from sb3_vds.buffers import sample_ensemble_batch
 from sb3_vds.ensemble import QEnsemble
 from sb3_vds.samplers import ValueDisagreementSampler, resolve_disagreement
@@ -23,6 +28,12 @@ from sb3_vds.wrapper import VecGoalCurriculum
 
 #: Name of the curriculum's entry in the model's zip (not ``.pth``: SB3's ``load`` matches those exactly).
 STATE_ENTRY = "vds_curriculum.pt"
+
+#: The keys every saved VDS state holds (``"env"``, the env it was saved with, is absent from 0.4.1's).
+STATE_KEYS = ("config", "ensemble", "optimizer", "rng_state", "curriculum", "n_ensemble_updates", "update_budget")
+
+#: Settings that fix the shapes of the saved ensemble: ``VDSCallback.load`` cannot override them.
+ARCHITECTURE_KEYS = ("ensemble_size", "hidden_sizes")
 
 #: The ensemble as in the paper (Appendix D; reference facts): the critic's 3 x 256, 1000 transitions per
 #: member, one ensemble update per policy gradient step, Polyak 0.95 as tau 0.05 after every update (as the
@@ -36,6 +47,25 @@ PAPER_VDS_KWARGS: dict[str, Any] = {
     "learning_rate": 1e-3,
     "tau": 0.05,
 }
+
+
+def env_signature(venv: VecEnv) -> dict[str, Any]:
+    """What a saved VDS state must match: the env's id (None for envs made without ``gym.make``), the number
+    of envs and the spaces.
+
+    :param venv: the model's env
+    :return: ``{"env_id", "n_envs", "observation_space", "action_space"}``
+    """
+    try:
+        spec = venv.get_attr("spec", indices=[0])[0]
+    except AttributeError:
+        spec = None
+    return {
+        "env_id": getattr(spec, "id", None),
+        "n_envs": venv.num_envs,
+        "observation_space": str(venv.observation_space),
+        "action_space": str(venv.action_space),
+    }
 
 
 def find_curriculum(env: VecEnv | None, needed_by: str = "VDSCallback") -> VecGoalCurriculum:
@@ -86,6 +116,11 @@ class VDSCallback(BaseCallback):
     :param relabel: train the ensemble on HER-relabelled transitions too (the original: real ones only)
     :param clip_return: clip targets and scores to ``[-1/(1-gamma), 0]``
     :param verbose: verbosity
+
+    The callback follows the model's env: after ``model.set_env(VecGoalCurriculum(...))``, the next ``learn``
+    with this callback plugs its sampler (and ``n_candidates``) into the new curriculum and warns; the ensemble
+    trains on. ``learn`` resets the new env before callbacks start, so call ``vds_callback.init_callback(model)``
+    right after ``set_env`` to have the value-disagreement sampler choose those first goals too.
     """
 
     def __init__(
@@ -104,25 +139,33 @@ class VDSCallback(BaseCallback):
     ) -> None:
         super().__init__(verbose)
         resolve_disagreement(disagreement)
-        if ensemble_size < 1 or (ensemble_size < 2 and disagreement != "uniform"):
+        ensemble_size = check_int("VDSCallback", "ensemble_size", ensemble_size, 1, 3)
+        if ensemble_size < 2 and disagreement != "uniform":
             raise ValueError(
                 f"ensemble_size={ensemble_size}: a disagreement needs at least 2 members (the paper uses 3); "
                 "use disagreement='uniform' for plain HER."
             )
-        if n_candidates is not None and n_candidates < 1:
-            raise ValueError(f"n_candidates must be at least 1, got {n_candidates}.")
-        if batch_size < 1 or updates_per_step < 0 or not hidden_sizes or min(hidden_sizes) < 1:
-            raise ValueError("batch_size >= 1, updates_per_step >= 0 and non-empty positive hidden_sizes are required.")
+        if n_candidates is not None:
+            n_candidates = check_int("VDSCallback", "n_candidates", n_candidates, 1, 1000)
+        if isinstance(hidden_sizes, (str, bytes)) or not isinstance(hidden_sizes, Sequence) or not hidden_sizes:
+            raise TypeError(
+                f"VDSCallback: hidden_sizes must be a non-empty sequence of layer sizes, got {hidden_sizes!r}: "
+                "pass e.g. hidden_sizes=(64, 64)."
+            )
+        self.hidden_sizes = tuple(check_int("VDSCallback", "hidden_sizes[]", size, 1, 64) for size in hidden_sizes)
         self.ensemble_size = ensemble_size
         self.n_candidates = n_candidates
         self.disagreement = disagreement
-        self.hidden_sizes = tuple(int(size) for size in hidden_sizes)
-        self.batch_size = batch_size
-        self.updates_per_step = updates_per_step
-        self.learning_rate = learning_rate
-        self.tau = tau
-        self.relabel = relabel
-        self.clip_return = clip_return
+        self.batch_size = check_int("VDSCallback", "batch_size", batch_size, 1, 256)
+        self.updates_per_step = check_float(
+            "VDSCallback", "updates_per_step", updates_per_step, 0.5, low=0.0, note="ensemble updates per policy step"
+        )
+        self.learning_rate = check_float("VDSCallback", "learning_rate", learning_rate, 1e-3, low=0.0, low_open=True)
+        self.tau = check_float(
+            "VDSCallback", "tau", tau, 0.05, low=0.0, high=1.0, low_open=True, note="Polyak coefficient, SB3 convention"
+        )
+        self.relabel = check_bool("VDSCallback", "relabel", relabel)
+        self.clip_return = check_bool("VDSCallback", "clip_return", clip_return)
         self.ensemble: QEnsemble | None = None
         self.curriculum: VecGoalCurriculum | None = None
         self.n_ensemble_updates = 0
@@ -131,6 +174,7 @@ class VDSCallback(BaseCallback):
         self._rng = np.random.default_rng()
         self._attached_to: BaseAlgorithm | None = None
         self._pending_state: dict[str, Any] | None = None
+        self._pending_path: str | None = None
         #: Wall-clock seconds spent sampling ensemble batches and updating the ensemble.
         self.update_seconds = 0.0
 
@@ -138,6 +182,9 @@ class VDSCallback(BaseCallback):
 
     def _init_callback(self) -> None:
         if self._attached_to is self.model:
+            curriculum = find_curriculum(self.model.get_env())
+            if curriculum is not self.curriculum:
+                self._reattach(curriculum)
             return
         model = self.model
         if not isinstance(model, OffPolicyAlgorithm) or not hasattr(model.policy, "actor"):
@@ -146,13 +193,7 @@ class VDSCallback(BaseCallback):
                 f"got {type(model).__name__}."
             )
         self.curriculum = find_curriculum(model.get_env())
-        normalize_env = model._vec_normalize_env
-        if normalize_env is not None and normalize_env.norm_obs:
-            raise ValueError(
-                "VDSCallback scores candidates on raw observations, but VecNormalize(norm_obs=True) trains the networks on "
-                "normalised ones: use VecNormalize(..., norm_obs=False) (reward normalisation only) and normalise "
-                "inside the policy instead (sb3_vds.policies.HerTD3Policy, normalize=True)."
-            )
+        self._check_normalization()
         self.ensemble = QEnsemble(
             model.policy,
             gamma=model.gamma,
@@ -171,6 +212,36 @@ class VDSCallback(BaseCallback):
             self._restore(self._pending_state)
             self._pending_state = None
         self._attached_to = model
+
+    def _check_normalization(self) -> None:
+        normalize_env = self.model._vec_normalize_env
+        if normalize_env is not None and normalize_env.norm_obs:
+            raise ValueError(
+                "VDSCallback scores candidates on raw observations, but VecNormalize(norm_obs=True) trains the networks on "
+                "normalised ones: use VecNormalize(..., norm_obs=False) (reward normalisation only) and normalise "
+                "inside the policy instead (sb3_vds.policies.HerTD3Policy, normalize=True)."
+            )
+
+    def _reattach(self, curriculum: VecGoalCurriculum) -> None:
+        """Follow ``model.set_env``: score the new curriculum's goals with the same ensemble."""
+        assert self.ensemble is not None
+        self._check_normalization()
+        curriculum.sampler = ValueDisagreementSampler(self.ensemble, self.disagreement)
+        if self.n_candidates is not None:
+            curriculum.n_candidates = self.n_candidates
+        already = len(curriculum.chosen_goals) + len(curriculum.pending_goals())
+        earlier = (
+            f"; the {already} goals it chose before (learn() resets the env before callbacks start) were its "
+            "own sampler's: call vds_callback.init_callback(model) right after set_env to score those too"
+            if already
+            else ""
+        )
+        warnings.warn(
+            f"VDSCallback: the model's env changed (model.set_env): the value-disagreement sampler now chooses the "
+            f"new VecGoalCurriculum's goals (n_candidates={curriculum.n_candidates}), the ensemble trains on{earlier}.",
+            UserWarning,
+        )
+        self.curriculum = curriculum
 
     # Training ----------------------------------------------------------------------------------------
 
@@ -199,7 +270,14 @@ class VDSCallback(BaseCallback):
                     relabel=self.relabel,
                     env=model._vec_normalize_env,
                 )
-                self._losses.append(self.ensemble.train_step(batch))
+                loss = self.ensemble.train_step(batch)
+                if not math.isfinite(loss):
+                    raise RuntimeError(
+                        f"VDSCallback: the ensemble diverged (TD loss {loss} at update {self.n_ensemble_updates + 1}), "
+                        f"its goals would fall back to uniform: lower learning_rate (now {self.learning_rate:g}) or tau "
+                        f"(now {self.tau:g}), or check the env's observations and rewards for NaN."
+                    )
+                self._losses.append(loss)
             self.n_ensemble_updates += n_updates
             self.update_seconds += time.perf_counter() - start
         self._log()
@@ -248,12 +326,46 @@ class VDSCallback(BaseCallback):
             "curriculum": self.curriculum.get_curriculum_state(),
             "n_ensemble_updates": self.n_ensemble_updates,
             "update_budget": self._update_budget,
+            "env": env_signature(self.curriculum),
         }
+
+    def _check_env(self, saved: dict[str, Any], source: str) -> None:
+        """Raise unless the saved state's env is this model's; warn if only the number of envs differs."""
+        assert self.curriculum is not None
+        current = env_signature(self.curriculum)
+        fix = (
+            f"load it into a model of the env it was saved with: "
+            f"Model.load(path, env=VecGoalCurriculum(make_vec_env({saved['env_id']!r}, n_envs={saved['n_envs']})))"
+        )
+        if saved["env_id"] is not None and current["env_id"] is not None and saved["env_id"] != current["env_id"]:
+            raise ValueError(f"{source} was saved on {saved['env_id']}, the model's env is {current['env_id']}: {fix}.")
+        for key in ("observation_space", "action_space"):
+            if saved[key] != current[key]:
+                raise ValueError(
+                    f"{source} was saved with the {key.replace('_', ' ')} {saved[key]}, the model's env has {current[key]}: "
+                    f"{fix}."
+                )
+        if saved["n_envs"] != current["n_envs"]:
+            warnings.warn(
+                f"{source} was saved with {saved['n_envs']} envs, the model's env has {current['n_envs']}: the ensemble "
+                "and the generators go on, but the goal sequence is not the one the saved run would have drawn.",
+                UserWarning,
+            )
 
     def _restore(self, state: dict[str, Any]) -> None:
         assert self.ensemble is not None and self.curriculum is not None
-        self.ensemble.load_state_dict(state["ensemble"])
-        self.ensemble.optimizer.load_state_dict(state["optimizer"])
+        source = f"The VDS state of {self._pending_path}" if self._pending_path else "The VDS state"
+        if "env" in state:
+            self._check_env(state["env"], source)
+        try:
+            self.ensemble.load_state_dict(state["ensemble"])
+            self.ensemble.optimizer.load_state_dict(state["optimizer"])
+        except (RuntimeError, ValueError, KeyError) as error:
+            detail = _short(error, last_line=True)
+            raise ValueError(
+                f"{source} does not fit this model's ensemble ({detail}): load it into a model of the env and policy "
+                "it was saved with, without overriding ensemble_size or hidden_sizes."
+            ) from error
         self._rng.bit_generator.state = state["rng_state"]
         self.curriculum.set_curriculum_state(state["curriculum"])
         if self.n_candidates is not None:
@@ -291,20 +403,69 @@ class VDSCallback(BaseCallback):
         :return: the callback, to pass to ``model.learn(..., reset_num_timesteps=False)``
         """
         path = _zip_path(path)
-        with zipfile.ZipFile(path) as archive:
-            if STATE_ENTRY not in archive.namelist():
-                raise ValueError(f"{path} holds no VDS state: it was saved without vds_callback.save(path).")
-            state = th.load(io.BytesIO(archive.read(STATE_ENTRY)), weights_only=False)
+        state = _read_state(path)
+        for key in ARCHITECTURE_KEYS:
+            saved = state["config"][key]
+            if key in kwargs and tuple(np.atleast_1d(kwargs[key]).tolist()) != tuple(np.atleast_1d(saved).tolist()):
+                raise ValueError(
+                    f"VDSCallback.load: {key}={kwargs[key]!r} differs from the saved ensemble's {saved!r} in {path}: "
+                    f"the saved weights need the same {key}; drop the override, or train a new VDSCallback."
+                )
+        settings = set(inspect.signature(cls).parameters)
+        unknown = sorted(set(kwargs) - settings)
+        if unknown:
+            raise TypeError(f"VDSCallback.load: unknown settings {unknown}; the ones it can override: {sorted(settings)}.")
         config = {**state["config"], **kwargs}
         if config["disagreement"] is None:
             raise ValueError("The saved disagreement function was a callable: pass disagreement=... to VDSCallback.load.")
         callback = cls(**config)
         callback._pending_state = state
+        callback._pending_path = path
         if model is not None:
             # The next learn() resets the env before callbacks start: attached now, the restored sampler
             # already chooses those goals.
             callback.init_callback(model)
         return callback
+
+
+def _short(error: BaseException, last_line: bool = False) -> str:
+    """The first sentence of an error's first (or last) line, at most 160 characters."""
+    lines = [line.strip() for line in str(error).strip().splitlines() if line.strip()] or [type(error).__name__]
+    text = (lines[-1] if last_line else lines[0]).split(". ")[0]
+    return text if len(text) <= 160 else text[:157] + "..."
+
+
+def _read_state(path: str) -> dict[str, Any]:
+    """The VDS state stored in the model's zip at ``path``, or a one-line error naming the file and the fix."""
+    if not os.path.exists(path):
+        raise FileNotFoundError(
+            f"{path} does not exist: pass the file written by model.save(path) and vds_callback.save(path)."
+        )
+    try:
+        with zipfile.ZipFile(path) as archive:
+            if STATE_ENTRY not in archive.namelist():
+                raise ValueError(f"{path} holds no VDS state: it was saved without vds_callback.save(path).")
+            data = archive.read(STATE_ENTRY)
+    except (zipfile.BadZipFile, EOFError, OSError) as error:
+        raise ValueError(
+            f"{path} is not a readable model zip ({error}): it is truncated or corrupt; save it again "
+            "(model.save(path), then vds_callback.save(path)) or use an earlier checkpoint."
+        ) from error
+    try:
+        state = th.load(io.BytesIO(data), weights_only=False)
+    except (RuntimeError, EOFError, pickle.UnpicklingError, ValueError, TypeError, AttributeError) as error:
+        detail = _short(error)
+        raise ValueError(
+            f"{path}: its VDS state {STATE_ENTRY} is truncated or corrupt ({detail}): save it again with "
+            "vds_callback.save(path) or use an earlier checkpoint."
+        ) from error
+    missing = [key for key in STATE_KEYS if key not in state] if isinstance(state, dict) else list(STATE_KEYS)
+    if missing or not isinstance(state.get("config"), dict) or any(key not in state["config"] for key in ARCHITECTURE_KEYS):
+        raise ValueError(
+            f"{path}: its VDS state {STATE_ENTRY} lacks {missing or ['config']}: it was not written by "
+            "VDSCallback.save; save it again with vds_callback.save(path)."
+        )
+    return state
 
 
 def _zip_path(path: str | os.PathLike[str]) -> str:

@@ -5,6 +5,9 @@ seeds with a 95% bootstrap interval (runs of one method on one env are its seeds
 those of ``python -m sb3_vds.train`` (or of the benchmark results), each with ``evaluations.csv`` and
 ``summary.json``. With ``--heatmaps``, the frontier maps saved by ``--heatmap-freq``
 (``heatmaps/step_<N>.npz``) are rendered too.
+
+Bad input (a directory without a run, a corrupt file, runs that cannot be one line, an unwritable ``-o``)
+ends the command with status 2 and a one-line message; ``--debug`` shows the traceback instead.
 """
 
 from __future__ import annotations
@@ -13,12 +16,19 @@ import argparse
 import csv
 import glob
 import json
+import math
 import os
 import sys
+import traceback
+import zipfile
 from collections import defaultdict
 from collections.abc import Sequence
 
 import numpy as np
+
+
+class PlotError(ValueError):
+    """Input the plots cannot be drawn from; the message names the file or option and the fix."""
 
 
 def bootstrap_interval(
@@ -40,19 +50,88 @@ def bootstrap_interval(
     return float(np.quantile(means, alpha)), float(np.quantile(means, 1 - alpha))
 
 
+def _no_run_error(run_dir: str) -> PlotError:
+    if not os.path.isdir(run_dir):
+        return PlotError(f"{run_dir} is not a directory: pass run directories of python -m sb3_vds.train.")
+    inside = sorted(glob.glob(os.path.join(run_dir, "*", "summary.json")))
+    hint = (
+        f"; it holds {len(inside)} run directories: pass them, e.g. {os.path.join(run_dir, '*')}"
+        if inside
+        else ": pass run directories of python -m sb3_vds.train"
+    )
+    return PlotError(f"{run_dir} holds no run (no summary.json and evaluations.csv){hint}.")
+
+
+def read_summary(run_dir: str) -> dict:
+    """The ``summary.json`` of a run directory, checked for the keys the plots need.
+
+    :param run_dir: a run directory
+    :return: the summary
+    """
+    path = os.path.join(run_dir, "summary.json")
+    if not os.path.isfile(path) or not os.path.isfile(os.path.join(run_dir, "evaluations.csv")):
+        raise _no_run_error(run_dir)
+    try:
+        with open(path) as file:
+            summary = json.load(file)
+    except json.JSONDecodeError as error:
+        raise PlotError(
+            f"{path} is not valid JSON ({error.msg}, line {error.lineno} column {error.colno}): "
+            "repair it (or rerun the run) or leave the directory out."
+        ) from error
+    except (OSError, UnicodeDecodeError) as error:
+        raise PlotError(f"{path} cannot be read ({error}): fix its permissions or leave the directory out.") from error
+    if not isinstance(summary, dict):
+        raise PlotError(f"{path} holds a {type(summary).__name__}, not an object with 'method' and 'env': leave it out.")
+    for key in ("method", "env"):
+        if not isinstance(summary.get(key), str) or not summary[key]:
+            raise PlotError(f"{path} has no {key!r} name (got {summary.get(key)!r}): add it or leave the directory out.")
+    return summary
+
+
 def read_run(run_dir: str) -> tuple[str, str, dict[int, float]]:
-    """Method, env and ``{timesteps: success_rate}`` of one run directory."""
-    with open(os.path.join(run_dir, "summary.json")) as file:
-        summary = json.load(file)
+    """Method, env and ``{timesteps: success_rate}`` of one run directory.
+
+    :param run_dir: a directory holding ``summary.json`` and ``evaluations.csv``
+    :return: the method, the env and the success rate at each evaluated step
+    """
+    summary = read_summary(run_dir)
+    path = os.path.join(run_dir, "evaluations.csv")
     curve: dict[int, float] = {}
-    with open(os.path.join(run_dir, "evaluations.csv"), newline="") as file:
-        for row in csv.DictReader(file):
-            curve[int(row["timesteps"])] = float(row["success_rate"])
+    try:
+        with open(path, newline="") as file:
+            reader = csv.DictReader(file)
+            missing = [key for key in ("timesteps", "success_rate") if key not in (reader.fieldnames or [])]
+            if missing:
+                raise PlotError(f"{path} lacks the columns {missing} (header: {reader.fieldnames}): leave the directory out.")
+            for row in reader:
+                line = reader.line_num
+                try:
+                    step, value = float(row["timesteps"]), float(row["success_rate"])
+                except (TypeError, ValueError) as error:
+                    raise PlotError(
+                        f"{path}, line {line}: timesteps={row['timesteps']!r}, success_rate={row['success_rate']!r} "
+                        "are not both numbers: repair or delete the row."
+                    ) from error
+                if not (math.isfinite(step) and step == int(step) and step >= 0):
+                    raise PlotError(
+                        f"{path}, line {line}: timesteps={row['timesteps']!r} is not a step count: repair or delete the row."
+                    )
+                if not (0.0 <= value <= 1.0):
+                    raise PlotError(
+                        f"{path}, line {line}: success_rate={row['success_rate']!r} is not a rate in [0, 1]: "
+                        "repair or delete the row."
+                    )
+                curve[int(step)] = value
+    except (OSError, UnicodeDecodeError, csv.Error) as error:
+        raise PlotError(f"{path} cannot be read ({error}): repair it or leave the directory out.") from error
     return summary["method"], summary["env"], curve
 
 
 def method_curves(curves: list[dict[int, float]], seed: int = 0) -> dict[str, np.ndarray]:
     """Mean and bootstrap interval over seeds at the steps every seed has."""
+    if not curves:
+        raise PlotError("method_curves needs at least one run's curve.")
     steps = sorted(set.intersection(*(set(curve) for curve in curves)))
     rng = np.random.default_rng(seed)
     values = np.array([[curve[step] for step in steps] for curve in curves])
@@ -79,17 +158,45 @@ def plot_runs(
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    if not run_dirs:
+        raise PlotError("No run directory given: pass the directories of python -m sb3_vds.train runs.")
     by_run: dict[tuple[str, str], list[dict[int, float]]] = defaultdict(list)
+    dirs: dict[tuple[str, str], list[str]] = defaultdict(list)
+    seeds: dict[tuple[str, str, object], str] = {}
+    seen = set()
     for run_dir in run_dirs:
+        if os.path.realpath(run_dir) in seen:
+            continue  # the same run named twice (overlapping globs): one seed
+        seen.add(os.path.realpath(run_dir))
         method, env, curve = read_run(run_dir)
+        seed = read_summary(run_dir).get("seed")
+        if seed is not None:
+            if (env, method, seed) in seeds:
+                raise PlotError(
+                    f"{seeds[(env, method, seed)]} and {run_dir} are both seed {seed} of {method} on {env}: a line's runs "
+                    "must be distinct seeds; pass one directory per seed."
+                )
+            seeds[(env, method, seed)] = run_dir
         if max_timesteps is not None:
             curve = {step: value for step, value in curve.items() if step <= max_timesteps}
         if curve:
             by_run[(env, method)].append(curve)
+            dirs[(env, method)].append(run_dir)
     if not by_run:
-        raise ValueError("No run directory with evaluations: pass directories holding evaluations.csv and summary.json.")
+        raise PlotError(
+            "No run directory with evaluations"
+            + (f" up to {max_timesteps} steps" if max_timesteps is not None else "")
+            + ": their evaluations.csv hold no rows yet; pass runs that have evaluated (--eval-freq)."
+        )
     envs = {env for env, _ in by_run}
     grouped = {(method if len(envs) == 1 else f"{env}: {method}"): curves for (env, method), curves in by_run.items()}
+    for (env, method), curves in by_run.items():
+        if not set.intersection(*(set(curve) for curve in curves)):
+            spans = ", ".join(f"{run_dir}: {min(c)}..{max(c)}" for run_dir, c in zip(dirs[(env, method)], curves, strict=True))
+            raise PlotError(
+                f"The {len(curves)} runs of {method} on {env} share no evaluation step ({spans}): evaluate them at the "
+                "same steps (the same --eval-freq) or plot them separately."
+            )
     stats = {label: method_curves(curves) for label, curves in sorted(grouped.items())}
     fig, ax = plt.subplots(figsize=(6, 4))
     for label, line in stats.items():
@@ -103,9 +210,15 @@ def plot_runs(
     ax.legend(loc="lower right", fontsize=8)
     ax.set_title(title or ", ".join(sorted(envs)))
     fig.tight_layout()
-    os.makedirs(os.path.dirname(os.path.abspath(output)), exist_ok=True)
-    fig.savefig(output, dpi=100)
-    plt.close(fig)
+    try:
+        os.makedirs(os.path.dirname(os.path.abspath(output)), exist_ok=True)
+        fig.savefig(output, dpi=100)
+    except OSError as error:
+        raise PlotError(f"-o {output}: cannot write it ({error.strerror or error}): pass a writable path with -o.") from error
+    except ValueError as error:
+        raise PlotError(f"-o {output}: {error}; name the image .png, .pdf or .svg.") from error
+    finally:
+        plt.close(fig)
     return stats
 
 
@@ -119,16 +232,28 @@ def render_heatmaps(run_dirs: Sequence[str], output: str, steps: Sequence[int] |
     out_dir = os.path.splitext(output)[0] + "_heatmaps"
     for run_dir in run_dirs:
         for path in sorted(glob.glob(os.path.join(run_dir, "heatmaps", "step_*.npz"))):
-            data = np.load(path)
-            step = int(data["step"])
+            try:
+                with np.load(path) as data:
+                    step = int(data["step"])
+                    maps = {key: data[key] for key in ("p", "q_mean", "delta", "free")}
+            except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as error:
+                raise PlotError(
+                    f"{path} is not a readable heatmap file ({type(error).__name__}: {error}): delete it "
+                    "(train with --heatmap-freq to write new ones)."
+                ) from error
             if steps and step not in steps:
                 continue
-            maps = {key: data[key] for key in ("p", "q_mean", "delta", "free")}
             fig = render_maps(maps, f"{os.path.basename(os.path.normpath(run_dir))} at {step} steps")
             os.makedirs(out_dir, exist_ok=True)
             name = os.path.join(out_dir, f"{os.path.basename(os.path.normpath(run_dir))}_step_{step}.png")
-            fig.savefig(name, dpi=80)
-            plt.close(fig)
+            try:
+                fig.savefig(name, dpi=80)
+            except OSError as error:
+                raise PlotError(
+                    f"-o {output}: cannot write {name} ({error.strerror or error}): pass a writable -o."
+                ) from error
+            finally:
+                plt.close(fig)
             written.append(name)
     return written
 
@@ -141,11 +266,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--title", default=None)
     parser.add_argument("--heatmaps", action="store_true", help="also render saved frontier heatmaps")
     parser.add_argument("--steps", type=int, nargs="*", default=None, help="heatmap steps to render (default: all)")
+    parser.add_argument("--debug", action="store_true", help="on bad input, show the traceback instead of one line")
     args = parser.parse_args(argv)
-    plot_runs(args.run_dirs, args.output, args.title)
-    print("wrote", args.output)
+    try:
+        plot_runs(args.run_dirs, args.output, args.title)
+        print("wrote", args.output)
+        written = render_heatmaps(args.run_dirs, args.output, args.steps) if args.heatmaps else []
+    except (PlotError, OSError) as error:
+        if args.debug:
+            traceback.print_exc()
+        print(f"{parser.prog}: error: {' '.join(str(error).split())}", file=sys.stderr)
+        return 2
     if args.heatmaps:
-        written = render_heatmaps(args.run_dirs, args.output, args.steps)
         if not written:
             print("no heatmaps found: train with --heatmap-freq N on a maze with --sampler vds", file=sys.stderr)
             return 1

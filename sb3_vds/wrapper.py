@@ -9,6 +9,7 @@ import numpy as np
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecEnvWrapper, VecNormalize
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepReturn
 
+from sb3_vds._validation import check_int
 from sb3_vds.goal_sources import CandidateSampler, GoalSource
 from sb3_vds.samplers import GoalSampler, UniformGoalSampler
 
@@ -40,6 +41,12 @@ def check_goal_observation_space(venv: VecEnv) -> None:
     missing = [key for key in GOAL_KEYS if key not in spaces]
     if missing:
         raise ValueError(f"VecGoalCurriculum needs a goal-conditioned env: its Dict observation space lacks {missing}.")
+    achieved, desired = spaces["achieved_goal"].shape, spaces["desired_goal"].shape
+    if achieved != desired:
+        raise ValueError(
+            f"VecGoalCurriculum needs achieved_goal and desired_goal of one shape (a goal is compared with what was "
+            f"achieved), got {achieved} and {desired}: give the env's observation space equal goal shapes."
+        )
 
 
 class VecGoalCurriculum(VecEnvWrapper):
@@ -71,9 +78,25 @@ class VecGoalCurriculum(VecEnvWrapper):
         candidate_sampler: CandidateSampler | None = None,
         seed: int | None = None,
     ) -> None:
+        if not isinstance(venv, VecEnv):
+            raise TypeError(
+                f"VecGoalCurriculum wraps a vec env, got {type(venv).__name__}: "
+                "use VecGoalCurriculum(make_vec_env(env_id, n_envs=2)) or VecGoalCurriculum(DummyVecEnv([lambda: env]))."
+            )
         check_goal_observation_space(venv)
-        if n_candidates < 1:
-            raise ValueError(f"n_candidates must be at least 1, got {n_candidates}.")
+        n_candidates = check_int("VecGoalCurriculum", "n_candidates", n_candidates, 1, 1000)
+        if sampler is not None and not callable(getattr(sampler, "choose", None)):
+            raise TypeError(
+                f"VecGoalCurriculum: sampler must be a GoalSampler (e.g. sb3_vds.UniformGoalSampler()), "
+                f"got {type(sampler).__name__}."
+            )
+        if candidate_sampler is not None and not callable(candidate_sampler):
+            raise TypeError(
+                f"VecGoalCurriculum: candidate_sampler must be a callable fn(env, n, rng) -> goals (n, goal_dim), "
+                f"got {type(candidate_sampler).__name__}."
+            )
+        if seed is not None:
+            seed = check_int("VecGoalCurriculum", "seed", seed, 0, 0)
         layer: VecEnv = venv
         while isinstance(layer, VecEnvWrapper):
             if isinstance(layer, VecNormalize):
@@ -93,11 +116,39 @@ class VecGoalCurriculum(VecEnvWrapper):
             seed = pending[0] if pending and pending[0] is not None else None
         self._rng = np.random.default_rng(None if seed is None else [seed, 0x5653])
         self._sources = self._make_sources(layer, candidate_sampler)
-        #: Every goal the curriculum chose, in order (for analysis; not part of the saved state).
+        #: The goal of every episode that took at least one step, in order (for analysis; not part of the saved
+        #: state). A goal enters it when its episode's first action is taken, so that a goal chosen at the last
+        #: step of ``learn`` (or before a checkpoint that a run resumes from) is not counted: see
+        #: :meth:`pending_goals`.
         self.chosen_goals: list[np.ndarray] = []
+        # Goals chosen for episodes that have not taken an action yet, per env index.
+        self._unplayed: dict[int, np.ndarray] = {}
         self._pending_stats: list[dict[str, float]] = []
         #: Wall-clock seconds spent drawing candidates, scoring them and setting goals (IPC included).
         self.timings = {"candidates": 0.0, "scoring": 0.0, "set_goal": 0.0}
+
+    @property
+    def n_candidates(self) -> int:
+        """N, candidate goals drawn per episode start."""
+        return self._n_candidates
+
+    @n_candidates.setter
+    def n_candidates(self, value: int) -> None:
+        self._n_candidates = check_int("VecGoalCurriculum", "n_candidates", value, 1, 1000)
+
+    def pending_goals(self) -> np.ndarray:
+        """Goals chosen for episodes that have not taken an action yet (not in :attr:`chosen_goals`).
+
+        They join :attr:`chosen_goals` at the next ``step``. A run that stops now (the end of ``learn``, or a
+        checkpoint that a run resumes from) never plays them: the resumed ``learn`` resets the envs and chooses
+        new goals. So ``chosen_goals`` as saved at a checkpoint is exact as it is; a resume restores it as saved.
+
+        :return: goals ``(n_pending, goal_dim)``, in env order (empty before the first reset)
+        """
+        shape = self.observation_space.spaces["desired_goal"].shape  # type: ignore[attr-defined]
+        if not self._unplayed:
+            return np.zeros((0, *(shape or ())))
+        return np.stack([self._unplayed[i] for i in sorted(self._unplayed)])
 
     def _make_sources(self, base: VecEnv, candidate_sampler: CandidateSampler | None) -> list[Any]:
         if isinstance(base, DummyVecEnv):
@@ -131,6 +182,16 @@ class VecGoalCurriculum(VecEnvWrapper):
         self._choose_goals(obs, np.arange(self.num_envs))  # type: ignore[arg-type]
         return obs
 
+    def step_async(self, actions: np.ndarray) -> None:
+        """Send the actions; the episodes they start count their goals in :attr:`chosen_goals` from now on.
+
+        :param actions: one action per env
+        """
+        for index in sorted(self._unplayed):
+            self.chosen_goals.append(self._unplayed[index])
+        self._unplayed = {}
+        self.venv.step_async(actions)
+
     def step_wait(self) -> VecEnvStepReturn:
         """Step; envs that auto-reset get their new episode's goal (``terminal_observation`` keeps the old one)."""
         obs, rewards, dones, infos = self.venv.step_wait()
@@ -153,7 +214,8 @@ class VecGoalCurriculum(VecEnvWrapper):
         for i, goal in zip(indices, goals, strict=True):
             self._sources[i].set_goal(goal)
             obs["desired_goal"][i] = goal
-            self.chosen_goals.append(np.array(goal, copy=True))
+            # Replaces a goal chosen for env i whose episode never took a step (a reset before any action).
+            self._unplayed[int(i)] = np.array(goal, copy=True)
         self.timings["candidates"] += sampled - start
         self.timings["scoring"] += scored - sampled
         self.timings["set_goal"] += time.perf_counter() - scored

@@ -443,7 +443,8 @@ def test_every_algorithm_trains_with_vds(algo_index, her):
     # One ensemble update per policy gradient step (updates_per_step=1): 2 training phases of 4 steps.
     assert callback.n_ensemble_updates == model._n_updates == 8
     assert model.logger.name_to_value["vds/ensemble_loss"] > 0
-    assert len(env.chosen_goals) == 2 + 2 * 3  # first reset, then 3 auto-resets per env in 150 vec steps
+    # First reset, then 3 auto-resets per env in 150 vec steps; the goals chosen at the last step took no step yet.
+    assert len(env.chosen_goals) == 2 + 2 * 2 and len(env.pending_goals()) == 2
 
 
 def test_paper_preset_builds_the_papers_ensemble_and_trains_it_every_policy_step():

@@ -89,6 +89,26 @@ def cell_to_position(cells: np.ndarray, offset: np.ndarray | float = 0.5) -> np.
     return -1.0 + 2.0 * (np.asarray(cells, dtype=np.float64) + offset) / GRID_SIZE
 
 
+def cell_to_position32(cells: np.ndarray, offset: np.ndarray | float = 0.5) -> np.ndarray:
+    """:func:`cell_to_position` rounded to float32 without leaving the cells.
+
+    A position within half a float32 step of a cell edge can round onto the neighbouring cell (a wall, maybe);
+    such coordinates are moved towards their cell's centre by one float32 step at a time until they are back.
+
+    :param cells: integer ``(row, column)`` indices
+    :param offset: position within each cell, as a fraction of the cell size
+    :return: float32 positions ``(..., 2)``, each in its cell
+    """
+    cells = np.asarray(cells, dtype=np.int64)
+    positions = cell_to_position(cells, offset).astype(np.float32)
+    centres = cell_to_position(cells).astype(np.float32)
+    outside = position_to_cell(positions) != cells
+    while np.any(outside):
+        positions = np.where(outside, np.nextafter(positions, centres), positions)
+        outside = position_to_cell(positions) != cells
+    return positions
+
+
 def goal_distance(goal_a: np.ndarray, goal_b: np.ndarray) -> np.ndarray:
     """Euclidean distance over the last axis."""
     return np.linalg.norm(np.asarray(goal_a) - np.asarray(goal_b), axis=-1)
@@ -155,7 +175,7 @@ class MazeEnv(GoalEnv):
         rng = self.np_random if seed is None else np.random.default_rng(seed)
         cells = self.free_cells[rng.integers(len(self.free_cells), size=n)]
         # float32 like the observation, so that the env's goal and obs["desired_goal"] are the same number.
-        return cell_to_position(cells, rng.random((n, 2))).astype(np.float32)
+        return cell_to_position32(cells, rng.random((n, 2)))
 
     def set_goal(self, goal: np.ndarray) -> None:
         """Make ``goal`` the goal of the running episode (rewards and success follow it from now on).
@@ -188,12 +208,14 @@ class MazeEnv(GoalEnv):
         goal = np.asarray(goal, dtype=np.float64)
         if goal.shape != (2,) or not np.all(np.isfinite(goal)):
             raise ValueError(f"A maze goal is a finite position of shape (2,), got {goal!r}.")
+        # Checked as the observation holds it (float32): a float64 goal may round into the next cell.
+        goal = goal.astype(np.float32).astype(np.float64)
         if not self.is_free(goal):
             raise ValueError(
                 f"Goal {goal.tolist()} is not in the free space of {self.maze_name}: use a position inside a free cell "
                 "(see env.free_mask and env.sample_goals)."
             )
-        return goal.astype(np.float32).astype(np.float64)
+        return goal
 
     # Gymnasium API -----------------------------------------------------------------------------------
 
