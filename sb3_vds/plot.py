@@ -55,7 +55,7 @@ def _no_run_error(run_dir: str) -> PlotError:
         return PlotError(f"{run_dir} is not a directory: pass run directories of python -m sb3_vds.train.")
     inside = sorted(glob.glob(os.path.join(run_dir, "*", "summary.json")))
     hint = (
-        f"; it holds {len(inside)} run directories: pass them, e.g. {os.path.join(run_dir, '*')}"
+        f"; its subdirectories hold {len(inside)} run(s): pass those, e.g. {os.path.join(run_dir, '*')}"
         if inside
         else ": pass run directories of python -m sb3_vds.train"
     )
