@@ -46,7 +46,8 @@ def test_cli_trains_evaluates_checkpoints_and_resumes(tmp_path):
     assert summary["vds_update_seconds"] > 0 and summary["counters_since_timesteps"] == 0
     assert summary["sb3_vds_version"] == __version__
     goals = np.load(os.path.join(log_dir, "checkpoint", train.CHOSEN_GOALS_FILE))
-    assert goals.shape == (2 + 2 * (400 // 2 // 50), 2)  # 2 envs: a first reset each, then one per 50-step episode
+    # 2 envs: a first reset each, then one per 50-step episode; the goals chosen at the last step took no step: not counted.
+    assert goals.shape == (2 + 2 * (400 // 2 // 50 - 1), 2)
     # Resume continues from the checkpoint's step count and curriculum, and its summary covers the whole run.
     # The budget and the buffer grow together: the checkpoint's 400-transition buffer must not wrap.
     # And the checkpoint is found even as a killed process's swap left it: moved aside, its successor unwritten.
@@ -65,8 +66,9 @@ def test_cli_trains_evaluates_checkpoints_and_resumes(tmp_path):
     for key in ("eval_seconds", "vds_update_seconds", "curriculum_scoring_seconds", "curriculum_candidates_seconds"):
         assert resumed[key] > summary[key], key
     resumed_goals = np.load(os.path.join(log_dir, "checkpoint", train.CHOSEN_GOALS_FILE))
-    # The resumed process resets both envs (2 new goals) and runs 100 more steps in each (2 episode ends each).
-    assert resumed_goals.shape == (len(goals) + 2 + 2 * (200 // 2 // 50), 2)
+    # The resumed process resets both envs (2 new goals) and runs 100 more steps in each (2 episode ends each, the
+    # goals chosen at the last one not counted).
+    assert resumed_goals.shape == (len(goals) + 2 + 2 * (200 // 2 // 50 - 1), 2)
     np.testing.assert_array_equal(resumed_goals[: len(goals)], goals)
 
 
@@ -163,8 +165,9 @@ def test_resumed_uniform_run_does_not_replay_its_goals(tmp_path):
     args[args.index("--timesteps") + 1] = "300"
     assert train.main([*args, *TINY_CLI, "--resume"]) == 0
     resumed = np.load(os.path.join(log_dir, "checkpoint", train.CHOSEN_GOALS_FILE))
-    # The resumed process's first reset chooses 2 goals: from the checkpoint's stream, not the seed's again.
-    assert len(resumed) > len(goals) + 2
+    # The resumed process's first reset chooses 2 goals: from the checkpoint's stream, not the seed's again. Its 50
+    # steps per env end one episode each, at the last step: those goals took no step and are not counted.
+    assert len(resumed) == len(goals) + 2
     assert not np.array_equal(resumed[len(goals) : len(goals) + 2], goals[:2])
     # Exactly the goals that the checkpoint's curriculum stream draws next.
     from stable_baselines3.common.env_util import make_vec_env
