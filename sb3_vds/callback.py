@@ -11,6 +11,7 @@ import time
 import warnings
 import zipfile
 from collections.abc import Callable, Sequence
+from numbers import Integral
 from typing import Any
 
 import numpy as np
@@ -152,7 +153,12 @@ class VDSCallback(BaseCallback):
                 f"VDSCallback: hidden_sizes must be a non-empty sequence of layer sizes, got {hidden_sizes!r}: "
                 "pass e.g. hidden_sizes=(64, 64)."
             )
-        self.hidden_sizes = tuple(check_int("VDSCallback", "hidden_sizes[]", size, 1, 64) for size in hidden_sizes)
+        if not all(isinstance(size, Integral) and not isinstance(size, bool) and size >= 1 for size in hidden_sizes):
+            raise ValueError(
+                f"VDSCallback: hidden_sizes must be positive integer layer sizes, got {tuple(hidden_sizes)!r}: "
+                "pass e.g. hidden_sizes=(64, 64)."
+            )
+        self.hidden_sizes = tuple(int(size) for size in hidden_sizes)
         self.ensemble_size = ensemble_size
         self.n_candidates = n_candidates
         self.disagreement = disagreement

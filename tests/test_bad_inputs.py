@@ -98,6 +98,10 @@ def saved(tmp_path_factory: pytest.TempPathFactory) -> SimpleNamespace:
                 archive.writestr(STATE_ENTRY, state_bytes)
         return target
 
+    state = th.load(io.BytesIO(entries[STATE_ENTRY]), weights_only=False)
+    mislabelled, legacy = io.BytesIO(), io.BytesIO()
+    th.save({**state, "config": {**state["config"], "hidden_sizes": (32,)}}, mislabelled)
+    th.save({key: value for key, value in state.items() if key != "env"}, legacy)
     incomplete = io.BytesIO()
     th.save({"config": {"ensemble_size": 3}}, incomplete)
     truncated = str(root / "truncated.zip")
@@ -109,6 +113,8 @@ def saved(tmp_path_factory: pytest.TempPathFactory) -> SimpleNamespace:
         plain=variant("plain.zip", None),
         corrupt=variant("corrupt.zip", entries[STATE_ENTRY][:200]),
         incomplete=variant("incomplete.zip", incomplete.getvalue()),
+        mislabelled=variant("mislabelled.zip", mislabelled.getvalue()),
+        legacy=variant("legacy.zip", legacy.getvalue()),
         truncated=truncated,
         missing=str(root / "missing.zip"),
     )
@@ -254,7 +260,7 @@ API_CASES = [
         "callback-hidden_sizes-zero",
         lambda s: VDSCallback(hidden_sizes=(64, 0)),
         ValueError,
-        r"hidden_sizes\[\] must be at least 1",
+        r"hidden_sizes must be positive integer layer sizes, got \(64, 0\)",
     ),
     Case("callback-batch_size-zero", lambda s: VDSCallback(batch_size=0), ValueError, r"batch_size must be at least 1, got 0"),
     Case(
@@ -359,6 +365,12 @@ API_CASES = [
         lambda s: VDSCallback.load(s.path, hidden_sizes=(32,)),
         ValueError,
         r"hidden_sizes=\(32,\) differs from the saved ensemble's \(16,\)",
+    ),
+    Case(
+        "load-weights-of-another-shape",
+        lambda s: VDSCallback.load(s.mislabelled, model=tiny_model(curriculum("MazeB-v0"))),
+        ValueError,
+        r"The VDS state of .*mislabelled\.zip does not fit this model's ensemble \(.*size mismatch.*\): load it into a model",
     ),
     Case("load-unknown-setting", lambda s: VDSCallback.load(s.path, taus=0.1), TypeError, r"unknown settings \['taus'\]"),
     Case(
@@ -597,3 +609,10 @@ def test_plot_counts_a_run_named_twice_once(tmp_path: Any) -> None:
     twice = plot_runs([*runs, runs[0], os.path.join(runs[0], "")], str(tmp_path / "twice.png"))
     np.testing.assert_allclose(once["ddpg+her"]["mean"], [0.4, 0.4])
     np.testing.assert_allclose(twice["ddpg+her"]["mean"], once["ddpg+her"]["mean"])
+
+
+def test_states_saved_before_the_env_was_recorded_still_load(saved: SimpleNamespace) -> None:
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        restored = VDSCallback.load(saved.legacy, model=tiny_model(curriculum("MazeA-v0", n_envs=4)))
+    assert restored.n_ensemble_updates > 0 and restored.curriculum is not None

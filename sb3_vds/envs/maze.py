@@ -209,13 +209,13 @@ class MazeEnv(GoalEnv):
         if goal.shape != (2,) or not np.all(np.isfinite(goal)):
             raise ValueError(f"A maze goal is a finite position of shape (2,), got {goal!r}.")
         # Checked as the observation holds it (float32): a float64 goal may round into the next cell.
-        goal = goal.astype(np.float32).astype(np.float64)
-        if not self.is_free(goal):
+        rounded = goal.astype(np.float32).astype(np.float64)
+        if not self.is_free(rounded):
             raise ValueError(
                 f"Goal {goal.tolist()} is not in the free space of {self.maze_name}: use a position inside a free cell "
                 "(see env.free_mask and env.sample_goals)."
             )
-        return goal
+        return rounded
 
     # Gymnasium API -----------------------------------------------------------------------------------
 
