@@ -188,7 +188,7 @@ API_CASES = [
         "curriculum-of-a-gym-env",
         lambda s: VecGoalCurriculum(gym.make("MazeA-v0")),
         TypeError,
-        r"VecGoalCurriculum wraps a vec env, got TimeLimit: use VecGoalCurriculum\(make_vec_env",
+        r"VecGoalCurriculum wraps a vec env, got \w*TimeLimit: use VecGoalCurriculum\(make_vec_env",
     ),
     Case("curriculum-box-observations", lambda s: VecGoalCurriculum(make_vec_env("Pendulum-v1")), ValueError, r"Dict obs"),
     Case(
