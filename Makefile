@@ -19,11 +19,11 @@ $(STAMP): setup.cfg pyproject.toml $(CONSTRAINTS)
 
 install: $(STAMP)
 
-# The main job on its embedded default: DDPG+HER+VDS on MazeA, a few minutes on 2 cores. The original HER's
+# The main job: DDPG+HER+VDS on MazeA at the defaults, a few minutes on 2 cores. The default configuration is the original HER's
 # settings with SB3's per-step tau 0.05, the benchmarks' baseline (the original's slow target schedule
 # learns several times slower on the mazes, see benchmarks/RESULTS.md).
 demo: $(STAMP)
-	$(PY) -m sb3_vds.train --env MazeA-v0 --algo ddpg --sampler vds --tau 0.05 --timesteps 20000 \
+	$(PY) -m sb3_vds.train --env MazeA-v0 --algo ddpg --curriculum vds --timesteps 20000 \
 		--eval-freq 5000 --eval-episodes 50 --log-dir runs/demo --overwrite
 
 test: $(STAMP)

@@ -23,8 +23,8 @@ README_TINY = {
     "examples/": ["--timesteps", "300", "--eval-episodes", "5"],
     "-m rl_zoo3.train": ["-n", "300", "--eval-freq", "200", "--eval-episodes", "2", "--num-threads", "1"],
     "-m rl_zoo3.enjoy": [],
-    "benchmarks/run_grid.py": ["--list"],
-    "benchmarks/cost.py": ["--timesteps", "200", "--output", "cost.csv"],
+    "-m benchmarks.run_grid": ["--list"],
+    "-m benchmarks.cost": ["--timesteps", "200", "--output", "cost.csv"],
 }
 
 
@@ -35,9 +35,9 @@ def test_readme_commands_run(tmp_path):
     for command in commands:
         words = command.split("#")[0].split()[1:]
         kind = next(key for key in README_TINY if " ".join(words).startswith(key))
-        if kind.startswith(("examples/", "benchmarks/")):
+        if kind.startswith("examples/"):
             words[0] = os.path.join(ROOT, words[0])
-        if kind == "benchmarks/cost.py":
+        if kind == "-m benchmarks.cost":
             words = [w for w in words if w != "FetchPush-v4"]  # one env is enough to exercise the command
         tiny = README_TINY[kind]
         if kind == "-m sb3_vds.train" and "uniform" not in words:
