@@ -35,6 +35,7 @@ class Run:
     :param config: the agent's configuration (``sb3_vds.presets.CONFIGS``)
     :param ensemble_preset: the ensemble's preset (``sb3_vds.presets.ENSEMBLE_PRESETS``)
     :param ensemble: ensemble settings, as ``(VDSCallback argument, value)`` pairs
+    :param extra_args: further ``sb3_vds.train`` options, appended to the command (the tests' tiny budgets)
     """
 
     env: str
@@ -48,6 +49,7 @@ class Run:
     config: str = "default"
     ensemble_preset: str = "default"
     ensemble: tuple[tuple[str, Any], ...] = field(default_factory=tuple)
+    extra_args: tuple[str, ...] = field(default_factory=tuple)
 
     @property
     def spec(self) -> Method:
@@ -79,7 +81,7 @@ class Run:
             "--eval-episodes", str(self.eval_episodes), "--log-dir", log_dir,
             # The buffer never wraps within these budgets, so a budget-sized buffer trains identically to
             # the paper's 1e6 and keeps checkpoints small.
-            "--buffer-size", str(min(1_000_000, self.timesteps)), "--resume", "--no-progress-bar",
+            "--buffer-size", str(min(1_000_000, self.timesteps)), "--resume", "--no-progress-bar", *self.extra_args,
         ]  # fmt: skip
 
 

@@ -85,10 +85,12 @@ def reward_convention(env: gym.Env | VecEnv) -> str:
     infos = np.array([{} for _ in _PROBE_SCALES])
     rewards = np.asarray(compute_reward(achieved.reshape(shape), desired.reshape(shape), infos), dtype=np.float64)
     rewards = rewards.reshape(-1) + 0.0  # -0.0 (panda-gym) is 0
-    reached, values = rewards[0], set(np.unique(rewards).tolist())
-    if values == {-1.0, 0.0} and reached == 0.0:
+    values = set(np.unique(rewards).tolist())
+    # The probe's goals need not be valid ones (a Hand task's random quaternions score -1 even when achieved ==
+    # desired), so the values alone decide: -1 only appears in -1/0 rewards, 1 only in 0/1 rewards.
+    if -1.0 in values and values <= {-1.0, 0.0}:
         return MINUS_ONE_ZERO
-    if values == {0.0, 1.0} and reached == 1.0:
+    if 1.0 in values and values <= {0.0, 1.0}:
         return ZERO_ONE
     raise ValueError(
         f"The env's rewards are neither sparse -1/0 nor 0/1 (compute_reward gave {sorted(values)[:6]} from the goal "

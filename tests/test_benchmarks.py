@@ -30,7 +30,7 @@ def test_grid_methods_are_spelled_as_combinations():
     } <= methods
     main = GRIDS["main-mazes"]
     assert len(main) == 30 and {run.timesteps for run in main} == {100_000}
-    run = Run("MazeB-v0", vds=True, seed=2, variant="k=5", extra_args=("--ensemble-size", "5"))
+    run = Run("MazeB-v0", vds=True, seed=2, ensemble=(("ensemble_size", 5),))
     args = run.train_args("logs")
     assert args[args.index("--ensemble-size") + 1] == "5" and "--resume" in args
 
@@ -83,7 +83,7 @@ def test_runner_runs_resumes_and_collects(tmp_path):
     assert [int(row["timesteps"]) for row in rows] == [100, 200, 100, 200]
     with open(os.path.join(run_grid.result_dir(_tiny_runs()[1], results_dir), "summary.json")) as file:
         command = json.load(file)["command"]
-    assert command.startswith("python -m sb3_vds.train --env MazeA-v0") and "--sampler vds" in command
+    assert command.startswith("python -m sb3_vds.train --env MazeA-v0") and "--curriculum vds" in command
     # An interrupted run (budget raised) resumes from its checkpoint rather than starting over.
     longer = Run(
         "MazeA-v0", vds=True, seed=0, timesteps=300, eval_freq=100, eval_episodes=2, extra_args=_tiny_runs()[1].extra_args
@@ -172,7 +172,7 @@ def test_runner_time_budget_starts_only_the_runs_that_fit(tmp_path):
     assert run_grid.estimated_seconds(vds, runs_dir, results_dir) == pytest.approx(2000.0)
     # A variant with no finished run borrows the runs of its algorithm (both ddpg methods here, median 0.011);
     # another algorithm's runs do not estimate it. A checkpointed run needs only its rest.
-    k5 = Run("MazeB-v0", vds=True, seed=0, variant="k=5")
+    k5 = Run("MazeB-v0", vds=True, seed=0, ensemble=(("ensemble_size", 5),))
     assert run_grid.estimated_seconds(k5, runs_dir, results_dir) == pytest.approx(1100.0)
     sac, sac_vds = Run("MazeB-v0", algo="sac", seed=0), Run("MazeB-v0", algo="sac", vds=True, seed=0)
     assert run_grid.estimated_seconds(sac_vds, runs_dir, results_dir) is None
@@ -350,7 +350,7 @@ def test_report_verdicts_take_each_vds_twin_once_from_its_largest_grid(tmp_path)
         return [Run(env, algo=algo, vds=vds, seed=seed, timesteps=200) for seed in seeds for vds in (False, True)]
 
     grids = {
-        "small": [*pair("MazeA-v0", range(3)), Run("MazeA-v0", vds=True, variant="k=5", timesteps=200)],
+        "small": [*pair("MazeA-v0", range(3)), Run("MazeA-v0", vds=True, ensemble=(("ensemble_size", 5),), timesteps=200)],
         "large": pair("MazeA-v0", range(5)) + pair("MazeB-v0", range(2), algo="sac"),
         "vds-only": [Run("MazeC-v0", vds=True, timesteps=200)],  # no HER twin: no comparison
     }

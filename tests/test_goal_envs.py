@@ -216,7 +216,7 @@ def test_continuing_task_keeps_the_envs_mid_episode_goals():
     kwargs = {"continuing_task": True, "reset_target": True, "max_episode_steps": 30}
     env = VecGoalCurriculum(make_vec_env("PointMaze_UMaze-v3", n_envs=1, seed=0, env_kwargs=kwargs), n_candidates=8)
     obs = env.reset()
-    chosen = env.chosen_goals[0].copy()
+    chosen = env.pending_goals()[0].copy()  # chosen at the reset; counted in chosen_goals once played
     unwrapped = env.venv.envs[0].unwrapped
     unwrapped.goal = obs["achieved_goal"][0].copy()  # the ball is on its goal: the env draws the next one
     obs, rewards, dones, infos = env.step(np.zeros((1, 2)))
