@@ -21,7 +21,7 @@ import numpy as np
 
 import sb3_vds  # noqa: F401  (registers gymnasium-robotics)
 from benchmarks.grids import FETCH_TASKS, HAND_TASKS
-from sb3_vds.goal_sources import _looped_goals, builtin_candidate_sampler
+from sb3_vds.goal_sources import builtin_candidate_sampler, looped_goals
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 
@@ -47,7 +47,7 @@ def measure(env_id: str, n: int, repeats: int = 5) -> dict[str, object]:
     assert sampler is not None
     rng = np.random.default_rng(0)
     vectorised = best_of(lambda: sampler(unwrapped, n, rng), repeats)
-    looped = best_of(lambda: _looped_goals(unwrapped, n, rng), 2)
+    looped = best_of(lambda: looped_goals(unwrapped, n, rng), 2)
     steps = env.spec.max_episode_steps
 
     def episode() -> None:

@@ -24,7 +24,7 @@ from sb3_vds.callback import VDSCallback
 from sb3_vds.eval_checkpoint import EvalCheckpointCallback, run_counters
 from sb3_vds.goal_sources import CurriculumGoalWrapper
 from sb3_vds.naming import Method, format_method
-from sb3_vds.presets import algorithm_class, ensure_env_registered, her_kwargs
+from sb3_vds.presets import ENV_DEFAULTS, algorithm_class, ensure_env_registered, her_kwargs
 from sb3_vds.random_state import set_random_state
 from sb3_vds.run_dir import (
     CHOSEN_GOALS_FILE,
@@ -89,19 +89,23 @@ class RunParts:
 
 
 def build_run(
-    method: Method, env: VecGoalCurriculum, seed: int, max_episode_steps: int, buffer_size: int | None = None
+    method: Method, env: VecGoalCurriculum, env_id: str, seed: int, max_episode_steps: int, buffer_size: int | None = None
 ) -> RunParts:
     """A new model and VDS callback for ``method`` on ``env``.
 
     :param method: what to train
     :param env: the training env
+    :param env_id: its id
     :param seed: the model's seed
     :param max_episode_steps: T, the episode length
     :param buffer_size: the replay buffer's size (None: the configuration's)
     :return: the run's parts
     """
     n_actions = int(np.prod(env.action_space.shape))  # type: ignore[arg-type]
-    kwargs = her_kwargs(method.algo, max_episode_steps, her=method.her, config=method.config, n_actions=n_actions)
+    # The envs sb3_vds ships keep the presets' fixed -1/0 settings (their benchmarks' runs); any other goal env's
+    # target clip, episode length and learning_starts follow the env itself (its rewards may be 0/1).
+    follow = None if env_id in ENV_DEFAULTS else env
+    kwargs = her_kwargs(method.algo, max_episode_steps, her=method.her, config=method.config, n_actions=n_actions, env=follow)
     if buffer_size is not None:
         kwargs["buffer_size"] = buffer_size
     if method.tau is not None:

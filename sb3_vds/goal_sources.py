@@ -1,6 +1,6 @@
 """Drawing candidate goals from an environment's own goal distribution, and setting an episode's goal.
 
-VDS draws N candidates at every training-episode start (reference facts, step 2). A *goal source* wraps one
+VDS draws N candidates at every training-episode start (Section 3.2 of the paper). A *goal source* wraps one
 environment and does two things: ``sample(n, seed)`` draws ``n`` i.i.d. goals, and ``set_goal(goal)`` makes
 ``goal`` the running episode's goal, so that rewards and ``info["is_success"]`` follow it.
 
@@ -112,11 +112,11 @@ def _hand_manipulate_goals(env: Any, n: int, rng: np.random.Generator) -> np.nda
     return np.concatenate([target_pos, target_quat], axis=-1)
 
 
-def _looped_goals(env: Any, n: int, rng: np.random.Generator) -> np.ndarray:
+def looped_goals(env: Any, n: int, rng: np.random.Generator) -> np.ndarray:
     """Any env with ``_sample_goal``: one call per candidate, with ``rng`` in place of the env's stream.
 
     The env's ``np_random`` also places objects; drawing candidates from it would make episodes differ from
-    a uniform baseline's (reference facts), so it is swapped out for the duration.
+    a uniform baseline's (the same seed must give the same episodes), so it is swapped out for the duration.
     """
     saved = env._np_random
     env._np_random = rng
@@ -146,7 +146,7 @@ def builtin_candidate_sampler(env: gym.Env) -> CandidateSampler | None:
     if is_panda_task_env(env):
         return panda_goals
     if hasattr(unwrapped, "_sample_goal") and hasattr(unwrapped, "goal"):
-        return _looped_goals
+        return looped_goals
     return None
 
 

@@ -280,7 +280,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         if args.verbose:
             print(f"Resuming {run_dir.path} at {parts.model.num_timesteps} steps", flush=True)
     else:
-        parts = build_run(method, env, args.seed, defaults.max_episode_steps, args.buffer_size)
+        parts = build_run(method, env, args.env, args.seed, defaults.max_episode_steps, args.buffer_size)
     model = parts.model
     formats = ["csv"] + (["tensorboard"] if args.tensorboard else [])
     model.set_logger(make_logger(run_dir.path, formats, None if meta is None else int(meta["timesteps"])))

@@ -8,7 +8,7 @@ from stable_baselines3.common.vec_env import SubprocVecEnv
 
 import sb3_vds  # noqa: F401  (also registers gymnasium_robotics)
 from sb3_vds import CurriculumGoalWrapper, GoalSource, VecGoalCurriculum
-from sb3_vds.goal_sources import _looped_goals, builtin_candidate_sampler
+from sb3_vds.goal_sources import builtin_candidate_sampler, looped_goals
 from sb3_vds.presets import ENV_DEFAULTS
 
 FETCH = [env_id for env_id in ENV_DEFAULTS if env_id.startswith("Fetch")]
@@ -29,12 +29,12 @@ def test_vectorised_candidates_follow_the_envs_own_sample_goal(env_id):
     env.reset(seed=0)
     unwrapped = env.unwrapped
     sampler = builtin_candidate_sampler(env)
-    assert sampler is not _looped_goals, "every paper task has a vectorised sampler"
+    assert sampler is not looped_goals, "every paper task has a vectorised sampler"
     n = 2000
     state_before = unwrapped.np_random.bit_generator.state
     vectorised = sampler(unwrapped, n, np.random.default_rng(0))
     # The env's own _sample_goal, n times, with a separate generator.
-    reference = _looped_goals(unwrapped, n, np.random.default_rng(1))
+    reference = looped_goals(unwrapped, n, np.random.default_rng(1))
     assert unwrapped.np_random.bit_generator.state == state_before  # the env's stream is untouched
     assert vectorised.shape == reference.shape == (n, unwrapped.goal.shape[0])
     # Same distribution per coordinate: KS statistic below the 0.001 critical value (1.95 * sqrt(2/n)).
