@@ -263,8 +263,11 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             flush=True,
         )
     if args.log_dir is None:
-        complete_args(args, None)
-        args.log_dir = os.path.join("runs", f"{args.env}_{format_method(method_from_args(args))}_s{args.seed}")
+        # The default directory names the new-run defaults; on a copy, so that a resume there still fills the
+        # options left out from its checkpoint (not from these defaults, which may differ: --n-envs).
+        named = argparse.Namespace(**vars(args))
+        complete_args(named, None)
+        args.log_dir = os.path.join("runs", f"{args.env}_{format_method(method_from_args(named))}_s{named.seed}")
     run_dir = RunDirectory(args.log_dir)
     meta = _prepare(args, run_dir)
     complete_args(args, None if meta is None else meta.get("config") or {})

@@ -340,3 +340,14 @@ def test_evaluation_counts_reachable_goals_only():
     assert success_reachable >= success_all
     if success_all > 0:
         assert success_all / success_reachable == pytest.approx(72 / 97, abs=0.15)
+
+
+def test_resume_in_the_default_directory_keeps_the_checkpoints_n_envs(tmp_path, monkeypatch):
+    # The default --log-dir is named from the defaults; a resume there must still take --n-envs from the checkpoint.
+    monkeypatch.chdir(tmp_path)
+    args = ["--env", "MazeA-v0", "--algo", "sac", "--curriculum", "uniform", "--eval-freq", "100", *TINY_CLI]
+    assert train.main([*args, "--timesteps", "100", "--n-envs", "2"]) == 0
+    assert train.main([*args, "--timesteps", "200", "--resume"]) == 0
+    with open(tmp_path / "runs" / "MazeA-v0_sac+her_s0" / "checkpoint" / "meta.json") as file:
+        meta = json.load(file)
+    assert meta["timesteps"] == 200 and meta["config"]["n_envs"] == 2
