@@ -66,15 +66,15 @@ def is_finished(run: Run, results_dir: str = RESULTS_DIR) -> bool:
         return int(json.load(file)["timesteps"]) >= run.timesteps
 
 
-def read_evaluations(run: Run, results_dir: str = RESULTS_DIR) -> list[dict[str, str]]:
+def read_evaluations(run: Run, results_dir: str = RESULTS_DIR) -> list[dict[str, float]]:
     """A finished run's evaluation rows up to its budget.
 
     Grids share runs by key, and a run trained further for a grid with a larger budget (FetchPush's 500k
     baseline continued to 1M for the main comparison) keeps one result directory: each grid reads its own
     budget's part of it.
     """
-    with open(os.path.join(result_dir(run, results_dir), EVALUATIONS_FILE), newline="") as file:
-        return [row for row in csv.DictReader(file) if int(row["timesteps"]) <= run.timesteps]
+    rows = RunDirectory(result_dir(run, results_dir)).read_evaluations()
+    return [row for row in rows if row["timesteps"] <= run.timesteps]
 
 
 def run_command(run: Run, runs_dir: str = RUNS_DIR, torch_threads: int = 1) -> list[str]:
