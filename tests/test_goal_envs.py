@@ -67,6 +67,7 @@ def check_episodes(venv, steps, seed=0):
     convention = reward_convention(env)
     rng = np.random.default_rng(seed)
     n_starts = env.num_envs
+    dones = np.ones(env.num_envs, dtype=bool)  # the reset starts every env's episode
     for _ in range(steps):
         goal_before = obs["desired_goal"].copy()
         internal_before = [env_goal(e).copy() for e in envs]
@@ -85,7 +86,9 @@ def check_episodes(venv, steps, seed=0):
             assert rewards[i] == pytest.approx(reward)
             reached = 0.0 if convention == MINUS_ONE_ZERO else 1.0
             assert info_success(infos[i]) == float(reward == reached)
-    assert len(env.chosen_goals) == n_starts
+    # A goal joins chosen_goals once its episode took a step: those of the episodes begun at the last step wait.
+    assert len(env.pending_goals()) == int(np.sum(dones))
+    assert len(env.chosen_goals) == n_starts - int(np.sum(dones))
     return env
 
 
