@@ -4,14 +4,18 @@ The ensemble trains on the same transitions as the agent, without a second buffe
 ``K * B`` transitions is drawn and shuffled, and member k takes the k-th slice (Section 3.2 of
 the paper: disjoint minibatches plus separate initialisation make the members disagree where data is scarce).
 
-:func:`grow_replay_buffer` lets a resumed run train past the budget its buffer was sized for.
+:func:`grow_replay_buffer` lets a resumed run train past the budget its buffer was sized for;
+:func:`cover_first_episodes` keeps HER from sampling before the first episodes end.
 """
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import torch as th
 from stable_baselines3.common.buffers import DictReplayBuffer, ReplayBuffer
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.type_aliases import DictReplayBufferSamples
 from stable_baselines3.common.vec_env import VecNormalize
 from stable_baselines3.her.her_replay_buffer import HerReplayBuffer
@@ -158,3 +162,30 @@ def grow_replay_buffer(replay_buffer: ReplayBuffer, buffer_size: int, n_added: i
         if isinstance(current_start, np.ndarray):
             current_start[current_start == 0] = old
     replay_buffer.buffer_size = slots
+
+
+def cover_first_episodes(model: OffPolicyAlgorithm) -> int:
+    """Raise ``model.learning_starts`` to one full episode per env where HER would otherwise fail.
+
+    ``HerReplayBuffer`` samples only from finished episodes: training that starts before any env has
+    finished one raises SB3's "Unable to sample before the end of the first episode". That happens for
+    sure when ``learning_starts`` is below ``T * n_envs`` (e.g. the usual 100 on PointMaze's T = 300), so the
+    model would crash anyway; it gets the smallest value that works instead, with a warning that names it.
+
+    :param model: an off-policy model with its env set
+    :return: the model's ``learning_starts`` afterwards
+    """
+    env = model.get_env()
+    if not isinstance(model.replay_buffer, HerReplayBuffer) or env is None:
+        return model.learning_starts
+    limit = getattr(env.get_attr("spec", indices=[0])[0], "max_episode_steps", None)
+    needed = 0 if limit is None else int(limit) * env.num_envs
+    if model.learning_starts < needed:
+        warnings.warn(
+            f"learning_starts={model.learning_starts} ends before the first episodes do ({limit} steps x "
+            f"{env.num_envs} envs), where SB3's HerReplayBuffer cannot sample: using learning_starts={needed}. "
+            f"Pass learning_starts={needed} (or more) to silence this.",
+            stacklevel=3,
+        )
+        model.learning_starts = needed
+    return model.learning_starts

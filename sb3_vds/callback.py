@@ -21,7 +21,7 @@ from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
 from sb3_vds._deprecation import module_getattr
 from sb3_vds._validation import check_bool, check_float, check_int
-from sb3_vds.buffers import sample_ensemble_batch
+from sb3_vds.buffers import cover_first_episodes, sample_ensemble_batch
 from sb3_vds.ensemble import QEnsemble
 from sb3_vds.rewards import check_target_clip, env_target_clip
 from sb3_vds.selectors import ValueDisagreementSelector, resolve_disagreement
@@ -145,6 +145,7 @@ class VDSCallback(BaseCallback):
         self.curriculum = find_curriculum(model.get_env())
         # The policy's own target clip must fit the env's rewards too (e.g. not (-T, 0) on 0/1 rewards).
         check_target_clip(getattr(model.policy, "target_q_clip", None), self.curriculum, model.gamma)
+        cover_first_episodes(model)
         self._check_normalization()
         self.ensemble = QEnsemble(
             model.policy,

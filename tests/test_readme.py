@@ -63,6 +63,23 @@ def test_readme_python_snippets_run(tmp_path, monkeypatch):
     assert namespace["model"].num_timesteps > 0
 
 
+@pytest.mark.parametrize("env_id, steps", [("PointMaze_UMaze-v3", 700), ("AntMaze_UMaze-v5", 1500)])
+def test_quickstart_as_written_trains_on_long_episodes(env_id, steps, tmp_path, monkeypatch):
+    # learning_starts=100 ends before PointMaze's 300-step (AntMaze's 700-step) episodes: VDSCallback raises
+    # it to one episode per env, with a warning, and HER trains past it instead of failing to sample.
+    monkeypatch.chdir(tmp_path)
+    quickstart = _readme_blocks("python")[0]
+    assert '"MazeB-v0"' in quickstart and "learning_starts=100" in quickstart
+    code = re.sub(r"learn\((\d[\d_]*)", f"learn({steps}", quickstart).replace('"MazeB-v0"', repr(env_id))
+    namespace: dict = {}
+    with pytest.warns(UserWarning, match=r"learning_starts=100 ends before the first episodes do"):
+        exec(compile(code.replace("n_candidates=1000", "n_candidates=32"), "README.md", "exec"), namespace)
+    model = namespace["model"]
+    limit = model.get_env().get_attr("spec")[0].max_episode_steps
+    assert model.learning_starts == 2 * limit < steps == model.num_timesteps
+    assert model._n_updates > 0
+
+
 def test_git_keeps_result_files_and_ignores_run_directories():
     if shutil.which("git") is None or not os.path.isdir(os.path.join(ROOT, ".git")):
         pytest.skip("not a git checkout")
