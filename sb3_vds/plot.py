@@ -12,7 +12,6 @@ ends the command with status 2 and a one-line message; ``--debug`` shows the tra
 
 from __future__ import annotations
 
-import argparse
 import csv
 import glob
 import json
@@ -25,6 +24,8 @@ from collections import defaultdict
 from collections.abc import Sequence
 
 import numpy as np
+
+from sb3_vds.arguments import CommandLineParser
 
 
 class PlotError(ValueError):
@@ -253,7 +254,7 @@ def render_heatmaps(run_dirs: Sequence[str], output: str, steps: Sequence[int] |
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``python -m sb3_vds.plot``."""
-    parser = argparse.ArgumentParser(prog="python -m sb3_vds.plot", description=__doc__.split("\n")[0])
+    parser = CommandLineParser(prog="python -m sb3_vds.plot", description=__doc__.split("\n")[0])
     parser.add_argument("run_dirs", nargs="+", help="run directories (with evaluations.csv and summary.json)")
     parser.add_argument("-o", "--output", default="success.png")
     parser.add_argument("--title", default=None)

@@ -5,6 +5,7 @@ A run directory (``python -m sb3_vds.train --log-dir DIR``) holds::
     evaluations.csv   one row per evaluation (EVAL_FIELDS)
     progress.csv      SB3's training log (sb3_vds.logger)
     summary.json      the finished run's summary (SUMMARY_FIELDS)
+    run.json          the run's configuration, written when it starts (before any result)
     final_model.zip   the final model, with the curriculum's state
     heatmaps/         the mazes' frontier heatmaps (--heatmap-freq)
     checkpoint/       model.zip, replay_buffer.pkl, chosen_goals.npy, random_state.pkl, meta.json
@@ -31,6 +32,7 @@ SUMMARY_FILE = "summary.json"
 FINAL_MODEL_FILE = "final_model.zip"
 HEATMAPS_DIR = "heatmaps"
 CHECKPOINT_DIR = "checkpoint"
+RUN_FILE = "run.json"
 
 #: The checkpoint's files: the model (with the curriculum's state), the replay buffer, every goal the
 #: curriculum chose so far (MazeC's infeasible share), the random streams and, written last, the metadata.
@@ -41,7 +43,7 @@ RANDOM_STATE_FILE = "random_state.pkl"
 META_FILE = "meta.json"
 
 #: What a run writes into its directory (``--overwrite`` removes them first).
-RUN_OUTPUTS = (EVALUATIONS_FILE, PROGRESS_FILE, SUMMARY_FILE, FINAL_MODEL_FILE, HEATMAPS_DIR, CHECKPOINT_DIR)
+RUN_OUTPUTS = (EVALUATIONS_FILE, PROGRESS_FILE, SUMMARY_FILE, FINAL_MODEL_FILE, HEATMAPS_DIR, CHECKPOINT_DIR, RUN_FILE)
 
 #: Columns of ``evaluations.csv``.
 EVAL_FIELDS = ("timesteps", "success_rate", "success_rate_all", "mean_return", "wall_seconds")
@@ -211,6 +213,26 @@ class RunDirectory:
                     shutil.rmtree(candidate)
                 elif os.path.exists(candidate):
                     os.remove(candidate)
+
+    def write_run_config(self, config: dict[str, Any]) -> None:
+        """Record a new run's configuration before it writes any result (``run.json``)."""
+        atomic_write_json(self.file(RUN_FILE), config)
+
+    def unfinished_start(self) -> dict[str, Any] | None:
+        """The configuration of a run that stopped before its first checkpoint was complete, else None.
+
+        Such a run left ``run.json`` and maybe evaluation rows, but no checkpoint (not even a damaged
+        ``checkpoint/``: an interrupted first checkpoint is only ``checkpoint.tmp/``) and no summary. Its
+        rows come from the seed alone, so training it again from step 0 gives them again.
+        """
+        if not os.path.exists(self.file(RUN_FILE)) or os.path.exists(self.file(SUMMARY_FILE)):
+            return None
+        if any(os.path.isdir(self.file(name)) for name in (CHECKPOINT_DIR, f"{CHECKPOINT_DIR}.old")):
+            return None
+        config = read_json(self.file(RUN_FILE), "the run's configuration")
+        if not isinstance(config, dict):
+            raise ValueError(f"{self.file(RUN_FILE)} is not a run configuration: pass --overwrite to start the run again.")
+        return config
 
     # Checkpoints -------------------------------------------------------------------------------------
 

@@ -23,7 +23,7 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 import sb3_vds
-from sb3_vds.arguments import non_negative_int, positive_int
+from sb3_vds.arguments import CommandLineParser, non_negative_int, positive_int
 from sb3_vds.envs import MazeEnv
 from sb3_vds.experiment import (
     RunParts,
@@ -33,6 +33,7 @@ from sb3_vds.experiment import (
     restore_run,
     save_final_model,
     summarize_run,
+    training_cycle,
 )
 from sb3_vds.heatmaps import HeatmapCallback
 from sb3_vds.logger import make_logger
@@ -61,7 +62,7 @@ _OLD_CONFIG_NAMES = {"paper": "original-her"}
 
 def build_parser() -> argparse.ArgumentParser:
     """The CLI's arguments (``None`` defaults are filled in by :func:`complete_args`)."""
-    parser = argparse.ArgumentParser(prog="python -m sb3_vds.train", description=__doc__.split("\n")[0])
+    parser = CommandLineParser(prog="python -m sb3_vds.train", description=__doc__.split("\n")[0])
     parser.add_argument("--env", default="MazeA-v0", help="any registered goal env id (sb3_vds's mazes, Fetch, Hand, ...)")
     parser.add_argument("--gym-packages", nargs="+", default=[], metavar="MODULE", help="modules to import that register envs")
     parser.add_argument("--algo", default=None, choices=ALGORITHMS, help="default: ddpg")
@@ -85,8 +86,13 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--vec-env", default="dummy", choices=("dummy", "subproc"))
     parser.add_argument("--log-dir", default=None, help="run directory (default: runs/<env>_<method>_s<seed>)")
     parser.add_argument("--eval-freq", type=positive_int, default=None, help="env steps between evaluations")
-    parser.add_argument("--eval-episodes", type=positive_int, default=100)
-    parser.add_argument("--eval-envs", type=positive_int, default=10, help="parallel envs of the evaluation")
+    parser.add_argument("--eval-episodes", type=positive_int, default=None, help="default 100 (a resume: the run's)")
+    parser.add_argument(
+        "--eval-envs",
+        type=positive_int,
+        default=None,
+        help="parallel envs of the evaluation (default 10; a resume: the run's)",
+    )
     parser.add_argument(
         "--checkpoint-freq",
         type=non_negative_int,
@@ -122,7 +128,7 @@ def build_parser() -> argparse.ArgumentParser:
 _ENSEMBLE_ARGS = tuple((option[2:].replace("-", "_"), name) for name, _, option in ENSEMBLE_OPTIONS)
 #: What a run trains, filled in from the checkpoint on ``--resume`` when left out, refused when it differs.
 RUN_DEFINING_OPTIONS = (
-    *("algo", "curriculum", "no_her", "config", "seed", "tau", "ensemble_preset", "n_envs"),
+    *("algo", "curriculum", "no_her", "config", "seed", "tau", "ensemble_preset", "n_envs", "eval_episodes", "eval_envs"),
     *(arg for arg, _ in _ENSEMBLE_ARGS),
 )
 _NEW_RUN_DEFAULTS: dict[str, Any] = {
@@ -132,6 +138,9 @@ _NEW_RUN_DEFAULTS: dict[str, Any] = {
     "config": "default",
     "seed": 0,
     "ensemble_preset": "default",
+    # Every evaluation row of a run averages the same number of episodes, so a resume keeps the run's.
+    "eval_episodes": 100,
+    "eval_envs": 10,
 }
 
 
@@ -219,22 +228,34 @@ def check_args(args: argparse.Namespace) -> None:
         raise UsageError(f"--ensemble-updates-per-step {u}: must be a finite number >= 0 (0.5: every second policy step).")
 
 
-def _prepare(args: argparse.Namespace, run_dir: RunDirectory) -> dict[str, Any] | None:
-    """The checkpoint's metadata to resume from, or None for a new run; never lets a new run delete an old one."""
+def _prepare(args: argparse.Namespace, run_dir: RunDirectory) -> tuple[dict[str, Any] | None, dict[str, Any] | None]:
+    """The checkpoint's metadata to resume from (None: a new run) and the configuration the run was started
+    with (None: none recorded); never lets a new run delete an old one."""
     run_dir.prepare()
     if args.resume:
         run_dir.recover_checkpoint()
         meta = run_dir.read_checkpoint_meta()
-        if meta is None:
-            damaged = run_dir.damaged_checkpoint()
-            if damaged is not None or run_dir.holds_results():
-                why = damaged or f"{run_dir.path} holds results but no checkpoint"
-                raise UsageError(
-                    f"--resume: {why}; nothing to continue from: pass --overwrite to replace the run, or another --log-dir."
-                )
-            if args.verbose:
-                print(f"No checkpoint in {run_dir.path}: starting a new run", flush=True)
-        return meta
+        if meta is not None:
+            return meta, meta.get("config") or {}
+        damaged = run_dir.damaged_checkpoint()
+        started = None if damaged is not None else run_dir.unfinished_start()
+        if started is not None:
+            print(
+                f"--resume: {run_dir.path} stopped before its first checkpoint was complete: training it again from "
+                "step 0 (same seed, so the same evaluation rows).",
+                file=sys.stderr,
+                flush=True,
+            )
+            run_dir.clear()
+            return None, started
+        if damaged is not None or run_dir.holds_results():
+            why = damaged or f"{run_dir.path} holds results but no checkpoint"
+            raise UsageError(
+                f"--resume: {why}; nothing to continue from: pass --overwrite to replace the run, or another --log-dir."
+            )
+        if args.verbose:
+            print(f"No checkpoint in {run_dir.path}: starting a new run", flush=True)
+        return None, None
     if args.overwrite:
         run_dir.clear()
     elif run_dir.holds_results():
@@ -242,7 +263,7 @@ def _prepare(args: argparse.Namespace, run_dir: RunDirectory) -> dict[str, Any] 
             f"{run_dir.path} already holds a run: pass --resume to continue it, --overwrite to replace it, "
             "or another --log-dir."
         )
-    return None
+    return None, None
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
@@ -269,12 +290,14 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         complete_args(named, None)
         args.log_dir = os.path.join("runs", f"{args.env}_{format_method(method_from_args(named))}_s{named.seed}")
     run_dir = RunDirectory(args.log_dir)
-    meta = _prepare(args, run_dir)
-    complete_args(args, None if meta is None else meta.get("config") or {})
+    meta, saved = _prepare(args, run_dir)
+    complete_args(args, saved)
     method = method_from_args(args)
     total = args.timesteps if args.timesteps is not None else defaults.timesteps
     eval_freq = args.eval_freq if args.eval_freq is not None else defaults.eval_freq
     config = {**vars(args), "method": format_method(method)}
+    if meta is None:
+        run_dir.write_run_config(config)
 
     env = make_train_env(args.env, args.n_envs, args.seed, args.vec_env)
     eval_env = make_eval_env(args.env, min(args.eval_envs, args.eval_episodes), args.seed)
@@ -301,6 +324,15 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     if args.heatmap_freq > 0 and parts.vds is not None and isinstance(maze, MazeEnv):
         callbacks.append(HeatmapCallback(parts.vds, maze, run_dir.file(HEATMAPS_DIR), args.heatmap_freq))
     remaining = total - model.num_timesteps
+    cycle = training_cycle(model)
+    if remaining > 0 and cycle is not None and (total - model.num_timesteps) % cycle:
+        end = model.num_timesteps + -(-remaining // cycle) * cycle
+        print(
+            f"--timesteps {total}: SB3 trains whole rollouts of {cycle} steps ({cycle // args.n_envs} per env between "
+            f"updates x {args.n_envs} envs), so the run ends at {end}: pass --timesteps {end} to say so.",
+            file=sys.stderr,
+            flush=True,
+        )
     if remaining > 0:
         model.learn(
             remaining,
