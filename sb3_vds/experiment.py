@@ -17,7 +17,7 @@ import numpy as np
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
-from stable_baselines3.common.type_aliases import TrainFrequencyUnit
+from stable_baselines3.common.type_aliases import TrainFreq, TrainFrequencyUnit
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 
 from sb3_vds.buffers import grow_replay_buffer
@@ -30,10 +30,13 @@ from sb3_vds.random_state import set_random_state
 from sb3_vds.run_dir import (
     CHOSEN_GOALS_FILE,
     FINAL_MODEL_FILE,
+    FINAL_MODEL_TMP_FILE,
     MODEL_FILE,
     RANDOM_STATE_FILE,
     REPLAY_BUFFER_FILE,
     RunDirectory,
+    fsync_dir,
+    fsync_file,
 )
 from sb3_vds.wrapper import VecGoalCurriculum
 
@@ -96,9 +99,10 @@ def training_cycle(model: OffPolicyAlgorithm) -> int | None:
     """
     env = model.get_env()
     n_envs = 1 if env is None else env.num_envs
-    if model.train_freq.unit != TrainFrequencyUnit.STEP:
+    train_freq = model.train_freq
+    if not isinstance(train_freq, TrainFreq) or train_freq.unit != TrainFrequencyUnit.STEP:
         return None
-    return int(model.train_freq.frequency) * n_envs
+    return int(train_freq.frequency) * n_envs
 
 
 def build_run(
@@ -228,9 +232,12 @@ def summarize_run(
 def save_final_model(run_dir: RunDirectory, model: BaseAlgorithm, vds: VDSCallback | None) -> str:
     """Save ``final_model.zip`` (with the curriculum's state) into the run directory; return its path."""
     path = run_dir.file(FINAL_MODEL_FILE)
-    tmp = os.path.join(run_dir.path, "final_model.tmp.zip")
+    tmp = run_dir.file(FINAL_MODEL_TMP_FILE)
     model.save(tmp)
     if vds is not None:
         vds.save(tmp)
+    # As atomic_write: on disk before the rename, so that a crash leaves the old file or the whole new one.
+    fsync_file(tmp)
     os.replace(tmp, path)
+    fsync_dir(run_dir.path)
     return path

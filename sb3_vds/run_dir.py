@@ -30,6 +30,8 @@ EVALUATIONS_FILE = "evaluations.csv"
 PROGRESS_FILE = "progress.csv"
 SUMMARY_FILE = "summary.json"
 FINAL_MODEL_FILE = "final_model.zip"
+#: SB3's ``save`` adds ``.zip`` to other names, so the final model's temporary file ends in ``.zip`` too.
+FINAL_MODEL_TMP_FILE = "final_model.tmp.zip"
 HEATMAPS_DIR = "heatmaps"
 CHECKPOINT_DIR = "checkpoint"
 RUN_FILE = "run.json"
@@ -72,7 +74,8 @@ OPTIONAL_SUMMARY_FIELDS: dict[str, type | tuple[type, ...]] = {
 }
 
 
-def _fsync_dir(path: str) -> None:
+def fsync_dir(path: str) -> None:
+    """Make a rename inside directory ``path`` durable."""
     fd = os.open(path or ".", os.O_RDONLY)
     try:
         os.fsync(fd)
@@ -93,7 +96,7 @@ def atomic_write(path: str, write: Callable[[IO[Any]], None], binary: bool = Fal
         file.flush()
         os.fsync(file.fileno())
     os.replace(tmp, path)
-    _fsync_dir(os.path.dirname(path))
+    fsync_dir(os.path.dirname(path))
 
 
 def atomic_write_json(path: str, data: Any) -> None:
@@ -206,6 +209,9 @@ class RunDirectory:
 
     def clear(self) -> None:
         """Remove everything a run writes (``--overwrite``)."""
+        os.makedirs(self.path, exist_ok=True)
+        if os.path.exists(self.file(FINAL_MODEL_TMP_FILE)):
+            os.remove(self.file(FINAL_MODEL_TMP_FILE))
         for name in RUN_OUTPUTS:
             path = self.file(name)
             for candidate in (path, f"{path}.tmp", f"{path}.old"):
@@ -256,7 +262,7 @@ class RunDirectory:
         if os.path.exists(target):
             os.rename(target, old)
         os.rename(tmp, target)
-        _fsync_dir(self.path)
+        fsync_dir(self.path)
         shutil.rmtree(old, ignore_errors=True)
 
     @staticmethod

@@ -1,0 +1,17 @@
+"""SIGKILL a real CLI run inside each checkpoint file's write, inside the CSV writes, between the checkpoint swap's
+renames and from outside; every trial resumes to the uninterrupted run's evaluation rows (benchmarks.fault_injection;
+the 60-instant version's results are committed in benchmarks/results/fault_injection.csv)."""
+
+from benchmarks.fault_injection import QUICK_POINTS, run_trials
+
+
+def test_sigkill_at_any_instant_resumes_to_every_row_once(tmp_path):
+    trials = run_trials([*QUICK_POINTS, "time:0.60"], str(tmp_path), jobs=2)
+    for trial in trials:
+        assert trial.killed, f"{trial.point}: the run ended before the instant"
+        assert trial.ok, f"{trial.point}: {trial.problem}"
+        assert trial.resumes == 1, trial
+    # the instants cover every checkpoint file, both CSV files, the summary and the swap
+    covered = {trial.point.split(":")[1] for trial in trials}
+    assert {"model.zip", "replay_buffer.pkl", "chosen_goals.npy.tmp", "random_state.pkl.tmp", "meta.json.tmp"} <= covered
+    assert {"evaluations.csv.tmp", "progress.csv.tmp", "summary.json.tmp", "checkpoint.tmp"} <= covered
