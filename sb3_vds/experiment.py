@@ -17,7 +17,6 @@ import numpy as np
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
-from stable_baselines3.common.type_aliases import TrainFreq, TrainFrequencyUnit
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 
 from sb3_vds.buffers import grow_replay_buffer
@@ -90,19 +89,6 @@ class RunParts:
             eval_offset=self.eval_offset,
             **kwargs,
         )
-
-
-def training_cycle(model: OffPolicyAlgorithm) -> int | None:
-    """Env steps (summed over envs) between two of SB3's training phases, or None where episodes set it.
-
-    SB3's ``learn`` stops only at the end of a rollout, so a run trains a whole number of cycles.
-    """
-    env = model.get_env()
-    n_envs = 1 if env is None else env.num_envs
-    train_freq = model.train_freq
-    if not isinstance(train_freq, TrainFreq) or train_freq.unit != TrainFrequencyUnit.STEP:
-        return None
-    return int(train_freq.frequency) * n_envs
 
 
 def build_run(

@@ -24,6 +24,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 
 import sb3_vds
 from sb3_vds.arguments import CommandLineParser, non_negative_int, positive_int
+from sb3_vds.buffers import training_cycle
 from sb3_vds.envs import MazeEnv
 from sb3_vds.experiment import (
     RunParts,
@@ -33,7 +34,6 @@ from sb3_vds.experiment import (
     restore_run,
     save_final_model,
     summarize_run,
-    training_cycle,
 )
 from sb3_vds.heatmaps import HeatmapCallback
 from sb3_vds.logger import make_logger
@@ -273,7 +273,12 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     :return: the run's summary
     """
     for module in args.gym_packages:
-        importlib.import_module(module)
+        try:
+            importlib.import_module(module)
+        except ImportError as error:
+            raise UsageError(
+                f"--gym-packages {module}: cannot import it ({error}): install the package that registers the env, or drop it."
+            ) from None
     check_args(args)
     th.set_num_threads(args.torch_threads)
     ensure_env_registered(args.env)

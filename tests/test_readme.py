@@ -72,7 +72,7 @@ def test_quickstart_as_written_trains_on_long_episodes(env_id, steps, tmp_path, 
     assert '"MazeB-v0"' in quickstart and "learning_starts=100" in quickstart
     code = re.sub(r"learn\((\d[\d_]*)", f"learn({steps}", quickstart).replace('"MazeB-v0"', repr(env_id))
     namespace: dict = {}
-    with pytest.warns(UserWarning, match=r"learning_starts=100 ends before the first episodes do"):
+    with pytest.warns(UserWarning, match=r"learning_starts=100 starts training at step 102, before the first episodes end"):
         exec(compile(code.replace("n_candidates=1000", "n_candidates=32"), "README.md", "exec"), namespace)
     model = namespace["model"]
     limit = model.get_env().get_attr("spec")[0].max_episode_steps

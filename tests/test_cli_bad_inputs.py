@@ -1,0 +1,199 @@
+"""Bad input to ``python -m sb3_vds.train``: every row exits with status 2 and one line (no traceback) that names
+the option or file and the fix, and a damaged run directory is left as it was."""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+from collections.abc import Callable
+from typing import Any
+
+import pytest
+from conftest import TINY_CLI, TINY_NETS
+
+from sb3_vds import train
+
+#: A finished two-checkpoint run that the rows below copy and damage.
+BASE = ["--env", "MazeA-v0", "--curriculum", "vds", "--timesteps", "200", "--eval-freq", "100", *TINY_CLI, *TINY_NETS]
+
+
+@pytest.fixture(scope="module")
+def base_run(tmp_path_factory: Any) -> str:
+    log_dir = str(tmp_path_factory.mktemp("base") / "run")
+    assert train.main([*BASE, "--log-dir", log_dir]) == 0
+    return log_dir
+
+
+def _copy(base: str, root: Any, damage: Callable[[str], None] | None = None) -> str:
+    log_dir = str(root / "copy")
+    shutil.copytree(base, log_dir)
+    if damage is not None:
+        damage(log_dir)
+    return log_dir
+
+
+def _truncate(name: str) -> Callable[[str], None]:
+    def damage(log_dir: str) -> None:
+        path = os.path.join(log_dir, "checkpoint", name)
+        os.truncate(path, os.path.getsize(path) // 2)
+
+    return damage
+
+
+def _remove(*parts: str) -> Callable[[str], None]:
+    def damage(log_dir: str) -> None:
+        path = os.path.join(log_dir, *parts)
+        shutil.rmtree(path) if os.path.isdir(path) else os.remove(path)
+
+    return damage
+
+
+def _write(name: str, text: str, mode: str = "w") -> Callable[[str], None]:
+    def damage(log_dir: str) -> None:
+        with open(os.path.join(log_dir, name), mode) as file:
+            file.write(text)
+
+    return damage
+
+
+def _unfinished_start(log_dir: str) -> None:
+    # A run stopped before its first checkpoint, whose run.json is damaged too.
+    for name in ("checkpoint", "summary.json", "final_model.zip"):
+        _remove(name)(log_dir)
+    _write("run.json", "{not json")(log_dir)
+
+
+def _resume(damage: Callable[[str], None] | None, *extra: str) -> Callable[[str, Any], list[str]]:
+    def build(base: str, root: Any) -> list[str]:
+        return [*BASE, "--timesteps", "300", "--log-dir", _copy(base, root, damage), "--resume", *extra]
+
+    return build
+
+
+def _new(*extra: str) -> Callable[[str, Any], list[str]]:
+    def build(base: str, root: Any) -> list[str]:
+        return [*BASE, "--log-dir", str(root / "new"), *extra]
+
+    return build
+
+
+def _a_file(base: str, root: Any) -> list[str]:
+    path = root / "a_file"
+    path.write_text("x")
+    return [*BASE, "--log-dir", str(path)]
+
+
+CLI_CASES: list[tuple[str, Callable[[str, Any], list[str]], str]] = [
+    # Options
+    ("unknown-env", _new("--env", "Nope-v0"), r"Unknown env 'Nope-v0': register it first \(import its package\)"),
+    ("not-a-goal-env", _new("--env", "CartPole-v1"), r"needs a goal-conditioned env with Dict observations"),
+    ("missing-gym-package", _new("--gym-packages", "no_such_pkg"), r"--gym-packages no_such_pkg: cannot import it"),
+    ("one-member", _new("--ensemble-size", "1"), r"--ensemble-size 1: a disagreement needs at least 2 members"),
+    ("negative-updates", _new("--ensemble-updates-per-step", "-1"), r"--ensemble-updates-per-step -1\.0: must be a finite"),
+    ("nan-updates", _new("--ensemble-updates-per-step", "nan"), r"--ensemble-updates-per-step nan: must be a finite"),
+    ("negative-seed", _new("--seed", "-1"), r"argument --seed: must be 0 or more, got -1"),
+    ("text-timesteps", _new("--timesteps", "abc"), r"argument --timesteps: must be a positive integer, got 'abc'"),
+    ("zero-candidates", _new("--n-candidates", "0"), r"argument --n-candidates: must be a positive integer, got 0"),
+    ("zero-hidden", _new("--ensemble-hidden", "0"), r"argument --ensemble-hidden: must be a positive integer"),
+    ("zero-envs", _new("--n-envs", "0"), r"argument --n-envs: must be a positive integer, got 0"),
+    ("unknown-curriculum", _new("--curriculum", "bogus"), r"argument --curriculum: invalid choice: 'bogus'"),
+    ("unknown-algo", _new("--algo", "ppo"), r"argument --algo: invalid choice: 'ppo'"),
+    ("tau-too-large", _new("--tau", "5"), r"--tau 5\.0: the Polyak coefficient .* must be in \(0, 1\]"),
+    (
+        "ensemble-without-vds",
+        _new("--curriculum", "uniform", "--ensemble-size", "5"),
+        r"only --curriculum vds has an ensemble",
+    ),
+    (
+        "unknown-option",
+        _new("--ensemble-lr", "1"),
+        r"unrecognized arguments: --ensemble-lr 1 \(see python -m sb3_vds.train --help\)",
+    ),
+    ("log-dir-is-a-file", _a_file, r"--log-dir .*a_file is a file, not a directory: pass a directory"),
+    # Runs that would be lost or mixed
+    (
+        "new-run-over-results",
+        lambda base, root: [*BASE, "--log-dir", _copy(base, root)],
+        r"already holds a run: pass --resume",
+    ),
+    ("resume-and-overwrite", _resume(None, "--overwrite"), r"--resume continues the run .* pass one of them"),
+    ("resume-other-eval-episodes", _resume(None, "--eval-episodes", "7"), r"--eval-episodes 7 differs from the checkpoint"),
+    ("resume-other-algo", _resume(None, "--algo", "td3"), r"trained with --algo ddpg: pass that to continue the run"),
+    ("resume-other-seed", _resume(None, "--seed", "1"), r"--seed 1 differs from the checkpoint"),
+    ("resume-other-members", _resume(None, "--ensemble-size", "5"), r"--ensemble-size 5 differs from the checkpoint"),
+    # Damaged run directories
+    ("results-without-checkpoint", _resume(_remove("checkpoint")), r"holds results but no checkpoint; .* pass --overwrite"),
+    (
+        "corrupt-meta",
+        _resume(_write("checkpoint/meta.json", "{bad")),
+        r"not a complete checkpoint: its meta\.json is not valid JSON",
+    ),
+    (
+        "empty-meta",
+        _resume(_write("checkpoint/meta.json", "")),
+        r"not a complete checkpoint: its meta\.json is not valid JSON",
+    ),
+    ("truncated-model", _resume(_truncate("model.zip")), r"model\.zip has \d+ bytes, not the \d+ it was written with"),
+    ("truncated-buffer", _resume(_truncate("replay_buffer.pkl")), r"replay_buffer\.pkl has \d+ bytes, not the \d+"),
+    ("truncated-random-state", _resume(_truncate("random_state.pkl")), r"random_state\.pkl has \d+ bytes, not the \d+"),
+    ("missing-random-state", _resume(_remove("checkpoint", "random_state.pkl")), r"random_state\.pkl is missing; nothing"),
+    (
+        "missing-model",
+        _resume(_remove("checkpoint", "model.zip")),
+        r"checkpoint is not a complete checkpoint: model\.zip is missing",
+    ),
+    (
+        "garbage-evaluation-row",
+        _resume(_write("evaluations.csv", "garbage,row\n", "a")),
+        r"evaluations\.csv, line 4: .* fix or delete",
+    ),
+    (
+        "half-evaluation-row",
+        _resume(_write("evaluations.csv", "300,0.5", "a")),
+        r"evaluations\.csv, line 4: .*not a row of numbers",
+    ),
+    ("corrupt-run-json", _resume(_unfinished_start), r"run\.json \(the run's configuration\) is not valid JSON"),
+]
+
+
+@pytest.mark.parametrize("build, match", [case[1:] for case in CLI_CASES], ids=[case[0] for case in CLI_CASES])
+def test_cli_bad_input(build: Callable[[str, Any], list[str]], match: str, base_run: str, tmp_path: Any, capfd: Any) -> None:
+    argv = build(base_run, tmp_path)
+    log_dir = argv[argv.index("--log-dir") + 1]
+    before = sorted(os.listdir(log_dir)) if os.path.isdir(log_dir) else None
+    with pytest.raises(SystemExit) as exit_info:
+        train.main(argv)
+    assert exit_info.value.code == 2
+    err = capfd.readouterr().err
+    lines = [line for line in err.strip().splitlines() if "Warning" not in line and not line.startswith("  ")]
+    assert "Traceback" not in err and len(lines) == 1, err
+    assert lines[0].startswith("python -m sb3_vds.train: error: ") and re.search(match, lines[0]), lines[0]
+    if before is not None:
+        assert sorted(os.listdir(log_dir)) == before  # a refused command deletes nothing
+
+
+def test_cli_debug_shows_the_traceback(base_run: str, tmp_path: Any, capfd: Any) -> None:
+    with pytest.raises(SystemExit):
+        train.main([*BASE, "--log-dir", str(tmp_path / "run"), "--ensemble-size", "1", "--debug"])
+    err = capfd.readouterr().err
+    assert "Traceback" in err and "UsageError" in err
+
+
+def test_cli_says_when_the_budget_is_not_whole_rollouts(tmp_path: Any, capfd: Any) -> None:
+    log_dir = str(tmp_path / "run")
+    uniform = ["--env", "MazeA-v0", "--curriculum", "uniform", "--eval-freq", "100", *TINY_CLI]
+    assert train.main([*uniform, "--timesteps", "133", "--log-dir", log_dir]) == 0
+    err = capfd.readouterr().err
+    assert "--timesteps 133: SB3 trains whole rollouts of 100 steps" in err and "the run ends at 200" in err
+    assert train.RunDirectory(log_dir).read_summary()["timesteps"] == 200
+
+
+def test_resume_trains_a_run_stopped_before_its_first_checkpoint_again(base_run: str, tmp_path: Any, capfd: Any) -> None:
+    log_dir = _copy(base_run, tmp_path)
+    for name in ("checkpoint", "summary.json", "final_model.zip"):
+        _remove(name)(log_dir)
+    os.makedirs(os.path.join(log_dir, "checkpoint.tmp"))  # the first checkpoint, half-written
+    assert train.main([*BASE, "--log-dir", log_dir, "--resume"]) == 0
+    assert "stopped before its first checkpoint was complete: training it again from step 0" in capfd.readouterr().err
+    assert train.RunDirectory(log_dir).read_evaluations()[-1]["timesteps"] == 200
