@@ -189,7 +189,7 @@ GRIDS: dict[str, list[Run]] = {
     # The navigation task chosen by navigation-sizes, HER against HER+VDS (its seed-0 HER run shared), and one
     # AntMaze_UMaze seed of each to show it runs and what it costs.
     "navigation": _pair("PointMaze_Medium-v3", range(3), 1_000_000, eval_freq=20_000)
-    + _pair("AntMaze_UMaze-v5", range(1), 300_000, eval_freq=20_000),
+    + _pair("AntMaze_UMaze-v5", range(1), 100_000, eval_freq=20_000, eval_episodes=50),
 }
 
 #: Order in which ``--grid all`` runs them on these machines (the fair baseline first).

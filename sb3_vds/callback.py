@@ -26,7 +26,7 @@ from sb3_vds.ensemble import QEnsemble
 from sb3_vds.rewards import check_target_clip, env_target_clip
 from sb3_vds.selectors import ValueDisagreementSelector, resolve_disagreement
 from sb3_vds.vds_state import ARCHITECTURE_KEYS, STATE_ENTRY, env_signature, read_state, short_error, zip_path
-from sb3_vds.wrapper import VecGoalCurriculum, find_curriculum
+from sb3_vds.wrapper import VecGoalCurriculum, find_curriculum, rollout_ends
 
 
 class VDSCallback(BaseCallback):
@@ -160,6 +160,7 @@ class VDSCallback(BaseCallback):
         # Seeded from the model's seed, apart from SB3's own streams: same seed, same run.
         self._rng = np.random.default_rng(None if model.seed is None else [model.seed, 0x454E53])
         self.curriculum.selector = ValueDisagreementSelector(self.ensemble, self.disagreement)
+        self.curriculum.defer_choice = True
         if self.n_candidates is not None:
             self.curriculum.n_candidates = self.n_candidates
         if self._pending_state is not None:
@@ -181,6 +182,7 @@ class VDSCallback(BaseCallback):
         assert self.ensemble is not None
         self._check_normalization()
         curriculum.selector = ValueDisagreementSelector(self.ensemble, self.disagreement)
+        curriculum.defer_choice = True
         if self.n_candidates is not None:
             curriculum.n_candidates = self.n_candidates
         already = len(curriculum.chosen_goals) + len(curriculum.pending_goals())
@@ -200,7 +202,17 @@ class VDSCallback(BaseCallback):
     # Training ----------------------------------------------------------------------------------------
 
     def _on_step(self) -> bool:
+        # Goals of episodes begun at this step are chosen right before their first action, by the networks as
+        # they are then: now within a rollout, after the rollout's training at its last step (the original
+        # HER/VDS loop chose them after each cycle's training; SB3's auto-reset comes before it).
+        assert self.curriculum is not None
+        if not rollout_ends(self.locals):
+            self.curriculum.choose_deferred_goals()
         return True
+
+    def _on_rollout_start(self) -> None:
+        assert self.curriculum is not None
+        self.curriculum.choose_deferred_goals()
 
     def _on_rollout_end(self) -> None:
         model = self.model

@@ -43,9 +43,12 @@ def run_counters(eval_seconds: float, vds: VDSCallback | None, curriculum: VecGo
 class EvalCheckpointCallback(BaseCallback):
     """Evaluate every ``eval_freq`` env steps into ``evaluations.csv`` and checkpoint every ``checkpoint_freq``.
 
+    Both happen at the first rollout start at or after their step (and at the end of training), after the
+    training SB3 does at the end of the rollout before it.
+
     :param run_dir: the run's directory
     :param eval_env: evaluation vec env (uniform goals)
-    :param eval_freq: env steps between evaluations
+    :param eval_freq: env steps between evaluations, each run at the first rollout start at or after its step
     :param n_eval_episodes: episodes per evaluation
     :param checkpoint_freq: env steps between checkpoints, each written at the first rollout start at or after
         its step, once that step's transitions are stored and trained on (0: only at the end)
@@ -101,12 +104,21 @@ class EvalCheckpointCallback(BaseCallback):
             self._next_checkpoint = (steps // self.checkpoint_freq + 1) * self.checkpoint_freq
 
     def _on_step(self) -> bool:
-        if self.model.num_timesteps >= self._next_eval:
-            self.evaluate()
-            self._next_eval += self.eval_freq
         return True
 
+    def _evaluate_if_due(self) -> None:
+        # At a rollout start (or the end of training), after the training SB3 does at the rollout's end: the
+        # row labelled with a step evaluates the policy trained on every transition up to it, so that the
+        # last row is the final model.
+        if self.model.num_timesteps >= self._next_eval:
+            self.evaluate()
+            self._next_eval = (self.model.num_timesteps // self.eval_freq + 1) * self.eval_freq
+
+    def _on_training_end(self) -> None:
+        self._evaluate_if_due()
+
     def _on_rollout_start(self) -> None:
+        self._evaluate_if_due()
         # Checkpoint here, not in on_step: SB3 stores a step's transitions only after on_step returns (a
         # checkpoint there lacks the step that ends each env's episode, and a resume truncates it), and it
         # trains on the cycle after the rollout ends (a resume would skip those gradient steps).

@@ -7,6 +7,7 @@ import warnings
 from typing import Any
 
 import numpy as np
+from stable_baselines3.common.utils import should_collect_more_steps
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecEnvWrapper, VecNormalize
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepReturn
 
@@ -173,6 +174,12 @@ class VecGoalCurriculum(VecEnvWrapper):
         self._pending_stats: list[dict[str, float]] = []
         #: Wall-clock seconds spent drawing candidates, scoring them and setting goals (IPC included).
         self.timings = {"candidates": 0.0, "scoring": 0.0, "set_goal": 0.0}
+        #: Leave the goals of episodes begun at an auto-reset to :meth:`choose_deferred_goals` (a callback calls
+        #: it right before those episodes' first action, after the training SB3 does in between), instead of
+        #: choosing them inside ``step``; ``reset()`` always chooses at once.
+        self.defer_choice = False
+        # The observation of the step whose auto-reset episodes wait for their goals, and their env indices.
+        self._deferred: tuple[dict[str, np.ndarray], np.ndarray] | None = None
 
     @property
     def n_candidates(self) -> int:
@@ -229,14 +236,43 @@ class VecGoalCurriculum(VecEnvWrapper):
             obs = self.venv.reset()
         except _WORKER_DIED as error:
             raise _worker_died("reset()", self.venv) from error
+        self._deferred = None
         self._choose_goals(obs, np.arange(self.num_envs))  # type: ignore[arg-type]
         return obs
+
+    def choose_deferred_goals(self) -> int:
+        """Choose the goals that ``step`` left to this call (:attr:`defer_choice`), now.
+
+        The goals, and the starts that a goal moved, are written into that step's observation arrays in place:
+        the observation SB3 keeps as ``model._last_obs`` for the next action, so that the policy acts on them.
+
+        :return: the number of goals chosen
+        """
+        if self._deferred is None:
+            return 0
+        obs, indices = self._deferred
+        self._deferred = None
+        self._choose_goals(obs, indices)
+        return len(indices)
 
     def step_async(self, actions: np.ndarray) -> None:
         """Send the actions; the episodes they start count their goals in :attr:`chosen_goals` from now on.
 
         :param actions: one action per env
         """
+        if self._deferred is not None:
+            # Stepped outside learn() (VDSCallback chooses them there): the observation acted on showed the
+            # env's own goals, so those episodes keep them.
+            obs, indices = self._deferred
+            self._deferred = None
+            warnings.warn(
+                "VecGoalCurriculum: stepped before the deferred goals were chosen (defer_choice=True outside learn()): "
+                "those episodes keep the env's own goals; call choose_deferred_goals() before stepping.",
+                UserWarning,
+                stacklevel=2,
+            )
+            for index in indices:
+                self._unplayed[int(index)] = np.array(obs["desired_goal"][index], copy=True)
         for index in sorted(self._unplayed):
             self.chosen_goals.append(self._unplayed[index])
         self._unplayed = {}
@@ -249,7 +285,9 @@ class VecGoalCurriculum(VecEnvWrapper):
         except _WORKER_DIED as error:
             raise _worker_died("step()", self.venv) from error
         starting = np.flatnonzero(dones)
-        if len(starting) > 0:
+        if len(starting) > 0 and self.defer_choice:
+            self._deferred = (obs, starting)  # type: ignore[assignment]
+        elif len(starting) > 0:
             self._choose_goals(obs, starting)  # type: ignore[arg-type]
         return obs, rewards, dones, infos
 
@@ -316,6 +354,16 @@ class VecGoalCurriculum(VecEnvWrapper):
         """
         self._rng.bit_generator.state = state["rng_state"]
         self.n_candidates = int(state["n_candidates"])
+
+
+def rollout_ends(sb3_locals: dict[str, Any]) -> bool:
+    """Whether the step a callback's ``on_step`` sees is the last of SB3's rollout (training follows it).
+
+    :param sb3_locals: ``BaseCallback.locals`` inside ``OffPolicyAlgorithm.collect_rollouts``
+    :return: True when SB3 collects no more steps in this rollout
+    """
+    episodes = int(sb3_locals["num_collected_episodes"]) + int(np.sum(sb3_locals["dones"]))
+    return not should_collect_more_steps(sb3_locals["train_freq"], int(sb3_locals["num_collected_steps"]), episodes)
 
 
 def find_curriculum(env: VecEnv | None, needed_by: str = "VDSCallback") -> VecGoalCurriculum:
