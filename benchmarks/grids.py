@@ -206,4 +206,6 @@ DEFAULT_ORDER = (
     "hand-short",
     "baseline-fetchpush",
     "main-fetchpush",
+    "navigation-sizes",
+    "navigation",
 )

@@ -444,6 +444,15 @@ PURPOSES = {
     "hand-short": "One seed per task at 50k steps with 20 evaluation episodes: it shows that every hand task trains "
     "with VDS and measures what VDS costs there. The paper trained these tasks for millions of steps (grid "
     "`hand-paper`, for a Ray cluster), so success near 0 here says nothing about either method.",
+    "navigation-sizes": "gymnasium-robotics' PointMaze, DDPG+HER alone (seed 0, 1M steps), to find the largest maze it "
+    "brings to 0.5 success: the navigation task of grid `navigation`. The registered ids are continuing tasks whose "
+    "goal stays for the whole episode (`continuing_task=True, reset_target=False`): an evaluation episode succeeds "
+    "when the ball is within 0.45 of the goal at its last step (`info['success']`), i.e. it reached the goal and "
+    "stayed there. Evaluation goals and starts are the env's own.",
+    "navigation": "DDPG+HER against DDPG+HER+VDS on PointMaze_Medium (the largest maze that DDPG+HER brought to 0.5 "
+    "success in `navigation-sizes`; its seed-0 HER run is shared), 3 seeds x 1M steps, success as defined there, "
+    "on the env's own goals; and one AntMaze_UMaze seed of each at 100k steps (50 evaluation episodes), to show that "
+    "it runs and what it costs there, not to compare.",
 }
 
 

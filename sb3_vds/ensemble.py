@@ -114,7 +114,8 @@ class QEnsemble(nn.Module):
         self.q_target = BatchedMLP(n_members, in_features, self.hidden_sizes)
         self.q_target.load_state_dict(self.q_net.state_dict())
         self.q_target.requires_grad_(False)
-        self.optimizer = th.optim.Adam(self.q_net.parameters(), lr=learning_rate)
+        # Fused: the same update in one kernel per step, as the stabilised policies' optimisers (policies.py).
+        self.optimizer = th.optim.Adam(self.q_net.parameters(), lr=learning_rate, fused=True)
         self.to(policy.device)
 
     @staticmethod

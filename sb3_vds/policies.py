@@ -90,6 +90,10 @@ class HerStabilizersMixin:
             features_extractor_kwargs = {**(features_extractor_kwargs or {}), "normalizer": ObsNormalizer(observation_space)}
         elif features_extractor_class is None:
             features_extractor_class = CombinedExtractor if isinstance(observation_space, spaces.Dict) else FlattenExtractor
+        if kwargs.get("optimizer_class", th.optim.Adam) is th.optim.Adam:
+            # The same Adam update in one fused kernel per step (float rounding apart): on 2 CPU cores about a
+            # third of the single-tensor loop's time for 3 x 256 nets (benchmarks/RESULTS.md, "steps per second").
+            kwargs["optimizer_kwargs"] = {"fused": True, **(kwargs.get("optimizer_kwargs") or {})}
         super().__init__(  # type: ignore[call-arg]
             observation_space,
             action_space,

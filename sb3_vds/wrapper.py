@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import time
 import warnings
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -178,6 +179,10 @@ class VecGoalCurriculum(VecEnvWrapper):
         #: it right before those episodes' first action, after the training SB3 does in between), instead of
         #: choosing them inside ``step``; ``reset()`` always chooses at once.
         self.defer_choice = False
+        #: Proposes the candidates instead of the envs' own goal distributions, where a curriculum draws them
+        #: elsewhere (MEGA: the replay buffer's achieved goals): ``fn(indices, n, rng) -> (len(indices), n,
+        #: goal_dim)`` for the starting envs ``indices``; None: each env's own distribution.
+        self.proposer: Callable[[np.ndarray, int, np.random.Generator], np.ndarray] | None = None
         # The observation of the step whose auto-reset episodes wait for their goals, and their env indices.
         self._deferred: tuple[dict[str, np.ndarray], np.ndarray] | None = None
 
@@ -293,10 +298,19 @@ class VecGoalCurriculum(VecEnvWrapper):
 
     def _choose_goals(self, obs: dict[str, np.ndarray], indices: np.ndarray) -> None:
         start = time.perf_counter()
-        seeds = self._rng.integers(2**63, size=len(indices))
-        candidates = np.stack(
-            [self._sources[i].sample(self.n_candidates, int(seed)) for i, seed in zip(indices, seeds, strict=True)]
-        )
+        if self.proposer is None:
+            seeds = self._rng.integers(2**63, size=len(indices))
+            candidates = np.stack(
+                [self._sources[i].sample(self.n_candidates, int(seed)) for i, seed in zip(indices, seeds, strict=True)]
+            )
+        else:
+            candidates = np.asarray(self.proposer(indices, self.n_candidates, self._rng))
+            goal_shape = obs["desired_goal"].shape[1:]
+            if candidates.shape != (len(indices), self.n_candidates, int(np.prod(goal_shape))):
+                raise ValueError(
+                    f"VecGoalCurriculum.proposer must return candidates of shape (n_starting_envs={len(indices)}, "
+                    f"n_candidates={self.n_candidates}, goal_dim={int(np.prod(goal_shape))}), got {candidates.shape}."
+                )
         start_obs = {key: np.asarray(value)[indices] for key, value in obs.items()}
         sampled = time.perf_counter()
         chosen = self.selector.select(start_obs, candidates, self._rng)

@@ -453,25 +453,30 @@ def test_chosen_goals_count_only_episodes_that_took_a_step(tmp_path: Any) -> Non
     env = curriculum()
     model = tiny_model(env)
     callback = VDSCallback(**TINY_VDS)
-    # 150 vec steps of 2 envs, T = 50: 2 first goals, 2 at steps 50 and 100; those chosen at step 150 are pending.
+    # 150 vec steps of 2 envs, T = 50: 2 first goals, 2 at steps 50 and 100; the episodes begun at step 150 wait
+    # for theirs, which the next rollout start chooses after training (none chosen, none pending, none counted).
     model.learn(300, callback=callback)
-    assert len(env.chosen_goals) == 6 and env.pending_goals().shape == (2, 2)
-    pending = env.pending_goals()
-    # The next learn plays them (no reset in between), and leaves those of step 200 pending.
+    assert len(env.chosen_goals) == 6 and env.pending_goals().shape == (0, 2)
+    # The next learn chooses and plays them (no reset in between); those of step 200 wait again.
     model.learn(100, callback=callback, reset_num_timesteps=False)
-    assert len(env.chosen_goals) == 8 and env.pending_goals().shape == (2, 2)
-    np.testing.assert_array_equal(np.array(env.chosen_goals[6:]), pending)
+    assert len(env.chosen_goals) == 8 and env.pending_goals().shape == (0, 2)
+    # Stepped outside learn(), the waiting episodes keep the env's own goals (the observation showed them).
+    with pytest.warns(UserWarning, match=r"stepped before the deferred goals were chosen"):
+        env.step(np.zeros((2, 2), dtype=np.float32))
+    env.step(np.zeros((2, 2), dtype=np.float32))
+    assert len(env.chosen_goals) == 10
+    env.reset()
     # A resume restores chosen_goals as saved; its learn() resets the envs: the pending goals are never counted.
     model.save(tmp_path / "model")
     callback.save(tmp_path / "model")
-    saved_goals = list(env.chosen_goals)
+    saved_goals = list(env.chosen_goals)[:8]
     resumed_env = curriculum()
     resumed = DDPG.load(tmp_path / "model", env=resumed_env)
     restored = VDSCallback.load(tmp_path / "model", model=resumed)
     resumed_env.chosen_goals = saved_goals
     resumed.learn(100, callback=restored, reset_num_timesteps=False)
-    # 8 saved, 2 from the resumed reset, none from its step 50 (pending).
-    assert len(resumed_env.chosen_goals) == 10 and len(resumed_env.pending_goals()) == 2
+    # 8 saved, 2 from the resumed reset, none from its step 50 (waiting for the next rollout).
+    assert len(resumed_env.chosen_goals) == 10 and len(resumed_env.pending_goals()) == 0
 
 
 def test_maze_goals_at_cell_edges_stay_in_their_cells() -> None:

@@ -351,3 +351,21 @@ def test_resume_in_the_default_directory_keeps_the_checkpoints_n_envs(tmp_path, 
     with open(tmp_path / "runs" / "MazeA-v0_sac+her_s0" / "checkpoint" / "meta.json") as file:
         meta = json.load(file)
     assert meta["timesteps"] == 200 and meta["config"]["n_envs"] == 2
+
+
+@pytest.mark.parametrize(
+    "env_id, steps, packages",
+    [("PointMaze_UMaze-v3", 1200, []), ("PandaReach-v3", 200, ["--gym-packages", "panda_gym"])],
+)
+def test_cli_trains_goal_envs_sb3_vds_does_not_ship(env_id, steps, packages, tmp_path, capsys):
+    if packages:
+        pytest.importorskip(packages[-1])
+    log_dir = str(tmp_path / "run")
+    args = ["--env", env_id, *packages, "--timesteps", str(steps), "--eval-freq", str(steps), "--log-dir", log_dir]
+    assert train.main([*args, *TINY_CLI, *TINY_NETS, "--verbose", "1"]) == 0
+    out = capsys.readouterr().out
+    limit = {"PointMaze_UMaze-v3": 300, "PandaReach-v3": 50}[env_id]
+    assert f"{env_id}: T = {limit} (its spec's time limit)" in out
+    summary = run_dir.RunDirectory(log_dir).read_summary()
+    assert summary["timesteps"] == steps and summary["vds_update_seconds"] > 0
+    assert [int(row["timesteps"]) for row in read_rows(os.path.join(log_dir, "evaluations.csv"))] == [steps]

@@ -502,19 +502,3 @@ def test_evaluation_reads_the_success_key_the_env_reports():
     env = make_vec_env("PointMaze_UMaze-v3", n_envs=2, env_kwargs=SHORT, wrapper_class=GoalAtStart)
     assert evaluate_success(StandStill(), env, 4)["success_rate"] == 1.0  # info["success"], not is_success
     assert info_success({"is_success": 1.0}) == 1.0 and info_success({"success": False}) == 0.0 and info_success({}) == 0.0
-
-
-def test_quickstart_code_path_on_pointmaze():
-    # The README's quickstart with PointMaze's 300-step episodes: learning_starts covers one episode per env.
-    env = VecGoalCurriculum(make_vec_env("PointMaze_UMaze-v3", n_envs=2))
-    T = env.get_attr("spec")[0].max_episode_steps
-    model = DDPG(
-        "MultiInputPolicy",
-        env,
-        replay_buffer_class=HerReplayBuffer,
-        learning_starts=T * 2,
-        buffer_size=2000,
-        policy_kwargs={"net_arch": [16]},
-    )
-    model.learn(T * 2 + 20, callback=VDSCallback(ensemble_size=3, n_candidates=32, hidden_sizes=(16,), batch_size=16))
-    assert model.num_timesteps >= T * 2 + 20

@@ -22,10 +22,10 @@ ROOT = pathlib.Path(__file__).resolve().parent.parent
 ZOO_ENVS = ["MazeA-v0", "MazeB-v0", "MazeC-v0", "FetchReach-v4", "FetchPush-v4", "FetchPickAndPlace-v4", "FetchSlide-v4"]
 
 
-def zoo_arguments(algo, env_id, log_folder, n_timesteps=400):
+def zoo_arguments(algo, env_id, log_folder, n_timesteps=400, packages=("sb3_vds",)):
     """The documented command's arguments, with a tiny budget and a small evaluation (on the zoo's wrapped eval env)."""
     return [
-        *("--algo", algo, "--env", env_id, "--gym-packages", "sb3_vds", "--conf-file", "sb3_vds.zoo"),
+        *("--algo", algo, "--env", env_id, "--gym-packages", *packages, "--conf-file", "sb3_vds.zoo"),
         *("-n", str(n_timesteps), "--eval-freq", "200", "--eval-episodes", "2", "--num-threads", "1"),
         *("-f", str(log_folder), "--seed", "0"),
     ]
@@ -86,6 +86,25 @@ def test_zoo_cli_trains_with_vds(tmp_path):
     assert "disagreement_mean" in result.stdout
     assert "Success rate:" in result.stdout  # the zoo's evaluation ran
     assert np.load(run_dir / "evaluations.npz")["successes"].shape == (2, 2)
+
+
+@pytest.mark.parametrize(
+    "env_id, steps, packages",
+    [("PointMaze_UMaze-v3", 700, ("sb3_vds",)), ("PandaReach-v3", 300, ("sb3_vds", "panda_gym"))],
+)
+def test_zoo_trains_goal_envs_sb3_vds_does_not_ship(env_id, steps, packages, tmp_path):
+    # No entry of their own: the conf's fallback for any goal env (T and learning_starts from the env's spec).
+    pytest.importorskip(packages[-1])
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+    arguments = zoo_arguments("ddpg", env_id, tmp_path, n_timesteps=steps, packages=packages)
+    arguments[arguments.index("--eval-freq") + 1] = str(steps)
+    result = subprocess.run(
+        [sys.executable, "-m", "rl_zoo3.train", *arguments], cwd=ROOT, env=env, capture_output=True, text=True, timeout=300
+    )
+    assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-3000:]
+    assert (tmp_path / "ddpg" / f"{env_id}_1" / f"{env_id}.zip").is_file()
+    updates = [int(line.split("|")[2]) for line in result.stdout.splitlines() if "ensemble_updates" in line]
+    assert updates and updates[-1] > 0
 
 
 def test_vds_drives_the_training_env_only(tmp_path, monkeypatch):
