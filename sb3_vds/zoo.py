@@ -34,6 +34,7 @@ import sys
 from collections.abc import Sequence
 from typing import Any
 
+import gymnasium as gym
 from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_vds.presets import ALGORITHMS, ENV_DEFAULTS, env_defaults, her_kwargs, paper_n_envs
@@ -78,7 +79,18 @@ def zoo_hyperparams(algo: str, env_ids: Sequence[str] = ()) -> dict[str, dict[st
     entries: dict[str, dict[str, Any]] = {}
     every = {**ENV_DEFAULTS, **{env_id: env_defaults(env_id) for env_id in env_ids if env_id not in ENV_DEFAULTS}}
     for env_id, defaults in every.items():
-        kwargs = her_kwargs(algo, defaults.max_episode_steps)
+        success_key = "is_success"
+        if env_id in ENV_DEFAULTS:
+            kwargs = her_kwargs(algo, defaults.max_episode_steps)
+        else:
+            # An env sb3_vds does not ship: its own reward convention sets the target clip (0/1 rewards of
+            # PointMaze/AntMaze), and the monitor records the success key it reports (theirs is "success").
+            probe = gym.make(env_id)
+            kwargs = her_kwargs(algo, defaults.max_episode_steps, env=probe)
+            probe.reset(seed=0)
+            info = probe.step(probe.action_space.sample())[-1]
+            success_key = "success" if "success" in info and "is_success" not in info else "is_success"
+            probe.close()
         policy = kwargs.pop("policy")
         kwargs.pop("replay_buffer_class")
         entries[env_id] = {
@@ -93,7 +105,7 @@ def zoo_hyperparams(algo: str, env_ids: Sequence[str] = ()) -> dict[str, dict[st
             "env_wrapper": "sb3_vds.CurriculumGoalWrapper",
             "vec_env_wrapper": "sb3_vds.zoo.goal_curriculum",
             "callback": [{"sb3_vds.VDSCallback": dict(VDS_KWARGS)}],
-            "monitor_kwargs": {"info_keywords": ("is_success",)},
+            "monitor_kwargs": {"info_keywords": (success_key,)},
         }
     return entries
 

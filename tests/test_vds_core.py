@@ -443,8 +443,9 @@ def test_every_algorithm_trains_with_vds(algo_index, her):
     # One ensemble update per policy gradient step (updates_per_step=1): 2 training phases of 4 steps.
     assert callback.n_ensemble_updates == model._n_updates == 8
     assert model.logger.name_to_value["vds/ensemble_loss"] > 0
-    # First reset, then 3 auto-resets per env in 150 vec steps; the goals chosen at the last step took no step yet.
-    assert len(env.chosen_goals) == 2 + 2 * 2 and len(env.pending_goals()) == 2
+    # First reset, then 3 auto-resets per env in 150 vec steps; the episodes begun at the last step wait for
+    # their goals until the next rollout starts (chosen after its training): none chosen, none pending.
+    assert len(env.chosen_goals) == 2 + 2 * 2 and len(env.pending_goals()) == 0
 
 
 def test_paper_preset_builds_the_papers_ensemble_and_trains_it_every_policy_step():
