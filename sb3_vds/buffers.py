@@ -4,19 +4,15 @@ The ensemble trains on the same transitions as the agent, without a second buffe
 ``K * B`` transitions is drawn and shuffled, and member k takes the k-th slice (Section 3.2 of
 the paper: disjoint minibatches plus separate initialisation make the members disagree where data is scarce).
 
-:func:`grow_replay_buffer` lets a resumed run train past the budget its buffer was sized for;
-:func:`cover_first_episodes` keeps HER from sampling before the first episodes end.
+:func:`grow_replay_buffer` lets a resumed run train past the budget its buffer was sized for.
 """
 
 from __future__ import annotations
 
-import warnings
-
 import numpy as np
 import torch as th
 from stable_baselines3.common.buffers import DictReplayBuffer, ReplayBuffer
-from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
-from stable_baselines3.common.type_aliases import DictReplayBufferSamples, TrainFreq, TrainFrequencyUnit
+from stable_baselines3.common.type_aliases import DictReplayBufferSamples
 from stable_baselines3.common.vec_env import VecNormalize
 from stable_baselines3.her.her_replay_buffer import HerReplayBuffer
 
@@ -162,48 +158,3 @@ def grow_replay_buffer(replay_buffer: ReplayBuffer, buffer_size: int, n_added: i
         if isinstance(current_start, np.ndarray):
             current_start[current_start == 0] = old
     replay_buffer.buffer_size = slots
-
-
-def training_cycle(model: OffPolicyAlgorithm) -> int | None:
-    """Env steps (summed over envs) between two of SB3's training phases, or None where episodes set it.
-
-    SB3's ``learn`` trains, and stops, only at the end of a rollout, so a run trains a whole number of cycles.
-
-    :param model: an off-policy model with its env set
-    :return: ``train_freq`` (in steps) times the number of envs
-    """
-    env = model.get_env()
-    train_freq = model.train_freq
-    if not isinstance(train_freq, TrainFreq) or train_freq.unit != TrainFrequencyUnit.STEP:
-        return None
-    return int(train_freq.frequency) * (1 if env is None else env.num_envs)
-
-
-def cover_first_episodes(model: OffPolicyAlgorithm) -> int:
-    """Raise ``model.learning_starts`` to one full episode per env where HER would otherwise fail.
-
-    ``HerReplayBuffer`` samples only from finished episodes: SB3 raises "Unable to sample before the end of the
-    first episode" when its first training phase (the first rollout end past ``learning_starts``) comes
-    before the envs' first episodes end (e.g. the usual 100 against PointMaze's 300 steps x 2 envs). That
-    model would crash anyway, so it gets ``T * n_envs`` instead, with a warning that names it; a model whose
-    first training phase already comes after the first episodes is left as it is.
-
-    :param model: an off-policy model with its env set
-    :return: the model's ``learning_starts`` afterwards
-    """
-    env = model.get_env()
-    cycle = training_cycle(model)
-    if not isinstance(model.replay_buffer, HerReplayBuffer) or env is None or cycle is None:
-        return model.learning_starts  # trained per episode: only after episodes end
-    limit = getattr(env.get_attr("spec", indices=[0])[0], "max_episode_steps", None)
-    needed = 0 if limit is None else int(limit) * env.num_envs
-    first_training = (model.learning_starts // cycle + 1) * cycle
-    if first_training < needed:
-        warnings.warn(
-            f"learning_starts={model.learning_starts} starts training at step {first_training}, before the first "
-            f"episodes end ({limit} steps x {env.num_envs} envs), where SB3's HerReplayBuffer cannot sample: using "
-            f"learning_starts={needed}. Pass learning_starts={needed} (or more) to silence this.",
-            stacklevel=3,
-        )
-        model.learning_starts = needed
-    return model.learning_starts

@@ -21,12 +21,13 @@ from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
 from sb3_vds._deprecation import module_getattr
 from sb3_vds._validation import check_bool, check_float, check_int
-from sb3_vds.buffers import cover_first_episodes, sample_ensemble_batch
+from sb3_vds.buffers import sample_ensemble_batch
 from sb3_vds.ensemble import QEnsemble
 from sb3_vds.rewards import check_target_clip, env_target_clip
+from sb3_vds.rollouts import cover_first_episodes, rollout_ends
 from sb3_vds.selectors import ValueDisagreementSelector, resolve_disagreement
 from sb3_vds.vds_state import ARCHITECTURE_KEYS, STATE_ENTRY, env_signature, read_state, short_error, zip_path
-from sb3_vds.wrapper import VecGoalCurriculum, find_curriculum, rollout_ends
+from sb3_vds.wrapper import VecGoalCurriculum, find_curriculum
 
 
 class VDSCallback(BaseCallback):

@@ -16,7 +16,7 @@ simplest case a ``candidate_sampler`` callable replaces ``sample_goals``.
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any
+from typing import Any, SupportsFloat
 
 import gymnasium as gym
 import numpy as np
@@ -24,7 +24,7 @@ import numpy as np
 from sb3_vds.goal_checks import OWN_GOAL_ENV_ROUTE, check_candidates
 from sb3_vds.panda import is_panda_task_env, panda_goals, set_panda_goal
 from sb3_vds.robotics_mazes import is_robotics_maze, robotics_maze_goals, set_robotics_maze_goal
-from sb3_vds.worker_errors import WorkerError, run_captured
+from sb3_vds.worker_errors import INFO_KEY, WorkerError, run_captured
 
 #: ``candidate_sampler(env, n, rng) -> goals (n, goal_dim)``: draws candidates for an unsupported env
 #: (``env`` is the unwrapped environment, already reset for the new episode).
@@ -244,7 +244,8 @@ class CurriculumGoalWrapper(gym.Wrapper):
         make_vec_env("FetchPush-v4", n_envs=2, vec_env_cls=SubprocVecEnv, wrapper_class=CurriculumGoalWrapper)
 
     Inside a worker process, its errors (an env it cannot serve, a sampler that fails) reach the main process
-    with their own message through :meth:`curriculum_call`, instead of killing the worker.
+    with their own message through :meth:`curriculum_call`, and so do the env's own ``step``/``reset`` errors
+    (in the info dict), instead of killing the worker.
 
     :param env: the environment
     :param candidate_sampler: see :class:`GoalSource`
@@ -259,6 +260,28 @@ class CurriculumGoalWrapper(gym.Wrapper):
         #: The error of building the goal source in a worker, re-raised by the curriculum in the main process.
         self._creation_error = created if isinstance(created, WorkerError) else None
         self._goal_source = created if isinstance(created, GoalSource) else None
+        self._last_observation: Any = None
+
+    def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
+        """The env's reset; in a worker, its error is returned in the info dict (:data:`~sb3_vds.worker_errors.INFO_KEY`)."""
+        if not _in_worker_process():
+            return self.env.reset(**kwargs)
+        result = run_captured(lambda: self.env.reset(**kwargs))
+        if isinstance(result, WorkerError):
+            # A placeholder observation: the curriculum raises the error before anything reads it.
+            return self.observation_space.sample(), {INFO_KEY: result}
+        self._last_observation = result[0]
+        return result
+
+    def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
+        """The env's step; in a worker, its error is returned in the info dict, the episode going on."""
+        if not _in_worker_process():
+            return self.env.step(action)
+        result = run_captured(self.env.step, action)
+        if isinstance(result, WorkerError):
+            return self._last_observation, 0.0, False, False, {INFO_KEY: result}
+        self._last_observation = result[0]
+        return result
 
     def _source(self) -> GoalSource:
         if self._goal_source is None:

@@ -24,7 +24,6 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 
 import sb3_vds
 from sb3_vds.arguments import CommandLineParser, non_negative_int, positive_int
-from sb3_vds.buffers import training_cycle
 from sb3_vds.envs import MazeEnv
 from sb3_vds.experiment import (
     RunParts,
@@ -48,6 +47,7 @@ from sb3_vds.presets import (
     env_defaults,
     paper_n_envs,
 )
+from sb3_vds.rollouts import training_cycle
 from sb3_vds.run_dir import HEATMAPS_DIR, RunDirectory
 from sb3_vds.selectors import DISAGREEMENT_FUNCTIONS
 

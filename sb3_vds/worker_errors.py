@@ -2,8 +2,9 @@
 
 SB3's worker lets an exception kill its process: the traceback goes to the worker's stderr and the main
 process only sees ``EOFError``/``ConnectionResetError``. :class:`~sb3_vds.CurriculumGoalWrapper` catches the
-errors of the curriculum's calls (``sample_goals``, ``set_goal``) and returns a :class:`WorkerError`; the
-curriculum re-raises it in the main process.
+errors of the curriculum's calls (``sample_goals``, ``set_goal``) and returns a :class:`WorkerError`, and those
+of the env's own ``step``/``reset`` in the info dict under :data:`INFO_KEY`; the curriculum re-raises them in
+the main process.
 """
 
 from __future__ import annotations
@@ -14,6 +15,9 @@ from dataclasses import dataclass
 from typing import Any, TypeVar
 
 T = TypeVar("T")
+
+#: The info key under which a worker's ``step``/``reset`` returns its error instead of dying.
+INFO_KEY = "sb3_vds_worker_error"
 
 #: Exceptions re-raised with their own type (others become RuntimeError with the type's name).
 _REBUILT = {error.__name__: error for error in (ValueError, TypeError, KeyError, IndexError, AttributeError, RuntimeError)}
@@ -69,3 +73,15 @@ def raise_worker_error(result: Any, call: str) -> Any:
     if isinstance(result, WorkerError):
         raise result.to_exception(call)
     return result
+
+
+def raise_info_errors(infos: Any, call: str) -> None:
+    """Raise the first :class:`WorkerError` that a worker's ``step``/``reset`` put into its info dict.
+
+    :param infos: the vec env's infos (one dict per env)
+    :param call: what was called, for the message (``"step()"``, ``"reset()"``)
+    """
+    for index, info in enumerate(infos or ()):
+        error = info.get(INFO_KEY) if isinstance(info, dict) else None
+        if isinstance(error, WorkerError):
+            raise error.to_exception(f"the env's own {call} of env {index}")

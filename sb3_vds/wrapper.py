@@ -8,7 +8,6 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
-from stable_baselines3.common.utils import should_collect_more_steps
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecEnvWrapper, VecNormalize
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepReturn
 
@@ -16,7 +15,7 @@ from sb3_vds._validation import check_int
 from sb3_vds.goal_checks import check_candidates
 from sb3_vds.goal_sources import CandidateSampler, GoalSource
 from sb3_vds.selectors import GoalSelector, UniformGoalSelector
-from sb3_vds.worker_errors import raise_worker_error
+from sb3_vds.worker_errors import raise_info_errors, raise_worker_error
 
 #: What a SubprocVecEnv worker's death looks like in the main process.
 _WORKER_DIED = (EOFError, ConnectionError, BrokenPipeError)
@@ -27,7 +26,7 @@ def _worker_died(call: str, venv: VecEnv) -> RuntimeError:
         f"A {type(venv).__name__} worker process died during {call}: the real error is the traceback printed in its "
         "stderr above. To get it raised in this process, build the vec env with vec_env_cls=DummyVecEnv, or wrap each "
         "env in sb3_vds.CurriculumGoalWrapper (make_vec_env(..., wrapper_class=CurriculumGoalWrapper)), which sends "
-        "the errors of sample_goals/set_goal back here."
+        "the errors of the env's step/reset and of sample_goals/set_goal back here."
     )
 
 
@@ -241,6 +240,7 @@ class VecGoalCurriculum(VecEnvWrapper):
             obs = self.venv.reset()
         except _WORKER_DIED as error:
             raise _worker_died("reset()", self.venv) from error
+        raise_info_errors(getattr(self.venv, "reset_infos", None), "reset()")
         self._deferred = None
         self._choose_goals(obs, np.arange(self.num_envs))  # type: ignore[arg-type]
         return obs
@@ -289,6 +289,7 @@ class VecGoalCurriculum(VecEnvWrapper):
             obs, rewards, dones, infos = self.venv.step_wait()
         except _WORKER_DIED as error:
             raise _worker_died("step()", self.venv) from error
+        raise_info_errors(infos, "step()")
         starting = np.flatnonzero(dones)
         if len(starting) > 0 and self.defer_choice:
             self._deferred = (obs, starting)  # type: ignore[assignment]
@@ -368,16 +369,6 @@ class VecGoalCurriculum(VecEnvWrapper):
         """
         self._rng.bit_generator.state = state["rng_state"]
         self.n_candidates = int(state["n_candidates"])
-
-
-def rollout_ends(sb3_locals: dict[str, Any]) -> bool:
-    """Whether the step a callback's ``on_step`` sees is the last of SB3's rollout (training follows it).
-
-    :param sb3_locals: ``BaseCallback.locals`` inside ``OffPolicyAlgorithm.collect_rollouts``
-    :return: True when SB3 collects no more steps in this rollout
-    """
-    episodes = int(sb3_locals["num_collected_episodes"]) + int(np.sum(sb3_locals["dones"]))
-    return not should_collect_more_steps(sb3_locals["train_freq"], int(sb3_locals["num_collected_steps"]), episodes)
 
 
 def find_curriculum(env: VecEnv | None, needed_by: str = "VDSCallback") -> VecGoalCurriculum:

@@ -450,6 +450,37 @@ def test_a_worker_that_dies_in_step_is_reported_with_the_way_to_its_error():
         GoalSource(gym.make("FetchReach-v4")).set_goal(np.zeros(2))
 
 
+class BreaksInReset(gym.Wrapper):
+    def reset(self, **kwargs):
+        raise ValueError("the env's own reset failed")
+
+
+def _breaks_then_curriculum(breaker):
+    return lambda env: CurriculumGoalWrapper(breaker(env))
+
+
+@pytest.mark.parametrize(
+    "breaker, call, error, message",
+    [
+        (BreaksInStep, "step", RuntimeError, "the env's own step failed"),
+        (BreaksInReset, "reset", ValueError, "the env's own reset failed"),
+    ],
+)
+def test_env_errors_inside_a_worker_reach_the_main_process_with_their_message(breaker, call, error, message):
+    # With CurriculumGoalWrapper (the documented SubprocVecEnv route) the worker survives and returns its error.
+    venv = make_vec_env("MazeA-v0", n_envs=2, vec_env_cls=SubprocVecEnv, wrapper_class=_breaks_then_curriculum(breaker))
+    try:
+        env = VecGoalCurriculum(venv, n_candidates=4)
+        where = rf"\(raised in the SubprocVecEnv worker by the env's own {call}\(\) of env 0; worker traceback:"
+        pattern = rf"{message}\n{where}(.|\n)*test_goal_envs.py\", line \d+, in {call}"
+        with pytest.raises(error, match=pattern):
+            env.reset()
+            env.step(np.zeros((2, 2)))
+        assert all(process.is_alive() for process in venv.processes)
+    finally:
+        venv.close()
+
+
 # Reward and success conventions; long episodes ----------------------------------------------------------
 
 
