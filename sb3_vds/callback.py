@@ -208,12 +208,12 @@ class VDSCallback(BaseCallback):
         # HER/VDS loop chose them after each cycle's training; SB3's auto-reset comes before it).
         assert self.curriculum is not None
         if not rollout_ends(self.locals):
-            self.curriculum.choose_deferred_goals()
+            self.curriculum.choose_deferred_goals(self.locals.get("new_obs"))
         return True
 
     def _on_rollout_start(self) -> None:
         assert self.curriculum is not None
-        self.curriculum.choose_deferred_goals()
+        self.curriculum.choose_deferred_goals(self.model._last_obs, self.model._last_original_obs)  # type: ignore[arg-type]
 
     def _on_rollout_end(self) -> None:
         model = self.model

@@ -245,12 +245,14 @@ class VecGoalCurriculum(VecEnvWrapper):
         self._choose_goals(obs, np.arange(self.num_envs))  # type: ignore[arg-type]
         return obs
 
-    def choose_deferred_goals(self) -> int:
+    def choose_deferred_goals(self, *copies: dict[str, np.ndarray] | None) -> int:
         """Choose the goals that ``step`` left to this call (:attr:`defer_choice`), now.
 
-        The goals, and the starts that a goal moved, are written into that step's observation arrays in place:
-        the observation SB3 keeps as ``model._last_obs`` for the next action, so that the policy acts on them.
+        The goals, and the starts that a goal moved, are written into that step's observation arrays in place
+        (the observation SB3 keeps as ``model._last_obs`` for the next action, so that the policy acts on
+        them) and into ``copies`` of it (a ``VecNormalize(norm_obs=False)`` above hands SB3 a copy).
 
+        :param copies: other observation dicts of the same step to update alike (None: skipped)
         :return: the number of goals chosen
         """
         if self._deferred is None:
@@ -258,6 +260,10 @@ class VecGoalCurriculum(VecEnvWrapper):
         obs, indices = self._deferred
         self._deferred = None
         self._choose_goals(obs, indices)
+        for copy in copies:
+            if copy is not None and copy is not obs:
+                for key, value in obs.items():
+                    copy[key][indices] = value[indices]
         return len(indices)
 
     def step_async(self, actions: np.ndarray) -> None:

@@ -4,18 +4,23 @@ MazeA, 2 envs, the default configuration: a rollout is one 50-step episode per e
 policy updates (from the rollout that ends past learning_starts = 100) and 20 ensemble updates (0.5 per step).
 """
 
+import pytest
 from stable_baselines3 import DDPG
 from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.vec_env import VecNormalize
 
 from sb3_vds import VDSCallback, VecGoalCurriculum, eval_checkpoint
 from sb3_vds.presets import her_kwargs
 from sb3_vds.run_dir import RunDirectory
 from sb3_vds.selectors import ValueDisagreementSelector
+from sb3_vds.wrapper import find_curriculum
 
 
-def _model_and_callbacks(tmp_path):
+def _model_and_callbacks(tmp_path, normalize=False):
     env = VecGoalCurriculum(make_vec_env("MazeA-v0", n_envs=2, seed=0))
     kwargs = her_kwargs("ddpg", env=env)
+    if normalize:  # rewards only: SB3 then acts on VecNormalize's copy of the curriculum's observation
+        env = VecNormalize(env, norm_obs=False, norm_reward=True)
     kwargs["policy_kwargs"]["net_arch"] = [16]
     model = DDPG(env=env, seed=0, **kwargs)
     vds = VDSCallback(ensemble_size=2, hidden_sizes=(8,), batch_size=16, n_candidates=16)
@@ -56,8 +61,9 @@ def test_each_goal_and_evaluation_sees_the_training_before_it(tmp_path, monkeypa
     assert model._n_updates == 120
 
 
-def test_the_curriculum_writes_the_chosen_goal_into_the_observation_the_policy_acts_on(tmp_path, monkeypatch):
-    model, vds, evaluations = _model_and_callbacks(tmp_path)
+@pytest.mark.parametrize("normalize", [False, True], ids=["plain", "vec-normalize"])
+def test_the_curriculum_writes_the_chosen_goal_into_the_observation_the_policy_acts_on(tmp_path, monkeypatch, normalize):
+    model, vds, evaluations = _model_and_callbacks(tmp_path, normalize)
     acted = []
     predict = model.predict
 
@@ -68,7 +74,7 @@ def test_the_curriculum_writes_the_chosen_goal_into_the_observation_the_policy_a
 
     monkeypatch.setattr(model, "predict", spy_predict)
     model.learn(300, callback=[vds, evaluations])
-    chosen = model.get_env().chosen_goals
+    chosen = find_curriculum(model.get_env()).chosen_goals
     # 2 first goals, then 2 per episode start at steps 100 and 200 (those of 300 are pending). SB3 acts at
     # random before learning_starts (100 steps: 50 vec steps), then asks the policy at every vec step: the
     # goals chosen at 100 and 200 after training are the ones it acted on at those episodes' first steps.
