@@ -15,3 +15,14 @@ def test_sigkill_at_any_instant_resumes_to_every_row_once(tmp_path):
     covered = {trial.point.split(":")[1] for trial in trials}
     assert {"model.zip", "replay_buffer.pkl", "chosen_goals.npy.tmp", "random_state.pkl.tmp", "meta.json.tmp"} <= covered
     assert {"evaluations.csv.tmp", "progress.csv.tmp", "summary.json.tmp", "checkpoint.tmp"} <= covered
+
+
+def test_the_committed_slow_run_killed_the_run_at_every_instant_and_lost_nothing():
+    # benchmarks/results/fault_injection.csv: the 60-instant version (python -m benchmarks.fault_injection).
+    from conftest import ROOT, read_rows
+
+    from benchmarks.fault_injection import all_points
+
+    rows = read_rows(f"{ROOT}/benchmarks/results/fault_injection.csv")
+    assert [row["point"] for row in rows] == all_points() and len(rows) >= 50
+    assert all(row["killed"] == "True" and row["ok"] == "True" and row["problem"] == "" for row in rows), rows
