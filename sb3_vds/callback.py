@@ -2,13 +2,9 @@
 
 from __future__ import annotations
 
-import inspect
-import io
 import math
 import os
 import time
-import warnings
-import zipfile
 from collections.abc import Callable, Sequence
 from numbers import Integral
 from typing import Any
@@ -16,20 +12,20 @@ from typing import Any
 import numpy as np
 import torch as th
 from stable_baselines3.common.base_class import BaseAlgorithm
-from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
 from sb3_vds._deprecation import module_getattr
 from sb3_vds._validation import check_bool, check_float, check_int
 from sb3_vds.buffers import cover_first_episodes, sample_ensemble_batch
+from sb3_vds.curriculum_callback import CurriculumCallback
 from sb3_vds.ensemble import QEnsemble
 from sb3_vds.rewards import check_target_clip, env_target_clip
 from sb3_vds.selectors import ValueDisagreementSelector, resolve_disagreement
-from sb3_vds.vds_state import ARCHITECTURE_KEYS, STATE_ENTRY, env_signature, read_state, short_error, zip_path
-from sb3_vds.wrapper import VecGoalCurriculum, find_curriculum, rollout_ends
+from sb3_vds.vds_state import ARCHITECTURE_KEYS, STATE_ENTRY, env_signature, read_state, short_error
+from sb3_vds.wrapper import VecGoalCurriculum
 
 
-class VDSCallback(BaseCallback):
+class VDSCallback(CurriculumCallback):
     """Value Disagreement Sampling: train a K-member Q-ensemble and choose training goals where it disagrees.
 
     Add it to ``model.learn`` on a model whose env is a :class:`~sb3_vds.VecGoalCurriculum`::
@@ -67,6 +63,12 @@ class VDSCallback(BaseCallback):
     trains on. ``learn`` resets the new env before callbacks start, so call ``vds_callback.init_callback(model)``
     right after ``set_env`` to have the value-disagreement sampler choose those first goals too.
     """
+
+    STATE_ENTRY = STATE_ENTRY
+    STATE_NAME = "VDS"
+    HANDLE = "vds_callback"
+    CARRIED_STATE = "the ensemble and the generators"
+    LOG_PREFIX = "vds"
 
     def __init__(
         self,
@@ -117,32 +119,14 @@ class VDSCallback(BaseCallback):
         self.relabel = check_bool("VDSCallback", "relabel", relabel)
         self.clip_return = check_bool("VDSCallback", "clip_return", clip_return)
         self.ensemble: QEnsemble | None = None
-        self.curriculum: VecGoalCurriculum | None = None
         self.n_ensemble_updates = 0
         self._update_budget = 0.0
         self._losses: list[float] = []
-        self._rng = np.random.default_rng()
-        self._attached_to: BaseAlgorithm | None = None
-        self._pending_state: dict[str, Any] | None = None
-        self._pending_path: str | None = None
-        #: Wall-clock seconds spent sampling ensemble batches and updating the ensemble.
-        self.update_seconds = 0.0
 
     # Set-up ------------------------------------------------------------------------------------------
 
-    def _init_callback(self) -> None:
-        if self._attached_to is self.model:
-            curriculum = find_curriculum(self.model.get_env())
-            if curriculum is not self.curriculum:
-                self._reattach(curriculum)
-            return
-        model = self.model
-        if not isinstance(model, OffPolicyAlgorithm) or not hasattr(model.policy, "actor"):
-            raise TypeError(
-                f"VDSCallback supports the off-policy actor-critics DDPG, TD3, SAC (SB3) and TQC (sb3-contrib), "
-                f"got {type(model).__name__}."
-            )
-        self.curriculum = find_curriculum(model.get_env())
+    def _setup(self, model: OffPolicyAlgorithm) -> None:
+        assert self.curriculum is not None
         # The policy's own target clip must fit the env's rewards too (e.g. not (-T, 0) on 0/1 rewards).
         check_target_clip(getattr(model.policy, "target_q_clip", None), self.curriculum, model.gamma)
         cover_first_episodes(model)
@@ -159,60 +143,22 @@ class VDSCallback(BaseCallback):
         )
         # Seeded from the model's seed, apart from SB3's own streams: same seed, same run.
         self._rng = np.random.default_rng(None if model.seed is None else [model.seed, 0x454E53])
-        self.curriculum.selector = ValueDisagreementSelector(self.ensemble, self.disagreement)
-        self.curriculum.defer_choice = True
-        if self.n_candidates is not None:
-            self.curriculum.n_candidates = self.n_candidates
-        if self._pending_state is not None:
-            self._restore(self._pending_state)
-            self._pending_state = None
-        self._attached_to = model
 
-    def _check_normalization(self) -> None:
-        normalize_env = self.model._vec_normalize_env
-        if normalize_env is not None and normalize_env.norm_obs:
-            raise ValueError(
-                "VDSCallback scores candidates on raw observations, but VecNormalize(norm_obs=True) trains the networks on "
-                "normalised ones: use VecNormalize(..., norm_obs=False) (reward normalisation only) and normalise "
-                "inside the policy instead (sb3_vds.policies.HerTD3Policy, normalize=True)."
-            )
-
-    def _reattach(self, curriculum: VecGoalCurriculum) -> None:
-        """Follow ``model.set_env``: score the new curriculum's goals with the same ensemble."""
+    def _install(self, curriculum: VecGoalCurriculum) -> None:
         assert self.ensemble is not None
         self._check_normalization()
         curriculum.selector = ValueDisagreementSelector(self.ensemble, self.disagreement)
         curriculum.defer_choice = True
         if self.n_candidates is not None:
             curriculum.n_candidates = self.n_candidates
-        already = len(curriculum.chosen_goals) + len(curriculum.pending_goals())
-        earlier = (
-            f"; the {already} goals it chose before (learn() resets the env before callbacks start) were its "
-            "own sampler's: call vds_callback.init_callback(model) right after set_env to score those too"
-            if already
-            else ""
+
+    def _reattach_summary(self, curriculum: VecGoalCurriculum) -> str:
+        return (
+            "the value-disagreement selector now chooses the new VecGoalCurriculum's goals "
+            f"(n_candidates={curriculum.n_candidates}), the ensemble trains on"
         )
-        warnings.warn(
-            f"VDSCallback: the model's env changed (model.set_env): the value-disagreement selector now chooses the "
-            f"new VecGoalCurriculum's goals (n_candidates={curriculum.n_candidates}), the ensemble trains on{earlier}.",
-            UserWarning,
-        )
-        self.curriculum = curriculum
 
     # Training ----------------------------------------------------------------------------------------
-
-    def _on_step(self) -> bool:
-        # Goals of episodes begun at this step are chosen right before their first action, by the networks as
-        # they are then: now within a rollout, after the rollout's training at its last step (the original
-        # HER/VDS loop chose them after each cycle's training; SB3's auto-reset comes before it).
-        assert self.curriculum is not None
-        if not rollout_ends(self.locals):
-            self.curriculum.choose_deferred_goals()
-        return True
-
-    def _on_rollout_start(self) -> None:
-        assert self.curriculum is not None
-        self.curriculum.choose_deferred_goals()
 
     def _on_rollout_end(self) -> None:
         model = self.model
@@ -253,15 +199,7 @@ class VDSCallback(BaseCallback):
             self.logger.record("vds/ensemble_loss", float(np.mean(self._losses)))
             self._losses = []
         self.logger.record("vds/ensemble_updates", self.n_ensemble_updates, exclude="tensorboard")
-        assert self.curriculum is not None
-        stats = self.curriculum.pop_goal_stats()
-        if stats:
-            for key in stats[0]:
-                values = [entry[key] for entry in stats if key in entry]
-                if key == "disagreement_max":
-                    self.logger.record("vds/disagreement_max", float(np.max(values)))
-                else:
-                    self.logger.record(f"vds/{key}", float(np.mean(values)))
+        self._log_goal_stats()
 
     # Save / load -------------------------------------------------------------------------------------
 
@@ -295,32 +233,9 @@ class VDSCallback(BaseCallback):
             "env": env_signature(self.curriculum),
         }
 
-    def _check_env(self, saved: dict[str, Any], source: str) -> None:
-        """Raise unless the saved state's env is this model's; warn if only the number of envs differs."""
-        assert self.curriculum is not None
-        current = env_signature(self.curriculum)
-        fix = (
-            f"load it into a model of the env it was saved with: "
-            f"Model.load(path, env=VecGoalCurriculum(make_vec_env({saved['env_id']!r}, n_envs={saved['n_envs']})))"
-        )
-        if saved["env_id"] is not None and current["env_id"] is not None and saved["env_id"] != current["env_id"]:
-            raise ValueError(f"{source} was saved on {saved['env_id']}, the model's env is {current['env_id']}: {fix}.")
-        for key in ("observation_space", "action_space"):
-            if saved[key] != current[key]:
-                raise ValueError(
-                    f"{source} was saved with the {key.replace('_', ' ')} {saved[key]}, the model's env has {current[key]}: "
-                    f"{fix}."
-                )
-        if saved["n_envs"] != current["n_envs"]:
-            warnings.warn(
-                f"{source} was saved with {saved['n_envs']} envs, the model's env has {current['n_envs']}: the ensemble "
-                "and the generators go on, but the goal sequence is not the one the saved run would have drawn.",
-                UserWarning,
-            )
-
     def _restore(self, state: dict[str, Any]) -> None:
         assert self.ensemble is not None and self.curriculum is not None
-        source = f"The VDS state of {self._pending_path}" if self._pending_path else "The VDS state"
+        source = self._state_source()
         if "env" in state:
             self._check_env(state["env"], source)
         try:
@@ -339,24 +254,24 @@ class VDSCallback(BaseCallback):
         self.n_ensemble_updates = int(state["n_ensemble_updates"])
         self._update_budget = float(state["update_budget"])
 
-    def save(self, path: str | os.PathLike[str]) -> None:
-        """Store the curriculum state in the model's zip, next to what ``model.save(path)`` wrote.
+    @classmethod
+    def _read_state(cls, path: str) -> dict[str, Any]:
+        return read_state(path)
 
-        Call it after ``model.save(path)`` (which rewrites the zip); ``Model.load`` ignores the entry.
+    @classmethod
+    def _check_overrides(cls, state: dict[str, Any], kwargs: dict[str, Any], path: str) -> None:
+        for key in ARCHITECTURE_KEYS:
+            saved = state["config"][key]
+            if key in kwargs and tuple(np.atleast_1d(kwargs[key]).tolist()) != tuple(np.atleast_1d(saved).tolist()):
+                raise ValueError(
+                    f"VDSCallback.load: {key}={kwargs[key]!r} differs from the saved ensemble's {saved!r} in {path}: "
+                    f"the saved weights need the same {key}; drop the override, or train a new VDSCallback."
+                )
 
-        :param path: the model's file (``.zip`` is added if missing, as SB3 does)
-        """
-        path = zip_path(path)
-        if not os.path.exists(path):
-            raise FileNotFoundError(f"{path} does not exist: call model.save(path) first, then vds_callback.save(path).")
-        buffer = io.BytesIO()
-        th.save(self.get_state(), buffer)
-        with zipfile.ZipFile(path) as archive:
-            entries = {name: archive.read(name) for name in archive.namelist() if name != STATE_ENTRY}
-        with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED) as archive:
-            for name, data in entries.items():
-                archive.writestr(name, data)
-            archive.writestr(STATE_ENTRY, buffer.getvalue())
+    @classmethod
+    def _check_config(cls, config: dict[str, Any]) -> None:
+        if config["disagreement"] is None:
+            raise ValueError("The saved disagreement function was a callable: pass disagreement=... to VDSCallback.load.")
 
     @classmethod
     def load(cls, path: str | os.PathLike[str], model: BaseAlgorithm | None = None, **kwargs: Any) -> VDSCallback:
@@ -368,29 +283,7 @@ class VDSCallback(BaseCallback):
         :param kwargs: settings to override (``disagreement`` is required if it was a callable)
         :return: the callback, to pass to ``model.learn(..., reset_num_timesteps=False)``
         """
-        path = zip_path(path)
-        state = read_state(path)
-        for key in ARCHITECTURE_KEYS:
-            saved = state["config"][key]
-            if key in kwargs and tuple(np.atleast_1d(kwargs[key]).tolist()) != tuple(np.atleast_1d(saved).tolist()):
-                raise ValueError(
-                    f"VDSCallback.load: {key}={kwargs[key]!r} differs from the saved ensemble's {saved!r} in {path}: "
-                    f"the saved weights need the same {key}; drop the override, or train a new VDSCallback."
-                )
-        settings = set(inspect.signature(cls).parameters)
-        unknown = sorted(set(kwargs) - settings)
-        if unknown:
-            raise TypeError(f"VDSCallback.load: unknown settings {unknown}; the ones it can override: {sorted(settings)}.")
-        config = {**state["config"], **kwargs}
-        if config["disagreement"] is None:
-            raise ValueError("The saved disagreement function was a callable: pass disagreement=... to VDSCallback.load.")
-        callback = cls(**config)
-        callback._pending_state = state
-        callback._pending_path = path
-        if model is not None:
-            # The next learn() resets the env before callbacks start: attached now, the restored selector
-            # already chooses those goals.
-            callback.init_callback(model)
+        callback: VDSCallback = super().load(path, model, **kwargs)
         return callback
 
 

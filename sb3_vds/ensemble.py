@@ -20,6 +20,21 @@ from stable_baselines3.common.utils import obs_as_tensor, polyak_update
 from torch import nn
 
 
+@th.no_grad()
+def deterministic_actions(policy: BasePolicy, observations: dict[str, th.Tensor]) -> th.Tensor:
+    """The policy's deterministic actions pi(o, g) for a batch of observations, through its own preprocessing.
+
+    DDPG/TD3's actor output, SAC/TQC's squashed mean (VDS, Section 3.2: Q_k(s0, g, pi(s0, g)); MEGA scores its
+    candidates with the critic at the same action).
+
+    :param policy: the SB3 policy
+    :param observations: a batch of dict observations (tensors on the policy's device), each key ``(B, ...)``
+    :return: actions ``(B, A)`` in the buffer's [-1, 1] scale
+    """
+    actions = policy._predict(observations, deterministic=True)  # type: ignore[arg-type]
+    return actions.float().reshape(len(actions), -1)
+
+
 class BatchedLinear(nn.Module):
     """K independent linear layers applied with one batched matrix product.
 
@@ -151,9 +166,7 @@ class QEnsemble(nn.Module):
         :return: features ``(B, F)`` and actions ``(B, A)`` in the buffer's [-1, 1] scale
         """
         features = self.features(observations)
-        # Deterministic action: DDPG/TD3's actor output, SAC/TQC's squashed mean (Section 3.2: Q_k(s0, g, pi(s0, g))).
-        actions = self.policy[0]._predict(observations, deterministic=True)
-        return features, actions.float().reshape(len(features), -1)
+        return features, deterministic_actions(self.policy[0], observations)
 
     def q_values(self, features: th.Tensor, actions: th.Tensor, target: bool = False) -> th.Tensor:
         """Q-values of all members.

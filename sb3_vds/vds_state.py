@@ -1,4 +1,4 @@
-"""The VDS callback's saved state: an entry of the model's zip, read back with one-line errors."""
+"""The curriculum callbacks' saved state: an entry of the model's zip, read back with one-line errors."""
 
 from __future__ import annotations
 
@@ -47,35 +47,50 @@ def short_error(error: BaseException, last_line: bool = False) -> str:
     return text if len(text) <= 160 else text[:157] + "..."
 
 
-def read_state(path: str) -> dict[str, Any]:
-    """The VDS state stored in the model's zip at ``path``, or a one-line error naming the file and the fix."""
+def read_state(
+    path: str,
+    entry: str = STATE_ENTRY,
+    keys: tuple[str, ...] = STATE_KEYS,
+    config_keys: tuple[str, ...] = ARCHITECTURE_KEYS,
+    name: str = "VDS",
+    writer: str = "VDSCallback",
+) -> dict[str, Any]:
+    """The curriculum state stored in the model's zip at ``path``, or a one-line error naming the file and the fix.
+
+    :param path: the model's zip
+    :param entry: the state's entry in the zip (:data:`STATE_ENTRY` for VDS)
+    :param keys: the keys every such state holds
+    :param config_keys: the keys its ``"config"`` must hold
+    :param name: how messages name the state (``"VDS"``, ``"MEGA"``)
+    :param writer: the callback class whose ``save`` writes it
+    :return: the state
+    """
+    handle = f"{writer[: -len('Callback')].lower()}_callback" if writer.endswith("Callback") else writer
     if not os.path.exists(path):
-        raise FileNotFoundError(
-            f"{path} does not exist: pass the file written by model.save(path) and vds_callback.save(path)."
-        )
+        raise FileNotFoundError(f"{path} does not exist: pass the file written by model.save(path) and {handle}.save(path).")
     try:
         with zipfile.ZipFile(path) as archive:
-            if STATE_ENTRY not in archive.namelist():
-                raise ValueError(f"{path} holds no VDS state: it was saved without vds_callback.save(path).")
-            data = archive.read(STATE_ENTRY)
+            if entry not in archive.namelist():
+                raise ValueError(f"{path} holds no {name} state: it was saved without {handle}.save(path).")
+            data = archive.read(entry)
     except (zipfile.BadZipFile, EOFError, OSError) as error:
         raise ValueError(
             f"{path} is not a readable model zip ({error}): it is truncated or corrupt; save it again "
-            "(model.save(path), then vds_callback.save(path)) or use an earlier checkpoint."
+            f"(model.save(path), then {handle}.save(path)) or use an earlier checkpoint."
         ) from error
     try:
         state = th.load(io.BytesIO(data), weights_only=False)
     except (RuntimeError, EOFError, pickle.UnpicklingError, ValueError, TypeError, AttributeError) as error:
         detail = short_error(error)
         raise ValueError(
-            f"{path}: its VDS state {STATE_ENTRY} is truncated or corrupt ({detail}): save it again with "
-            "vds_callback.save(path) or use an earlier checkpoint."
+            f"{path}: its {name} state {entry} is truncated or corrupt ({detail}): save it again with "
+            f"{handle}.save(path) or use an earlier checkpoint."
         ) from error
-    missing = [key for key in STATE_KEYS if key not in state] if isinstance(state, dict) else list(STATE_KEYS)
-    if missing or not isinstance(state.get("config"), dict) or any(key not in state["config"] for key in ARCHITECTURE_KEYS):
+    missing = [key for key in keys if key not in state] if isinstance(state, dict) else list(keys)
+    if missing or not isinstance(state.get("config"), dict) or any(key not in state["config"] for key in config_keys):
         raise ValueError(
-            f"{path}: its VDS state {STATE_ENTRY} lacks {missing or ['config']}: it was not written by "
-            "VDSCallback.save; save it again with vds_callback.save(path)."
+            f"{path}: its {name} state {entry} lacks {missing or ['config']}: it was not written by "
+            f"{writer}.save; save it again with {handle}.save(path)."
         )
     return state
 
