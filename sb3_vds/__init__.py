@@ -7,10 +7,14 @@ from sb3_vds import _quiet_import  # noqa: F401  (first: gymnasium-robotics impo
 from sb3_vds._deprecation import module_getattr
 from sb3_vds.buffers import grow_replay_buffer, sample_ensemble_batch
 from sb3_vds.callback import VDSCallback
+from sb3_vds.curriculum_callback import CurriculumCallback
+from sb3_vds.density import GaussianKDE
 from sb3_vds.ensemble import BatchedMLP, QEnsemble
 from sb3_vds.envs import MazeEnv, register_envs
 from sb3_vds.evaluation import evaluate_success
 from sb3_vds.goal_sources import CurriculumGoalWrapper, GoalSource
+from sb3_vds.mega import CriticValue, CutoffSchedule, MinimumDensitySelector, OmegaSelector, omega_alpha
+from sb3_vds.mega_callback import MEGACallback
 from sb3_vds.naming import Method, format_method, parse_method
 from sb3_vds.policies import HerSACPolicy, HerTD3Policy
 from sb3_vds.presets import (
@@ -22,6 +26,7 @@ from sb3_vds.presets import (
     paper_n_envs,
 )
 from sb3_vds.random_state import get_random_state, set_random_state
+from sb3_vds.replay_goals import DesiredGoalRecord, ReplayGoalProposer
 from sb3_vds.selectors import DISAGREEMENT_FUNCTIONS, GoalSelector, UniformGoalSelector, ValueDisagreementSelector
 from sb3_vds.wrapper import VecGoalCurriculum, find_curriculum
 
@@ -50,14 +55,23 @@ __all__ = [
     "ENSEMBLE_PRESETS",
     "PAPER_ENSEMBLE_KWARGS",
     "BatchedMLP",
+    "CriticValue",
+    "CurriculumCallback",
     "CurriculumGoalWrapper",
+    "CutoffSchedule",
+    "DesiredGoalRecord",
+    "GaussianKDE",
     "GoalSelector",
     "GoalSource",
     "HerSACPolicy",
     "HerTD3Policy",
+    "MEGACallback",
     "MazeEnv",
     "Method",
+    "MinimumDensitySelector",
+    "OmegaSelector",
     "QEnsemble",
+    "ReplayGoalProposer",
     "UniformGoalSelector",
     "VDSCallback",
     "ValueDisagreementSelector",
@@ -71,6 +85,7 @@ __all__ = [
     "her_kwargs",
     "her_original_kwargs",
     "her_paper_kwargs",
+    "omega_alpha",
     "paper_n_envs",
     "parse_method",
     "register_envs",

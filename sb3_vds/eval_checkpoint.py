@@ -11,7 +11,7 @@ import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecEnv
 
-from sb3_vds.callback import VDSCallback
+from sb3_vds.curriculum_callback import CurriculumCallback
 from sb3_vds.evaluation import evaluate_success
 from sb3_vds.random_state import get_random_state
 from sb3_vds.run_dir import (
@@ -25,11 +25,11 @@ from sb3_vds.run_dir import (
 from sb3_vds.wrapper import VecGoalCurriculum, find_curriculum
 
 
-def run_counters(eval_seconds: float, vds: VDSCallback | None, curriculum: VecGoalCurriculum) -> dict[str, float]:
+def run_counters(eval_seconds: float, vds: CurriculumCallback | None, curriculum: VecGoalCurriculum) -> dict[str, float]:
     """Seconds spent on evaluation, ensemble updates and each part of the goal choice so far.
 
     :param eval_seconds: evaluation seconds of the whole run
-    :param vds: the VDS callback, if any
+    :param vds: the curriculum's callback (VDS, MEGA), if any: its ``update_seconds`` are ``vds_update_seconds``
     :param curriculum: the training env's curriculum
     :return: the counters, as ``summary.json`` and the checkpoint's metadata name them
     """
@@ -52,7 +52,7 @@ class EvalCheckpointCallback(BaseCallback):
     :param n_eval_episodes: episodes per evaluation
     :param checkpoint_freq: env steps between checkpoints, each written at the first rollout start at or after
         its step, once that step's transitions are stored and trained on (0: only at the end)
-    :param vds_callback: the VDS callback whose state goes into checkpoints, if any
+    :param vds_callback: the curriculum's callback (VDS, MEGA) whose state goes into checkpoints, if any
     :param run_config: the run's arguments, stored with checkpoints
     :param wall_offset: wall-clock seconds of the run before this process (resume)
     :param eval_offset: evaluation seconds of the run before this process (resume)
@@ -67,7 +67,7 @@ class EvalCheckpointCallback(BaseCallback):
         eval_freq: int,
         n_eval_episodes: int,
         checkpoint_freq: int,
-        vds_callback: VDSCallback | None = None,
+        vds_callback: CurriculumCallback | None = None,
         run_config: dict[str, Any] | None = None,
         wall_offset: float = 0.0,
         eval_offset: float = 0.0,

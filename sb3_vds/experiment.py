@@ -21,8 +21,10 @@ from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 
 from sb3_vds.buffers import grow_replay_buffer
 from sb3_vds.callback import VDSCallback
+from sb3_vds.curriculum_callback import CurriculumCallback
 from sb3_vds.eval_checkpoint import EvalCheckpointCallback, run_counters
 from sb3_vds.goal_sources import CurriculumGoalWrapper
+from sb3_vds.mega_callback import MEGACallback
 from sb3_vds.naming import Method, format_method
 from sb3_vds.presets import ENV_DEFAULTS, algorithm_class, ensure_env_registered, her_kwargs
 from sb3_vds.random_state import set_random_state
@@ -67,14 +69,14 @@ class RunParts:
     """A run's model and callbacks, new or restored.
 
     :param model: the model
-    :param vds: the VDS callback (None for uniform goals)
+    :param vds: the curriculum's callback, VDS or MEGA (None for uniform goals)
     :param wall_offset: training seconds of the run before this process
     :param eval_offset: evaluation seconds of the run before this process
     :param counters_since: the step the time counters start at (0 unless an old checkpoint lacked them)
     """
 
     model: OffPolicyAlgorithm
-    vds: VDSCallback | None
+    vds: CurriculumCallback | None
     wall_offset: float = 0.0
     eval_offset: float = 0.0
     counters_since: int = 0
@@ -94,7 +96,7 @@ class RunParts:
 def build_run(
     method: Method, env: VecGoalCurriculum, env_id: str, seed: int, max_episode_steps: int, buffer_size: int | None = None
 ) -> RunParts:
-    """A new model and VDS callback for ``method`` on ``env``.
+    """A new model and curriculum callback for ``method`` on ``env``.
 
     :param method: what to train
     :param env: the training env
@@ -114,8 +116,20 @@ def build_run(
     if method.tau is not None:
         kwargs["tau"] = method.tau
     model = algorithm_class(method.algo)(env=env, seed=seed, verbose=0, **kwargs)
-    vds = VDSCallback(**method.ensemble_kwargs()) if method.vds else None
-    return RunParts(model, vds)
+    return RunParts(model, curriculum_callback(method))
+
+
+def curriculum_callback(method: Method) -> CurriculumCallback | None:
+    """The callback that chooses ``method``'s goals: VDS, MEGA or OMEGA; None for uniform goals (plain HER)."""
+    if method.vds:
+        return VDSCallback(**method.ensemble_kwargs())
+    if method.curriculum in ("mega", "omega"):
+        return MEGACallback(omega=method.curriculum == "omega")
+    return None
+
+
+def _callback_class(method: Method) -> type[CurriculumCallback]:
+    return VDSCallback if method.vds else MEGACallback
 
 
 def _load(path: str, what: str, load: Any) -> Any:
@@ -136,11 +150,11 @@ def restore_run(
     eval_env: VecEnv,
     buffer_size: int | None = None,
 ) -> RunParts:
-    """The model, VDS callback, counters and random streams of ``run_dir``'s checkpoint.
+    """The model, curriculum callback, counters and random streams of ``run_dir``'s checkpoint.
 
     :param run_dir: the run's directory (its checkpoint already recovered, see ``RunDirectory.recover_checkpoint``)
     :param meta: the checkpoint's metadata
-    :param method: what the run trains (its curriculum says whether there is a VDS state to load)
+    :param method: what the run trains (its curriculum says whether there is a VDS or MEGA state to load)
     :param env: the training env
     :param eval_env: the evaluation env (its random streams are restored too)
     :param buffer_size: a larger replay buffer to grow the checkpoint's to (budgets raised past the first)
@@ -155,9 +169,11 @@ def restore_run(
         # A budget raised past the buffer the run was sized for (benchmarks size buffers to the budget).
         grow_replay_buffer(model.replay_buffer, buffer_size, model.num_timesteps)
         model.buffer_size = max(model.buffer_size, buffer_size)
-    vds = None
-    if method.vds:
-        vds = _load(model_path, "the checkpoint's VDS state", lambda: VDSCallback.load(model_path, model=model))
+    vds: CurriculumCallback | None = None
+    if method.curriculum != "uniform":
+        callback_class = _callback_class(method)
+        what = f"the checkpoint's {callback_class.STATE_NAME} state"
+        vds = _load(model_path, what, lambda: callback_class.load(model_path, model=model))
     run_dir.trim_evaluations(int(meta["timesteps"]))
     parts = RunParts(model, vds, wall_offset=float(meta["wall_seconds"]))
     counters = meta.get("counters")
@@ -215,7 +231,7 @@ def summarize_run(
     return summary
 
 
-def save_final_model(run_dir: RunDirectory, model: BaseAlgorithm, vds: VDSCallback | None) -> str:
+def save_final_model(run_dir: RunDirectory, model: BaseAlgorithm, vds: CurriculumCallback | None) -> str:
     """Save ``final_model.zip`` (with the curriculum's state) into the run directory; return its path."""
     path = run_dir.file(FINAL_MODEL_FILE)
     tmp = run_dir.file(FINAL_MODEL_TMP_FILE)

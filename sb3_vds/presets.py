@@ -43,8 +43,9 @@ DEFAULT_TAU = 0.05
 ALGORITHMS = ("ddpg", "td3", "sac", "tqc")
 #: The agent's configurations (see the module's docstring); the first is the default.
 CONFIGS = ("default", "original-her", "sb3")
-#: How training goals are chosen: ``"uniform"`` is the env's own goal distribution (plain HER).
-CURRICULA = ("uniform", "vds")
+#: How training goals are chosen: ``"uniform"`` is the env's own goal distribution (plain HER), ``"vds"`` value
+#: disagreement (``VDSCallback``), ``"mega"`` and ``"omega"`` MEGA and OMEGA (``MEGACallback``, Pitis et al. 2020).
+CURRICULA = ("uniform", "vds", "mega", "omega")
 
 #: ``VDSCallback``'s own ensemble settings (checked against its signature by the tests), with N = 1000 candidates.
 ENSEMBLE_DEFAULTS: dict[str, Any] = {

@@ -25,6 +25,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 import sb3_vds
 from sb3_vds.arguments import CommandLineParser, non_negative_int, positive_int
 from sb3_vds.buffers import training_cycle
+from sb3_vds.callback import VDSCallback
 from sb3_vds.envs import MazeEnv
 from sb3_vds.experiment import (
     RunParts,
@@ -66,7 +67,12 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--env", default="MazeA-v0", help="any registered goal env id (sb3_vds's mazes, Fetch, Hand, ...)")
     parser.add_argument("--gym-packages", nargs="+", default=[], metavar="MODULE", help="modules to import that register envs")
     parser.add_argument("--algo", default=None, choices=ALGORITHMS, help="default: ddpg")
-    parser.add_argument("--curriculum", default=None, choices=CURRICULA, help="vds (default) or uniform (plain HER)")
+    parser.add_argument(
+        "--curriculum",
+        default=None,
+        choices=CURRICULA,
+        help="vds (default), uniform (plain HER), mega or omega (MEGA/OMEGA, Pitis et al. 2020)",
+    )
     parser.add_argument("--sampler", dest="curriculum", choices=CURRICULA, help=argparse.SUPPRESS)  # deprecated alias
     parser.add_argument("--no-her", action="store_const", const=True, default=None, help="DictReplayBuffer, no relabelling")
     parser.add_argument(
@@ -326,7 +332,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     )
     callbacks: list[BaseCallback] = [eval_cb] if parts.vds is None else [parts.vds, eval_cb]
     maze = eval_env.envs[0].unwrapped if isinstance(eval_env, DummyVecEnv) else None
-    if args.heatmap_freq > 0 and parts.vds is not None and isinstance(maze, MazeEnv):
+    if args.heatmap_freq > 0 and isinstance(parts.vds, VDSCallback) and isinstance(maze, MazeEnv):
         callbacks.append(HeatmapCallback(parts.vds, maze, run_dir.file(HEATMAPS_DIR), args.heatmap_freq))
     remaining = total - model.num_timesteps
     cycle = training_cycle(model)
