@@ -262,8 +262,8 @@ class OmegaSelector(MinimumDensitySelector):
 
     The env's own goal is the last candidate: :class:`~sb3_vds.MEGACallback` appends the start observation's
     ``desired_goal`` (as the env drew it) to the achieved goals it proposes. A last candidate that differs from
-    the observation's ``desired_goal`` (the callback could not see it: the reset that begins a ``learn``) is
-    never kept, and MEGA chooses among the others.
+    the observation's ``desired_goal`` is never kept, and MEGA chooses among the others: the callback sees the
+    observations of the steps it is called at, not those of a reset (the one that begins a ``learn``).
 
     :param density: the achieved goals' density estimate (fitted)
     :param values: Q of each row (:class:`CriticValue`)
@@ -297,7 +297,8 @@ class OmegaSelector(MinimumDensitySelector):
         log_density = self.density.log_density(candidates.reshape(n_envs, n_columns, -1))
         chosen = self._minimum_density(log_density[:, :-1], q[:, :-1])
         own = observations["desired_goal"].reshape(n_envs, -1)
-        offered = np.all(candidates[:, -1].reshape(n_envs, -1) == own, axis=1)
+        # Compared as the observation holds it (float32 for most envs), the precision the env's goal came in.
+        offered = np.all(candidates[:, -1].reshape(n_envs, -1).astype(own.dtype) == own, axis=1)
         reachable = q[:, -1] - self.value_offset >= self.cutoff.cutoff
         keep = offered & (uniforms < self.alpha) & reachable
         chosen = np.where(keep, n_columns - 1, chosen)

@@ -115,7 +115,9 @@ class MEGACallback(CurriculumCallback):
         self._omega_fitted_at = 0
         self._offset = 0.0
         self._reached = np.zeros(0, dtype=bool)
+        # The desired goals of the last step's observation, as the envs drew them, and that step's count.
         self._own_goals: np.ndarray | None = None
+        self._own_goals_at = -1
 
     # Set-up ------------------------------------------------------------------------------------------
 
@@ -198,9 +200,12 @@ class MEGACallback(CurriculumCallback):
         if not self.omega:
             return self.proposer(indices, n, rng)
         achieved = self.proposer(indices, n - 1, rng)
-        # OMEGA's last candidate: the env's own goal, as the start observation showed it before the choice; at a
-        # reset the callback did not see, a copy of the first candidate (OmegaSelector never keeps it).
-        own = achieved[:, :1] if self._own_goals is None else self._own_goals[indices][:, None].astype(achieved.dtype)
+        # OMEGA's last candidate: the env's own goal, as the step's observation showed it before the choice; at a
+        # reset (whose observation the callback does not see) a copy of the first candidate, never kept.
+        own = self._own_goals
+        if own is None or self._own_goals_at != self.model.num_timesteps:
+            return np.concatenate([achieved, achieved[:, :1]], axis=1)
+        return np.concatenate([achieved, own[indices][:, None].astype(achieved.dtype)], axis=1)
         return np.concatenate([achieved, own], axis=1)
 
     # Training ----------------------------------------------------------------------------------------
@@ -209,9 +214,6 @@ class MEGACallback(CurriculumCallback):
         # learn() has just reset the envs: every episode starts anew.
         assert self.curriculum is not None
         self._reached = np.zeros(self.curriculum.num_envs, dtype=bool)
-
-    def _on_training_end(self) -> None:
-        self._own_goals = None
 
     def _choose_deferred(self) -> None:
         assert self.curriculum is not None
@@ -230,6 +232,7 @@ class MEGACallback(CurriculumCallback):
             # The auto-reset episodes' own goals, before the curriculum replaces them (OMEGA's p_dg, its kept goal).
             self._own_goals = np.array(self.locals["new_obs"]["desired_goal"], dtype=np.float64, copy=True)
             self._own_goals = self._own_goals.reshape(len(dones), -1)
+            self._own_goals_at = self.model.num_timesteps
             self.desired_goals.add(self._own_goals[dones])
         return super()._on_step()
 

@@ -1,0 +1,400 @@
+"""MEGA and OMEGA (Pitis et al. 2020): density, proposer, cutoff schedule, alpha, the callback and the CLI."""
+
+import json
+import math
+import os
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from conftest import TINY_CLI, read_rows
+from gymnasium import spaces
+from stable_baselines3 import DDPG, HerReplayBuffer
+from stable_baselines3.common.buffers import DictReplayBuffer
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+from sb3_vds import (
+    CutoffSchedule,
+    GaussianKDE,
+    MEGACallback,
+    MinimumDensitySelector,
+    OmegaSelector,
+    ReplayGoalProposer,
+    UniformGoalSelector,
+    VecGoalCurriculum,
+    omega_alpha,
+    train,
+)
+from sb3_vds.mega import value_offset
+from sb3_vds.naming import Method, format_method, parse_method
+from sb3_vds.replay_goals import completed_transitions
+
+BOX = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+GOAL_SPACES = spaces.Dict({"observation": BOX, "achieved_goal": BOX, "desired_goal": BOX})
+
+
+def tiny(**extra):
+    """A tiny DDPG+HER on 2 MazeA envs: 50-step rollouts, 4 gradient steps each, training from step 100."""
+    kwargs = dict(
+        policy="MultiInputPolicy",
+        policy_kwargs=dict(net_arch=[16]),
+        learning_starts=100,
+        batch_size=32,
+        train_freq=(50, "step"),
+        gradient_steps=4,
+        buffer_size=5_000,
+        replay_buffer_class=HerReplayBuffer,
+        seed=0,
+    )
+    return {**kwargs, **extra}
+
+
+def maze_curriculum(n_envs=2, vec_env_cls=DummyVecEnv):
+    return VecGoalCurriculum(make_vec_env("MazeA-v0", n_envs=n_envs, seed=0, vec_env_cls=vec_env_cls))
+
+
+def dict_buffer(achieved, dones, n_envs=1):
+    """A DictReplayBuffer holding ``achieved`` ``(steps, n_envs, 2)`` as next achieved goals, with ``dones``."""
+    buffer = DictReplayBuffer(len(achieved) + 10, GOAL_SPACES, BOX, n_envs=n_envs)
+    dones = np.asarray(dones, dtype=bool).reshape(len(achieved), n_envs)
+    for goals, done in zip(np.asarray(achieved, dtype=np.float32), dones, strict=True):
+        obs = {key: np.zeros((n_envs, 2), dtype=np.float32) for key in GOAL_SPACES.spaces}
+        next_obs = {**obs, "achieved_goal": goals}
+        buffer.add(obs, next_obs, np.zeros((n_envs, 2)), np.zeros(n_envs), done, [{} for _ in range(n_envs)])
+    return buffer
+
+
+def constant_values(table):
+    """A fake critic: Q of each row looked up by its desired goal's first coordinate (``table(goals) -> q``)."""
+    return lambda observations: table(observations["desired_goal"])
+
+
+def start_obs(n_envs, desired=None):
+    obs = {key: np.zeros((n_envs, 2), dtype=np.float32) for key in GOAL_SPACES.spaces}
+    if desired is not None:
+        obs["desired_goal"] = np.asarray(desired, dtype=np.float32)
+    return obs
+
+
+# Density -----------------------------------------------------------------------------------------------
+
+
+def test_kde_is_the_gaussian_mixture_on_z_scored_goals():
+    rng = np.random.default_rng(0)
+    samples = rng.normal([2.0, -1.0], [3.0, 0.5], size=(40, 2))
+    queries = rng.normal(size=(3, 5, 2))
+    kde = GaussianKDE(0.1).fit(samples)
+    mean, std = samples.mean(axis=0), samples.std(axis=0) + 1e-4
+    z, zq = (samples - mean) / std, (queries.reshape(-1, 2) - mean) / std
+    # By hand: log of the mean over kernels of N(zq; z_j, 0.01 I) in 2-D.
+    squared = ((zq[:, None, :] - z[None, :, :]) ** 2).sum(axis=2)
+    expected = np.log(np.mean(np.exp(-squared / (2 * 0.01)), axis=1) / (2 * math.pi * 0.01))
+    np.testing.assert_allclose(kde.log_density(queries), expected.reshape(3, 5), rtol=1e-9, atol=1e-9)
+
+
+def test_density_ranks_a_sparse_region_below_a_dense_one():
+    rng = np.random.default_rng(0)
+    dense = rng.normal([-0.5, -0.5], 0.05, size=(180, 1, 2))
+    sparse = rng.normal([0.6, 0.6], 0.05, size=(20, 1, 2))
+    buffer = dict_buffer(np.concatenate([dense, sparse]), np.arange(200) % 50 == 49)
+    proposer = ReplayGoalProposer(lambda: buffer, BOX)
+    kde = GaussianKDE(0.1).fit(proposer.sample(10_000, rng))
+    log_p = kde.log_density(np.array([[-0.5, -0.5], [0.6, 0.6], [0.0, 0.9]]))
+    assert log_p[0] > log_p[1] > log_p[2]
+    # MEGA picks the sparse candidate when every candidate is within reach.
+    selector = MinimumDensitySelector(kde, constant_values(lambda goals: np.zeros(len(goals))), CutoffSchedule(0.98, 50))
+    candidates = np.array([[[-0.5, -0.5], [0.6, 0.6], [-0.45, -0.5]]])
+    assert selector.select(start_obs(1), candidates, np.random.default_rng(0)).tolist() == [1]
+
+
+# Proposer ----------------------------------------------------------------------------------------------
+
+
+def test_proposer_draws_achieved_goals_of_completed_episodes_inside_the_goal_space():
+    # Env 0 finished its episode at step 3, env 1 is still in its first one: only env 0's 4 transitions count.
+    achieved = np.stack([np.linspace(-0.9, 0.9, 6)[:, None].repeat(2, 1), np.full((6, 2), 0.5)], axis=1)
+    dones = np.zeros((6, 2), dtype=bool)
+    dones[3, 0] = True
+    buffer = dict_buffer(achieved, dones, n_envs=2)
+    slots, envs = completed_transitions(buffer)
+    assert slots.tolist() == [0, 1, 2, 3] and envs.tolist() == [0, 0, 0, 0]
+    # A goal outside the desired-goal space's bounds (a block knocked off the table) is never proposed.
+    narrow = spaces.Box(-0.5, 1.0, shape=(2,))
+    proposer = ReplayGoalProposer(lambda: buffer, narrow)
+    candidates = proposer(np.array([0, 1]), 50, np.random.default_rng(0))
+    assert candidates.shape == (2, 50, 2)
+    assert np.all(candidates >= -0.5) and set(np.round(candidates[..., 0].astype(float), 2).ravel()) == {-0.18, 0.18}
+    # goal_filter narrows them further.
+    filtered = ReplayGoalProposer(lambda: buffer, narrow, goal_filter=lambda goals: goals[:, 0] > 0)
+    assert np.all(filtered(np.array([0]), 20, np.random.default_rng(0)) > 0)
+    # Nothing completed: nothing to draw from.
+    empty = ReplayGoalProposer(lambda: dict_buffer(achieved, np.zeros((6, 2), dtype=bool), n_envs=2), BOX)
+    assert not empty.has_data()
+    with pytest.raises(RuntimeError, match="no completed episode"):
+        empty(np.array([0]), 5, np.random.default_rng(0))
+
+
+# Cutoff schedule ---------------------------------------------------------------------------------------
+
+
+def test_cutoff_excludes_low_value_candidates():
+    kde = GaussianKDE(0.1).fit(np.random.default_rng(0).normal(size=(200, 2)) * 0.1)
+    cutoff = CutoffSchedule(0.98, 50)
+    # The far candidate has the lowest density but Q = -10 < -3: excluded; the next sparsest is chosen.
+    values = constant_values(lambda goals: np.where(goals[:, 0] > 0.9, -10.0, -1.0))
+    selector = MinimumDensitySelector(kde, values, cutoff)
+    candidates = np.array([[[1.0, 1.0], [0.3, 0.3], [0.0, 0.0]]])
+    assert selector.select(start_obs(1), candidates, np.random.default_rng(0)).tolist() == [1]
+    assert selector.last_stats["cutoff"] == -3.0 and selector.last_stats["excluded_share"] == pytest.approx(1 / 3)
+    assert selector.last_stats["chosen_q"] == -1.0 and selector.last_stats["alpha"] == 0.0
+    # No candidate reaches the cutoff: the one of highest Q.
+    selector.values = constant_values(lambda goals: -10.0 - goals[:, 0])
+    assert selector.select(start_obs(1), candidates, np.random.default_rng(0)).tolist() == [2]
+    # 0/1 rewards: the same cutoff read in that convention (Q + 1/(1 - gamma)).
+    offset = value_offset("0/1", 0.98)
+    assert offset == pytest.approx(50.0)
+    values = constant_values(lambda goals: np.where(goals[:, 0] > 0.9, 40.0, 49.0))
+    shifted = MinimumDensitySelector(kde, values, cutoff, offset)
+    assert shifted.select(start_obs(1), candidates, np.random.default_rng(0)).tolist() == [1]
+    assert shifted.last_stats["cutoff"] == pytest.approx(47.0)
+
+
+def test_cutoff_schedule_adapts_every_ten_episodes_within_its_bounds():
+    schedule = CutoffSchedule(0.98, 50)
+    assert schedule.horizon_floor == pytest.approx(-(1 - 0.98**40) / 0.02) and -27.8 < schedule.horizon_floor < -27.6
+    assert schedule.cutoff == -3.0 and schedule.floor == schedule.horizon_floor
+    schedule.record([True] * 6)
+    assert schedule.cutoff == -3.0  # 6 episodes: no decision yet
+    schedule.record([True, False, False, True])  # 8 of 10 reached
+    assert schedule.cutoff == -4.0 and schedule.episodes == 0
+    schedule.record([True] * 7 + [False] * 3)  # exactly 0.7
+    assert schedule.cutoff == -5.0
+    schedule.record([True] * 5 + [False] * 5)  # 0.5: unchanged
+    assert schedule.cutoff == -5.0
+    schedule.record([True] * 3 + [False] * 7)  # exactly 0.3: up
+    assert schedule.cutoff == -4.0
+    schedule.record([False] * 30)
+    assert schedule.cutoff == -3.0  # never above -3
+    for _ in range(40):
+        schedule.record([True] * 10)
+    assert schedule.cutoff == pytest.approx(schedule.horizon_floor)  # never below the horizon's floor
+    # The lowest candidate Q seen floors it too; a step down never raises the cutoff.
+    low = CutoffSchedule(0.98, 50)
+    low.observe(np.array([-1.0, -4.5]))
+    low.record([True] * 10)
+    assert low.cutoff == -4.0 and low.floor == -4.5
+    low.record([True] * 10)
+    assert low.cutoff == -4.5
+    low.record([True] * 5)  # half a window, kept across a save
+    low.record([True] * 10)
+    assert low.cutoff == -4.5
+    shallow = CutoffSchedule(0.98, 50)
+    shallow.observe(np.array([-1.0]))
+    shallow.record([True] * 10)
+    assert shallow.cutoff == -3.0
+    restored = CutoffSchedule(0.98, 50)
+    restored.set_state(low.get_state())
+    assert restored.get_state() == low.get_state()
+
+
+# OMEGA -------------------------------------------------------------------------------------------------
+
+
+def _log_kde(points, queries, mean, std, h=0.1):
+    """log p of a Gaussian KDE by hand, in z-scored units (log-sum-exp: far queries underflow exp)."""
+    z, zq = (points - mean) / std, (queries - mean) / std
+    exponents = -((zq[:, None, :] - z[None, :, :]) ** 2).sum(axis=2) / (2 * h * h)
+    peak = exponents.max(axis=1)
+    log_mean = peak + np.log(np.exp(exponents - peak[:, None]).sum(axis=1)) - np.log(len(points))
+    return log_mean - np.log(2 * math.pi * h * h)
+
+
+def test_omega_alpha_is_the_papers_formula():
+    rng = np.random.default_rng(0)
+    achieved = rng.uniform(-1, 1, size=(10_000, 2))
+    # The same distribution: log p_dg and log p_ag agree up to the kernels' noise, b = -3 dominates: alpha = 1.
+    assert omega_alpha(GaussianKDE(0.1).fit(achieved), rng.uniform(-1, 1, size=(1_000, 2))) == 1.0
+    # Far apart: the achieved goals put almost no density on the desired ones, alpha is small.
+    desired = rng.normal([0.5, 0.5], 0.05, size=(60, 2))
+    near_start = rng.normal([-0.8, -0.8], 0.1, size=(300, 2))
+    kde = GaussianKDE(0.1).fit(near_start)
+    alpha = omega_alpha(kde, desired)
+    mean, std = near_start.mean(axis=0), near_start.std(axis=0) + 1e-4
+    gap = -3.0 + _log_kde(desired, desired, mean, std).mean() - _log_kde(near_start, desired, mean, std).mean()
+    assert gap > 10 and alpha == pytest.approx(1.0 / gap, rel=1e-9)
+
+
+def test_omega_keeps_the_envs_goal_with_probability_alpha_if_reachable():
+    kde = GaussianKDE(0.1).fit(np.random.default_rng(0).normal(size=(200, 2)) * 0.1)
+    own = np.array([[0.2, 0.2], [0.4, 0.4], [0.6, 0.6]])
+    candidates = np.concatenate([np.tile([[[0.0, 0.0], [0.9, 0.9]]], (3, 1, 1)), own[:, None]], axis=1)
+    # The third env's own goal is out of reach (Q -10), the others' within.
+    values = constant_values(lambda goals: np.where(np.isclose(goals[:, 0], 0.6), -10.0, -1.0))
+    selector = OmegaSelector(kde, values, CutoffSchedule(0.98, 50), alpha=1.0)
+    assert selector.select(start_obs(3, own), candidates, np.random.default_rng(0)).tolist() == [2, 2, 1]
+    assert selector.last_stats["own_goal_share"] == pytest.approx(2 / 3) and selector.last_stats["alpha"] == 1.0
+    # alpha 0 is MEGA; a last candidate that is not the env's goal (a reset the callback did not see) is never kept.
+    selector.alpha = 0.0
+    assert selector.select(start_obs(3, own), candidates, np.random.default_rng(0)).tolist() == [1, 1, 1]
+    selector.alpha = 1.0
+    assert selector.select(start_obs(3, own + 0.01), candidates, np.random.default_rng(0)).tolist() == [1, 1, 1]
+
+
+# The callback ------------------------------------------------------------------------------------------
+
+
+def _buffer_goals(model):
+    slots, envs = completed_transitions(model.replay_buffer)
+    return model.replay_buffer.next_observations["achieved_goal"][slots, envs]
+
+
+@pytest.mark.parametrize("omega", [False, True], ids=["mega", "omega"])
+def test_learn_on_maze_a_chooses_achieved_goals_in_free_cells(omega):
+    env = maze_curriculum()
+    model = DDPG(env=env, **tiny())
+    callback = MEGACallback(omega=omega, n_candidates=16, density_samples=500, omega_refit_every=4)
+    model.learn(400, callback=callback)
+    goals = np.array(env.chosen_goals)
+    maze = env.envs[0].unwrapped
+    assert len(goals) == 2 + 2 * 3 and np.all(maze.is_free(goals))
+    logged = model.logger.name_to_value
+    assert logged["mega/cutoff"] == -3.0 and "mega/chosen_log_density" in logged and "mega/chosen_q" in logged
+    assert callback.n_refits >= 2 and isinstance(env.selector, OmegaSelector if omega else MinimumDensitySelector)
+    assert env.n_candidates == 16 + omega
+    if omega:
+        # alpha fitted from the recorded own goals (every 4 gradient steps here): early on, far from 1.
+        assert callback.n_omega_fits >= 1 and 0 < callback.alpha < 1 and logged["mega/alpha"] == callback.alpha
+        assert len(callback.desired_goals) == 8  # the own goals of every auto-reset, the last step's included
+    else:
+        # MEGA's goals (from the second rollout on) are achieved goals of the buffer.
+        stored = _buffer_goals(model)
+        assert all(np.any(np.all(np.isclose(stored, goal), axis=1)) for goal in goals[2:])
+
+
+def test_nothing_is_chosen_from_an_empty_buffer():
+    env = maze_curriculum()
+    model = DDPG(env=env, **tiny())
+    callback = MEGACallback()
+    callback.init_callback(model)
+    # No completed episode: the env's own goal distribution, one draw per start (the env's goal), no proposer.
+    assert env.proposer is None and isinstance(env.selector, UniformGoalSelector) and env.n_candidates == 1
+    env.reset()
+    assert len(env.pending_goals()) == 2 and callback.n_refits == 0
+    # The first rollout (no data yet) keeps it so; once episodes are stored, MEGA takes over.
+    model.learn(100, callback=callback)
+    assert env.proposer is None and callback.n_refits == 0
+    model.learn(100, callback=callback, reset_num_timesteps=False)
+    assert env.proposer is not None and callback.n_refits == 1 and env.n_candidates == 100
+
+
+def test_save_load_round_trip(tmp_path):
+    env = maze_curriculum()
+    model = DDPG(env=env, **tiny())
+    callback = MEGACallback(omega=True, n_candidates=8, density_samples=200, omega_refit_every=8)
+    model.learn(400, callback=callback)
+    callback.cutoff.record([True])  # a window partly counted, to see it restored
+    path = tmp_path / "model"
+    model.save(path)
+    callback.save(path)
+    model.save_replay_buffer(tmp_path / "buffer")
+
+    env2 = maze_curriculum()
+    loaded = DDPG.load(path, env=env2)
+    loaded.load_replay_buffer(tmp_path / "buffer")
+    restored = MEGACallback.load(path, model=loaded)
+    assert restored.omega and restored.n_candidates == 8 and restored.density_samples == 200
+    assert restored.cutoff.get_state() == callback.cutoff.get_state() and restored.alpha == callback.alpha > 0
+    np.testing.assert_array_equal(restored.desired_goals.goals, callback.desired_goals.goals)
+    assert env2.get_curriculum_state() == env.get_curriculum_state()
+    # Refitted from the restored buffer at once, so that the next learn's first goals are OMEGA's.
+    assert restored.density.fitted and env2.proposer is not None and isinstance(env2.selector, OmegaSelector)
+    loaded.learn(100, callback=restored, reset_num_timesteps=False)
+    assert restored.n_refits > callback.n_refits
+    # A saved goal_filter (a callable) must be given again; other settings can be overridden.
+    with_filter = MEGACallback(goal_filter=lambda goals: goals[:, 0] < 2)
+    with_filter.init_callback(model)
+    with_filter.save(path)
+    with pytest.raises(ValueError, match="pass goal_filter"):
+        MEGACallback.load(path)
+    assert MEGACallback.load(path, goal_filter=lambda goals: goals[:, 0] < 1, refit_every=3).refit_every == 3
+    with pytest.raises(ValueError, match="holds no MEGA state"):
+        model.save(tmp_path / "plain")
+        MEGACallback.load(tmp_path / "plain")
+
+
+def test_subproc_vec_env_and_bad_settings():
+    env = maze_curriculum(vec_env_cls=SubprocVecEnv)
+    try:
+        model = DDPG(env=env, **tiny())
+        callback = MEGACallback(n_candidates=8, density_samples=100)
+        model.learn(200, callback=callback)
+        assert callback.n_refits == 1 and len(env.chosen_goals) == 4
+        assert all(env.env_method("is_free", np.array(env.chosen_goals), indices=[0])[0])
+    finally:
+        env.close()
+    for kwargs, error, message in [
+        ({"n_candidates": 0}, ValueError, "n_candidates must be at least 1"),
+        ({"omega": True, "n_candidates": 1000}, ValueError, "at most 999"),
+        ({"bandwidth": -1.0}, ValueError, "bandwidth"),
+        ({"refit_every": 1.5}, TypeError, "refit_every must be an integer"),
+        ({"goal_filter": 3}, TypeError, "goal_filter must be a callable"),
+    ]:
+        with pytest.raises(error, match=message):
+            MEGACallback(**kwargs)
+
+
+class _NoGoalSetting(gym.Env):
+    """A goal env whose goal sb3_vds cannot set (candidates come from a candidate_sampler)."""
+
+    observation_space = GOAL_SPACES
+    action_space = BOX
+
+    def reset(self, *, seed=None, options=None):
+        return {key: np.zeros(2, dtype=np.float32) for key in GOAL_SPACES.spaces}, {}
+
+    def step(self, action):
+        return self.reset()[0], -1.0, False, False, {}
+
+    def compute_reward(self, achieved_goal, desired_goal, info):
+        return -(np.linalg.norm(achieved_goal - desired_goal, axis=-1) > 0.1).astype(np.float32)
+
+
+def test_an_env_that_cannot_take_an_achieved_goal_is_refused_at_attach_time():
+    venv = DummyVecEnv([lambda: gym.wrappers.TimeLimit(_NoGoalSetting(), 10)])
+    env = VecGoalCurriculum(venv, candidate_sampler=lambda env, n, rng: rng.uniform(-1, 1, size=(n, 2)))
+    model = DDPG(env=env, **tiny(learning_starts=10, train_freq=(10, "step")))
+    with pytest.raises(ValueError, match=r"env 0 \(_NoGoalSetting\) has no set_goal\(goal\) method.*To fix it"):
+        MEGACallback().init_callback(model)
+
+
+# Names and the CLI -------------------------------------------------------------------------------------
+
+
+def test_method_names_spell_mega_and_omega():
+    for name in ("ddpg+her+mega", "ddpg+her+omega", "sac+her+omega[sb3]", "ddpg+mega"):
+        assert format_method(parse_method(name)) == name
+    assert format_method(Method(curriculum="mega")) == "ddpg+her+mega"
+    with pytest.raises(ValueError, match="Only the vds curriculum has an ensemble"):
+        parse_method("ddpg+her+mega[k=5]")
+
+
+@pytest.mark.parametrize("curriculum", ["mega", "omega"])
+def test_cli_trains_and_resumes(curriculum, tmp_path, capsys):
+    log_dir = str(tmp_path / "run")
+    args = ["--env", "MazeA-v0", "--curriculum", curriculum, "--timesteps", "200", "--eval-freq", "100"]
+    args += ["--log-dir", log_dir, *TINY_CLI]
+    assert train.main(args) == 0
+    assert train.main([*args[:5], "300", *args[6:], "--resume"]) == 0
+    rows = read_rows(os.path.join(log_dir, "evaluations.csv"))
+    assert [int(row["timesteps"]) for row in rows] == [100, 200, 300]
+    with open(os.path.join(log_dir, "summary.json")) as file:
+        summary = json.load(file)
+    assert summary["method"] == f"ddpg+her+{curriculum}" and summary["timesteps"] == 300
+    assert summary["infeasible_goal_share"] == 0.0 and summary["vds_update_seconds"] > 0
+    progress = read_rows(os.path.join(log_dir, "progress.csv"))
+    assert any(row.get("mega/cutoff") for row in progress)
+    # The ensemble's options stay VDS's.
+    with pytest.raises(SystemExit):
+        train.main([*args[: -len(TINY_CLI) - 2], "--log-dir", str(tmp_path / "other"), "--ensemble-size", "5"])
+    assert f"only --curriculum vds has an ensemble to set, this run is --curriculum {curriculum}" in capsys.readouterr().err
