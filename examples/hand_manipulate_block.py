@@ -4,11 +4,11 @@ Trains DDPG with hindsight experience replay in the default configuration (the o
 and sizes, 2 envs, episode length T = 100, SB3's per-step tau = 0.05: the benchmarks' baseline) and, with
 ``--curriculum vds`` (the default), the VDS goal curriculum (K = 3 Q-functions, N = 1000 candidates,
 f = std; the ensemble's own sizes are VDSCallback's defaults, sb3_vds.PAPER_ENSEMBLE_KWARGS has the
-paper's); ``--curriculum uniform`` trains plain HER. Then reports success on the env's own uniform goal
-distribution, from a separate env without curriculum.
+paper's); ``--curriculum uniform`` trains plain HER, ``mega``/``omega`` the MEGA/OMEGA curricula. Then reports
+success on the env's own uniform goal distribution, from a separate env without curriculum.
 
 Usage: python examples/hand_manipulate_block.py [--timesteps N] [--seed S] [--eval-episodes E]
-       [--curriculum vds|uniform]
+       [--curriculum vds|uniform|mega|omega]
 """
 
 import argparse
@@ -17,7 +17,7 @@ from stable_baselines3 import DDPG, HerReplayBuffer
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.env_util import make_vec_env
 
-from sb3_vds import VDSCallback, VecGoalCurriculum  # importing sb3_vds registers the mazes, Fetch and Hand envs
+from sb3_vds import MEGACallback, VDSCallback, VecGoalCurriculum  # importing sb3_vds registers the mazes, Fetch and Hand envs
 from sb3_vds.evaluation import evaluate_success
 from sb3_vds.policies import HerTD3Policy
 from sb3_vds.presets import CURRICULA, ENV_DEFAULTS
@@ -30,7 +30,7 @@ if __name__ == "__main__":
     parser.add_argument("--timesteps", type=int, default=ENV_DEFAULTS[ENV_ID].timesteps)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--eval-episodes", type=int, default=100)
-    parser.add_argument("--curriculum", default="vds", choices=CURRICULA, help="vds, or uniform (plain HER)")
+    parser.add_argument("--curriculum", default="vds", choices=CURRICULA, help="vds, uniform (plain HER), mega or omega")
     args = parser.parse_args()
 
     gamma = 1 - 1 / T
@@ -61,6 +61,8 @@ if __name__ == "__main__":
     callback: BaseCallback | None = None
     if args.curriculum == "vds":
         callback = VDSCallback(ensemble_size=3, n_candidates=1000, disagreement="std")  # sb3_vds: the VDS selector
+    elif args.curriculum in ("mega", "omega"):
+        callback = MEGACallback(omega=args.curriculum == "omega")  # sb3_vds: MEGA/OMEGA (Pitis et al. 2020)
     model.learn(args.timesteps, callback=callback)
 
     eval_env = make_vec_env(ENV_ID, n_envs=5, seed=args.seed + 10_000)  # no curriculum: uniform goals
