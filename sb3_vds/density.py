@@ -21,9 +21,9 @@ from sb3_vds._validation import check_float
 STD_EPSILON = 1e-4
 #: Kernel-by-query entries per pass: bounds the memory of one evaluation (32 MiB of float64).
 _CHUNK_ENTRIES = 4_000_000
-#: exp() arguments below this are clamped: their terms are below e^-700 of the largest one, and CPUs slow
-#: down on the denormal numbers they would give.
-_MIN_EXPONENT = -700.0
+#: exp() arguments (after subtracting each query's largest) are clamped here: their terms are below e^-80 of the
+#: largest one, and exp() slows down severalfold on the underflowing (denormal) values they would give.
+_MIN_EXPONENT = -80.0
 
 
 class GaussianKDE:
@@ -33,10 +33,16 @@ class GaussianKDE:
     and compares two estimates normalised with the same statistics, which is all MEGA and OMEGA ask of it.
 
     :param bandwidth: h, the kernel's standard deviation in z-scored units (MEGA: 0.1)
+    :param dtype: the precision of the kernel sums. float32 (default) halves the cost of a goal choice, where the
+        density is most of it, for an error of about 1e-4 in a log-density (1e-3 at 5 standard deviations
+        from the samples' mean): nothing next to the differences MEGA ranks; float64 is exact to ~1e-12
     """
 
-    def __init__(self, bandwidth: float = 0.1) -> None:
+    def __init__(self, bandwidth: float = 0.1, dtype: th.dtype = th.float32) -> None:
         self.bandwidth = check_float("GaussianKDE", "bandwidth", bandwidth, 0.1, low=0.0, low_open=True)
+        if dtype not in (th.float32, th.float64):
+            raise ValueError(f"GaussianKDE: dtype must be torch.float32 or torch.float64, got {dtype}.")
+        self.dtype = dtype
         self.mean: np.ndarray | None = None
         self.std: np.ndarray | None = None
         self._points: th.Tensor | None = None
@@ -77,7 +83,7 @@ class GaussianKDE:
                 f"GaussianKDE.fit: mean and std must have one entry per goal dimension ({points.shape[1]}), got "
                 f"{self.mean.shape} and {self.std.shape}."
             )
-        self._points = th.as_tensor(self.normalize(points))
+        self._points = th.as_tensor(self.normalize(points), dtype=self.dtype)
         self._squared_norms = self._points.square().sum(dim=1)
         return self
 
@@ -105,7 +111,8 @@ class GaussianKDE:
         if queries.shape[-1] != goal_dim:
             raise ValueError(f"GaussianKDE.log_density: queries must end in goal_dim={goal_dim}, got {queries.shape}.")
         batch_shape = queries.shape[:-1]
-        flat = th.as_tensor(self.normalize(queries).reshape(-1, goal_dim))
+        normalized = self.normalize(queries).reshape(-1, goal_dim)
+        flat = th.as_tensor(normalized, dtype=self.dtype)
         scale = -0.5 / self.bandwidth**2
         # log N(z; x_j, h^2 I) = scale * |z - x_j|^2 - d/2 log(2 pi h^2); the mean over kernels adds -log m.
         constant = -math.log(self.n_samples) - 0.5 * goal_dim * math.log(2.0 * math.pi * self.bandwidth**2)
@@ -113,11 +120,12 @@ class GaussianKDE:
         results = []
         for start in range(0, len(flat), rows):
             chunk = flat[start : start + rows]
-            # |z - x|^2 = |z|^2 + |x|^2 - 2 z.x, as one matrix product for the whole chunk.
+            # scale * (|x|^2 - 2 z.x) as one matrix product for the whole chunk; scale * |z|^2, the same for every
+            # kernel of a query, is added after the log-sum-exp (in float64), saving a pass over the matrix.
             exponents = th.addmm(self._squared_norms * scale, chunk, self._points.T, alpha=-2.0 * scale)
-            exponents.add_(chunk.square().sum(dim=1, keepdim=True) * scale).clamp_(max=0.0)
             peak = exponents.amax(dim=1, keepdim=True)
             exponents.sub_(peak).clamp_(min=_MIN_EXPONENT).exp_()
-            results.append(peak[:, 0] + exponents.sum(dim=1).log())
+            results.append(peak[:, 0].double() + exponents.sum(dim=1).double().log())
         values = th.cat(results).numpy() if results else np.zeros(0)
+        values = values + scale * np.square(normalized).sum(axis=1)
         return values.reshape(batch_shape) + constant

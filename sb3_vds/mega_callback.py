@@ -233,7 +233,8 @@ class MEGACallback(CurriculumCallback):
             self._own_goals = np.array(self.locals["new_obs"]["desired_goal"], dtype=np.float64, copy=True)
             self._own_goals = self._own_goals.reshape(len(dones), -1)
             self._own_goals_at = self.model.num_timesteps
-            self.desired_goals.add(self._own_goals[dones])
+            if self.omega:
+                self.desired_goals.add(self._own_goals[dones])
         return super()._on_step()
 
     def _on_rollout_end(self) -> None:

@@ -7,6 +7,7 @@ import os
 import gymnasium as gym
 import numpy as np
 import pytest
+import torch as th
 from conftest import TINY_CLI, read_rows
 from gymnasium import spaces
 from stable_baselines3 import DDPG, HerReplayBuffer
@@ -84,13 +85,17 @@ def test_kde_is_the_gaussian_mixture_on_z_scored_goals():
     rng = np.random.default_rng(0)
     samples = rng.normal([2.0, -1.0], [3.0, 0.5], size=(40, 2))
     queries = rng.normal(size=(3, 5, 2))
-    kde = GaussianKDE(0.1).fit(samples)
     mean, std = samples.mean(axis=0), samples.std(axis=0) + 1e-4
     z, zq = (samples - mean) / std, (queries.reshape(-1, 2) - mean) / std
     # By hand: log of the mean over kernels of N(zq; z_j, 0.01 I) in 2-D.
     squared = ((zq[:, None, :] - z[None, :, :]) ** 2).sum(axis=2)
-    expected = np.log(np.mean(np.exp(-squared / (2 * 0.01)), axis=1) / (2 * math.pi * 0.01))
-    np.testing.assert_allclose(kde.log_density(queries), expected.reshape(3, 5), rtol=1e-9, atol=1e-9)
+    expected = np.log(np.mean(np.exp(-squared / (2 * 0.01)), axis=1) / (2 * math.pi * 0.01)).reshape(3, 5)
+    exact = GaussianKDE(0.1, dtype=th.float64).fit(samples)
+    np.testing.assert_allclose(exact.log_density(queries), expected, rtol=1e-9, atol=1e-9)
+    # The default float32 kernel sums: within 1e-3.
+    np.testing.assert_allclose(GaussianKDE(0.1).fit(samples).log_density(queries), expected, rtol=0, atol=1e-3)
+    with pytest.raises(RuntimeError, match="call fit"):
+        GaussianKDE().log_density(queries)
 
 
 def test_density_ranks_a_sparse_region_below_a_dense_one():
@@ -222,7 +227,7 @@ def test_omega_alpha_is_the_papers_formula():
     alpha = omega_alpha(kde, desired)
     mean, std = near_start.mean(axis=0), near_start.std(axis=0) + 1e-4
     gap = -3.0 + _log_kde(desired, desired, mean, std).mean() - _log_kde(near_start, desired, mean, std).mean()
-    assert gap > 10 and alpha == pytest.approx(1.0 / gap, rel=1e-9)
+    assert gap > 10 and alpha == pytest.approx(1.0 / gap, rel=1e-5)
 
 
 def test_omega_keeps_the_envs_goal_with_probability_alpha_if_reachable():
@@ -239,6 +244,34 @@ def test_omega_keeps_the_envs_goal_with_probability_alpha_if_reachable():
     assert selector.select(start_obs(3, own), candidates, np.random.default_rng(0)).tolist() == [1, 1, 1]
     selector.alpha = 1.0
     assert selector.select(start_obs(3, own + 0.01), candidates, np.random.default_rng(0)).tolist() == [1, 1, 1]
+
+
+# The critic ---------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("algo", ["td3", "tqc"])
+def test_critic_value_is_the_minimum_over_the_critics_heads(algo):
+    from sb3_contrib import TQC
+    from stable_baselines3 import TD3
+    from stable_baselines3.common.utils import obs_as_tensor
+
+    from sb3_vds import CriticValue
+
+    # No HER here: a plain DictReplayBuffer, whose completed episodes the proposer reads too.
+    env = maze_curriculum()
+    model = (TD3 if algo == "td3" else TQC)(env=env, **tiny(replay_buffer_class=None, gradient_steps=2))
+    callback = MEGACallback(n_candidates=8, density_samples=100)
+    model.learn(200, callback=callback)
+    assert callback.n_refits == 1 and isinstance(env.selector, MinimumDensitySelector)
+    rng = np.random.default_rng(0)
+    obs = {key: rng.uniform(-0.9, 0.9, size=(5, 2)).astype(np.float32) for key in GOAL_SPACES.spaces}
+    tensors = obs_as_tensor(obs, model.device)
+    with th.no_grad():
+        actions = model.policy._predict(tensors, deterministic=True)
+        q = model.policy.critic(tensors, actions)
+        heads = th.cat(q, dim=1) if algo == "td3" else q.mean(dim=2)  # TQC: (B, n_critics, n_quantiles)
+    assert heads.shape == (5, 2)
+    np.testing.assert_allclose(CriticValue(model.policy, batch_size=2)(obs), heads.amin(dim=1).numpy(), rtol=1e-6)
 
 
 # The callback ------------------------------------------------------------------------------------------
