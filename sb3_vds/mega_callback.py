@@ -118,6 +118,8 @@ class MEGACallback(CurriculumCallback):
         # The desired goals of the last step's observation, as the envs drew them, and that step's count.
         self._own_goals: np.ndarray | None = None
         self._own_goals_at = -1
+        # Whether an episode ended since the last choice: refits are due only right before a goal choice.
+        self._choice_pending = False
 
     # Set-up ------------------------------------------------------------------------------------------
 
@@ -217,7 +219,9 @@ class MEGACallback(CurriculumCallback):
 
     def _choose_deferred(self) -> None:
         assert self.curriculum is not None
-        self._sync(self.curriculum)
+        if self._choice_pending:
+            self._sync(self.curriculum)
+            self._choice_pending = False
         self.curriculum.choose_deferred_goals()
 
     def _on_step(self) -> bool:
@@ -227,6 +231,7 @@ class MEGACallback(CurriculumCallback):
         # An episode's goal counts as reached if it was reached at any of its steps (MEGA's cutoff schedule).
         self._reached |= successes
         if np.any(dones):
+            self._choice_pending = True
             self.cutoff.record(self._reached[dones])
             self._reached[dones] = False
             # The auto-reset episodes' own goals, before the curriculum replaces them (OMEGA's p_dg, its kept goal).

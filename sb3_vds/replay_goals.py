@@ -135,6 +135,7 @@ class ReplayGoalProposer:
         self._goal_filter = goal_filter
         self._cache_key: tuple[int, ...] | None = None
         self._cache: tuple[np.ndarray, np.ndarray] = (np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64))
+        self._holds_data: int | None = None
 
     def _transitions(self) -> tuple[np.ndarray, np.ndarray]:
         buffer = self._buffer()
@@ -146,8 +147,12 @@ class ReplayGoalProposer:
         return self._cache
 
     def has_data(self) -> bool:
-        """Whether the buffer holds a transition of a completed episode."""
-        return len(self._transitions()[0]) > 0
+        """Whether the buffer holds a transition of a completed episode (once it does, it does for good: a
+        buffer overwrites its oldest episode only to store a newer one, so this is not recomputed every step)."""
+        buffer = self._buffer()
+        if self._holds_data != id(buffer):
+            self._holds_data = id(buffer) if len(self._transitions()[0]) > 0 else None
+        return self._holds_data is not None
 
     def achieved_goals(self, rows: np.ndarray) -> np.ndarray:
         """The achieved goals of the completed transitions ``rows`` (indices into :func:`completed_transitions`).

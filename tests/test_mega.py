@@ -305,6 +305,16 @@ def test_learn_on_maze_a_chooses_achieved_goals_in_free_cells(omega):
         assert all(np.any(np.all(np.isclose(stored, goal), axis=1)) for goal in goals[2:])
 
 
+@pytest.mark.parametrize("refit_every, refits", [(1, 2), (1000, 1)])
+def test_the_density_is_refitted_right_before_goal_choices_on_its_schedule(refit_every, refits):
+    # Training every step: a rollout per step, goal choices only where episodes end (steps 50 and 100 per env).
+    env = maze_curriculum()
+    model = DDPG(env=env, **tiny(train_freq=(1, "step"), gradient_steps=1, batch_size=8))
+    callback = MEGACallback(n_candidates=8, density_samples=100, refit_every=refit_every)
+    model.learn(300, callback=callback)
+    assert model._n_updates == 100 and callback.n_refits == refits
+
+
 def test_nothing_is_chosen_from_an_empty_buffer():
     env = maze_curriculum()
     model = DDPG(env=env, **tiny())
