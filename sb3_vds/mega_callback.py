@@ -58,9 +58,12 @@ class MEGACallback(CurriculumCallback):
     :param bandwidth: the kernel's bandwidth in z-scored goal units (MEGA: 0.1)
     :param density_samples: achieved goals the density is fitted on (MEGA: 10,000, with replacement)
     :param refit_every: gradient steps between refits of the density: it is refitted right before the first
-        goal choice at least this many gradient steps after the last fit (the authors refit at every
-        optimisation call; 1 refits before every choice that follows training)
-    :param omega_refit_every: gradient steps between OMEGA's fits of p_dg and alpha (OMEGA: 100)
+        goal choice at least this many gradient steps after the last fit. The authors refit at every
+        optimisation call, one gradient step of theirs; 1 (default) refits before every choice that follows
+        training, which is as fresh for the goals and cost 0.2% of a 10,000-step MazeB run's wall-clock (DDPG+HER
+        defaults, 2 envs; goal choice and refits together: 1.3%)
+    :param omega_refit_every: gradient steps between OMEGA's fits of p_dg and alpha (OMEGA: every 100
+        optimisation calls; on that MazeB run its fits cost 1.7% of the wall-clock, goal choice and fits 3.0%)
     :param goal_filter: ``goal_filter(goals (k, goal_dim)) -> bools (k,)``, True for achieved goals the env may
         take as its goal (e.g. Fetch's table extent); None: the goal space's finite bounds only
     :param max_episode_steps: T of the cutoff's floor; None: the env's time limit
@@ -208,7 +211,6 @@ class MEGACallback(CurriculumCallback):
         if own is None or self._own_goals_at != self.model.num_timesteps:
             return np.concatenate([achieved, achieved[:, :1]], axis=1)
         return np.concatenate([achieved, own[indices][:, None].astype(achieved.dtype)], axis=1)
-        return np.concatenate([achieved, own], axis=1)
 
     # Training ----------------------------------------------------------------------------------------
 
