@@ -14,7 +14,9 @@ checkpoint every 100) in a fresh directory and kills it with SIGKILL at one inst
 ``rename:checkpoint.tmp:<n>``
     between the two renames that swap the ``n``-th checkpoint in (the previous one moved aside);
 ``time:<fraction>``
-    from outside, at that fraction of the uninterrupted run's wall-clock after the process started.
+    from outside, at that fraction of the uninterrupted run's wall-clock after the process started (a late
+    fraction may come after the run finished, under another load than the reference's: then the trial says
+    ``killed=False`` and proves nothing).
 
 Then ``--resume`` runs (with no injected fault) until the command succeeds, and the trial checks that the
 evaluation rows are the uninterrupted run's set (every 100 steps, each exactly once), that the rows the
