@@ -322,6 +322,34 @@ def test_panda_goals_are_set_in_the_task_and_the_sim(env_id):
     check_buffer_goals(make_vec_env(env_id, n_envs=2, seed=1, env_kwargs=SHORT), 28)
 
 
+def test_subproc_panda_matches_dummy():
+    pytest.importorskip("panda_gym")
+    kwargs = {"env_kwargs": SHORT, "seed": 0}
+    dummy = VecGoalCurriculum(make_vec_env("PandaPush-v3", n_envs=2, **kwargs), n_candidates=8)
+    subproc = VecGoalCurriculum(
+        # "module:id": each worker imports panda_gym (its own process has not registered the ids).
+        make_vec_env(
+            "panda_gym:PandaPush-v3", n_envs=2, vec_env_cls=SubprocVecEnv, wrapper_class=CurriculumGoalWrapper, **kwargs
+        ),
+        n_candidates=8,
+    )
+    try:
+        shown = []
+        for env in (dummy, subproc):
+            env.seed(3)
+            obs = env.reset()
+            for _ in range(14):
+                obs, *_ = env.step(np.zeros((2, 3)))
+            shown.append(obs["desired_goal"])
+        # The same goals, drawn and set in the workers; in the Dummy env they are the task's (and the sim's) goal.
+        np.testing.assert_allclose(np.array([e.unwrapped.task.goal for e in dummy.venv.envs]), shown[0], atol=1e-6)
+        np.testing.assert_array_equal(shown[0], shown[1])
+        np.testing.assert_array_equal(np.array(dummy.chosen_goals), np.array(subproc.chosen_goals))
+        assert len(dummy.chosen_goals) == 4
+    finally:
+        subproc.close()
+
+
 # Your own goal env: protocol, errors ------------------------------------------------------------------
 
 
