@@ -180,11 +180,10 @@ GRIDS: dict[str, list[Run]] = {
     "hand-short": [run for task in HAND_TASKS for run in _pair(task, range(1), 50_000, eval_freq=10_000, eval_episodes=20)],
     "hand-paper": [run for task in HAND_TASKS for run in _pair(task, range(5), 2_000_000, eval_freq=20_000)],
     # gymnasium-robotics' PointMaze (registered ids: continuing, the goal kept all episode; success is being
-    # within 0.45 of the goal at the episode's last step). DDPG+HER alone, seed 0, on each size: the largest
-    # one it brings to 0.5 within the budget is the navigation task.
+    # within 0.45 of the goal at the episode's last step). DDPG+HER alone, seed 0, on Medium and Large: the
+    # largest one it brings to 0.5 within the budget is the navigation task (UMaze, smaller, was not needed).
     "navigation-sizes": [
-        Run(maze, seed=0, timesteps=1_000_000, eval_freq=20_000)
-        for maze in ("PointMaze_UMaze-v3", "PointMaze_Medium-v3", "PointMaze_Large-v3")
+        Run(maze, seed=0, timesteps=1_000_000, eval_freq=20_000) for maze in ("PointMaze_Medium-v3", "PointMaze_Large-v3")
     ],
     # The navigation task chosen by navigation-sizes, HER against HER+VDS (its seed-0 HER run shared), and one
     # AntMaze_UMaze seed of each to show it runs and what it costs.

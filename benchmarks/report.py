@@ -452,7 +452,10 @@ PURPOSES = {
     "navigation": "DDPG+HER against DDPG+HER+VDS on PointMaze_Medium (the largest maze that DDPG+HER brought to 0.5 "
     "success in `navigation-sizes`; its seed-0 HER run is shared), 3 seeds x 1M steps, success as defined there, "
     "on the env's own goals; and one AntMaze_UMaze seed of each at 100k steps (50 evaluation episodes), to show that "
-    "it runs and what it costs there, not to compare.",
+    "it runs and what it costs there, not to compare. These runs trained with sb3_vds 0.5.0 as of commit a621e42 "
+    "(goals chosen at SB3's auto-reset, evaluations before their cycle's training, single-tensor Adam), not with "
+    "0.5.1's goal timing; the wall-clock ratios are from runs that shared the machine unevenly (two to four "
+    "processes on two cores).",
 }
 
 
