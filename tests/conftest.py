@@ -17,3 +17,21 @@ def read_rows(path):
     """The rows of a CSV file, as dicts."""
     with open(path, newline="") as file:
         return list(csv.DictReader(file))
+
+
+def tiny_ddpg_her(**overrides):
+    """DDPG+HER settings with a 16-unit net and 4 gradient steps every 50 steps from step 100 (a few hundred
+    steps take a fraction of a second); ``overrides`` replace or add settings."""
+    from stable_baselines3 import HerReplayBuffer
+
+    settings = dict(
+        policy="MultiInputPolicy",
+        policy_kwargs=dict(net_arch=[16]),
+        learning_starts=100,
+        batch_size=32,
+        train_freq=(50, "step"),
+        gradient_steps=4,
+        buffer_size=2_000,
+        replay_buffer_class=HerReplayBuffer,
+    )
+    return {**settings, **overrides}

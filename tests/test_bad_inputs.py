@@ -21,7 +21,8 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
-from stable_baselines3 import DDPG, PPO, HerReplayBuffer
+from conftest import tiny_ddpg_her
+from stable_baselines3 import DDPG, PPO
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
@@ -36,17 +37,7 @@ TINY_VDS = dict(ensemble_size=3, n_candidates=16, hidden_sizes=(16,), batch_size
 
 def tiny_model(env: Any, **kwargs: Any) -> DDPG:
     """DDPG+HER with a 16-unit net and training every 50 steps: a few hundred steps take a fraction of a second."""
-    settings = dict(
-        policy="MultiInputPolicy",
-        policy_kwargs=dict(net_arch=[16]),
-        learning_starts=100,
-        batch_size=32,
-        train_freq=(50, "step"),
-        gradient_steps=4,
-        buffer_size=2_000,
-        replay_buffer_class=HerReplayBuffer,
-    )
-    return DDPG(env=env, seed=0, **{**settings, **kwargs})
+    return DDPG(env=env, seed=0, **tiny_ddpg_her(**kwargs))
 
 
 def curriculum(env_id: str = "MazeA-v0", n_envs: int = 2, **kwargs: Any) -> VecGoalCurriculum:

@@ -8,9 +8,9 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
-from conftest import TINY_CLI, read_rows
+from conftest import TINY_CLI, read_rows, tiny_ddpg_her
 from gymnasium import spaces
-from stable_baselines3 import DDPG, HerReplayBuffer
+from stable_baselines3 import DDPG
 from stable_baselines3.common.buffers import DictReplayBuffer
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
@@ -37,18 +37,7 @@ GOAL_SPACES = spaces.Dict({"observation": BOX, "achieved_goal": BOX, "desired_go
 
 def tiny(**extra):
     """A tiny DDPG+HER on 2 MazeA envs: 50-step rollouts, 4 gradient steps each, training from step 100."""
-    kwargs = dict(
-        policy="MultiInputPolicy",
-        policy_kwargs=dict(net_arch=[16]),
-        learning_starts=100,
-        batch_size=32,
-        train_freq=(50, "step"),
-        gradient_steps=4,
-        buffer_size=5_000,
-        replay_buffer_class=HerReplayBuffer,
-        seed=0,
-    )
-    return {**kwargs, **extra}
+    return tiny_ddpg_her(buffer_size=5_000, seed=0, **extra)
 
 
 def maze_curriculum(n_envs=2, vec_env_cls=DummyVecEnv):
