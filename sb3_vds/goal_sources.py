@@ -253,10 +253,10 @@ class CurriculumGoalWrapper(gym.Wrapper):
 
     def __init__(self, env: gym.Env, candidate_sampler: CandidateSampler | None = None) -> None:
         super().__init__(env)
+        # Once, not per step: where this wrapper runs decides how its errors travel.
+        self._in_worker = _in_worker_process()
         # In the main process the error is raised here; in a worker it would be lost with the process.
-        created = (
-            run_captured(GoalSource, env, candidate_sampler) if _in_worker_process() else GoalSource(env, candidate_sampler)
-        )
+        created = run_captured(GoalSource, env, candidate_sampler) if self._in_worker else GoalSource(env, candidate_sampler)
         #: The error of building the goal source in a worker, re-raised by the curriculum in the main process.
         self._creation_error = created if isinstance(created, WorkerError) else None
         self._goal_source = created if isinstance(created, GoalSource) else None
@@ -264,7 +264,7 @@ class CurriculumGoalWrapper(gym.Wrapper):
 
     def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
         """The env's reset; in a worker, its error is returned in the info dict (:data:`~sb3_vds.worker_errors.INFO_KEY`)."""
-        if not _in_worker_process():
+        if not self._in_worker:
             return self.env.reset(**kwargs)
         result = run_captured(lambda: self.env.reset(**kwargs))
         if isinstance(result, WorkerError):
@@ -275,7 +275,7 @@ class CurriculumGoalWrapper(gym.Wrapper):
 
     def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
         """The env's step; in a worker, its error is returned in the info dict, the episode going on."""
-        if not _in_worker_process():
+        if not self._in_worker:
             return self.env.step(action)
         result = run_captured(self.env.step, action)
         if isinstance(result, WorkerError):

@@ -336,7 +336,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         callbacks.append(HeatmapCallback(parts.vds, maze, run_dir.file(HEATMAPS_DIR), args.heatmap_freq))
     remaining = total - model.num_timesteps
     cycle = training_cycle(model)
-    if remaining > 0 and cycle is not None and (total - model.num_timesteps) % cycle:
+    if remaining > 0 and cycle is not None and remaining % cycle:
         end = model.num_timesteps + -(-remaining // cycle) * cycle
         print(
             f"--timesteps {total}: SB3 trains whole rollouts of {cycle} steps ({cycle // args.n_envs} per env between "
