@@ -16,7 +16,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-from sb3_vds.naming import Method, format_method
+from sb3_vds.naming import CURRICULA, Method, format_method
 from sb3_vds.presets import ENV_DEFAULTS
 
 
@@ -27,7 +27,7 @@ class Run:
     :param env: the env id
     :param algo: the algorithm
     :param her: hindsight relabelling
-    :param vds: the VDS curriculum (else uniform goals)
+    :param curriculum: the goal curriculum (``sb3_vds.CURRICULA``: uniform goals is plain HER)
     :param seed: the seed
     :param timesteps: the budget
     :param eval_freq: env steps between evaluations
@@ -41,7 +41,7 @@ class Run:
     env: str
     algo: str = "ddpg"
     her: bool = True
-    vds: bool = False
+    curriculum: str = "uniform"
     seed: int = 0
     timesteps: int = 100_000
     eval_freq: int = 5_000
@@ -57,7 +57,7 @@ class Run:
         return Method(
             algo=self.algo,
             her=self.her,
-            curriculum="vds" if self.vds else "uniform",
+            curriculum=self.curriculum,
             config=self.config,
             ensemble_preset=self.ensemble_preset,
             ensemble=self.ensemble,
@@ -88,9 +88,9 @@ class Run:
 def _pair(env: str, seeds: range, timesteps: int, eval_freq: int = 5_000, algo: str = "ddpg", **kw: object) -> list[Run]:
     """HER vs HER+VDS for every seed."""
     return [
-        Run(env, algo=algo, vds=vds, seed=seed, timesteps=timesteps, eval_freq=eval_freq, **kw)  # type: ignore[arg-type]
+        Run(env, algo=algo, curriculum=curriculum, seed=seed, timesteps=timesteps, eval_freq=eval_freq, **kw)  # type: ignore[arg-type]
         for seed in seeds
-        for vds in (False, True)
+        for curriculum in ("uniform", "vds")
     ]
 
 
@@ -128,27 +128,27 @@ GRIDS: dict[str, list[Run]] = {
     "sac-mazeb": _pair("MazeB-v0", range(3), 100_000, algo="sac"),
     # The defaults (f=std, K=3) and f=uniform (plain HER) are the main grid's runs, shared, not rerun.
     "ablation-f-disagreement": [
-        Run("MazeB-v0", vds=vds, seed=seed, ensemble=ensemble)
+        Run("MazeB-v0", curriculum=curriculum, seed=seed, ensemble=ensemble)
         for seed in range(3)
-        for vds, ensemble in (
-            (False, ()),
-            (True, ()),
-            *((True, (("disagreement", f),)) for f in ("var", "tanh", "exp")),
+        for curriculum, ensemble in (
+            ("uniform", ()),
+            ("vds", ()),
+            *(("vds", (("disagreement", f),)) for f in ("var", "tanh", "exp")),
         )
     ],
     "ablation-k-ensemble": [
-        Run("MazeB-v0", vds=True, seed=seed, ensemble=(("ensemble_size", k),)) for seed in range(3) for k in (2, 3, 5, 8)
+        Run("MazeB-v0", curriculum="vds", seed=seed, ensemble=(("ensemble_size", k),)) for seed in range(3) for k in (2, 3, 5, 8)
     ]
     # K=2 was ahead of the default K=3 on seeds 0-2, the seeds that chose the defaults: seeds 3-4 (K=3's are
     # main-mazes runs, shared) say whether that holds on seeds that took no part in any choice.
-    + [Run("MazeB-v0", vds=True, seed=seed, ensemble=(("ensemble_size", 2),)) for seed in (3, 4)]
-    + [Run("MazeB-v0", vds=True, seed=seed) for seed in (3, 4)],
+    + [Run("MazeB-v0", curriculum="vds", seed=seed, ensemble=(("ensemble_size", 2),)) for seed in (3, 4)]
+    + [Run("MazeB-v0", curriculum="vds", seed=seed) for seed in (3, 4)],
     "ablation-her-vds": [
-        Run(env, her=her, vds=vds, seed=seed, timesteps=steps, eval_freq=freq)
+        Run(env, her=her, curriculum=curriculum, seed=seed, timesteps=steps, eval_freq=freq)
         for env, steps, freq in (("MazeB-v0", 100_000, 5_000), ("FetchReach-v4", 20_000, 500))
         for seed in range(3)
         for her in (False, True)
-        for vds in (False, True)
+        for curriculum in ("uniform", "vds")
     ],
     # The paper's ensemble (3 x 256, 1000 per member, one update per policy update) against the defaults and
     # plain HER on the same seeds; the latter two are main-mazes runs, shared.
@@ -157,7 +157,7 @@ GRIDS: dict[str, list[Run]] = {
         for seed in range(3)
         for run in (
             *_pair("MazeB-v0", range(seed, seed + 1), 100_000),
-            Run("MazeB-v0", vds=True, seed=seed, ensemble_preset="paper"),
+            Run("MazeB-v0", curriculum="vds", seed=seed, ensemble_preset="paper"),
         )
     ],
     # How much ensemble the curriculum needs on MazeB, which chose VDSCallback's defaults (2 x 64 members, 256
@@ -166,14 +166,14 @@ GRIDS: dict[str, list[Run]] = {
     # authors' maze configuration ([hidden=256x256x256,u=1]: critic-sized 3 x 256 members, 256 per member,
     # one update per policy update).
     "ensemble-defaults-mazeb": [
-        Run("MazeB-v0", vds=vds, seed=seed, ensemble=ensemble)
+        Run("MazeB-v0", curriculum=curriculum, seed=seed, ensemble=ensemble)
         for seed in range(3)
-        for vds, ensemble in (
-            (False, ()),
-            (True, _ensemble((64, 64), 0.25)),
-            (True, ()),
-            (True, _ensemble((64, 64), 1.0)),
-            (True, _ensemble((256, 256, 256), 1.0)),
+        for curriculum, ensemble in (
+            ("uniform", ()),
+            ("vds", _ensemble((64, 64), 0.25)),
+            ("vds", ()),
+            ("vds", _ensemble((64, 64), 1.0)),
+            ("vds", _ensemble((256, 256, 256), 1.0)),
         )
     ],
     # Short budgets here; the paper's millions of steps are for machines with more cores (--ray-address).
@@ -189,6 +189,16 @@ GRIDS: dict[str, list[Run]] = {
     # AntMaze_UMaze seed of each to show it runs and what it costs.
     "navigation": _pair("PointMaze_Medium-v3", range(3), 1_000_000, eval_freq=20_000)
     + _pair("AntMaze_UMaze-v5", range(1), 100_000, eval_freq=20_000, eval_episodes=50),
+    # The four curricula of one flag (--curriculum) with the same DDPG+HER agent, on new seeds (10-14) at the
+    # current version: main-mazes' seeds 0-4 trained before the goals were chosen after each cycle's training
+    # (0.5.1), and seeds 0-2 chose VDSCallback's defaults. Seed by seed, all four, so that an interrupted
+    # grid leaves whole seeds.
+    "curricula-mazes": [
+        Run(maze, curriculum=curriculum, seed=seed)
+        for maze in ("MazeB-v0", "MazeC-v0")
+        for seed in range(10, 15)
+        for curriculum in CURRICULA
+    ],
 }
 
 #: Order in which ``--grid all`` runs them on these machines (the fair baseline first).
@@ -207,4 +217,5 @@ DEFAULT_ORDER = (
     "main-fetchpush",
     "navigation-sizes",
     "navigation",
+    "curricula-mazes",
 )

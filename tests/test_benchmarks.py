@@ -30,7 +30,7 @@ def test_grid_methods_are_spelled_as_combinations():
     } <= methods
     main = GRIDS["main-mazes"]
     assert len(main) == 30 and {run.timesteps for run in main} == {100_000}
-    run = Run("MazeB-v0", vds=True, seed=2, ensemble=(("ensemble_size", 5),))
+    run = Run("MazeB-v0", curriculum="vds", seed=2, ensemble=(("ensemble_size", 5),))
     args = run.train_args("logs")
     assert args[args.index("--ensemble-size") + 1] == "5" and "--resume" in args
 
@@ -54,14 +54,14 @@ def _tiny_runs():
     return [
         Run(
             "MazeA-v0",
-            vds=vds,
+            curriculum=curriculum,
             seed=0,
             timesteps=200,
             eval_freq=100,
             eval_episodes=2,
-            extra_args=tuple(TINY_CLI + (TINY_NETS if vds else [])),
+            extra_args=tuple(TINY_CLI + (TINY_NETS if curriculum == "vds" else [])),
         )
-        for vds in (False, True)
+        for curriculum in ("uniform", "vds")
     ]
 
 
@@ -86,7 +86,7 @@ def test_runner_runs_resumes_and_collects(tmp_path):
     assert command.startswith("python -m sb3_vds.train --env MazeA-v0") and "--curriculum vds" in command
     # An interrupted run (budget raised) resumes from its checkpoint rather than starting over.
     longer = Run(
-        "MazeA-v0", vds=True, seed=0, timesteps=300, eval_freq=100, eval_episodes=2, extra_args=_tiny_runs()[1].extra_args
+        "MazeA-v0", curriculum="vds", seed=0, timesteps=300, eval_freq=100, eval_episodes=2, extra_args=_tiny_runs()[1].extra_args
     )
     before = read_rows(os.path.join(run_grid.result_dir(longer, results_dir), "evaluations.csv"))
     assert execute(longer).startswith("finished")
@@ -161,20 +161,20 @@ def _write_result(directory, timesteps, wall_seconds, eval_seconds):
 def test_runner_time_budget_starts_only_the_runs_that_fit(tmp_path):
     runs_dir, results_dir = str(tmp_path / "runs"), str(tmp_path / "results")
     her = Run("MazeB-v0", seed=3)  # 100k steps
-    vds = Run("MazeB-v0", vds=True, seed=3)
+    vds = Run("MazeB-v0", curriculum="vds", seed=3)
     assert run_grid.estimated_seconds(her, runs_dir, results_dir) is None
     # Finished HER runs at 0.009 and 0.011 s per step, evaluation included (median of two: the upper one),
     # VDS at 0.02.
     _write_result(run_grid.result_dir(Run("MazeB-v0", seed=0), results_dir), 100_000, 800.0, 100.0)
     _write_result(run_grid.result_dir(Run("MazeB-v0", seed=1), results_dir), 100_000, 1000.0, 100.0)
-    _write_result(run_grid.result_dir(Run("MazeB-v0", vds=True, seed=0), results_dir), 100_000, 1900.0, 100.0)
+    _write_result(run_grid.result_dir(Run("MazeB-v0", curriculum="vds", seed=0), results_dir), 100_000, 1900.0, 100.0)
     assert run_grid.estimated_seconds(her, runs_dir, results_dir) == pytest.approx(1100.0)
     assert run_grid.estimated_seconds(vds, runs_dir, results_dir) == pytest.approx(2000.0)
     # A variant with no finished run borrows the runs of its algorithm (both ddpg methods here, median 0.011);
     # another algorithm's runs do not estimate it. A checkpointed run needs only its rest.
-    k5 = Run("MazeB-v0", vds=True, seed=0, ensemble=(("ensemble_size", 5),))
+    k5 = Run("MazeB-v0", curriculum="vds", seed=0, ensemble=(("ensemble_size", 5),))
     assert run_grid.estimated_seconds(k5, runs_dir, results_dir) == pytest.approx(1100.0)
-    sac, sac_vds = Run("MazeB-v0", algo="sac", seed=0), Run("MazeB-v0", algo="sac", vds=True, seed=0)
+    sac, sac_vds = Run("MazeB-v0", algo="sac", seed=0), Run("MazeB-v0", algo="sac", curriculum="vds", seed=0)
     assert run_grid.estimated_seconds(sac_vds, runs_dir, results_dir) is None
     _write_result(run_grid.result_dir(sac, results_dir), 100_000, 4000.0, 100.0)
     assert run_grid.estimated_seconds(sac_vds, runs_dir, results_dir) == pytest.approx(4100.0)
@@ -347,12 +347,12 @@ def test_report_verdicts_take_each_vds_twin_once_from_its_largest_grid(tmp_path)
     from benchmarks.report import env_tables, vds_twins, verdicts_section
 
     def pair(env, seeds, algo="ddpg"):
-        return [Run(env, algo=algo, vds=vds, seed=seed, timesteps=200) for seed in seeds for vds in (False, True)]
+        return [Run(env, algo=algo, curriculum=c, seed=seed, timesteps=200) for seed in seeds for c in ("uniform", "vds")]
 
     grids = {
-        "small": [*pair("MazeA-v0", range(3)), Run("MazeA-v0", vds=True, ensemble=(("ensemble_size", 5),), timesteps=200)],
+        "small": [*pair("MazeA-v0", range(3)), Run("MazeA-v0", curriculum="vds", ensemble=(("ensemble_size", 5),), timesteps=200)],
         "large": pair("MazeA-v0", range(5)) + pair("MazeB-v0", range(2), algo="sac"),
-        "vds-only": [Run("MazeC-v0", vds=True, timesteps=200)],  # no HER twin: no comparison
+        "vds-only": [Run("MazeC-v0", curriculum="vds", timesteps=200)],  # no HER twin: no comparison
     }
     order = ("small", "large", "vds-only")
     assert vds_twins(grids, order) == [
@@ -360,7 +360,7 @@ def test_report_verdicts_take_each_vds_twin_once_from_its_largest_grid(tmp_path)
         ("MazeB-v0", "sac+her", "sac+her+vds", "large"),
     ]
     for run in grids["large"][-4:]:  # the SAC pair's 2 seeds, HER at 10 min a run, VDS at 12
-        _fake_result(str(tmp_path), run, [(100, 300.0 + 60 * run.vds), (200, 600.0 + 120 * run.vds)])
+        _fake_result(str(tmp_path), run, [(100, 300.0 + 60 * (run.curriculum == "vds")), (200, 600.0 + 120 * (run.curriculum == "vds"))])
     rows = [line for line in verdicts_section(grids, order, str(tmp_path)) if line.startswith("| Maze")]
     assert rows == [
         "| MazeA-v0 | ddpg+her vs +vds | large | 0 | | | | pending (0 of 10 runs finished) | |",
@@ -454,10 +454,11 @@ def test_report_leaves_runs_with_more_cores_out_of_wall_clock_comparisons(tmp_pa
     assert core_seconds({"wall_seconds": 10.0, "eval_seconds": 2.0, **alone}) == (20.0, 4.0)
     assert core_seconds({"wall_seconds": 10.0, "command": "python -m sb3_vds.train --env MazeA-v0"}) == (10.0, 0.0)
     results_dir = str(tmp_path)
-    runs = [Run("MazeA-v0", vds=vds, seed=seed, timesteps=200) for seed in range(3) for vds in (False, True)]
+    runs = [Run("MazeA-v0", curriculum=c, seed=seed, timesteps=200) for seed in range(3) for c in ("uniform", "vds")]
     for run in runs:
-        on_two = run.vds and run.seed == 2
-        wall = 1200.0 if on_two else 600.0 + 60.0 * run.vds
+        vds = run.curriculum == "vds"
+        on_two = vds and run.seed == 2
+        wall = 1200.0 if on_two else 600.0 + 60.0 * vds
         _fake_result(results_dir, run, [(100, wall / 2), (200, wall)], **(alone if on_two else {}))
     lines, data = method_table("MazeA-v0", runs, results_dir)
     assert lines[3].endswith("| 11.0 [11.0, 11.0]; s2 on 2 threads: 20.0 |")
@@ -484,6 +485,6 @@ def test_report_leaves_runs_with_more_cores_out_of_wall_clock_comparisons(tmp_pa
     rows = [line for line in verdicts_section({"g": runs}, ("g",), results_dir) if line.startswith("| MazeA")]
     assert rows[0].endswith("| 1.10x |")
     for run in runs:
-        _fake_result(str(tmp_path / "alone"), run, [(100, 300.0), (200, 600.0)], **(alone if run.vds else {}))
+        _fake_result(str(tmp_path / "alone"), run, [(100, 300.0), (200, 600.0)], **(alone if run.curriculum == "vds" else {}))
     rows = [line for line in verdicts_section({"g": runs}, ("g",), str(tmp_path / "alone")) if line.startswith("| MazeA")]
     assert rows[0].endswith("| n/a |")
