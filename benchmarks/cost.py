@@ -1,13 +1,17 @@
-"""Wall-clock cost of VDS: HER+VDS against the same HER run, side by side in one invocation.
+"""Wall-clock cost of a curriculum: HER+VDS (or +MEGA, +OMEGA) against the same HER run, side by side.
 
     python -m benchmarks.cost --env MazeA-v0 FetchPush-v4 --timesteps 20000
     python -m benchmarks.cost --env MazeA-v0 --timesteps 10000 --vds-args "--ensemble-updates-per-step 1"
     python -m benchmarks.cost --algo sac --env MazeB-v0 --timesteps 10000
+    python -m benchmarks.cost --curriculum mega --env MazeB-v0 --timesteps 10000
 
 For each env both runs start at the same time as separate processes (1 torch thread each), so that they
-share the machine alike; the ratio of their training wall-clock is the cost of VDS, and the VDS run's
-breakdown says where it goes: ensemble updates, scoring candidates (policy + ensemble passes), drawing
-candidates, setting goals (IPC with SubprocVecEnv). Results go to ``benchmarks/results/cost.csv``.
+share the machine alike and neither has a spare core: the VDS run's ensemble updates run in its training
+loop (``--background-updates off``). The ratio of their training wall-clock is the cost of the curriculum,
+and the curriculum run's breakdown says where it goes: its own training (VDS's ensemble updates, MEGA's
+density refits), scoring candidates (policy + ensemble or critic passes), drawing candidates, setting goals
+(IPC with SubprocVecEnv). ``python -m benchmarks.speed`` measures the runs alone, where VDS's updates run
+on the core the policy leaves free. Results go to ``benchmarks/results/cost.csv``.
 """
 
 from __future__ import annotations
@@ -21,14 +25,17 @@ import subprocess
 import sys
 import tempfile
 from collections.abc import Sequence
+from typing import IO
 
-from sb3_vds.presets import ALGORITHMS
+from sb3_vds.presets import ALGORITHMS, CURRICULA
+from sb3_vds.run_dir import atomic_write
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
 
 FIELDS = (
     "sb3_vds",
+    "curriculum",
     "algo",
     "env",
     "vec_env",
@@ -58,8 +65,9 @@ def measure(
     extra: Sequence[str] = (),
     vds_args: Sequence[str] = (),
     algo: str = "ddpg",
+    curriculum: str = "vds",
 ) -> dict[str, object]:
-    """Train HER and HER+VDS side by side; return the row of ``cost.csv``.
+    """Train HER and HER+``curriculum`` side by side; return the row of ``cost.csv``.
 
     :param env_id: the env
     :param timesteps: env steps of each run
@@ -68,6 +76,7 @@ def measure(
     :param extra: CLI arguments of both runs
     :param vds_args: CLI arguments of the VDS run only (ensemble settings)
     :param algo: the algorithm of both runs (``--algo`` of the CLI)
+    :param curriculum: the compared run's curriculum (``--curriculum`` of the CLI): vds, mega or omega
     """
     with tempfile.TemporaryDirectory() as tmp:
         base = [
@@ -80,10 +89,12 @@ def measure(
             "vds": [
                 *base,
                 "--curriculum",
-                "vds",
-                "--ensemble-preset",
-                ensemble_preset,
-                *vds_args,
+                curriculum,
+                *(
+                    ["--ensemble-preset", ensemble_preset, "--background-updates", "off", *vds_args]
+                    if curriculum == "vds"
+                    else []
+                ),
                 "--log-dir",
                 os.path.join(tmp, "vds"),
             ],
@@ -103,21 +114,24 @@ def measure(
     her, vds = summaries["her"], summaries["vds"]
     return {
         "sb3_vds": _version(),
+        "curriculum": curriculum,
         "algo": algo,
         "env": env_id,
         "vec_env": vec_env,
         "timesteps": timesteps,
-        "ensemble_preset": " ".join([ensemble_preset, *vds_args]),
+        "ensemble_preset": " ".join([ensemble_preset, *vds_args]) if curriculum == "vds" else "",
         "her_seconds": round(her["wall_seconds"], 1),
         "vds_seconds": round(vds["wall_seconds"], 1),
         "ratio": round(vds["wall_seconds"] / her["wall_seconds"], 3),
-        "ensemble_update_seconds": round(vds["vds_update_seconds"], 1),
-        "scoring_seconds": round(vds["curriculum_scoring_seconds"], 1),
+        "ensemble_update_seconds": round(vds["vds_update_seconds"], 2),
+        "scoring_seconds": round(vds["curriculum_scoring_seconds"], 2),
         "candidate_seconds": round(vds["curriculum_candidates_seconds"], 2),
         "set_goal_seconds": round(vds["curriculum_set_goal_seconds"], 2),
-        "command": " ".join(["python", "benchmarks/cost.py"] + (["--algo", algo] if algo != "ddpg" else [])
-                            + ["--env", env_id, "--timesteps", str(timesteps), "--ensemble-preset", ensemble_preset,
-                               "--vec-env", vec_env]
+        "command": " ".join(["python", "-m", "benchmarks.cost"] + (["--algo", algo] if algo != "ddpg" else [])
+                            + (["--curriculum", curriculum] if curriculum != "vds" else [])
+                            + ["--env", env_id, "--timesteps", str(timesteps)]
+                            + (["--ensemble-preset", ensemble_preset] if curriculum == "vds" else [])
+                            + ["--vec-env", vec_env]
                             + (["--vds-args", shlex.quote(" ".join(vds_args))] if vds_args else [])),
     }  # fmt: skip
 
@@ -126,6 +140,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point."""
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--algo", default="ddpg", choices=ALGORITHMS)
+    parser.add_argument("--curriculum", default="vds", choices=[c for c in CURRICULA if c != "uniform"])
     parser.add_argument("--env", nargs="+", default=["MazeA-v0", "FetchPush-v4"])
     parser.add_argument("--timesteps", type=int, default=20_000)
     parser.add_argument("--ensemble-preset", default="default", choices=("default", "paper"))
@@ -137,7 +152,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     vds_args = shlex.split(args.vds_args)
     rows = [
-        measure(env_id, args.timesteps, args.ensemble_preset, args.vec_env, vds_args=vds_args, algo=args.algo)
+        measure(
+            env_id,
+            args.timesteps,
+            args.ensemble_preset,
+            args.vec_env,
+            vds_args=vds_args,
+            algo=args.algo,
+            curriculum=args.curriculum,
+        )
         for env_id in args.env
     ]
     existing = []
@@ -145,10 +168,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         with open(args.output, newline="") as file:
             existing = [row for row in csv.DictReader(file) if row["command"] not in {r["command"] for r in rows}]
     os.makedirs(os.path.dirname(os.path.abspath(args.output)), exist_ok=True)
-    with open(args.output, "w", newline="") as file:
+
+    def write(file: IO[str]) -> None:
         writer = csv.DictWriter(file, fieldnames=FIELDS)
         writer.writeheader()
         writer.writerows([*existing, *rows])
+
+    atomic_write(args.output, write)
     for row in rows:
         print(json.dumps(row))
     return 0

@@ -137,7 +137,9 @@ GRIDS: dict[str, list[Run]] = {
         )
     ],
     "ablation-k-ensemble": [
-        Run("MazeB-v0", curriculum="vds", seed=seed, ensemble=(("ensemble_size", k),)) for seed in range(3) for k in (2, 3, 5, 8)
+        Run("MazeB-v0", curriculum="vds", seed=seed, ensemble=(("ensemble_size", k),))
+        for seed in range(3)
+        for k in (2, 3, 5, 8)
     ]
     # K=2 was ahead of the default K=3 on seeds 0-2, the seeds that chose the defaults: seeds 3-4 (K=3's are
     # main-mazes runs, shared) say whether that holds on seeds that took no part in any choice.
@@ -189,14 +191,29 @@ GRIDS: dict[str, list[Run]] = {
     # AntMaze_UMaze seed of each to show it runs and what it costs.
     "navigation": _pair("PointMaze_Medium-v3", range(3), 1_000_000, eval_freq=20_000)
     + _pair("AntMaze_UMaze-v5", range(1), 100_000, eval_freq=20_000, eval_episodes=50),
-    # The four curricula of one flag (--curriculum) with the same DDPG+HER agent, on new seeds (10-14) at the
-    # current version: main-mazes' seeds 0-4 trained before the goals were chosen after each cycle's training
-    # (0.5.1), and seeds 0-2 chose VDSCallback's defaults. Seed by seed, all four, so that an interrupted
-    # grid leaves whole seeds.
+    # The four curricula of one flag (--curriculum) with the same DDPG+HER agent. MazeB on new seeds (10-14), all
+    # four at the current version: main-mazes' seeds 0-4 trained before the goals were chosen after each cycle's
+    # training (0.5.1), and seeds 0-2 chose VDSCallback's defaults. MazeC on main-mazes' seeds 0-4, whose HER
+    # and VDS runs (sb3_vds 0.4.1) are shared: MEGA and OMEGA are new. Seed by seed, so that an interrupted grid
+    # leaves whole seeds.
     "curricula-mazes": [
         Run(maze, curriculum=curriculum, seed=seed)
-        for maze in ("MazeB-v0", "MazeC-v0")
-        for seed in range(10, 15)
+        for maze, seeds in (("MazeB-v0", range(10, 15)), ("MazeC-v0", range(5)))
+        for seed in seeds
+        for curriculum in CURRICULA
+    ],
+    # The navigation task with navigation's HER and VDS runs (sb3_vds 0.5.0) shared: MEGA and OMEGA are new.
+    "curricula-navigation": [
+        Run("PointMaze_Medium-v3", curriculum=curriculum, seed=seed, timesteps=1_000_000, eval_freq=20_000)
+        for seed in range(3)
+        for curriculum in CURRICULA
+    ],
+    # FetchPush for the budget its DDPG+HER baseline needs to pass 0.9 (663k steps, mean of main-fetchpush's 3
+    # seeds; the first 700k of those runs and of their VDS twins, sb3_vds 0.4.1, are shared): MEGA and OMEGA are
+    # new, with the CLI's default goal filter (the goal space's bounds; FetchPush declares none).
+    "curricula-fetchpush": [
+        Run("FetchPush-v4", curriculum=curriculum, seed=seed, timesteps=700_000, eval_freq=10_000)
+        for seed in range(3)
         for curriculum in CURRICULA
     ],
 }
@@ -218,4 +235,6 @@ DEFAULT_ORDER = (
     "navigation-sizes",
     "navigation",
     "curricula-mazes",
+    "curricula-navigation",
+    "curricula-fetchpush",
 )

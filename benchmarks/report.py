@@ -26,6 +26,7 @@ from benchmarks.run_grid import RESULTS_DIR, command_threads, is_finished, read_
 from sb3_vds import __version__
 from sb3_vds.naming import format_method, her_twin, parse_method
 from sb3_vds.plot import bootstrap_interval, plot_runs
+from sb3_vds.presets import CURRICULA
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 
@@ -354,22 +355,29 @@ def baseline_choice(incumbent: str, challenger: str, users: str, compared: Verdi
     )
 
 
-def vds_twins(grids: dict[str, list[Run]] = GRIDS, order: Sequence[str] = DEFAULT_ORDER) -> list[tuple[str, str, str, str]]:
-    """Every (env, HER method, its ``+vds`` twin) that a grid defines, once, with the grid that defines the most
-    runs of it (``main-mazes``' 5 MazeB seeds rather than an ablation's 3): ``(env, base, treatment, grid)``."""
+def curriculum_twins(
+    grids: dict[str, list[Run]] = GRIDS, order: Sequence[str] = DEFAULT_ORDER, results_dir: str = RESULTS_DIR
+) -> list[tuple[str, str, str, str]]:
+    """Every (env, HER method, its ``+vds``, ``+mega`` or ``+omega`` twin) that a grid defines, once, from the
+    grid with the most finished runs of the two (``main-mazes``' 5 MazeB seeds rather than an ablation's 3);
+    on a tie, the later grid of ``order`` (the newer runs): ``(env, base, treatment, grid)``."""
     best: dict[tuple[str, str, str], tuple[int, str]] = {}
     for grid in order:
         counts: dict[tuple[str, str], int] = defaultdict(int)
         for run in grids[grid]:
-            counts[(run.env, run.method)] += 1
-        for env in dict.fromkeys(env for env, _ in counts):
-            methods = [method for run_env, method in counts if run_env == env]
+            counts[(run.env, run.method)] += is_finished(run, results_dir)
+        for env in dict.fromkeys(run.env for run in grids[grid]):
+            methods = list(dict.fromkeys(run.method for run in grids[grid] if run.env == env))
             # default_pairs' variant-free pairs are the twins; a variant is compared in its grid's own section.
-            pairs = [(base, vds) for base, vds in default_pairs(methods) if vds == f"{base}+vds" and base in methods]
+            pairs = [
+                (base, treatment)
+                for base, treatment in default_pairs(methods)
+                if base in methods and treatment in (f"{base}+{name}" for name in CURRICULA if name != "uniform")
+            ]
             for base, treatment in pairs:
                 key = (env, base, treatment)
                 total = counts[(env, treatment)] + counts[(env, base)]
-                if key not in best or total > best[key][0]:
+                if key not in best or total >= best[key][0]:
                     best[key] = (total, grid)
     twins = [(env, base, treatment, grid) for (env, base, treatment), (_, grid) in best.items()]
     return sorted(twins, key=lambda twin: list(order).index(twin[3]))
@@ -381,23 +389,25 @@ def verdicts_section(
     results_dir: str = RESULTS_DIR,
     tables: dict[str, Tables] | None = None,
 ) -> list[str]:
-    """One row per task: VDS against its HER twin, as the task's section compares them.
+    """One row per task and curriculum: the curriculum against its HER twin, as the task's section compares them.
 
     :param tables: :func:`env_tables` by grid, where the caller has read them already; read here otherwise
     """
     tables = dict(tables or {})
     lines = [
-        "## Verdicts: VDS against its HER twin",
+        "## Verdicts: each curriculum against its HER twin",
         "",
         "Each task's comparison from the grid with most runs of it (the section of that grid has the per-seed",
         "differences and the notes); mean success over evaluations, on the paired seeds. The wall-clock ratios come",
         "from runs that did not always share the machine alike (the cost section measures them side by side), on",
         "the seeds where both twins trained on one thread; n/a: on none.",
         "",
-        "| env | methods | grid | paired seeds | HER | +VDS | +VDS minus HER (95% bootstrap) | verdict | wall-clock ratio |",
+        "| env | methods | grid | paired seeds | HER | +curriculum | +curriculum minus HER (95% bootstrap) | verdict "
+        "| wall-clock ratio |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
-    for env, base, treatment, grid in vds_twins(grids, order):
+    for env, base, treatment, grid in curriculum_twins(grids, order, results_dir):
+        versus = f"{base} vs +{treatment[len(base) + 1 :]}"
         runs = [run for run in grids[grid] if run.env == env and run.method in (base, treatment)]
         if grid not in tables:
             tables[grid] = env_tables(grids[grid], results_dir)
@@ -405,16 +415,14 @@ def verdicts_section(
         compared = verdict(data, base, treatment, env=env, defined=defined_seeds(runs))
         if compared is None:
             finished = sum(is_finished(run, results_dir) for run in runs)
-            lines.append(
-                f"| {env} | {base} vs +vds | {grid} | 0 | | | | pending ({finished} of {len(runs)} runs finished) | |"
-            )
+            lines.append(f"| {env} | {versus} | {grid} | 0 | | | | pending ({finished} of {len(runs)} runs finished) | |")
             continue
         means = [float(np.mean([data[method]["area"][seed] for seed in compared.seeds])) for method in (base, treatment)]
         low, high = compared.interval
         chose = _seed_names(compared.chose)
         note = f" ({chose} chose the defaults)" if chose else ""
         lines.append(
-            f"| {env} | {base} vs +vds | {grid} | {len(compared.seeds)} | {means[0]:.2f} | {means[1]:.2f} | "
+            f"| {env} | {versus} | {grid} | {len(compared.seeds)} | {means[0]:.2f} | {means[1]:.2f} | "
             f"{compared.mean:+.3f} [{low:+.3f}, {high:+.3f}] | {compared.headline}{note} | {_ratio_cell(compared.ratio)} |"
         )
     return [*lines, ""]
@@ -456,6 +464,22 @@ PURPOSES = {
     "(goals chosen at SB3's auto-reset, evaluations before their cycle's training, single-tensor Adam), not with "
     "0.5.1's goal timing; the wall-clock ratios are from runs that shared the machine unevenly (two to four "
     "processes on two cores).",
+    "curricula-mazes": "The four curricula of `--curriculum` (uniform goals, i.e. plain HER; VDS; MEGA; OMEGA) with "
+    "the same DDPG+HER agent and its default configuration, 5 seeds x 100k steps, success on the env's own goals. "
+    "MazeB on new seeds (10-14), all four trained for this grid: main-mazes' seeds 0-4 trained with sb3_vds 0.4.1, "
+    "whose goals came one cycle late, and seeds 0-2 chose VDSCallback's defaults, so every MazeB seed here is held "
+    "out. MazeC on main-mazes' seeds 0-4: its HER and VDS runs (sb3_vds 0.4.1, VDS's goals one cycle late) are "
+    "shared, MEGA and OMEGA are new. The new runs trained from worktrees pinned at commits 22fb732 (sb3_vds 0.5.1 "
+    "plus this grid; their summaries say 0.5.1) and later at 0.5.2, which trains the same runs bit for bit (its "
+    "background ensemble updates give the sequential numbers: tests/test_background_updates.py, and the same "
+    "1500-step MazeB run compared across the two versions).",
+    "curricula-navigation": "The four curricula on the navigation task (PointMaze_Medium, 3 seeds x 1M steps, "
+    "success as in `navigation`): its HER and VDS runs (sb3_vds 0.5.0, commit a621e42) are shared, MEGA and OMEGA "
+    "are new.",
+    "curricula-fetchpush": "The four curricula on FetchPush for the budget DDPG+HER needs to pass 0.9 success "
+    "(663k steps, mean over main-fetchpush's 3 seeds): the first 700k steps of main-fetchpush's HER and VDS runs "
+    "(sb3_vds 0.4.1) are shared, MEGA and OMEGA are new. FetchPush declares an unbounded goal space, so MEGA's "
+    "achieved goals are not filtered (a block pushed off the table would be a goal below it; README).",
 }
 
 
@@ -650,28 +674,89 @@ def read_result_rows(name: str) -> list[dict[str, str]]:
         return list(csv.DictReader(file))
 
 
+def _cost_rows(rows: Sequence[dict[str, str]]) -> list[str]:
+    lines = [
+        "| sb3_vds | curriculum | algo | env | vec env | steps | VDS settings | HER s | HER+curriculum s | ratio | "
+        "updates s | scoring s | candidates s | set goal s | goal choice share |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for row in rows:
+        curriculum = row.get("curriculum") or "vds"
+        choice = sum(float(row[key]) for key in ("scoring_seconds", "candidate_seconds", "set_goal_seconds"))
+        # MEGA's and OMEGA's own training is the density's (and alpha's) fits, part of choosing goals.
+        choice += float(row["ensemble_update_seconds"]) if curriculum != "vds" else 0.0
+        lines.append(
+            f"| {row.get('sb3_vds', '')} | {curriculum} | {row['algo']} | {row['env']} | {row['vec_env']} | "
+            f"{row['timesteps']} | {row['ensemble_preset'] or 'n/a'} | {row['her_seconds']} | {row['vds_seconds']} | "
+            f"{row['ratio']} | {row['ensemble_update_seconds']} | {row['scoring_seconds']} | "
+            f"{row['candidate_seconds']} | {row['set_goal_seconds']} | {100 * choice / float(row['vds_seconds']):.1f}% |"
+        )
+    return lines
+
+
 def cost_section() -> list[str]:
     rows = read_result_rows("cost.csv")
     if not rows:
         return []
+    version = __version__
+    current = [row for row in rows if row.get("sb3_vds") == version]
+    earlier = [row for row in rows if row.get("sb3_vds") != version]
     lines = [
-        "## Cost of VDS",
+        "## Cost of the curricula",
         "",
-        "HER and HER+VDS trained side by side in one invocation (separate processes started together, 1 torch",
-        "thread each); wall-clock excludes evaluation. The breakdown is the VDS run's. sb3_vds 0.1.0 also ran",
-        "the actor on the current observations of every ensemble batch, which 0.2.0 no longer does. VDS settings:",
-        "`default` is the VDSCallback defaults of the row's sb3_vds, then the options its command changed.",
+        "HER and HER+curriculum trained side by side in one invocation (`python -m benchmarks.cost`: separate",
+        "processes started together, 1 torch thread each, so neither has a spare core: VDS's ensemble updates run",
+        "in its training loop, `--background-updates off`); wall-clock excludes evaluation. The breakdown is the",
+        "curriculum run's: updates are VDS's ensemble updates or MEGA's and OMEGA's density and alpha fits; the",
+        "goal choice share is scoring, candidates, setting goals and (MEGA, OMEGA) the fits over the run's",
+        "wall-clock. VDS settings: `default` is the VDSCallback defaults of the row's sb3_vds, then the options",
+        "its command changed.",
         "",
-        "| sb3_vds | algo | env | vec env | steps | VDS settings | HER s | HER+VDS s | ratio | ensemble updates s "
-        "| scoring s | candidates s | set goal s |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
+    if current:
+        lines += [f"sb3_vds {version}, every row measured on this machine in one session:", ""]
+        lines += _cost_rows(current)
+        lines += ["", "Commands: " + "; ".join(f"`{row['command']}`" for row in current), ""]
+    if earlier:
+        lines += [
+            "Earlier versions (other sessions; their VDS settings are those versions' defaults; sb3_vds 0.1.0 also ran",
+            "the actor on the current observations of every ensemble batch, which 0.2.0 no longer does):",
+            "",
+        ]
+        lines += _cost_rows(earlier)
+        lines += ["", "Commands: " + "; ".join(f"`{row['command']}`" for row in earlier), ""]
+    return lines + speed_section()
+
+
+def speed_section() -> list[str]:
+    rows = read_result_rows("speed.csv")
+    if not rows:
+        return []
+    lines = [
+        "### Env steps per second, each run alone",
+        "",
+        "`python -m benchmarks.speed`: plain SB3 (`--config sb3`: its `MultiInputPolicy` at the paper's 3 x 256",
+        "and batch 256, no stabilisers), sb3_vds's default configuration (the original HER's stabilisers, fused",
+        "Adam) and the same with VDS, its ensemble updates on the core the run leaves free (`spare core`) or in",
+        "the training loop; one after the other, each alone on one torch thread, the same seed and budget.",
+        "",
+        "| sb3_vds | env | steps | method | wall-clock s | env steps/s | relative to plain SB3 | relative to sb3_vds HER |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    her = {
+        (row["sb3_vds"], row["env"], row["timesteps"], row["method"].split(" ")[1].split("+")[0]): float(
+            row["steps_per_second"]
+        )
+        for row in rows
+        if row["method"].startswith("sb3_vds ") and row["method"].endswith("+her")
+    }
     for row in rows:
+        algo = row["method"].split(" ")[1].split("+")[0]
+        base = her.get((row["sb3_vds"], row["env"], row["timesteps"], algo))
+        to_her = f"{float(row['steps_per_second']) / base:.3f}" if base else "n/a"
         lines.append(
-            f"| {row.get('sb3_vds', '')} | {row['algo']} | {row['env']} | {row['vec_env']} | {row['timesteps']} | "
-            f"{row['ensemble_preset']} | "
-            f"{row['her_seconds']} | {row['vds_seconds']} | {row['ratio']} | {row['ensemble_update_seconds']} | "
-            f"{row['scoring_seconds']} | {row['candidate_seconds']} | {row['set_goal_seconds']} |"
+            f"| {row['sb3_vds']} | {row['env']} | {row['timesteps']} | {row['method']} | {row['wall_seconds']} | "
+            f"{row['steps_per_second']} | {row['relative_to_sb3']} | {to_her} |"
         )
     lines += ["", "Commands: " + "; ".join(f"`{row['command']}`" for row in rows), ""]
     return lines

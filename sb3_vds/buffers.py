@@ -9,6 +9,8 @@ the paper: disjoint minibatches plus separate initialisation make the members di
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 import torch as th
 from stable_baselines3.common.buffers import DictReplayBuffer, ReplayBuffer
@@ -50,36 +52,82 @@ def sample_ensemble_batch(
     :param env: the model's ``VecNormalize`` env, if any (as SB3 passes it to ``sample``)
     :return: the batch
     """
+    return draw_ensemble_batches(replay_buffer, 1, n_members, batch_size, rng, relabel, env)()
+
+
+def draw_ensemble_batches(
+    replay_buffer: DictReplayBuffer,
+    n_batches: int,
+    n_members: int,
+    batch_size: int,
+    rng: np.random.Generator,
+    relabel: bool = False,
+    env: VecNormalize | None = None,
+) -> Callable[[], DictReplayBufferSamples]:
+    """``n_batches`` draws of :func:`sample_ensemble_batch` in two parts: every random draw now, in order (the
+    generators' streams as if sampled batch by batch); the gathering of all of them when the returned
+    function is called, in one go: their rows one after the other, batch i at rows ``i*K*B .. (i+1)*K*B - 1``.
+
+    The returned function only reads the buffer (on another thread too, while nothing is added to it), so
+    gathering later gives the batches drawn now. Where SB3 draws while it gathers (relabelling, a
+    ``DictReplayBuffer``'s env index), the batches are gathered here.
+
+    :param n_batches: how many batches
+    :return: a function that returns the batches, concatenated
+    """
+    if n_batches < 1:
+        raise ValueError(f"n_batches={n_batches}: draw at least one batch.")
     total = n_members * batch_size
-    if isinstance(replay_buffer, HerReplayBuffer):
-        if relabel:
-            samples = replay_buffer.sample(total, env=env)
+    if isinstance(replay_buffer, HerReplayBuffer) and not relabel:
+        # Only the filled slots can hold finished episodes (ep_length > 0): the same indices as the whole buffer's.
+        filled = replay_buffer.ep_length if replay_buffer.full else replay_buffer.ep_length[: replay_buffer.pos]
+        valid = np.flatnonzero(filled > 0)
+        if len(valid) == 0:
+            raise RuntimeError("The replay buffer holds no finished episode yet: raise learning_starts.")
+        if not hasattr(replay_buffer, "_get_real_samples"):
+            raise RuntimeError(
+                "This stable-baselines3 release has no HerReplayBuffer._get_real_samples (private API that sb3_vds uses "
+                "for real-only ensemble batches): install the versions of constraints.txt, or pass relabel=True."
+            )
+        flat = np.concatenate([rng.choice(valid, size=total) for _ in range(n_batches)])
+        batch_indices, env_indices = np.unravel_index(flat, replay_buffer.ep_length.shape)
+        return lambda: replay_buffer._get_real_samples(batch_indices, env_indices, env)
+    batches = []
+    for _ in range(n_batches):
+        if isinstance(replay_buffer, HerReplayBuffer):
+            # HerReplayBuffer.sample returns real samples first, then virtual ones: shuffle before splitting.
+            batches.append(_index_samples(replay_buffer.sample(total, env=env), rng.permutation(total)))
+        elif isinstance(replay_buffer, DictReplayBuffer):
+            upper = replay_buffer.buffer_size if replay_buffer.full else replay_buffer.pos
+            if upper == 0:
+                raise RuntimeError("The replay buffer is empty: the ensemble can only train after learning_starts.")
+            if replay_buffer.full:
+                # As ReplayBuffer.sample: skip the slot being overwritten (its next_obs is stale).
+                batch_indices = (rng.integers(1, upper, size=total) + replay_buffer.pos) % replay_buffer.buffer_size
+            else:
+                batch_indices = rng.integers(0, upper, size=total)
+            batches.append(replay_buffer._get_samples(batch_indices, env=env))
         else:
-            valid = np.flatnonzero(replay_buffer.ep_length > 0)
-            if len(valid) == 0:
-                raise RuntimeError("The replay buffer holds no finished episode yet: raise learning_starts.")
-            batch_indices, env_indices = np.unravel_index(rng.choice(valid, size=total), replay_buffer.ep_length.shape)
-            if not hasattr(replay_buffer, "_get_real_samples"):
-                raise RuntimeError(
-                    "This stable-baselines3 release has no HerReplayBuffer._get_real_samples (private API that sb3_vds uses "
-                    "for real-only ensemble batches): install the versions of constraints.txt, or pass relabel=True."
-                )
-            return replay_buffer._get_real_samples(batch_indices, env_indices, env)
-        # HerReplayBuffer.sample returns real samples first, then virtual ones: shuffle before splitting.
-        return _index_samples(samples, rng.permutation(total))
-    if isinstance(replay_buffer, DictReplayBuffer):
-        upper = replay_buffer.buffer_size if replay_buffer.full else replay_buffer.pos
-        if upper == 0:
-            raise RuntimeError("The replay buffer is empty: the ensemble can only train after learning_starts.")
-        if replay_buffer.full:
-            # As ReplayBuffer.sample: skip the slot being overwritten (its next_obs is stale).
-            batch_indices = (rng.integers(1, upper, size=total) + replay_buffer.pos) % replay_buffer.buffer_size
-        else:
-            batch_indices = rng.integers(0, upper, size=total)
-        return replay_buffer._get_samples(batch_indices, env=env)
-    raise TypeError(
-        "VDS needs a dict-observation replay buffer (HerReplayBuffer or DictReplayBuffer), "
-        f"got {type(replay_buffer).__name__}: use MultiInputPolicy with a goal-conditioned env."
+            raise TypeError(
+                "VDS needs a dict-observation replay buffer (HerReplayBuffer or DictReplayBuffer), "
+                f"got {type(replay_buffer).__name__}: use MultiInputPolicy with a goal-conditioned env."
+            )
+    joined = concatenate_samples(batches)
+    return lambda: joined
+
+
+def concatenate_samples(batches: list[DictReplayBufferSamples]) -> DictReplayBufferSamples:
+    """The rows of ``batches``, one batch after the other."""
+    if len(batches) == 1:
+        return batches[0]
+    first = batches[0]
+    return DictReplayBufferSamples(
+        observations={key: th.cat([b.observations[key] for b in batches]) for key in first.observations},
+        actions=th.cat([b.actions for b in batches]),
+        next_observations={key: th.cat([b.next_observations[key] for b in batches]) for key in first.next_observations},
+        dones=th.cat([b.dones for b in batches]),
+        rewards=th.cat([b.rewards for b in batches]),
+        discounts=None if first.discounts is None else th.cat([b.discounts for b in batches]),  # type: ignore[misc]
     )
 
 

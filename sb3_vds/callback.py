@@ -16,7 +16,7 @@ from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
 from sb3_vds._deprecation import module_getattr
 from sb3_vds._validation import check_bool, check_float, check_int
-from sb3_vds.buffers import sample_ensemble_batch
+from sb3_vds.buffers import draw_ensemble_batches
 from sb3_vds.curriculum_callback import CurriculumCallback
 from sb3_vds.ensemble import QEnsemble
 from sb3_vds.rewards import check_target_clip, env_target_clip
@@ -57,6 +57,9 @@ class VDSCallback(CurriculumCallback):
     :param clip_return: clip targets and scores to the discounted return's range under the env's sparse rewards:
         ``[-1/(1-gamma), 0]`` for -1/0 rewards, ``[0, 1/(1-gamma)]`` for 0/1 rewards (PointMaze/AntMaze); other
         rewards are refused (pass ``clip_return=False``), see :func:`sb3_vds.rewards.reward_convention`
+    :param background_updates: run the ensemble's updates on a worker thread beside the policy's training
+        (:meth:`QEnsemble.train_in_background`: the same numbers as running them first); None: where the
+        process has a CPU core that torch's threads leave free (:meth:`QEnsemble.spare_core`)
     :param verbose: verbosity
 
     The callback follows the model's env: after ``model.set_env(VecGoalCurriculum(...))``, the next ``learn``
@@ -83,6 +86,7 @@ class VDSCallback(CurriculumCallback):
         tau: float = 0.05,
         relabel: bool = False,
         clip_return: bool = True,
+        background_updates: bool | None = None,
         verbose: int = 0,
     ) -> None:
         super().__init__(verbose)
@@ -119,6 +123,9 @@ class VDSCallback(CurriculumCallback):
         )
         self.relabel = check_bool("VDSCallback", "relabel", relabel)
         self.clip_return = check_bool("VDSCallback", "clip_return", clip_return)
+        self.background_updates = (
+            None if background_updates is None else check_bool("VDSCallback", "background_updates", background_updates)
+        )
         self.ensemble: QEnsemble | None = None
         self.n_ensemble_updates = 0
         self._update_budget = 0.0
@@ -164,6 +171,7 @@ class VDSCallback(CurriculumCallback):
     def _on_rollout_end(self) -> None:
         model = self.model
         assert isinstance(model, OffPolicyAlgorithm) and self.ensemble is not None and self.curriculum is not None
+        self._collect_updates()
         # Same condition and count as OffPolicyAlgorithm.learn uses for the policy's training right after.
         if model.num_timesteps > 0 and model.num_timesteps > model.learning_starts:
             if model.gradient_steps >= 0:
@@ -173,27 +181,60 @@ class VDSCallback(CurriculumCallback):
             self._update_budget += gradient_steps * self.updates_per_step
             n_updates = int(self._update_budget)
             self._update_budget -= n_updates
-            start = time.perf_counter()
-            for _ in range(n_updates):
-                batch = sample_ensemble_batch(
-                    model.replay_buffer,  # type: ignore[arg-type]
-                    self.ensemble_size,
-                    self.batch_size,
-                    self._rng,
-                    relabel=self.relabel,
-                    env=model._vec_normalize_env,
-                )
-                loss = self.ensemble.train_step(batch)
-                if not math.isfinite(loss):
-                    raise RuntimeError(
-                        f"VDSCallback: the ensemble diverged (TD loss {loss} at update {self.n_ensemble_updates + 1}), "
-                        f"its goals would fall back to uniform: lower learning_rate (now {self.learning_rate:g}) or tau "
-                        f"(now {self.tau:g}), or check the env's observations and rewards for NaN."
-                    )
-                self._losses.append(loss)
-            self.n_ensemble_updates += n_updates
-            self.update_seconds += time.perf_counter() - start
+            if n_updates > 0:
+                self._train_ensemble(model, n_updates)
         self._log()
+
+    def _train_ensemble(self, model: OffPolicyAlgorithm, n_updates: int) -> None:
+        assert self.ensemble is not None
+        start = time.perf_counter()
+        # Every draw now, in order; the gathering may run on the worker thread: nothing is added to the buffer
+        # before the next rollout starts, and _on_rollout_start waits for the updates.
+        gather = draw_ensemble_batches(
+            model.replay_buffer,  # type: ignore[arg-type]
+            n_updates,
+            self.ensemble_size,
+            self.batch_size,
+            self._rng,
+            relabel=self.relabel,
+            env=model._vec_normalize_env,
+        )
+        self.update_seconds += time.perf_counter() - start
+        self.n_ensemble_updates += n_updates
+        if self.ensemble.spare_core() if self.background_updates is None else self.background_updates:
+            # Beside the policy's training that follows (on the frozen actor of now: the same numbers).
+            self.ensemble.train_in_background(gather, n_updates)
+        else:
+            losses, seconds = self.ensemble.train_steps(gather(), n_updates)
+            self._check_losses(losses)
+            self.update_seconds += seconds
+
+    def _collect_updates(self) -> None:
+        """Wait for the background updates; count their seconds and losses."""
+        if self.ensemble is not None:
+            losses, seconds = self.ensemble.collect()
+            self._check_losses(losses)
+            self.update_seconds += seconds
+
+    def _check_losses(self, losses: list[float]) -> None:
+        """Raise on a non-finite loss; ``losses`` are those of the latest updates counted in n_ensemble_updates."""
+        for index, loss in enumerate(losses):
+            if not math.isfinite(loss):
+                raise RuntimeError(
+                    f"VDSCallback: the ensemble diverged (TD loss {loss} at update "
+                    f"{self.n_ensemble_updates - len(losses) + index + 1}), its goals would fall back to uniform: lower "
+                    f"learning_rate (now {self.learning_rate:g}) or tau (now {self.tau:g}), or check the env's "
+                    "observations and rewards for NaN."
+                )
+        self._losses.extend(losses)
+
+    def _on_rollout_start(self) -> None:
+        # The rollout's first step adds to the replay buffer that the background updates read.
+        self._collect_updates()
+        super()._on_rollout_start()
+
+    def _on_training_end(self) -> None:
+        self._collect_updates()
 
     def _log(self) -> None:
         if self._losses:
@@ -223,6 +264,7 @@ class VDSCallback(CurriculumCallback):
         the generators of the callback and of the curriculum."""
         if self.ensemble is None or self.curriculum is None:
             raise RuntimeError("VDSCallback has no state before training started (call model.learn first).")
+        self._collect_updates()
         return {
             "config": self._config(),
             "ensemble": self.ensemble.state_dict(),

@@ -3,20 +3,28 @@
 Every member sees exactly what the policy sees: observations go through the actor's own preprocessing
 and features extractor (so any normalisation the policy applies applies here too), and actions are the
 current policy's deterministic actions, in the [-1, 1] scale of the replay buffer.
+
+The updates can run on a worker thread beside the policy's training (:meth:`QEnsemble.train_in_background`),
+on a frozen copy of the actor and on batches drawn beforehand: the same computation as running them first,
+so the same numbers, and every reader of the ensemble waits for them.
 """
 
 from __future__ import annotations
 
+import copy
 import itertools
 import math
-from collections.abc import Sequence
+import os
+import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Any
 
 import numpy as np
 import torch as th
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import DictReplayBufferSamples
-from stable_baselines3.common.utils import obs_as_tensor, polyak_update
+from stable_baselines3.common.utils import obs_as_tensor
 from torch import nn
 
 
@@ -129,9 +137,17 @@ class QEnsemble(nn.Module):
         self.q_target = BatchedMLP(n_members, in_features, self.hidden_sizes)
         self.q_target.load_state_dict(self.q_net.state_dict())
         self.q_target.requires_grad_(False)
+        self._online_params: list[th.Tensor] = list(self.q_net.parameters())
+        self._target_params: list[th.Tensor] = list(self.q_target.parameters())
         # Fused: the same update in one kernel per step, as the stabilised policies' optimisers (policies.py).
         self.optimizer = th.optim.Adam(self.q_net.parameters(), lr=learning_rate, fused=True)
         self.to(policy.device)
+        # Lists, so that nn.Module does not register the copy of the policy as a submodule (saved, optimised).
+        self._frozen: list[BasePolicy] = []
+        self._executor: list[ThreadPoolExecutor] = []
+        self._pending: list[Future[tuple[list[float], float]]] = []
+        self._finished_losses: list[float] = []
+        self._finished_seconds = 0.0
 
     @staticmethod
     def _actor(policy: BasePolicy) -> Any:
@@ -143,30 +159,42 @@ class QEnsemble(nn.Module):
             )
         return actor
 
+    def spare_core(self) -> bool:
+        """Whether this process may run on a CPU core that the policy's torch threads leave free (the
+        ensemble's updates can then run beside the policy's training at no cost to it)."""
+        if self.device.type != "cpu":
+            return False
+        cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+        return cores > th.get_num_threads()
+
     @property
     def device(self) -> th.device:
         """Device of the ensemble's parameters."""
         return next(self.q_net.parameters()).device
 
     @th.no_grad()
-    def features(self, observations: dict[str, th.Tensor]) -> th.Tensor:
+    def features(self, observations: dict[str, th.Tensor], policy: BasePolicy | None = None) -> th.Tensor:
         """Features of the observations as the actor sees them (its preprocessing and normalisation).
 
         :param observations: a batch of Dict observations as tensors, each key ``(B, ...)``
+        :param policy: the policy whose actor to use (default: the model's)
         :return: features ``(B, F)``
         """
-        actor = self._actor(self.policy[0])
+        actor = self._actor(self.policy[0] if policy is None else policy)
         return actor.extract_features(observations, actor.features_extractor).float()
 
     @th.no_grad()
-    def policy_inputs(self, observations: dict[str, th.Tensor]) -> tuple[th.Tensor, th.Tensor]:
+    def policy_inputs(
+        self, observations: dict[str, th.Tensor], policy: BasePolicy | None = None
+    ) -> tuple[th.Tensor, th.Tensor]:
         """Features of the observations as the actor sees them, and the policy's deterministic actions.
 
         :param observations: a batch of dict observations (tensors on the policy's device)
+        :param policy: the policy to use (default: the model's)
         :return: features ``(B, F)`` and actions ``(B, A)`` in the buffer's [-1, 1] scale
         """
-        features = self.features(observations)
-        return features, deterministic_actions(self.policy[0], observations)
+        policy = self.policy[0] if policy is None else policy
+        return self.features(observations, policy), deterministic_actions(policy, observations)
 
     def q_values(self, features: th.Tensor, actions: th.Tensor, target: bool = False) -> th.Tensor:
         """Q-values of all members.
@@ -186,6 +214,7 @@ class QEnsemble(nn.Module):
         :param observations: dict of numpy arrays, one row per (start state, candidate goal)
         :return: ``(K, B)`` member values clipped to :attr:`clip_range`
         """
+        self.wait()
         obs = obs_as_tensor(observations, self.device)  # type: ignore[arg-type]
         features, actions = self.policy_inputs(obs)  # type: ignore[arg-type]
         return self.q_values(features, actions).clamp(*self.clip_range)
@@ -198,37 +227,122 @@ class QEnsemble(nn.Module):
         """
         return self.clipped_values(observations).std(dim=0, correction=0)
 
-    def train_step(self, batch: DictReplayBufferSamples) -> float:
+    def train_step(self, batch: DictReplayBufferSamples, policy: BasePolicy | None = None) -> float:
         """One gradient step of every member on its own slice of ``batch``; then the Polyak target update.
 
         :param batch: ``K * B`` transitions (already shuffled), member k takes rows ``k*B .. (k+1)*B - 1``
+        :param policy: the policy whose actions the targets bootstrap with (default: the model's)
         :return: the mean over members of their TD losses
         """
-        n = batch.actions.shape[0] // self.n_members
+        return self.train_steps(batch, 1, policy)[0][0]
+
+    def train_steps(
+        self, batches: DictReplayBufferSamples, n_steps: int, policy: BasePolicy | None = None
+    ) -> tuple[list[float], float]:
+        """:meth:`train_step` on each of ``n_steps`` batches concatenated in ``batches``, in turn.
+
+        The actor is the same for all of them, so the features and the next actions of every batch come from
+        one pass (row by row the same numbers as batch by batch); only the members' updates are sequential.
+
+        :param batches: ``n_steps * K * B`` transitions, batch i at rows ``i*K*B .. (i+1)*K*B - 1``
+            (:func:`sb3_vds.buffers.draw_ensemble_batches`)
+        :param n_steps: how many batches (gradient steps)
+        :param policy: the policy whose actions the targets bootstrap with (default: the model's)
+        :return: each step's loss, and the seconds they took
+        """
+        start = time.perf_counter()
+        rows = batches.actions.shape[0] // n_steps
+        n = rows // self.n_members
         if n == 0:
-            raise ValueError(
-                f"A batch of {batch.actions.shape[0]} transitions cannot be split among {self.n_members} members."
-            )
+            raise ValueError(f"A batch of {rows} transitions cannot be split among {self.n_members} members.")
         # The stored actions are the ones taken; only the next observations need the policy's action.
-        features = self.features(batch.observations)  # type: ignore[arg-type]
-        next_features, next_actions = self.policy_inputs(batch.next_observations)  # type: ignore[arg-type]
+        features = self._in_chunks(lambda obs: self.features(obs, policy), batches.observations)
+        next_features, next_actions = self._in_chunks(lambda obs: self.policy_inputs(obs, policy), batches.next_observations)
+        actions = batches.actions.float().reshape(len(batches.actions), -1)
+        discounts = batches.discounts if batches.discounts is not None else None
+        losses = []
+        for step in range(n_steps):
 
-        def per_member(x: th.Tensor) -> th.Tensor:
-            return x[: n * self.n_members].reshape(self.n_members, n, -1)
+            def per_member(x: th.Tensor, offset: int = step * rows) -> th.Tensor:
+                return x[offset : offset + n * self.n_members].reshape(self.n_members, n, -1)
 
-        actions = batch.actions.float().reshape(len(batch.actions), -1)
-        with th.no_grad():
-            next_q = self.q_values(per_member(next_features), per_member(next_actions), target=True)
-            rewards = per_member(batch.rewards).squeeze(-1)
-            not_done = 1.0 - per_member(batch.dones).squeeze(-1)
-            discounts = per_member(batch.discounts).squeeze(-1) if batch.discounts is not None else self.gamma
-            # Clipped TD target, as the original HER clips its critic's: clip(r + gamma Q'(o', g, pi(o', g)), -1/(1-gamma), 0).
-            targets = (rewards + not_done * discounts * next_q).clamp(*self.clip_range)
-        q = self.q_values(per_member(features), per_member(actions))
-        # Sum over members of each member's mean squared error: each member's gradient is its own loss's.
-        loss = ((q - targets) ** 2).mean(dim=1).sum()
-        self.optimizer.zero_grad()
-        loss.backward()
-        self.optimizer.step()
-        polyak_update(self.q_net.parameters(), self.q_target.parameters(), self.tau)
-        return float(loss.item()) / self.n_members
+            with th.no_grad():
+                next_q = self.q_values(per_member(next_features), per_member(next_actions), target=True)
+                rewards = per_member(batches.rewards).squeeze(-1)
+                not_done = 1.0 - per_member(batches.dones).squeeze(-1)
+                gamma = per_member(discounts).squeeze(-1) if discounts is not None else self.gamma
+                # Clipped TD target, as the original HER clips its critic's:
+                # clip(r + gamma Q'(o', g, pi(o', g)), -1/(1-gamma), 0).
+                targets = (rewards + not_done * gamma * next_q).clamp(*self.clip_range)
+            q = self.q_values(per_member(features), per_member(actions))
+            # Sum over members of each member's mean squared error: each member's gradient is its own loss's.
+            loss = ((q - targets) ** 2).mean(dim=1).sum()
+            self.optimizer.zero_grad()
+            loss.backward()
+            self.optimizer.step()
+            with th.no_grad():
+                # SB3's polyak_update as two multi-tensor operations (the same arithmetic, fewer dispatches).
+                th._foreach_mul_(self._target_params, 1.0 - self.tau)
+                th._foreach_add_(self._target_params, self._online_params, alpha=self.tau)
+            losses.append(float(loss.item()) / self.n_members)
+        return losses, time.perf_counter() - start
+
+    #: Rows per pass of the actor over a set of batches: two to three batches of 768 were fastest here (3.6 ms an
+    #: update against 4.6 in one pass over 20 batches, whose activations outgrow the cache).
+    PASS_ROWS = 2_048
+
+    def _in_chunks(self, compute: Callable[[dict[str, th.Tensor]], Any], observations: dict[str, th.Tensor]) -> Any:
+        total = len(next(iter(observations.values())))
+        parts = [
+            compute({key: value[start : start + self.PASS_ROWS] for key, value in observations.items()})
+            for start in range(0, total, self.PASS_ROWS)
+        ]
+        if isinstance(parts[0], tuple):
+            return tuple(th.cat(items) if len(parts) > 1 else items[0] for items in zip(*parts, strict=True))
+        return th.cat(parts) if len(parts) > 1 else parts[0]
+
+    def train_in_background(self, gather: Callable[[], DictReplayBufferSamples], n_steps: int) -> None:
+        """Start :meth:`train_steps` on a worker thread, bootstrapping with a copy of the policy as it is now;
+        :meth:`wait` (called by every reader of the ensemble) waits for it.
+
+        Started right before the policy's training, it runs beside it: the actor it uses is frozen here, the
+        batches were drawn already, so the result is that of running the steps first, bit for bit.
+
+        :param gather: returns the ``n_steps`` batches already drawn (:func:`sb3_vds.buffers.draw_ensemble_batches`);
+            it runs on the worker thread, so the replay buffer must not change until :meth:`wait`
+        :param n_steps: how many batches
+        """
+        self.wait()
+        policy = self.policy[0]
+        if not self._frozen:
+            # Copied once (any SB3 policy class), refreshed from the actor's state at every call.
+            frozen = copy.deepcopy(policy)
+            frozen.set_training_mode(False)
+            frozen.requires_grad_(False)
+            self._frozen.append(frozen)
+            self._executor.append(ThreadPoolExecutor(max_workers=1, thread_name_prefix="sb3_vds-ensemble"))
+        frozen = self._frozen[0]
+        self._actor(frozen).load_state_dict(self._actor(policy).state_dict())
+        self._pending.append(self._executor[0].submit(self._gather_and_train, gather, n_steps, frozen))
+
+    def _gather_and_train(
+        self, gather: Callable[[], DictReplayBufferSamples], n_steps: int, policy: BasePolicy
+    ) -> tuple[list[float], float]:
+        start = time.perf_counter()
+        losses, _ = self.train_steps(gather(), n_steps, policy)
+        return losses, time.perf_counter() - start
+
+    def wait(self) -> None:
+        """Wait for the updates :meth:`train_in_background` started; :meth:`collect` returns their losses."""
+        while self._pending:
+            losses, seconds = self._pending[0].result()  # re-raises the worker's exception
+            self._pending.pop(0)
+            self._finished_losses.extend(losses)
+            self._finished_seconds += seconds
+
+    def collect(self) -> tuple[list[float], float]:
+        """Wait for the background updates; their losses and seconds since the last call."""
+        self.wait()
+        losses, seconds = self._finished_losses, self._finished_seconds
+        self._finished_losses, self._finished_seconds = [], 0.0
+        return losses, seconds

@@ -117,6 +117,12 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--ensemble-hidden", type=positive_int, nargs="+", default=None, help="hidden sizes, e.g. 64 64")
     parser.add_argument("--ensemble-batch", type=positive_int, default=None, help="transitions per member and update")
     parser.add_argument("--ensemble-updates-per-step", type=float, default=None)
+    parser.add_argument(
+        "--background-updates",
+        default="auto",
+        choices=("auto", "on", "off"),
+        help="VDS: the ensemble's updates on a thread beside the policy's training (same numbers); auto: on a spare core",
+    )
     parser.add_argument("--heatmap-freq", type=non_negative_int, default=0, help="mazes + VDS: env steps between heatmaps")
     parser.add_argument("--tau", type=float, default=None, help="override the configuration's Polyak tau (SB3 convention)")
     parser.add_argument(
@@ -330,6 +336,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         run_config=config,
         verbose=int(args.verbose > 0),
     )
+    if isinstance(parts.vds, VDSCallback) and args.background_updates != "auto":
+        parts.vds.background_updates = args.background_updates == "on"
     callbacks: list[BaseCallback] = [eval_cb] if parts.vds is None else [parts.vds, eval_cb]
     maze = eval_env.envs[0].unwrapped if isinstance(eval_env, DummyVecEnv) else None
     if args.heatmap_freq > 0 and isinstance(parts.vds, VDSCallback) and isinstance(maze, MazeEnv):

@@ -135,7 +135,7 @@ def _ppo(env: Any) -> PPO:
 
 def _diverging_ensemble(saved: SimpleNamespace) -> None:
     # Whatever drives the TD loss to NaN (a too large learning rate, NaN observations), training stops.
-    with mock.patch.object(QEnsemble, "train_step", return_value=math.nan):
+    with mock.patch.object(QEnsemble, "train_steps", lambda self, batches, n_steps, policy=None: ([math.nan] * n_steps, 0.0)):
         tiny_model(curriculum()).learn(200, callback=VDSCallback(**TINY_VDS))
 
 

@@ -86,7 +86,13 @@ def test_runner_runs_resumes_and_collects(tmp_path):
     assert command.startswith("python -m sb3_vds.train --env MazeA-v0") and "--curriculum vds" in command
     # An interrupted run (budget raised) resumes from its checkpoint rather than starting over.
     longer = Run(
-        "MazeA-v0", curriculum="vds", seed=0, timesteps=300, eval_freq=100, eval_episodes=2, extra_args=_tiny_runs()[1].extra_args
+        "MazeA-v0",
+        curriculum="vds",
+        seed=0,
+        timesteps=300,
+        eval_freq=100,
+        eval_episodes=2,
+        extra_args=_tiny_runs()[1].extra_args,
     )
     before = read_rows(os.path.join(run_grid.result_dir(longer, results_dir), "evaluations.csv"))
     assert execute(longer).startswith("finished")
@@ -215,16 +221,47 @@ def test_cost_benchmark_names_the_algorithm_it_measured(tmp_path, monkeypatch):
     with open(output, "w", newline="") as file:
         writer = csv.DictWriter(file, fieldnames=cost.FIELDS)
         writer.writeheader()
-        writer.writerow({**dict.fromkeys(cost.FIELDS, "1"), "algo": "ddpg", "command": "python benchmarks/cost.py"})
+        # sb3_vds < 0.5.2 wrote no curriculum column: VDS.
+        writer.writerow(
+            {**dict.fromkeys(cost.FIELDS, "1"), "algo": "ddpg", "curriculum": "", "command": "python benchmarks/cost.py"}
+        )
     tiny = ["--timesteps", "120", "--vds-args", " ".join(TINY_NETS), "--output", str(output)]
     assert cost.main(["--algo", "sac", "--env", "MazeA-v0", *tiny]) == 0
     with open(output, newline="") as file:
         rows = list(csv.DictReader(file))
     assert [row["algo"] for row in rows] == ["ddpg", "sac"]
-    assert rows[1]["command"].startswith("python benchmarks/cost.py --algo sac --env MazeA-v0 --timesteps 120")
+    assert rows[1]["command"].startswith("python -m benchmarks.cost --algo sac --env MazeA-v0 --timesteps 120")
     assert float(rows[1]["her_seconds"]) > 0 and float(rows[1]["ensemble_update_seconds"]) > 0
-    monkeypatch.setattr(report, "read_result_rows", lambda name: rows)
-    assert any(line.startswith("| 0.") and "| sac | MazeA-v0 |" in line for line in report.cost_section())
+    assert rows[1]["curriculum"] == "vds" and rows[1]["sb3_vds"] == report.__version__
+    assert cost.main(["--curriculum", "mega", "--env", "MazeA-v0", "--timesteps", "120", "--output", str(output)]) == 0
+    with open(output, newline="") as file:
+        rows = list(csv.DictReader(file))
+    assert rows[2]["curriculum"] == "mega" and rows[2]["ensemble_preset"] == ""
+    assert rows[2]["command"] == "python -m benchmarks.cost --curriculum mega --env MazeA-v0 --timesteps 120 --vec-env dummy"
+    speed = [
+        {"sb3_vds": report.__version__, "env": "MazeB-v0", "timesteps": "100", "method": method, "wall_seconds": "1",
+         "steps_per_second": str(value), "relative_to_sb3": "1", "command": "python -m sb3_vds.train"}
+        for method, value in (
+            ("sb3 ddpg+her", 100.0), ("sb3_vds ddpg+her", 120.0), ("sb3_vds ddpg+her+vds, spare core", 114.0)
+        )
+    ]  # fmt: skip
+    monkeypatch.setattr(report, "read_result_rows", lambda name: {"cost.csv": rows, "speed.csv": speed}[name])
+    lines = report.cost_section()
+    # The current version's rows (SAC, MEGA) apart from the older row; MEGA's goal choice counts its fits.
+    current = lines.index(f"sb3_vds {report.__version__}, every row measured on this machine in one session:")
+    earlier = next(i for i, line in enumerate(lines) if line.startswith("Earlier versions"))
+    assert [line.split(" | ")[1:3] for line in lines[current:earlier] if line.startswith(f"| {report.__version__} ")] == [
+        ["vds", "sac"],
+        ["mega", "ddpg"],
+    ]
+    assert any(line.startswith("| 1 | vds | ddpg |") for line in lines[earlier:])
+    assert (
+        lines.count(
+            "| sb3_vds | env | steps | method | wall-clock s | env steps/s | relative to plain SB3 | relative to sb3_vds HER |"
+        )
+        == 1
+    )
+    assert any(line.endswith("| 114.0 | 1 | 0.950 |") for line in lines)
 
 
 def test_report_pairs_every_vds_variant_with_its_twins():
@@ -343,27 +380,37 @@ def test_report_time_table_counts_each_run_once_and_lists_other_runs(tmp_path):
     assert other_runs_section(grids, results_dir)[-2] == "- `MazeA-v0/ddpg+her/s7`: 200 steps, 1.0 min. Superseded."
 
 
-def test_report_verdicts_take_each_vds_twin_once_from_its_largest_grid(tmp_path):
-    from benchmarks.report import env_tables, vds_twins, verdicts_section
+def test_report_verdicts_take_each_curriculum_twin_once_from_its_largest_grid(tmp_path):
+    from benchmarks.report import curriculum_twins, env_tables, verdicts_section
 
     def pair(env, seeds, algo="ddpg"):
         return [Run(env, algo=algo, curriculum=c, seed=seed, timesteps=200) for seed in seeds for c in ("uniform", "vds")]
 
     grids = {
-        "small": [*pair("MazeA-v0", range(3)), Run("MazeA-v0", curriculum="vds", ensemble=(("ensemble_size", 5),), timesteps=200)],
-        "large": pair("MazeA-v0", range(5)) + pair("MazeB-v0", range(2), algo="sac"),
+        "small": [
+            *pair("MazeA-v0", range(3)),
+            Run("MazeA-v0", curriculum="vds", ensemble=(("ensemble_size", 5),), timesteps=200),
+        ],
+        "large": pair("MazeA-v0", range(5))
+        + [Run("MazeA-v0", curriculum="mega", seed=seed, timesteps=200) for seed in range(5)]
+        + pair("MazeB-v0", range(2), algo="sac"),
         "vds-only": [Run("MazeC-v0", curriculum="vds", timesteps=200)],  # no HER twin: no comparison
     }
     order = ("small", "large", "vds-only")
-    assert vds_twins(grids, order) == [
+    # Nothing finished yet: each twin from the later of the grids that define it.
+    assert curriculum_twins(grids, order, str(tmp_path)) == [
         ("MazeA-v0", "ddpg+her", "ddpg+her+vds", "large"),
+        ("MazeA-v0", "ddpg+her", "ddpg+her+mega", "large"),
         ("MazeB-v0", "sac+her", "sac+her+vds", "large"),
     ]
     for run in grids["large"][-4:]:  # the SAC pair's 2 seeds, HER at 10 min a run, VDS at 12
-        _fake_result(str(tmp_path), run, [(100, 300.0 + 60 * (run.curriculum == "vds")), (200, 600.0 + 120 * (run.curriculum == "vds"))])
+        _fake_result(
+            str(tmp_path), run, [(100, 300.0 + 60 * (run.curriculum == "vds")), (200, 600.0 + 120 * (run.curriculum == "vds"))]
+        )
     rows = [line for line in verdicts_section(grids, order, str(tmp_path)) if line.startswith("| Maze")]
     assert rows == [
         "| MazeA-v0 | ddpg+her vs +vds | large | 0 | | | | pending (0 of 10 runs finished) | |",
+        "| MazeA-v0 | ddpg+her vs +mega | large | 0 | | | | pending (0 of 10 runs finished) | |",
         "| MazeB-v0 | sac+her vs +vds | large | 2 | 0.50 | 0.50 | +0.000 [+0.000, +0.000] "
         "| **2 paired seeds: no verdict** (the grid defines 2; a verdict needs 3) | 1.20x |",
     ]

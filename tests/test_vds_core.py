@@ -20,7 +20,7 @@ from sb3_vds import (
     VecGoalCurriculum,
     get_random_state,
 )
-from sb3_vds.buffers import grow_replay_buffer, sample_ensemble_batch
+from sb3_vds.buffers import draw_ensemble_batches, grow_replay_buffer, sample_ensemble_batch
 from sb3_vds.selectors import DISAGREEMENT_FUNCTIONS
 
 
@@ -486,15 +486,16 @@ def test_relabelled_batches_unclipped_targets_and_curriculum_timings(monkeypatch
     relabel_flags = []
 
     def recording(*args, relabel, **kwargs):
-        relabel_flags.append(relabel)
-        return sample_ensemble_batch(*args, relabel=relabel, **kwargs)
+        relabel_flags.append((relabel, args[1]))
+        return draw_ensemble_batches(*args, relabel=relabel, **kwargs)
 
-    monkeypatch.setattr(sb3_vds.callback, "sample_ensemble_batch", recording)
+    monkeypatch.setattr(sb3_vds.callback, "draw_ensemble_batches", recording)
     env = make_curriculum()
     model = DDPG(env=env, seed=0, replay_buffer_class=HerReplayBuffer, **tiny())
     callback = VDSCallback(**TINY_VDS, relabel=True, clip_return=False)
     model.learn(300, callback=callback)
-    assert relabel_flags and all(relabel_flags) and len(relabel_flags) == callback.n_ensemble_updates
+    assert relabel_flags and all(relabel for relabel, _ in relabel_flags)
+    assert sum(n for _, n in relabel_flags) == callback.n_ensemble_updates
     assert callback.ensemble.clip_range == (-np.inf, np.inf)
     # Every part of choosing a goal is timed (the cost section's breakdown).
     assert all(seconds > 0 for seconds in env.timings.values()), env.timings

@@ -1,0 +1,76 @@
+"""The ensemble's updates on a worker thread beside the policy's training give the sequential run's numbers.
+
+MazeA, 2 envs, the default configuration (the actor normalises its inputs and updates the statistics while
+the policy trains, so an update that read the live actor instead of the frozen copy would differ).
+"""
+
+import math
+import threading
+from unittest import mock
+
+import numpy as np
+import pytest
+import torch as th
+from stable_baselines3 import DDPG
+from stable_baselines3.common.env_util import make_vec_env
+
+from sb3_vds import VDSCallback, VecGoalCurriculum
+from sb3_vds.ensemble import QEnsemble
+from sb3_vds.presets import her_kwargs
+
+
+def _train(background, steps=500, **vds_kwargs):
+    env = VecGoalCurriculum(make_vec_env("MazeA-v0", n_envs=2, seed=0))
+    kwargs = her_kwargs("ddpg", env=env)
+    kwargs["policy_kwargs"]["net_arch"] = [16]
+    model = DDPG(env=env, seed=0, **kwargs)
+    settings = dict(ensemble_size=2, hidden_sizes=(8,), batch_size=16, n_candidates=16)
+    vds = VDSCallback(background_updates=background, **{**settings, **vds_kwargs})
+    model.learn(steps, callback=vds)
+    return model, vds
+
+
+def test_background_updates_give_the_sequential_numbers():
+    threads = []
+    train_steps = QEnsemble.train_steps
+
+    def spy(self, batches, n_steps, policy=None):
+        threads.append(threading.current_thread().name)
+        return train_steps(self, batches, n_steps, policy)
+
+    with mock.patch.object(QEnsemble, "train_steps", spy):
+        sequential_model, sequential = _train(False)
+        on_main = list(threads)
+        background_model, background = _train(True)
+    assert on_main and all(name == threading.main_thread().name for name in on_main)
+    assert threads[len(on_main) :] and all(name.startswith("sb3_vds-ensemble") for name in threads[len(on_main) :])
+    assert sequential.n_ensemble_updates == background.n_ensemble_updates == 80
+    for ensemble_state in (lambda cb: cb.ensemble.state_dict(), lambda cb: cb.ensemble.optimizer.state_dict()["state"]):
+        a, b = ensemble_state(sequential), ensemble_state(background)
+        assert a.keys() == b.keys()
+        for key in a:
+            values_a = a[key] if isinstance(a[key], dict) else {"": a[key]}
+            values_b = b[key] if isinstance(b[key], dict) else {"": b[key]}
+            for name in values_a:
+                assert th.equal(values_a[name], values_b[name]), (key, name)
+    np.testing.assert_array_equal(sequential.curriculum.chosen_goals, background.curriculum.chosen_goals)
+    for a, b in zip(sequential_model.policy.state_dict().values(), background_model.policy.state_dict().values(), strict=True):
+        assert th.equal(a, b)
+    assert background.update_seconds > 0 and not background.ensemble._pending
+
+
+def test_a_background_update_that_diverges_stops_training():
+    with mock.patch.object(QEnsemble, "train_steps", lambda self, batches, n_steps, policy=None: ([math.nan] * n_steps, 0.0)):
+        with pytest.raises(RuntimeError, match=r"ensemble diverged \(TD loss nan at update 1\)"):
+            _train(True, steps=300)
+
+
+def test_background_updates_default_to_a_spare_core(monkeypatch):
+    monkeypatch.setattr(QEnsemble, "spare_core", lambda self: True)
+    _, vds = _train(None, steps=300)
+    assert vds.ensemble._executor
+    monkeypatch.setattr(QEnsemble, "spare_core", lambda self: False)
+    _, vds = _train(None, steps=300)
+    assert not vds.ensemble._executor
+    with pytest.raises(TypeError, match="background_updates must be True or False"):
+        VDSCallback(background_updates="yes")
