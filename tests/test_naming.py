@@ -59,7 +59,8 @@ def test_ensemble_defaults_are_vds_callbacks():
 
 def test_every_committed_result_is_named_and_commanded_as_the_cli_names_it():
     checked = 0
-    for run in [run for runs in GRIDS.values() for run in runs]:
+    all_runs = [run for runs in GRIDS.values() for run in runs]
+    for run in all_runs:
         path = os.path.join(result_dir(run), "summary.json")
         if not os.path.exists(path):
             continue
@@ -71,6 +72,11 @@ def test_every_committed_result_is_named_and_commanded_as_the_cli_names_it():
         command = " ".join(["python", *run_command(run)[1:]]).replace(ROOT + os.sep, "")
         commands = [summary["command"].replace(" --torch-threads 2", "")]
         commands += [earlier["command"] for earlier in summary.get("earlier_commands", [])]
+        if command not in commands and summary["timesteps"] > run.timesteps:
+            # A grid that reads the first part of a longer run (curricula-fetchpush's 700k of main-fetchpush's 1M):
+            # the run was trained by the grid that defines its whole budget.
+            longer = [other for other in all_runs if other.key == run.key and other.timesteps == summary["timesteps"]]
+            command = " ".join(["python", *run_command(longer[0])[1:]]).replace(ROOT + os.sep, "") if longer else command
         assert command in commands, run.key
         checked += 1
     assert checked >= 130  # runs shared by several grids count once per grid
