@@ -358,16 +358,16 @@ def baseline_choice(incumbent: str, challenger: str, users: str, compared: Verdi
 def curriculum_twins(
     grids: dict[str, list[Run]] = GRIDS, order: Sequence[str] = DEFAULT_ORDER, results_dir: str = RESULTS_DIR
 ) -> list[tuple[str, str, str, str]]:
-    """Every (env, HER method, its ``+vds``, ``+mega`` or ``+omega`` twin) that a grid defines, once, from the
-    grid with the most finished runs of the two (``main-mazes``' 5 MazeB seeds rather than an ablation's 3);
-    on a tie, the later grid of ``order`` (the newer runs): ``(env, base, treatment, grid)``."""
-    best: dict[tuple[str, str, str], tuple[int, str]] = {}
+    """Every (env, HER method, its ``+vds``, ``+mega`` or ``+omega`` twin) that a grid defines, once per set of
+    runs: grids whose runs of the two are the same runs, or a part of another's (an ablation's 3 MazeB seeds of
+    ``main-mazes``' 5; a shorter budget of the same runs), count once, from the grid with the most finished runs,
+    then the most runs (the first of ``order`` on a tie); grids with other runs (other seeds) each get their
+    own row. Returns ``(env, base, treatment, grid)``."""
+    found: list[tuple[tuple[str, str, str], frozenset[str], tuple[int, int], str]] = []
     for grid in order:
-        counts: dict[tuple[str, str], int] = defaultdict(int)
-        for run in grids[grid]:
-            counts[(run.env, run.method)] += is_finished(run, results_dir)
-        for env in dict.fromkeys(run.env for run in grids[grid]):
-            methods = list(dict.fromkeys(run.method for run in grids[grid] if run.env == env))
+        runs = grids[grid]
+        for env in dict.fromkeys(run.env for run in runs):
+            methods = list(dict.fromkeys(run.method for run in runs if run.env == env))
             # default_pairs' variant-free pairs are the twins; a variant is compared in its grid's own section.
             pairs = [
                 (base, treatment)
@@ -375,11 +375,20 @@ def curriculum_twins(
                 if base in methods and treatment in (f"{base}+{name}" for name in CURRICULA if name != "uniform")
             ]
             for base, treatment in pairs:
-                key = (env, base, treatment)
-                total = counts[(env, treatment)] + counts[(env, base)]
-                if key not in best or total >= best[key][0]:
-                    best[key] = (total, grid)
-    twins = [(env, base, treatment, grid) for (env, base, treatment), (_, grid) in best.items()]
+                twins = [run for run in runs if run.env == env and run.method in (base, treatment)]
+                keys = frozenset(run.key for run in twins)
+                rank = (sum(is_finished(run, results_dir) for run in twins), len(twins))
+                pair = (env, base, treatment)
+                same = [
+                    i
+                    for i, (other, other_keys, _, _) in enumerate(found)
+                    if other == pair and (keys <= other_keys or other_keys <= keys)
+                ]
+                if not same:
+                    found.append((pair, keys, rank, grid))
+                elif rank > found[same[0]][2]:
+                    found[same[0]] = (pair, keys | found[same[0]][1], rank, grid)
+    twins = [(env, base, treatment, grid) for (env, base, treatment), _, _, grid in found]
     return sorted(twins, key=lambda twin: list(order).index(twin[3]))
 
 

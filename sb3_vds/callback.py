@@ -59,7 +59,8 @@ class VDSCallback(CurriculumCallback):
         rewards are refused (pass ``clip_return=False``), see :func:`sb3_vds.rewards.reward_convention`
     :param background_updates: run the ensemble's updates on a worker thread beside the policy's training
         (:meth:`QEnsemble.train_in_background`: the same numbers as running them first); None: where the
-        process has a CPU core that torch's threads leave free (:meth:`QEnsemble.spare_core`)
+        process has a CPU core that torch's threads leave free (:meth:`QEnsemble.spare_core`) and a rollout
+        ends with at least :attr:`BACKGROUND_MIN_UPDATES` updates
     :param verbose: verbosity
 
     The callback follows the model's env: after ``model.set_env(VecGoalCurriculum(...))``, the next ``learn``
@@ -73,6 +74,8 @@ class VDSCallback(CurriculumCallback):
     HANDLE = "vds_callback"
     CARRIED_STATE = "the ensemble and the generators"
     LOG_PREFIX = "vds"
+    #: Fewest ensemble updates at a rollout's end that ``background_updates=None`` hands to the worker thread.
+    BACKGROUND_MIN_UPDATES = 4
 
     def __init__(
         self,
@@ -201,13 +204,20 @@ class VDSCallback(CurriculumCallback):
         )
         self.update_seconds += time.perf_counter() - start
         self.n_ensemble_updates += n_updates
-        if self.ensemble.spare_core() if self.background_updates is None else self.background_updates:
+        if self._in_background(n_updates):
             # Beside the policy's training that follows (on the frozen actor of now: the same numbers).
             self.ensemble.train_in_background(gather, n_updates)
         else:
             losses, seconds = self.ensemble.train_steps(gather(), n_updates)
             self._check_losses(losses)
             self.update_seconds += seconds
+
+    def _in_background(self, n_updates: int) -> bool:
+        if self.background_updates is not None:
+            return self.background_updates
+        # A single update is not worth the hand-over (SAC's one every second step: 1.05x HER's wall-clock alone on
+        # the worker thread, 1.03x in the loop, MazeB); DDPG's 20 a rollout are (1.02x against 1.12x).
+        return n_updates >= self.BACKGROUND_MIN_UPDATES and self.ensemble is not None and self.ensemble.spare_core()
 
     def _collect_updates(self) -> None:
         """Wait for the background updates; count their seconds and losses."""

@@ -63,7 +63,7 @@ class MEGACallback(CurriculumCallback):
         training, which is as fresh for the goals and cost 0.2% of a 10,000-step MazeB run's wall-clock (DDPG+HER
         defaults, 2 envs; goal choice and refits together: 1.3%)
     :param omega_refit_every: gradient steps between OMEGA's fits of p_dg and alpha (OMEGA: every 100
-        optimisation calls; on that MazeB run its fits cost 1.7% of the wall-clock, goal choice and fits 3.0%)
+        optimisation calls; on that MazeB run its fits cost 1.7% of the wall-clock, goal choice and fits 2.8%)
     :param goal_filter: ``goal_filter(goals (k, goal_dim)) -> bools (k,)``, True for achieved goals the env may
         take as its goal (e.g. Fetch's table extent); None: the goal space's finite bounds only
     :param max_episode_steps: T of the cutoff's floor; None: the env's time limit

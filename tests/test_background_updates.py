@@ -72,5 +72,9 @@ def test_background_updates_default_to_a_spare_core(monkeypatch):
     monkeypatch.setattr(QEnsemble, "spare_core", lambda self: False)
     _, vds = _train(None, steps=300)
     assert not vds.ensemble._executor
+    # One update a rollout (SAC's every second step) stays in the loop, spare core or not.
+    monkeypatch.setattr(QEnsemble, "spare_core", lambda self: True)
+    _, vds = _train(None, steps=300, updates_per_step=0.05)
+    assert vds.n_ensemble_updates == 4 and not vds.ensemble._executor
     with pytest.raises(TypeError, match="background_updates must be True or False"):
         VDSCallback(background_updates="yes")
