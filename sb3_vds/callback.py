@@ -39,9 +39,10 @@ class VDSCallback(CurriculumCallback):
     ``updates_per_step`` ensemble updates per policy gradient step. The defaults are cheaper than the paper's
     settings (:data:`sb3_vds.presets.PAPER_ENSEMBLE_KWARGS`) and were chosen by measurement on MazeB
     (``benchmarks/RESULTS.md``, grid ``ensemble-defaults-mazeb``): small members trained every second policy
-    step beat HER (3 seeds) at about 1.12x HER's wall-clock; trained every fourth step, the curriculum did no better than HER;
-    ``updates_per_step=1.0`` was not clearly better than every second step (its interval spans zero) and
-    cost about 1.24x.
+    step beat HER (3 seeds); trained every fourth step, the curriculum did no better than HER;
+    ``updates_per_step=1.0`` was not clearly better than every second step (its interval spans zero). At
+    sb3_vds 0.5.2 on 2 cores, 10k MazeB steps took 1.02x HER's wall-clock alone (the updates on the spare core)
+    and 1.14x side by side with another run (``updates_per_step=1.0``: 1.28x side by side on MazeA).
 
     :param ensemble_size: K, number of Q-functions (at least 2 unless ``disagreement="uniform"``)
     :param n_candidates: N, candidate goals per episode start; replaces the ``VecGoalCurriculum``'s own
@@ -216,7 +217,7 @@ class VDSCallback(CurriculumCallback):
         if self.background_updates is not None:
             return self.background_updates
         # A single update is not worth the hand-over (SAC's one every second step: 1.05x HER's wall-clock alone on
-        # the worker thread, 1.03x in the loop, MazeB); DDPG's 20 a rollout are (1.02x against 1.12x).
+        # the worker thread, 1.03x in the loop, MazeB, alone); DDPG's 20 a rollout are (1.02x against 1.12x).
         return n_updates >= self.BACKGROUND_MIN_UPDATES and self.ensemble is not None and self.ensemble.spare_core()
 
     def _collect_updates(self) -> None:
