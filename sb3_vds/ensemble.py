@@ -241,8 +241,9 @@ class QEnsemble(nn.Module):
     ) -> tuple[list[float], float]:
         """:meth:`train_step` on each of ``n_steps`` batches concatenated in ``batches``, in turn.
 
-        The actor is the same for all of them, so the features and the next actions of every batch come from
-        one pass (row by row the same numbers as batch by batch); only the members' updates are sequential.
+        The actor is the same for all of them, so the features and the next actions of all batches come from
+        passes of :attr:`PASS_ROWS` rows (row by row the same numbers as batch by batch); only the members'
+        updates are sequential.
 
         :param batches: ``n_steps * K * B`` transitions, batch i at rows ``i*K*B .. (i+1)*K*B - 1``
             (:func:`sb3_vds.buffers.draw_ensemble_batches`)
@@ -259,7 +260,7 @@ class QEnsemble(nn.Module):
         features = self._in_chunks(lambda obs: self.features(obs, policy), batches.observations)
         next_features, next_actions = self._in_chunks(lambda obs: self.policy_inputs(obs, policy), batches.next_observations)
         actions = batches.actions.float().reshape(len(batches.actions), -1)
-        discounts = batches.discounts if batches.discounts is not None else None
+        discounts = batches.discounts
         losses = []
         for step in range(n_steps):
 
