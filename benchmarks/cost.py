@@ -27,6 +27,7 @@ import tempfile
 from collections.abc import Sequence
 from typing import IO
 
+from sb3_vds import __version__
 from sb3_vds.presets import ALGORITHMS, CURRICULA
 from sb3_vds.run_dir import atomic_write
 
@@ -50,11 +51,6 @@ FIELDS = (
     "set_goal_seconds",
     "command",
 )
-
-
-def _version() -> str:
-    with open(os.path.join(ROOT, "sb3_vds", "version.txt")) as file:
-        return file.read().strip()
 
 
 def measure(
@@ -113,7 +109,7 @@ def measure(
                 summaries[name] = json.load(file)
     her, vds = summaries["her"], summaries["vds"]
     return {
-        "sb3_vds": _version(),
+        "sb3_vds": __version__,
         "curriculum": curriculum,
         "algo": algo,
         "env": env_id,

@@ -25,6 +25,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from sb3_vds import __version__
 from sb3_vds.arguments import CommandLineParser, positive_int
 from sb3_vds.presets import ALGORITHMS
 from sb3_vds.run_dir import atomic_write
@@ -53,11 +54,6 @@ def methods(algo: str = "ddpg") -> dict[str, list[str]]:
         f"sb3_vds {algo}+her+vds, spare core": ["--algo", algo, "--curriculum", "vds", "--background-updates", "on"],
         f"sb3_vds {algo}+her+vds, in the loop": ["--algo", algo, "--curriculum", "vds", "--background-updates", "off"],
     }
-
-
-def _version() -> str:
-    with open(os.path.join(ROOT, "sb3_vds", "version.txt")) as file:
-        return file.read().strip()
 
 
 def measure(env_id: str, timesteps: int, seed: int = 0, algo: str = "ddpg", repeats: int = 1) -> list[dict[str, object]]:
@@ -89,7 +85,7 @@ def measure(env_id: str, timesteps: int, seed: int = 0, algo: str = "ddpg", repe
         wall = float(np.median(seconds))
         rows.append(
             {
-                "sb3_vds": _version(),
+                "sb3_vds": __version__,
                 "env": env_id,
                 "timesteps": steps,
                 "method": name,
