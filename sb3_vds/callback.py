@@ -175,7 +175,6 @@ class VDSCallback(CurriculumCallback):
     def _on_rollout_end(self) -> None:
         model = self.model
         assert isinstance(model, OffPolicyAlgorithm) and self.ensemble is not None and self.curriculum is not None
-        self._collect_updates()
         # Same condition and count as OffPolicyAlgorithm.learn uses for the policy's training right after.
         if model.num_timesteps > 0 and model.num_timesteps > model.learning_starts:
             if model.gradient_steps >= 0:
