@@ -19,8 +19,12 @@ from sb3_vds._validation import check_float
 #: Added to each dimension's standard deviation, so that a dimension the sample holds constant (a goal
 #: coordinate no episode moved yet) does not divide by zero.
 STD_EPSILON = 1e-4
-#: Kernel-by-query entries per pass: bounds the memory of one evaluation (32 MiB of float64).
-_CHUNK_ENTRIES = 4_000_000
+#: Kernel-by-query entries per pass (1 MiB of float32): a pass that stays in a core's cache. With two training
+#: runs on two cores, OMEGA's alpha fit (1,000 queries x 10,000 kernels) took a median 24 ms against 52 ms in
+#: passes of 4M entries, and a goal choice's density 2.8 ms against 7.5 ms. The matrix product's blocking may
+#: depend on a pass's rows, so values can differ in float32's last digits (1e-4 for 15-D goals); for 2- and 3-D
+#: goals against 10,000 kernels they came out bit-identical to the 4M passes.
+_CHUNK_ENTRIES = 262_144
 #: exp() arguments (after subtracting each query's largest) are clamped here: their terms are below e^-80 of the
 #: largest one, and exp() slows down severalfold on the underflowing (denormal) values they would give.
 _MIN_EXPONENT = -80.0

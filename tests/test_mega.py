@@ -27,6 +27,7 @@ from sb3_vds import (
     omega_alpha,
     train,
 )
+from sb3_vds import density
 from sb3_vds.mega import value_offset
 from sb3_vds.naming import Method, format_method, parse_method
 from sb3_vds.replay_goals import completed_transitions
@@ -85,6 +86,22 @@ def test_kde_is_the_gaussian_mixture_on_z_scored_goals():
     np.testing.assert_allclose(GaussianKDE(0.1).fit(samples).log_density(queries), expected, rtol=0, atol=1e-3)
     with pytest.raises(RuntimeError, match="call fit"):
         GaussianKDE().log_density(queries)
+
+
+@pytest.mark.parametrize("goal_dim", [2, 3, 15])
+def test_kde_values_do_not_depend_on_the_pass_size(goal_dim, monkeypatch):
+    # Passes are sized for the cache (density._CHUNK_ENTRIES): each query's value must come out the same, to
+    # float32's rounding, whether it is computed in one pass, in passes of a few rows, or one by one.
+    rng = np.random.default_rng(goal_dim)
+    kde = GaussianKDE(0.1).fit(rng.normal(size=(1_000, goal_dim)))
+    queries = rng.normal(size=(77, goal_dim)) * 1.5
+    values = []
+    for entries in (10**9, 25_000, 1):
+        monkeypatch.setattr(density, "_CHUNK_ENTRIES", entries)
+        values.append(kde.log_density(queries))
+    assert np.isfinite(values[0]).all()
+    np.testing.assert_allclose(values[1], values[0], rtol=0, atol=1e-3)
+    np.testing.assert_allclose(values[2], values[0], rtol=0, atol=1e-3)
 
 
 def test_density_ranks_a_sparse_region_below_a_dense_one():
