@@ -29,7 +29,7 @@ from typing import IO
 
 from sb3_vds import __version__
 from sb3_vds.presets import ALGORITHMS, CURRICULA
-from sb3_vds.run_dir import atomic_write
+from sb3_vds.run_dir import RunDirectory, atomic_write
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
@@ -43,14 +43,16 @@ FIELDS = (
     "timesteps",
     "ensemble_preset",
     "her_seconds",
-    "vds_seconds",
+    "curriculum_seconds",
     "ratio",
-    "ensemble_update_seconds",
+    "curriculum_update_seconds",
     "scoring_seconds",
     "candidate_seconds",
     "set_goal_seconds",
     "command",
 )
+#: Columns that cost.csv files of sb3_vds < 0.5.3 name otherwise (they were named after VDS alone).
+RENAMED_COLUMNS = {"vds_seconds": "curriculum_seconds", "ensemble_update_seconds": "curriculum_update_seconds"}
 
 
 def measure(
@@ -105,8 +107,7 @@ def measure(
             _, stderr = process.communicate()
             if process.returncode != 0:
                 raise RuntimeError(f"{name} run failed:\n{stderr[-3000:]}")
-            with open(os.path.join(tmp, name, "summary.json")) as file:
-                summaries[name] = json.load(file)
+            summaries[name] = RunDirectory(os.path.join(tmp, name)).read_summary()
     her, vds = summaries["her"], summaries["vds"]
     return {
         "sb3_vds": __version__,
@@ -117,9 +118,9 @@ def measure(
         "timesteps": timesteps,
         "ensemble_preset": " ".join([ensemble_preset, *vds_args]) if curriculum == "vds" else "",
         "her_seconds": round(her["wall_seconds"], 1),
-        "vds_seconds": round(vds["wall_seconds"], 1),
+        "curriculum_seconds": round(vds["wall_seconds"], 1),
         "ratio": round(vds["wall_seconds"] / her["wall_seconds"], 3),
-        "ensemble_update_seconds": round(vds["vds_update_seconds"], 2),
+        "curriculum_update_seconds": round(vds["curriculum_update_seconds"], 2),
         "scoring_seconds": round(vds["curriculum_scoring_seconds"], 2),
         "candidate_seconds": round(vds["curriculum_candidates_seconds"], 2),
         "set_goal_seconds": round(vds["curriculum_set_goal_seconds"], 2),
@@ -162,7 +163,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     existing = []
     if os.path.exists(args.output):
         with open(args.output, newline="") as file:
-            existing = [row for row in csv.DictReader(file) if row["command"] not in {r["command"] for r in rows}]
+            existing = [
+                {RENAMED_COLUMNS.get(key, key): value for key, value in row.items()}
+                for row in csv.DictReader(file)
+                if row["command"] not in {r["command"] for r in rows}
+            ]
     os.makedirs(os.path.dirname(os.path.abspath(args.output)), exist_ok=True)
 
     def write(file: IO[str]) -> None:

@@ -693,12 +693,13 @@ def _cost_rows(rows: Sequence[dict[str, str]]) -> list[str]:
         curriculum = row.get("curriculum") or "vds"
         choice = sum(float(row[key]) for key in ("scoring_seconds", "candidate_seconds", "set_goal_seconds"))
         # MEGA's and OMEGA's own training is the density's (and alpha's) fits, part of choosing goals.
-        choice += float(row["ensemble_update_seconds"]) if curriculum != "vds" else 0.0
+        choice += float(row["curriculum_update_seconds"]) if curriculum != "vds" else 0.0
         lines.append(
             f"| {row.get('sb3_vds', '')} | {curriculum} | {row['algo']} | {row['env']} | {row['vec_env']} | "
-            f"{row['timesteps']} | {row['ensemble_preset'] or 'n/a'} | {row['her_seconds']} | {row['vds_seconds']} | "
-            f"{row['ratio']} | {row['ensemble_update_seconds']} | {row['scoring_seconds']} | "
-            f"{row['candidate_seconds']} | {row['set_goal_seconds']} | {100 * choice / float(row['vds_seconds']):.1f}% |"
+            f"{row['timesteps']} | {row['ensemble_preset'] or 'n/a'} | {row['her_seconds']} | {row['curriculum_seconds']} | "
+            f"{row['ratio']} | {row['curriculum_update_seconds']} | {row['scoring_seconds']} | "
+            f"{row['candidate_seconds']} | {row['set_goal_seconds']} | "
+            f"{100 * choice / float(row['curriculum_seconds']):.1f}% |"
         )
     return lines
 

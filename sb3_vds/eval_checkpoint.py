@@ -26,16 +26,17 @@ from sb3_vds.wrapper import VecGoalCurriculum, find_curriculum
 
 
 def run_counters(eval_seconds: float, vds: CurriculumCallback | None, curriculum: VecGoalCurriculum) -> dict[str, float]:
-    """Seconds spent on evaluation, ensemble updates and each part of the goal choice so far.
+    """Seconds spent on evaluation, the curriculum's own training and each part of the goal choice so far.
 
     :param eval_seconds: evaluation seconds of the whole run
-    :param vds: the curriculum's callback (VDS, MEGA), if any: its ``update_seconds`` are ``vds_update_seconds``
+    :param vds: the curriculum's callback (VDS, MEGA), if any: its ``update_seconds`` (VDS's ensemble updates,
+        MEGA's and OMEGA's density fits) are ``curriculum_update_seconds``
     :param curriculum: the training env's curriculum
     :return: the counters, as ``summary.json`` and the checkpoint's metadata name them
     """
     return {
         "eval_seconds": eval_seconds,
-        "vds_update_seconds": vds.update_seconds if vds is not None else 0.0,
+        "curriculum_update_seconds": vds.update_seconds if vds is not None else 0.0,
         **{f"curriculum_{key}_seconds": value for key, value in curriculum.timings.items()},
     }
 

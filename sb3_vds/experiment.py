@@ -38,6 +38,7 @@ from sb3_vds.run_dir import (
     RunDirectory,
     fsync_dir,
     fsync_file,
+    rename_counters,
 )
 from sb3_vds.wrapper import VecGoalCurriculum
 
@@ -176,14 +177,14 @@ def restore_run(
         vds = _load(model_path, what, lambda: callback_class.load(model_path, model=model))
     run_dir.trim_evaluations(int(meta["timesteps"]))
     parts = RunParts(model, vds, wall_offset=float(meta["wall_seconds"]))
-    counters = meta.get("counters")
+    counters = None if meta.get("counters") is None else rename_counters(meta["counters"])
     if counters is None:
         # A checkpoint from before sb3_vds recorded them: the counters start at this step.
         parts.counters_since = int(meta["timesteps"])
     else:
         parts.eval_offset = float(counters["eval_seconds"])
         if vds is not None:
-            vds.update_seconds = float(counters["vds_update_seconds"])
+            vds.update_seconds = float(counters["curriculum_update_seconds"])
         for key in env.timings:
             env.timings[key] = float(counters[f"curriculum_{key}_seconds"])
         goals_path = run_dir.checkpoint_file(CHOSEN_GOALS_FILE)

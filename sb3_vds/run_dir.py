@@ -59,11 +59,14 @@ SUMMARY_FIELDS: dict[str, type | tuple[type, ...]] = {
     "timesteps": int,
     "wall_seconds": (int, float),
     "eval_seconds": (int, float),
-    "vds_update_seconds": (int, float),
+    "curriculum_update_seconds": (int, float),
     "curriculum_candidates_seconds": (int, float),
     "curriculum_scoring_seconds": (int, float),
     "curriculum_set_goal_seconds": (int, float),
 }
+#: Counters that sb3_vds < 0.5.3 wrote under another name, in summaries and checkpoints: the seconds of the
+#: curriculum's own training (VDS's ensemble updates, MEGA's and OMEGA's density fits) were "vds_update_seconds".
+RENAMED_COUNTERS = {"vds_update_seconds": "curriculum_update_seconds"}
 OPTIONAL_SUMMARY_FIELDS: dict[str, type | tuple[type, ...]] = {
     "counters_since_timesteps": int,
     "sb3_vds_version": str,
@@ -135,6 +138,7 @@ def check_summary(summary: Any, path: str) -> dict[str, Any]:
     """
     if not isinstance(summary, dict):
         raise ValueError(f"{path}: a run summary is a JSON object, got {type(summary).__name__}.")
+    summary = rename_counters(summary)
     missing = [key for key in SUMMARY_FIELDS if key not in summary]
     if missing:
         raise ValueError(f"{path}: the run summary lacks {missing}: it was not written by sb3_vds, or is damaged.")
@@ -142,6 +146,21 @@ def check_summary(summary: Any, path: str) -> dict[str, Any]:
         if key in summary and (not isinstance(summary[key], kind) or isinstance(summary[key], bool)):
             raise ValueError(f"{path}: the summary's {key!r} is {summary[key]!r}, not a {_type_name(kind)}.")
     return summary
+
+
+def rename_counters(counters: dict[str, Any]) -> dict[str, Any]:
+    """``counters`` (a summary, or a checkpoint's counters) with the names of :data:`RENAMED_COUNTERS` updated.
+
+    :param counters: as read from the file
+    :return: a copy under the current names (a file holding both the old and the new name is refused)
+    """
+    renamed = dict(counters)
+    for old, new in RENAMED_COUNTERS.items():
+        if old in renamed:
+            if new in renamed:
+                raise ValueError(f"Run counters hold both {old!r} and {new!r} (one is the other's old name): damaged.")
+            renamed[new] = renamed.pop(old)
+    return renamed
 
 
 def _type_name(kind: type | tuple[type, ...]) -> str:

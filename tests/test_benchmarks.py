@@ -231,7 +231,7 @@ def test_cost_benchmark_names_the_algorithm_it_measured(tmp_path, monkeypatch):
         rows = list(csv.DictReader(file))
     assert [row["algo"] for row in rows] == ["ddpg", "sac"]
     assert rows[1]["command"].startswith("python -m benchmarks.cost --algo sac --env MazeA-v0 --timesteps 120")
-    assert float(rows[1]["her_seconds"]) > 0 and float(rows[1]["ensemble_update_seconds"]) > 0
+    assert float(rows[1]["her_seconds"]) > 0 and float(rows[1]["curriculum_update_seconds"]) > 0
     assert rows[1]["curriculum"] == "vds" and rows[1]["sb3_vds"] == report.__version__
     assert cost.main(["--curriculum", "mega", "--env", "MazeA-v0", "--timesteps", "120", "--output", str(output)]) == 0
     with open(output, newline="") as file:

@@ -28,7 +28,7 @@ def test_cli_trains_evaluates_checkpoints_and_resumes(tmp_path):
     with open(os.path.join(log_dir, "summary.json")) as file:
         summary = json.load(file)
     assert summary["method"] == f"ddpg+her+vds[{TINY_VARIANT}]" and summary["timesteps"] == 400
-    assert summary["vds_update_seconds"] > 0 and summary["counters_since_timesteps"] == 0
+    assert summary["curriculum_update_seconds"] > 0 and summary["counters_since_timesteps"] == 0
     assert summary["sb3_vds_version"] == __version__
     goals = np.load(os.path.join(log_dir, "checkpoint", run_dir.CHOSEN_GOALS_FILE))
     # 2 envs: a first reset each, then one per 50-step episode; the goals chosen at the last step took no step: not counted.
@@ -38,6 +38,13 @@ def test_cli_trains_evaluates_checkpoints_and_resumes(tmp_path):
     # And the checkpoint is found even as a killed process's swap left it: moved aside, its successor unwritten.
     os.rename(os.path.join(log_dir, "checkpoint"), os.path.join(log_dir, "checkpoint.old"))
     assert run_dir.RunDirectory(log_dir).read_checkpoint_meta()["timesteps"] == 400
+    # A checkpoint of sb3_vds <= 0.5.2 names the curriculum's training seconds "vds_update_seconds": still counted.
+    meta_path = os.path.join(log_dir, "checkpoint.old", run_dir.META_FILE)
+    with open(meta_path) as file:
+        meta = json.load(file)
+    meta["counters"]["vds_update_seconds"] = meta["counters"].pop("curriculum_update_seconds")
+    with open(meta_path, "w") as file:
+        json.dump(meta, file)
     assert train.main([*args[:2], "--timesteps", "600", *args[4:], "--resume", "--buffer-size", "600"]) == 0
     with open(os.path.join(log_dir, "checkpoint", "replay_buffer.pkl"), "rb") as file:
         buffer = pickle.load(file)
@@ -48,13 +55,28 @@ def test_cli_trains_evaluates_checkpoints_and_resumes(tmp_path):
     with open(os.path.join(log_dir, "summary.json")) as file:
         resumed = json.load(file)
     assert resumed["timesteps"] == 600 and resumed["counters_since_timesteps"] == 0
-    for key in ("eval_seconds", "vds_update_seconds", "curriculum_scoring_seconds", "curriculum_candidates_seconds"):
+    for key in ("eval_seconds", "curriculum_update_seconds", "curriculum_scoring_seconds", "curriculum_candidates_seconds"):
         assert resumed[key] > summary[key], key
     resumed_goals = np.load(os.path.join(log_dir, "checkpoint", run_dir.CHOSEN_GOALS_FILE))
     # The resumed process resets both envs (2 new goals) and runs 100 more steps in each (2 episode ends each, the
     # goals chosen at the last one not counted).
     assert resumed_goals.shape == (len(goals) + 2 + 2 * (200 // 2 // 50 - 1), 2)
     np.testing.assert_array_equal(resumed_goals[: len(goals)], goals)
+
+
+def test_summaries_of_older_versions_are_read_under_the_current_names(tmp_path):
+    directory = run_dir.RunDirectory(str(tmp_path))
+    old = {"method": "ddpg+her+mega", "env": "MazeB-v0", "seed": 0, "timesteps": 100, "wall_seconds": 9.0}
+    old.update({"eval_seconds": 1.0, "vds_update_seconds": 2.5, "curriculum_candidates_seconds": 0.1})
+    old.update({"curriculum_scoring_seconds": 0.2, "curriculum_set_goal_seconds": 0.3})
+    with open(directory.file(run_dir.SUMMARY_FILE), "w") as file:
+        json.dump(old, file)
+    summary = directory.read_summary()
+    assert summary["curriculum_update_seconds"] == 2.5 and "vds_update_seconds" not in summary
+    with open(directory.file(run_dir.SUMMARY_FILE), "w") as file:
+        json.dump({**old, "curriculum_update_seconds": 2.5}, file)
+    with pytest.raises(ValueError, match="both 'vds_update_seconds' and 'curriculum_update_seconds'"):
+        directory.read_summary()
 
 
 def test_random_state_survives_the_reseeding_of_load():
@@ -367,5 +389,5 @@ def test_cli_trains_goal_envs_sb3_vds_does_not_ship(env_id, steps, packages, tmp
     limit = {"PointMaze_UMaze-v3": 300, "PandaReach-v3": 50}[env_id]
     assert f"{env_id}: T = {limit} (its spec's time limit)" in out
     summary = run_dir.RunDirectory(log_dir).read_summary()
-    assert summary["timesteps"] == steps and summary["vds_update_seconds"] > 0
+    assert summary["timesteps"] == steps and summary["curriculum_update_seconds"] > 0
     assert [int(row["timesteps"]) for row in read_rows(os.path.join(log_dir, "evaluations.csv"))] == [steps]

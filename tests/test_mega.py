@@ -24,10 +24,10 @@ from sb3_vds import (
     ReplayGoalProposer,
     UniformGoalSelector,
     VecGoalCurriculum,
+    density,
     omega_alpha,
     train,
 )
-from sb3_vds import density
 from sb3_vds.mega import value_offset
 from sb3_vds.naming import Method, format_method, parse_method
 from sb3_vds.replay_goals import completed_transitions
@@ -440,7 +440,7 @@ def test_cli_trains_and_resumes(curriculum, tmp_path, capsys):
     with open(os.path.join(log_dir, "summary.json")) as file:
         summary = json.load(file)
     assert summary["method"] == f"ddpg+her+{curriculum}" and summary["timesteps"] == 300
-    assert summary["infeasible_goal_share"] == 0.0 and summary["vds_update_seconds"] > 0
+    assert summary["infeasible_goal_share"] == 0.0 and summary["curriculum_update_seconds"] > 0
     progress = read_rows(os.path.join(log_dir, "progress.csv"))
     assert any(row.get("mega/cutoff") for row in progress)
     # The ensemble's options stay VDS's.
