@@ -245,6 +245,8 @@ class VDSCallback(CurriculumCallback):
 
     def _on_training_end(self) -> None:
         self._collect_updates()
+        if self.ensemble is not None:
+            self.ensemble.close()  # the worker thread, if any, ends with learn()
 
     def _log(self) -> None:
         if self._losses:

@@ -321,6 +321,7 @@ class QEnsemble(nn.Module):
             frozen.set_training_mode(False)
             frozen.requires_grad_(False)
             self._frozen.append(frozen)
+        if not self._executor:
             self._executor.append(ThreadPoolExecutor(max_workers=1, thread_name_prefix="sb3_vds-ensemble"))
         frozen = self._frozen[0]
         self._actor(frozen).load_state_dict(self._actor(policy).state_dict())
@@ -340,6 +341,14 @@ class QEnsemble(nn.Module):
             self._pending.pop(0)
             self._finished_losses.extend(losses)
             self._finished_seconds += seconds
+
+    def close(self) -> None:
+        """Wait for the background updates and end the worker thread; a later :meth:`train_in_background` starts
+        another. Their losses stay for :meth:`collect`."""
+        self.wait()
+        for executor in self._executor:
+            executor.shutdown()
+        self._executor.clear()
 
     def collect(self) -> tuple[list[float], float]:
         """Wait for the background updates; their losses and seconds since the last call."""

@@ -13,6 +13,7 @@ import pytest
 import torch as th
 from stable_baselines3 import DDPG
 from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.utils import set_random_seed
 
 from sb3_vds import VDSCallback, VecGoalCurriculum
 from sb3_vds.ensemble import QEnsemble
@@ -57,6 +58,14 @@ def test_background_updates_give_the_sequential_numbers():
     for a, b in zip(sequential_model.policy.state_dict().values(), background_model.policy.state_dict().values(), strict=True):
         assert th.equal(a, b)
     assert background.update_seconds > 0 and not background.ensemble._pending
+    # learn() ends the worker thread; a second learn() starts another and still matches.
+    assert not any(thread.name.startswith("sb3_vds-ensemble") for thread in threading.enumerate())
+    for model, vds in ((sequential_model, sequential), (background_model, background)):
+        set_random_seed(1)  # the process-wide streams (HER's sampling) as the other model found them
+        model.learn(200, callback=vds, reset_num_timesteps=False)
+    assert background.n_ensemble_updates == sequential.n_ensemble_updates > 80
+    for a, b in zip(sequential.ensemble.state_dict().values(), background.ensemble.state_dict().values(), strict=True):
+        assert th.equal(a, b)
 
 
 def test_a_background_update_that_diverges_stops_training():
@@ -68,13 +77,13 @@ def test_a_background_update_that_diverges_stops_training():
 def test_background_updates_default_to_a_spare_core(monkeypatch):
     monkeypatch.setattr(QEnsemble, "spare_core", lambda self: True)
     _, vds = _train(None, steps=300)
-    assert vds.ensemble._executor
+    assert vds.ensemble._frozen  # the worker's copy of the actor: the updates ran on the thread
     monkeypatch.setattr(QEnsemble, "spare_core", lambda self: False)
     _, vds = _train(None, steps=300)
-    assert not vds.ensemble._executor
+    assert not vds.ensemble._frozen
     # One update a rollout (SAC's every second step) stays in the loop, spare core or not.
     monkeypatch.setattr(QEnsemble, "spare_core", lambda self: True)
     _, vds = _train(None, steps=300, updates_per_step=0.05)
-    assert vds.n_ensemble_updates == 4 and not vds.ensemble._executor
+    assert vds.n_ensemble_updates == 4 and not vds.ensemble._frozen
     with pytest.raises(TypeError, match="background_updates must be True or False"):
         VDSCallback(background_updates="yes")
