@@ -27,6 +27,7 @@ from sb3_vds import __version__
 from sb3_vds.naming import format_method, her_twin, parse_method
 from sb3_vds.plot import bootstrap_interval, plot_runs
 from sb3_vds.presets import CURRICULA
+from sb3_vds.run_dir import rename_counters
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 
@@ -70,15 +71,17 @@ def load(run: Run, results_dir: str = RESULTS_DIR) -> tuple[np.ndarray, np.ndarr
     """
     directory = result_dir(run, results_dir)
     with open(os.path.join(directory, "summary.json")) as file:
-        summary = json.load(file)
+        summary = rename_counters(json.load(file))
     rows = read_evaluations(run, results_dir)
     if summary["timesteps"] > run.timesteps:
+        share = run.timesteps / summary["timesteps"]
         summary = {
             **summary,
             "timesteps": run.timesteps,
             "wall_seconds": float(rows[-1]["wall_seconds"]),
-            # Evaluations are evenly spaced (every eval_freq steps): their time scales with the steps.
-            "eval_seconds": summary.get("eval_seconds", 0.0) * run.timesteps / summary["timesteps"],
+            # Evaluations are evenly spaced (every eval_freq steps), and goals are chosen at every episode start
+            # and the curriculum trains every rollout: their time scales with the steps.
+            **{key: summary[key] * share for key in ("eval_seconds", *CURRICULUM_COUNTERS) if key in summary},
         }
         # The command that trained it up to this budget, when the run was published at it before.
         produced = [c["command"] for c in summary.get("earlier_commands", []) if c["timesteps"] >= run.timesteps]
@@ -87,6 +90,31 @@ def load(run: Run, results_dir: str = RESULTS_DIR) -> tuple[np.ndarray, np.ndarr
     steps = np.array([int(row["timesteps"]) for row in rows])
     success = np.array([float(row["success_rate"]) for row in rows])
     return steps, success, summary
+
+
+#: The summary's seconds of the curriculum: its own training, then the three parts of choosing goals.
+CURRICULUM_COUNTERS = (
+    "curriculum_update_seconds",
+    "curriculum_candidates_seconds",
+    "curriculum_scoring_seconds",
+    "curriculum_set_goal_seconds",
+)
+
+
+def goal_choice_seconds(curriculum: str, update: float, candidates: float, scoring: float, set_goal: float) -> float:
+    """Seconds spent choosing goals: drawing candidates, scoring them, setting the goals, and for MEGA and OMEGA
+    their own training (the density's and alpha's fits, only ever used to choose goals; VDS's ensemble updates
+    are its training cost, reported apart)."""
+    return candidates + scoring + set_goal + (update if curriculum in ("mega", "omega") else 0.0)
+
+
+def goal_choice_share(summary: dict) -> float | None:
+    """Goal choice's share of a run's training wall-clock (None: a summary of sb3_vds < 0.3 without timings)."""
+    if not all(key in summary for key in CURRICULUM_COUNTERS):
+        return None
+    curriculum = parse_method(summary["method"]).curriculum
+    seconds = goal_choice_seconds(curriculum, *(float(summary[key]) for key in CURRICULUM_COUNTERS))
+    return seconds / float(summary["wall_seconds"])
 
 
 def steps_to(steps: np.ndarray, success: np.ndarray, threshold: float) -> float | None:
@@ -594,6 +622,22 @@ def grid_section(grid: str, tables: Tables | None = None) -> list[str]:
             lines.append(f"- Share of chosen training goals that are unreachable, {method}: {fmt_interval(values, 3)}.")
         if shares:
             lines += [f"- {text}" for pair in pairs if (text := share_difference(data, *pair))]
+        choice = {
+            method: [share for summary in d["summaries"] if (share := goal_choice_share(summary)) is not None]
+            for method, d in sorted(data.items())
+            if parse_method(method).curriculum != "uniform"
+        }
+        cells = [
+            f"{method} {100 * np.mean(values):.1f}% (largest {100 * max(values):.1f}%, {_seeds(len(values))})"
+            for method, values in choice.items()
+            if values
+        ]
+        # Where curricula are compared (VDS's share alone is in "Goal choice over whole runs").
+        if len({parse_method(method).curriculum for method in choice}) > 1:
+            lines.append(
+                "- Goal choice's share of the training wall-clock (candidates, scoring, setting goals; MEGA and "
+                f"OMEGA: and their density fits), mean over seeds: {'; '.join(cells)}."
+            )
         lines += run_notes(done, data)
         waiting = unfinished(env_runs)
         lines += [waiting] if waiting else []
@@ -691,9 +735,8 @@ def _cost_rows(rows: Sequence[dict[str, str]]) -> list[str]:
     ]
     for row in rows:
         curriculum = row.get("curriculum") or "vds"
-        choice = sum(float(row[key]) for key in ("scoring_seconds", "candidate_seconds", "set_goal_seconds"))
-        # MEGA's and OMEGA's own training is the density's (and alpha's) fits, part of choosing goals.
-        choice += float(row["curriculum_update_seconds"]) if curriculum != "vds" else 0.0
+        keys = ("curriculum_update_seconds", "candidate_seconds", "scoring_seconds", "set_goal_seconds")
+        choice = goal_choice_seconds(curriculum, *(float(row[key]) for key in keys))
         lines.append(
             f"| {row.get('sb3_vds', '')} | {curriculum} | {row['algo']} | {row['env']} | {row['vec_env']} | "
             f"{row['timesteps']} | {row['ensemble_preset'] or 'n/a'} | {row['her_seconds']} | {row['curriculum_seconds']} | "
@@ -704,11 +747,54 @@ def _cost_rows(rows: Sequence[dict[str, str]]) -> list[str]:
     return lines
 
 
+def _seeds(count: int) -> str:
+    return f"{count} seed{'s' if count != 1 else ''}"
+
+
+def goal_choice_section(
+    order: Sequence[str] = DEFAULT_ORDER, grids: dict[str, list[Run]] = GRIDS, results_dir: str = RESULTS_DIR
+) -> list[str]:
+    """Goal choice's share of the wall-clock of every finished run (each counted once), per curriculum."""
+    shares: dict[str, dict[str, float]] = defaultdict(dict)
+    for grid in order:
+        for run in grids[grid]:
+            if is_finished(run, results_dir) and run.key not in shares[run.curriculum]:
+                share = goal_choice_share(load(run, results_dir)[2])
+                if share is not None:
+                    shares[run.curriculum][run.key] = share
+    rows = [
+        f"| {curriculum} | {len(values)} | {100 * np.mean(list(values.values())):.2f}% | "
+        f"{100 * max(values.values()):.2f}% ({max(values, key=values.__getitem__)}) |"
+        for curriculum in CURRICULA
+        if (values := shares.get(curriculum))
+    ]
+    if not rows:
+        return []
+    return [
+        "### Goal choice over whole runs",
+        "",
+        "Share of each finished grid run's training wall-clock spent choosing goals: drawing candidates, scoring",
+        "them, setting the goals, and for MEGA and OMEGA the fits of their densities (and alpha), which serve only",
+        "the goal choice. VDS's ensemble updates are its training cost, in the tables above. Runs of two grids",
+        "count once; runs that ran two at a time on the two cores, as the grids do.",
+        "",
+        "| curriculum | runs | mean share | largest share (run) |",
+        "|---|---|---|---|",
+        *rows,
+        "",
+    ]
+
+
+def _version_key(version: str) -> tuple[int, ...]:
+    return tuple(int(part) for part in version.split("."))
+
+
 def cost_section() -> list[str]:
     rows = read_result_rows("cost.csv")
     if not rows:
         return []
-    version = __version__
+    # The newest version measured (a release that changed nothing the cost depends on is not re-measured).
+    version = max((row["sb3_vds"] for row in rows if row.get("sb3_vds")), key=_version_key)
     current = [row for row in rows if row.get("sb3_vds") == version]
     earlier = [row for row in rows if row.get("sb3_vds") != version]
     lines = [
@@ -724,7 +810,8 @@ def cost_section() -> list[str]:
         "",
     ]
     if current:
-        lines += [f"sb3_vds {version}, every row measured on this machine in one session:", ""]
+        newer = "" if version == __version__ else f" (the newest version measured; the report's is {__version__})"
+        lines += [f"sb3_vds {version}{newer}, every row measured on this machine in one session:", ""]
         lines += _cost_rows(current)
         lines += ["", "Commands: " + "; ".join(f"`{row['command']}`" for row in current), ""]
     if earlier:
@@ -735,7 +822,7 @@ def cost_section() -> list[str]:
         ]
         lines += _cost_rows(earlier)
         lines += ["", "Commands: " + "; ".join(f"`{row['command']}`" for row in earlier), ""]
-    return lines + speed_section()
+    return lines + speed_section() + goal_choice_section()
 
 
 def speed_section() -> list[str]:
