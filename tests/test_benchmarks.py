@@ -217,19 +217,21 @@ def test_cost_benchmark_names_the_algorithm_it_measured(tmp_path, monkeypatch):
     from benchmarks import cost
 
     output = tmp_path / "cost.csv"
-    # An older file's DDPG row, kept beside the new one.
+    # An older file's DDPG row, kept beside the new one, its columns renamed as sb3_vds 0.5.3 names them.
+    old_fields = [{v: k for k, v in cost.RENAMED_COLUMNS.items()}.get(field, field) for field in cost.FIELDS]
+    assert "vds_seconds" in old_fields and "ensemble_update_seconds" in old_fields
     with open(output, "w", newline="") as file:
-        writer = csv.DictWriter(file, fieldnames=cost.FIELDS)
+        writer = csv.DictWriter(file, fieldnames=old_fields)
         writer.writeheader()
         # sb3_vds < 0.5.2 wrote no curriculum column: VDS.
-        writer.writerow(
-            {**dict.fromkeys(cost.FIELDS, "1"), "algo": "ddpg", "curriculum": "", "command": "python benchmarks/cost.py"}
-        )
+        old_row = {**dict.fromkeys(old_fields, "1"), "sb3_vds": "0.1.0", "algo": "ddpg", "curriculum": ""}
+        writer.writerow({**old_row, "command": "python benchmarks/cost.py"})
     tiny = ["--timesteps", "120", "--vds-args", " ".join(TINY_NETS), "--output", str(output)]
     assert cost.main(["--algo", "sac", "--env", "MazeA-v0", *tiny]) == 0
     with open(output, newline="") as file:
         rows = list(csv.DictReader(file))
-    assert [row["algo"] for row in rows] == ["ddpg", "sac"]
+    assert [row["algo"] for row in rows] == ["ddpg", "sac"] and list(rows[0]) == list(cost.FIELDS)
+    assert rows[0]["curriculum_seconds"] == rows[0]["curriculum_update_seconds"] == "1"
     assert rows[1]["command"].startswith("python -m benchmarks.cost --algo sac --env MazeA-v0 --timesteps 120")
     assert float(rows[1]["her_seconds"]) > 0 and float(rows[1]["curriculum_update_seconds"]) > 0
     assert rows[1]["curriculum"] == "vds" and rows[1]["sb3_vds"] == report.__version__
@@ -254,7 +256,7 @@ def test_cost_benchmark_names_the_algorithm_it_measured(tmp_path, monkeypatch):
         ["vds", "sac"],
         ["mega", "ddpg"],
     ]
-    assert any(line.startswith("| 1 | vds | ddpg |") for line in lines[earlier:])
+    assert any(line.startswith("| 0.1.0 | vds | ddpg |") for line in lines[earlier:])
     assert (
         lines.count(
             "| sb3_vds | env | steps | method | wall-clock s | env steps/s | relative to plain SB3 | relative to sb3_vds HER |"
