@@ -261,9 +261,9 @@ class OmegaSelector(MinimumDensitySelector):
     otherwise MEGA's choice.
 
     The env's own goal is the last candidate: :class:`~sb3_vds.MEGACallback` appends the start observation's
-    ``desired_goal`` (as the env drew it) to the achieved goals it proposes. A last candidate that differs from
-    the observation's ``desired_goal`` is never kept, and MEGA chooses among the others: the callback sees the
-    observations of the steps it is called at, not those of a reset (the one that begins a ``learn``).
+    ``desired_goal`` (as the env drew it, :attr:`~sb3_vds.VecGoalCurriculum.own_goals`) to the achieved goals it
+    proposes. A last candidate that differs from the observation's ``desired_goal`` (another proposer's) is
+    never kept, and MEGA chooses among the others.
 
     :param density: the achieved goals' density estimate (fitted)
     :param values: Q of each row (:class:`CriticValue`)

@@ -119,8 +119,6 @@ class MEGACallback(CurriculumCallback):
         self._offset = 0.0
         self._reached = np.zeros(0, dtype=bool)
         # The desired goals of the last step's observation, as the envs drew them, and that step's count.
-        self._own_goals: np.ndarray | None = None
-        self._own_goals_at = -1
         # Whether an episode ended since the last choice: refits are due only right before a goal choice.
         self._choice_pending = False
 
@@ -163,7 +161,6 @@ class MEGACallback(CurriculumCallback):
         self._check_normalization()
         curriculum.defer_choice = True
         self._reached = np.zeros(curriculum.num_envs, dtype=bool)
-        self._own_goals = None
         self._sync(curriculum)
 
     def _reattach_summary(self, curriculum: VecGoalCurriculum) -> str:
@@ -205,12 +202,9 @@ class MEGACallback(CurriculumCallback):
         if not self.omega:
             return self.proposer(indices, n, rng)
         achieved = self.proposer(indices, n - 1, rng)
-        # OMEGA's last candidate: the env's own goal, as the step's observation showed it before the choice; at a
-        # reset (whose observation the callback does not see) a copy of the first candidate, never kept.
-        own = self._own_goals
-        if own is None or self._own_goals_at != self.model.num_timesteps:
-            return np.concatenate([achieved, achieved[:, :1]], axis=1)
-        return np.concatenate([achieved, own[indices][:, None].astype(achieved.dtype)], axis=1)
+        # OMEGA's last candidate: the env's own goal, as its start observation showed it before the choice.
+        assert self.curriculum is not None and self.curriculum.own_goals is not None
+        return np.concatenate([achieved, self.curriculum.own_goals[:, None].astype(achieved.dtype)], axis=1)
 
     # Training ----------------------------------------------------------------------------------------
 
@@ -236,12 +230,10 @@ class MEGACallback(CurriculumCallback):
             self._choice_pending = True
             self.cutoff.record(self._reached[dones])
             self._reached[dones] = False
-            # The auto-reset episodes' own goals, before the curriculum replaces them (OMEGA's p_dg, its kept goal).
-            self._own_goals = np.array(self.locals["new_obs"]["desired_goal"], dtype=np.float64, copy=True)
-            self._own_goals = self._own_goals.reshape(len(dones), -1)
-            self._own_goals_at = self.model.num_timesteps
             if self.omega:
-                self.desired_goals.add(self._own_goals[dones])
+                # The auto-reset episodes' own goals, before the curriculum replaces them (OMEGA's p_dg).
+                own = np.asarray(self.locals["new_obs"]["desired_goal"], dtype=np.float64).reshape(len(dones), -1)
+                self.desired_goals.add(own[dones])
         return super()._on_step()
 
     def _on_rollout_end(self) -> None:

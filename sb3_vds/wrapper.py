@@ -182,6 +182,10 @@ class VecGoalCurriculum(VecEnvWrapper):
         #: elsewhere (MEGA: the replay buffer's achieved goals): ``fn(indices, n, rng) -> (len(indices), n,
         #: goal_dim)`` for the starting envs ``indices``; None: each env's own distribution.
         self.proposer: Callable[[np.ndarray, int, np.random.Generator], np.ndarray] | None = None
+        #: The goals the starting envs drew themselves (their start observations' ``desired_goal``, flattened per
+        #: env), set before each choice, at a reset as at an auto-reset: what a proposer may offer among its
+        #: candidates (OMEGA's kept goal). ``(len(indices), goal_dim)``; None before the first choice.
+        self.own_goals: np.ndarray | None = None
         # The observation of the step whose auto-reset episodes wait for their goals, and their env indices.
         self._deferred: tuple[dict[str, np.ndarray], np.ndarray] | None = None
 
@@ -305,6 +309,7 @@ class VecGoalCurriculum(VecEnvWrapper):
 
     def _choose_goals(self, obs: dict[str, np.ndarray], indices: np.ndarray) -> None:
         start = time.perf_counter()
+        self.own_goals = np.array(obs["desired_goal"][indices], dtype=np.float64).reshape(len(indices), -1)
         if self.proposer is None:
             seeds = self._rng.integers(2**63, size=len(indices))
             candidates = np.stack(

@@ -311,6 +311,30 @@ def test_learn_on_maze_a_chooses_achieved_goals_in_free_cells(omega):
         assert all(np.any(np.all(np.isclose(stored, goal), axis=1)) for goal in goals[2:])
 
 
+def test_omega_can_keep_the_envs_goal_at_the_reset_that_begins_a_learn():
+    env = maze_curriculum()
+    model = DDPG(env=env, **tiny())
+    callback = MEGACallback(omega=True, n_candidates=8, density_samples=200, omega_refit_every=4)
+    model.learn(400, callback=callback)
+    # Every goal kept from now on (alpha 1, no fit due, every candidate above the cutoff).
+    callback.omega_refit_every = 10**6
+    callback.alpha = callback.selector.alpha = 1.0
+    callback.cutoff.cutoff = -1e9
+    drawn = []
+    reset = env.venv.reset
+
+    def spy():
+        obs = reset()
+        drawn.append(np.array(obs["desired_goal"], copy=True))
+        return obs
+
+    env.venv.reset = spy
+    before = len(env.chosen_goals)
+    model.learn(100, callback=callback)  # reset_num_timesteps: learn() resets the envs
+    assert env.proposer is not None and len(drawn) == 1
+    np.testing.assert_array_equal(np.array(env.chosen_goals[before : before + 2]), drawn[0])
+
+
 @pytest.mark.parametrize("refit_every, refits", [(1, 2), (1000, 1)])
 def test_the_density_is_refitted_right_before_goal_choices_on_its_schedule(refit_every, refits):
     # Training every step: a rollout per step, goal choices only where episodes end (steps 50 and 100 per env).
