@@ -4,9 +4,11 @@ Every member sees exactly what the policy sees: observations go through the acto
 and features extractor (so any normalisation the policy applies applies here too), and actions are the
 current policy's deterministic actions, in the [-1, 1] scale of the replay buffer.
 
-The updates can run on a worker thread beside the policy's training (:meth:`QEnsemble.train_in_background`),
+The updates can run in a worker process beside the policy's training (:meth:`QEnsemble.train_in_background`),
 on a frozen copy of the actor and on batches drawn beforehand: the same computation as running them first,
-so the same numbers, and every reader of the ensemble waits for them.
+so the same numbers, and every reader of the ensemble waits for them. A process, not a thread: both trainings
+are many small torch operations, and two threads of one process contend for its interpreter lock (50k small
+operations took 0.60 s each on two threads against 0.14 s alone, on this project's 2-core machine).
 """
 
 from __future__ import annotations
@@ -14,10 +16,13 @@ from __future__ import annotations
 import copy
 import itertools
 import math
+import multiprocessing
 import os
+import sys
 import time
+import traceback
 from collections.abc import Callable, Sequence
-from concurrent.futures import Future, ThreadPoolExecutor
+from multiprocessing.connection import Connection
 from typing import Any
 
 import numpy as np
@@ -144,8 +149,9 @@ class QEnsemble(nn.Module):
         self.to(policy.device)
         # Lists, so that nn.Module does not register the copy of the policy as a submodule (saved, optimised).
         self._frozen: list[BasePolicy] = []
-        self._executor: list[ThreadPoolExecutor] = []
-        self._pending: list[Future[tuple[list[float], float]]] = []
+        #: The worker process and this process's end of its pipe, while one runs (see train_in_background).
+        self._worker: list[tuple[Any, Connection]] = []
+        self._pending = 0
         self._finished_losses: list[float] = []
         self._finished_seconds = 0.0
 
@@ -160,12 +166,14 @@ class QEnsemble(nn.Module):
         return actor
 
     def spare_core(self) -> bool:
-        """Whether this process may run on a CPU core that the policy's torch threads leave free (the
-        ensemble's updates can then run beside the policy's training at no cost to it)."""
-        if self.device.type != "cpu":
+        """Whether a worker process may run on a CPU core that the policy's torch thread leaves free (the
+        ensemble's updates can then run beside the policy's training at no cost to it): a CPU ensemble on Linux
+        (the worker is forked, sharing the ensemble's memory), torch on one thread (the worker's own count, so
+        that its numbers are those of the updates in the loop), at least two cores."""
+        if self.device.type != "cpu" or not can_fork() or th.get_num_threads() != 1:
             return False
         cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-        return cores > th.get_num_threads()
+        return cores > 1
 
     @property
     def device(self) -> th.device:
@@ -303,17 +311,22 @@ class QEnsemble(nn.Module):
         return th.cat(parts) if len(parts) > 1 else parts[0]
 
     def train_in_background(self, gather: Callable[[], DictReplayBufferSamples], n_steps: int) -> None:
-        """Start :meth:`train_steps` on a worker thread, bootstrapping with a copy of the policy as it is now;
+        """Start :meth:`train_steps` in the worker process, bootstrapping with a copy of the policy as it is now;
         :meth:`wait` (called by every reader of the ensemble) waits for it.
 
         Started right before the policy's training, it runs beside it: the actor it uses is frozen here, the
-        batches were drawn already, so the result is that of running the steps first, bit for bit.
+        batches are gathered here, so the result is that of running the steps first, bit for bit. The worker is
+        forked at the first call and shares the ensemble's weights, targets and optimiser state, and the frozen
+        actor, with this process; :meth:`close` ends it. It trains on one torch thread: bit for bit the numbers
+        of the loop where this process uses one too (:meth:`spare_core`).
 
-        :param gather: returns the ``n_steps`` batches already drawn (:func:`sb3_vds.buffers.draw_ensemble_batches`);
-            it runs on the worker thread, so the replay buffer must not change until :meth:`wait`
+        :param gather: returns the ``n_steps`` batches already drawn (:func:`sb3_vds.buffers.draw_ensemble_batches`)
         :param n_steps: how many batches
         """
+        if not can_fork():
+            raise RuntimeError("QEnsemble.train_in_background forks a worker process: only on Linux; train_steps here.")
         self.wait()
+        start = time.perf_counter()
         policy = self.policy[0]
         if not self._frozen:
             # Copied once (any SB3 policy class), refreshed from the actor's state at every call.
@@ -321,34 +334,86 @@ class QEnsemble(nn.Module):
             frozen.set_training_mode(False)
             frozen.requires_grad_(False)
             self._frozen.append(frozen)
-        if not self._executor:
-            self._executor.append(ThreadPoolExecutor(max_workers=1, thread_name_prefix="sb3_vds-ensemble"))
         frozen = self._frozen[0]
+        # Into the frozen copy's own tensors (shared with the worker, which is idle until the send below).
         self._actor(frozen).load_state_dict(self._actor(policy).state_dict())
-        self._pending.append(self._executor[0].submit(self._gather_and_train, gather, n_steps, frozen))
+        if not self._worker:
+            self._start_worker(frozen)
+        arrays = _as_arrays(gather())
+        self._worker[0][1].send((arrays, n_steps))
+        self._pending += 1
+        self._finished_seconds += time.perf_counter() - start
 
-    def _gather_and_train(
-        self, gather: Callable[[], DictReplayBufferSamples], n_steps: int, policy: BasePolicy
-    ) -> tuple[list[float], float]:
-        start = time.perf_counter()
-        losses, _ = self.train_steps(gather(), n_steps, policy)
-        return losses, time.perf_counter() - start
+    def _start_worker(self, frozen: BasePolicy) -> None:
+        if not self.optimizer.state:
+            # Adam creates its state at its first step: create it now, to share it. A step on zero gradients
+            # changes no weight (its update is 0 / (0 + eps)); its step count is set back to 0, so the state is
+            # exactly the one the first real step would create.
+            for param in self._online_params:
+                param.grad = th.zeros_like(param)
+            self.optimizer.step()
+            self.optimizer.zero_grad(set_to_none=True)
+            for state in self.optimizer.state.values():
+                state["step"].zero_()
+        # In place: the same tensors, now in shared memory, so the worker's updates are this process's.
+        self.q_net.share_memory()
+        self.q_target.share_memory()
+        for state in self.optimizer.state.values():
+            for value in state.values():
+                if isinstance(value, th.Tensor):
+                    value.share_memory_()
+        frozen.share_memory()
+        context = multiprocessing.get_context("fork")
+        parent_end, child_end = context.Pipe()
+        worker = context.Process(
+            target=_serve, args=(child_end, parent_end, self, frozen), name="sb3_vds-ensemble", daemon=True
+        )
+        worker.start()
+        child_end.close()
+        self._worker.append((worker, parent_end))
 
     def wait(self) -> None:
         """Wait for the updates :meth:`train_in_background` started; :meth:`collect` returns their losses."""
         while self._pending:
-            losses, seconds = self._pending[0].result()  # re-raises the worker's exception
-            self._pending.pop(0)
-            self._finished_losses.extend(losses)
-            self._finished_seconds += seconds
+            worker, connection = self._worker[0]
+            try:
+                reply = connection.recv()
+            except (EOFError, OSError):
+                worker.join(timeout=5)
+                self._pending = 0
+                self._worker.clear()
+                raise RuntimeError(
+                    f"The ensemble's worker process (pid {worker.pid}) ended with exit code {worker.exitcode} during "
+                    "its updates: out of memory, or killed. Train without it: VDSCallback(background_updates=False)."
+                ) from None
+            self._pending -= 1
+            if reply[0] == "error":
+                self._pending = 0
+                self._stop_worker()
+                raise RuntimeError(f"The ensemble's worker process failed during its updates:\n{reply[1]}")
+            self._finished_losses.extend(reply[1])
+            self._finished_seconds += reply[2]
 
     def close(self) -> None:
-        """Wait for the background updates and end the worker thread; a later :meth:`train_in_background` starts
-        another. Their losses stay for :meth:`collect`."""
-        self.wait()
-        for executor in self._executor:
-            executor.shutdown()
-        self._executor.clear()
+        """Wait for the background updates and end the worker process; a later :meth:`train_in_background`
+        starts another. Their losses stay for :meth:`collect`."""
+        try:
+            self.wait()
+        finally:
+            self._stop_worker()
+
+    def _stop_worker(self) -> None:
+        for worker, connection in self._worker:
+            try:
+                connection.send(None)
+            except OSError:
+                pass  # it is gone already
+            connection.close()
+            worker.join(timeout=10)
+            if worker.is_alive():
+                worker.terminate()
+                worker.join()
+        self._worker.clear()
 
     def collect(self) -> tuple[list[float], float]:
         """Wait for the background updates; their losses and seconds since the last call."""
@@ -356,3 +421,56 @@ class QEnsemble(nn.Module):
         losses, seconds = self._finished_losses, self._finished_seconds
         self._finished_losses, self._finished_seconds = [], 0.0
         return losses, seconds
+
+
+def can_fork() -> bool:
+    """Whether :meth:`QEnsemble.train_in_background` can fork its worker here (Linux: fork is safe with torch on
+    CPU, as DataLoader's workers use it; macOS's system libraries are not, Windows has no fork)."""
+    return sys.platform.startswith("linux")
+
+
+def _as_arrays(samples: DictReplayBufferSamples) -> tuple[Any, ...]:
+    """The fields of a batch as numpy arrays (dicts of them, None), to be pickled through the worker's pipe."""
+    return tuple(
+        None if field is None
+        else {key: value.numpy() for key, value in field.items()} if isinstance(field, dict)
+        else field.numpy()
+        for field in samples
+    )  # fmt: skip
+
+
+def _as_samples(arrays: tuple[Any, ...]) -> DictReplayBufferSamples:
+    """:func:`_as_arrays`'s inverse: the same values, the same dtypes."""
+    return DictReplayBufferSamples(
+        *(
+            None if field is None
+            else {key: th.as_tensor(value) for key, value in field.items()} if isinstance(field, dict)
+            else th.as_tensor(field)
+            for field in arrays
+        )
+    )  # fmt: skip
+
+
+def _serve(connection: Connection, parent_end: Connection, ensemble: QEnsemble, policy: BasePolicy) -> None:
+    """The worker process: train the (shared) ensemble on each batch set it receives, until None or the end of
+    the pipe (its parent gone)."""
+    # The parent's end, copied by the fork: closed, so that the parent's death ends the pipe here.
+    parent_end.close()
+    # One thread, as DataLoader's forked workers: the parent's OpenMP threads are not in this process, and a
+    # parallel region waiting for them never ends. (The parent's count when it uses one: the same numbers.)
+    th.set_num_threads(1)
+    while True:
+        try:
+            message = connection.recv()
+        except (EOFError, OSError, KeyboardInterrupt):
+            return
+        if message is None:
+            return
+        arrays, n_steps = message
+        start = time.perf_counter()
+        try:
+            losses, _ = ensemble.train_steps(_as_samples(arrays), n_steps, policy)
+        except Exception:
+            connection.send(("error", traceback.format_exc()))
+        else:
+            connection.send(("done", losses, time.perf_counter() - start))

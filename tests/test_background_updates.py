@@ -5,7 +5,8 @@ the policy trains, so an update that read the live actor instead of the frozen c
 """
 
 import math
-import threading
+import multiprocessing
+import os
 from unittest import mock
 
 import numpy as np
@@ -20,6 +21,15 @@ from sb3_vds.ensemble import QEnsemble
 from sb3_vds.presets import her_kwargs
 
 
+@pytest.fixture(autouse=True)
+def one_torch_thread():
+    # As the CLI and the grids train: the worker process trains on one thread, the numbers compared are those.
+    threads = th.get_num_threads()
+    th.set_num_threads(1)
+    yield
+    th.set_num_threads(threads)
+
+
 def _train(background, steps=500, **vds_kwargs):
     env = VecGoalCurriculum(make_vec_env("MazeA-v0", n_envs=2, seed=0))
     kwargs = her_kwargs("ddpg", env=env)
@@ -32,19 +42,22 @@ def _train(background, steps=500, **vds_kwargs):
 
 
 def test_background_updates_give_the_sequential_numbers():
-    threads = []
+    main = os.getpid()
+    in_main = []
     train_steps = QEnsemble.train_steps
 
     def spy(self, batches, n_steps, policy=None):
-        threads.append(threading.current_thread().name)
+        # Inherited by the forked worker: there it trains; in this process it only counts.
+        if os.getpid() == main:
+            in_main.append(n_steps)
         return train_steps(self, batches, n_steps, policy)
 
     with mock.patch.object(QEnsemble, "train_steps", spy):
         sequential_model, sequential = _train(False)
-        on_main = list(threads)
+        on_main = list(in_main)
         background_model, background = _train(True)
-    assert on_main and all(name == threading.main_thread().name for name in on_main)
-    assert threads[len(on_main) :] and all(name.startswith("sb3_vds-ensemble") for name in threads[len(on_main) :])
+    # The sequential run trained here, the background run's updates all in its worker process.
+    assert sum(on_main) == 80 and in_main == on_main
     assert sequential.n_ensemble_updates == background.n_ensemble_updates == 80
     for ensemble_state in (lambda cb: cb.ensemble.state_dict(), lambda cb: cb.ensemble.optimizer.state_dict()["state"]):
         a, b = ensemble_state(sequential), ensemble_state(background)
@@ -58,8 +71,8 @@ def test_background_updates_give_the_sequential_numbers():
     for a, b in zip(sequential_model.policy.state_dict().values(), background_model.policy.state_dict().values(), strict=True):
         assert th.equal(a, b)
     assert background.update_seconds > 0 and not background.ensemble._pending
-    # learn() ends the worker thread; a second learn() starts another and still matches.
-    assert not any(thread.name.startswith("sb3_vds-ensemble") for thread in threading.enumerate())
+    # learn() ends the worker process; a second learn() starts another and still matches.
+    assert not background.ensemble._worker and not multiprocessing.active_children()
     for model, vds in ((sequential_model, sequential), (background_model, background)):
         set_random_seed(1)  # the process-wide streams (HER's sampling) as the other model found them
         model.learn(200, callback=vds, reset_num_timesteps=False)
@@ -77,7 +90,7 @@ def test_a_background_update_that_diverges_stops_training():
 def test_background_updates_default_to_a_spare_core(monkeypatch):
     monkeypatch.setattr(QEnsemble, "spare_core", lambda self: True)
     _, vds = _train(None, steps=300)
-    assert vds.ensemble._frozen  # the worker's copy of the actor: the updates ran on the thread
+    assert vds.ensemble._frozen  # the worker's copy of the actor: the updates ran in the worker
     monkeypatch.setattr(QEnsemble, "spare_core", lambda self: False)
     _, vds = _train(None, steps=300)
     assert not vds.ensemble._frozen
@@ -87,3 +100,28 @@ def test_background_updates_default_to_a_spare_core(monkeypatch):
     assert vds.n_ensemble_updates == 4 and not vds.ensemble._frozen
     with pytest.raises(TypeError, match="background_updates must be True or False"):
         VDSCallback(background_updates="yes")
+
+
+def test_a_worker_that_fails_or_dies_stops_training_with_its_cause():
+    main = os.getpid()
+    train_steps = QEnsemble.train_steps
+
+    def failing(self, batches, n_steps, policy=None):
+        if os.getpid() != main:
+            raise ValueError("no memory for the batch")
+        return train_steps(self, batches, n_steps, policy)
+
+    with mock.patch.object(QEnsemble, "train_steps", failing):
+        with pytest.raises(RuntimeError, match=r"(?s)worker process failed during its updates.*ValueError: no memory"):
+            _train(True, steps=300)
+    assert not multiprocessing.active_children()  # ended by the failure, not left waiting
+
+    def dying(self, batches, n_steps, policy=None):
+        if os.getpid() != main:
+            os._exit(7)  # as the kernel's OOM killer would end it: no reply
+        return train_steps(self, batches, n_steps, policy)
+
+    with mock.patch.object(QEnsemble, "train_steps", dying):
+        with pytest.raises(RuntimeError, match=r"worker process \(pid \d+\) ended with exit code 7.*background_updates=False"):
+            _train(True, steps=300)
+    assert not multiprocessing.active_children()
