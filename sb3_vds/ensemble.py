@@ -441,14 +441,13 @@ def _as_arrays(samples: DictReplayBufferSamples) -> tuple[Any, ...]:
 
 def _as_samples(arrays: tuple[Any, ...]) -> DictReplayBufferSamples:
     """:func:`_as_arrays`'s inverse: the same values, the same dtypes."""
-    return DictReplayBufferSamples(
-        *(
-            None if field is None
-            else {key: th.as_tensor(value) for key, value in field.items()} if isinstance(field, dict)
-            else th.as_tensor(field)
-            for field in arrays
-        )
-    )  # fmt: skip
+    fields = [
+        None if field is None
+        else {key: th.as_tensor(value) for key, value in field.items()} if isinstance(field, dict)
+        else th.as_tensor(field)
+        for field in arrays
+    ]  # fmt: skip
+    return DictReplayBufferSamples(*fields)  # type: ignore[arg-type]  # each field's type, in the tuple's order
 
 
 def _serve(connection: Connection, parent_end: Connection, ensemble: QEnsemble, policy: BasePolicy) -> None:
