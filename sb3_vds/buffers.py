@@ -68,8 +68,8 @@ def draw_ensemble_batches(
     generators' streams as if sampled batch by batch); the gathering of all of them when the returned
     function is called, in one go: their rows one after the other, batch i at rows ``i*K*B .. (i+1)*K*B - 1``.
 
-    The returned function only reads the buffer (on another thread too, while nothing is added to it), so
-    gathering later gives the batches drawn now. Where SB3 draws while it gathers (relabelling, a
+    The returned function only reads the buffer, so gathering later (before anything is added to it) gives the
+    batches drawn now. Where SB3 draws while it gathers (relabelling, a
     ``DictReplayBuffer``'s env index), the batches are gathered here.
 
     :param n_batches: how many batches

@@ -40,9 +40,9 @@ class VDSCallback(CurriculumCallback):
     settings (:data:`sb3_vds.presets.PAPER_ENSEMBLE_KWARGS`) and were chosen by measurement on MazeB
     (``benchmarks/RESULTS.md``, grid ``ensemble-defaults-mazeb``): small members trained every second policy
     step beat HER (3 seeds); trained every fourth step, the curriculum did no better than HER;
-    ``updates_per_step=1.0`` was not clearly better than every second step (its interval spans zero). At
-    sb3_vds 0.5.2 on 2 cores, 10k MazeB steps took 1.02x HER's wall-clock alone (the updates on the spare core)
-    and 1.14x side by side with another run (``updates_per_step=1.0``: 1.28x side by side on MazeA).
+    ``updates_per_step=1.0`` was not clearly better than every second step (its interval spans zero). On 2
+    cores, 10k MazeB steps took 1.04x HER's wall-clock alone (sb3_vds 0.5.3, the updates in the worker process;
+    FetchPush 1.06x) and 1.14x side by side with another run (0.5.2; ``updates_per_step=1.0``: 1.28x on MazeA).
 
     :param ensemble_size: K, number of Q-functions (at least 2 unless ``disagreement="uniform"``)
     :param n_candidates: N, candidate goals per episode start; replaces the ``VecGoalCurriculum``'s own
@@ -58,10 +58,10 @@ class VDSCallback(CurriculumCallback):
     :param clip_return: clip targets and scores to the discounted return's range under the env's sparse rewards:
         ``[-1/(1-gamma), 0]`` for -1/0 rewards, ``[0, 1/(1-gamma)]`` for 0/1 rewards (PointMaze/AntMaze); other
         rewards are refused (pass ``clip_return=False``), see :func:`sb3_vds.rewards.reward_convention`
-    :param background_updates: run the ensemble's updates on a worker thread beside the policy's training
-        (:meth:`QEnsemble.train_in_background`: the same numbers as running them first); None: where the
-        process has a CPU core that torch's threads leave free (:meth:`QEnsemble.spare_core`) and a rollout
-        ends with at least :attr:`BACKGROUND_MIN_UPDATES` updates
+    :param background_updates: run the ensemble's updates in a worker process beside the policy's training
+        (:meth:`QEnsemble.train_in_background`, Linux: the same numbers as running them first); None: where torch
+        runs on one thread and the machine has a core more (:meth:`QEnsemble.spare_core`) and a rollout ends
+        with at least :attr:`BACKGROUND_MIN_UPDATES` updates
     :param verbose: verbosity
 
     The callback follows the model's env: after ``model.set_env(VecGoalCurriculum(...))``, the next ``learn``
@@ -75,7 +75,7 @@ class VDSCallback(CurriculumCallback):
     HANDLE = "vds_callback"
     CARRIED_STATE = "the ensemble and the generators"
     LOG_PREFIX = "vds"
-    #: Fewest ensemble updates at a rollout's end that ``background_updates=None`` hands to the worker thread.
+    #: Fewest ensemble updates at a rollout's end that ``background_updates=None`` hands to the worker.
     BACKGROUND_MIN_UPDATES = 4
 
     def __init__(
@@ -191,8 +191,8 @@ class VDSCallback(CurriculumCallback):
     def _train_ensemble(self, model: OffPolicyAlgorithm, n_updates: int) -> None:
         assert self.ensemble is not None
         start = time.perf_counter()
-        # Every draw now, in order; the gathering may run on the worker thread: nothing is added to the buffer
-        # before the next rollout starts, and _on_rollout_start waits for the updates.
+        # Every draw now, in order (the batches are gathered when they are trained, before the buffer changes:
+        # _on_rollout_start waits for background updates).
         gather = draw_ensemble_batches(
             model.replay_buffer,  # type: ignore[arg-type]
             n_updates,
@@ -216,7 +216,7 @@ class VDSCallback(CurriculumCallback):
         if self.background_updates is not None:
             return self.background_updates
         # A single update is not worth the hand-over (SAC's one every second step: 1.05x HER's wall-clock alone on
-        # the worker thread, 1.03x in the loop, MazeB, alone); DDPG's 20 a rollout are (1.02x against 1.12x).
+        # a worker thread, sb3_vds 0.5.2, against 1.03x in the loop, MazeB); DDPG's 20 a rollout are.
         return n_updates >= self.BACKGROUND_MIN_UPDATES and self.ensemble is not None and self.ensemble.spare_core()
 
     def _collect_updates(self) -> None:
@@ -246,7 +246,7 @@ class VDSCallback(CurriculumCallback):
     def _on_training_end(self) -> None:
         self._collect_updates()
         if self.ensemble is not None:
-            self.ensemble.close()  # the worker thread, if any, ends with learn()
+            self.ensemble.close()  # the worker process, if any, ends with learn()
 
     def _log(self) -> None:
         if self._losses:

@@ -121,7 +121,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--background-updates",
         default="auto",
         choices=("auto", "on", "off"),
-        help="VDS: the ensemble's updates on a thread beside the policy's training (same numbers); auto: on a spare core",
+        help="VDS: the ensemble's updates in a process beside the policy's training (same numbers); auto: on a spare core",
     )
     parser.add_argument("--heatmap-freq", type=non_negative_int, default=0, help="mazes + VDS: env steps between heatmaps")
     parser.add_argument("--tau", type=float, default=None, help="override the configuration's Polyak tau (SB3 convention)")

@@ -1,4 +1,4 @@
-"""The ensemble's updates on a worker thread beside the policy's training give the sequential run's numbers.
+"""The ensemble's updates in a worker process beside the policy's training give the sequential run's numbers.
 
 MazeA, 2 envs, the default configuration (the actor normalises its inputs and updates the statistics while
 the policy trains, so an update that read the live actor instead of the frozen copy would differ).
