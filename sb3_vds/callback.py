@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import os
+import sys
 import time
 from collections.abc import Callable, Sequence
 from numbers import Integral
@@ -19,6 +20,7 @@ from sb3_vds._validation import check_bool, check_float, check_int
 from sb3_vds.buffers import draw_ensemble_batches
 from sb3_vds.curriculum_callback import CurriculumCallback
 from sb3_vds.ensemble import QEnsemble
+from sb3_vds.ensemble_worker import can_fork
 from sb3_vds.rewards import check_target_clip, env_target_clip
 from sb3_vds.rollouts import cover_first_episodes
 from sb3_vds.selectors import ValueDisagreementSelector, resolve_disagreement
@@ -130,6 +132,11 @@ class VDSCallback(CurriculumCallback):
         self.background_updates = (
             None if background_updates is None else check_bool("VDSCallback", "background_updates", background_updates)
         )
+        if self.background_updates and not can_fork():
+            raise ValueError(
+                f"VDSCallback: background_updates=True trains the ensemble in a forked worker process, which needs "
+                f"Linux (this is {sys.platform}): pass None (the updates then run in the training loop) or False."
+            )
         self.ensemble: QEnsemble | None = None
         self.n_ensemble_updates = 0
         self._update_budget = 0.0

@@ -4,11 +4,9 @@ Every member sees exactly what the policy sees: observations go through the acto
 and features extractor (so any normalisation the policy applies applies here too), and actions are the
 current policy's deterministic actions, in the [-1, 1] scale of the replay buffer.
 
-The updates can run in a worker process beside the policy's training (:meth:`QEnsemble.train_in_background`),
-on a frozen copy of the actor and on batches drawn beforehand: the same computation as running them first,
-so the same numbers, and every reader of the ensemble waits for them. A process, not a thread: both trainings
-are many small torch operations, and two threads of one process contend for its interpreter lock (50k small
-operations took 0.60 s each on two threads against 0.14 s alone, on this project's 2-core machine).
+The updates can run in a worker process beside the policy's training (:meth:`QEnsemble.train_in_background`,
+:mod:`sb3_vds.ensemble_worker`), on a frozen copy of the actor and on batches drawn beforehand: the same
+computation as running them first, so the same numbers, and every reader of the ensemble waits for them.
 """
 
 from __future__ import annotations
@@ -16,13 +14,9 @@ from __future__ import annotations
 import copy
 import itertools
 import math
-import multiprocessing
 import os
-import sys
 import time
-import traceback
 from collections.abc import Callable, Sequence
-from multiprocessing.connection import Connection
 from typing import Any
 
 import numpy as np
@@ -31,6 +25,8 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import DictReplayBufferSamples
 from stable_baselines3.common.utils import obs_as_tensor
 from torch import nn
+
+from sb3_vds.ensemble_worker import EnsembleWorker, can_fork
 
 
 @th.no_grad()
@@ -149,8 +145,8 @@ class QEnsemble(nn.Module):
         self.to(policy.device)
         # Lists, so that nn.Module does not register the copy of the policy as a submodule (saved, optimised).
         self._frozen: list[BasePolicy] = []
-        #: The worker process and this process's end of its pipe, while one runs (see train_in_background).
-        self._worker: list[tuple[Any, Connection]] = []
+        #: The worker process, while one runs (see train_in_background).
+        self._worker: list[EnsembleWorker] = []
         self._pending = 0
         self._finished_losses: list[float] = []
         self._finished_seconds = 0.0
@@ -323,8 +319,6 @@ class QEnsemble(nn.Module):
         :param gather: returns the ``n_steps`` batches already drawn (:func:`sb3_vds.buffers.draw_ensemble_batches`)
         :param n_steps: how many batches
         """
-        if not can_fork():
-            raise RuntimeError("QEnsemble.train_in_background forks a worker process: only on Linux; train_steps here.")
         self.wait()
         start = time.perf_counter()
         policy = self.policy[0]
@@ -338,61 +332,23 @@ class QEnsemble(nn.Module):
         # Into the frozen copy's own tensors (shared with the worker, which is idle until the send below).
         self._actor(frozen).load_state_dict(self._actor(policy).state_dict())
         if not self._worker:
-            self._start_worker(frozen)
-        arrays = _as_arrays(gather())
-        self._worker[0][1].send((arrays, n_steps))
+            self._worker.append(EnsembleWorker(self, frozen))
+        self._worker[0].submit(gather(), n_steps)
         self._pending += 1
         self._finished_seconds += time.perf_counter() - start
-
-    def _start_worker(self, frozen: BasePolicy) -> None:
-        if not self.optimizer.state:
-            # Adam creates its state at its first step: create it now, to share it. A step on zero gradients
-            # changes no weight (its update is 0 / (0 + eps)); its step count is set back to 0, so the state is
-            # exactly the one the first real step would create.
-            for param in self._online_params:
-                param.grad = th.zeros_like(param)
-            self.optimizer.step()
-            self.optimizer.zero_grad(set_to_none=True)
-            for state in self.optimizer.state.values():
-                state["step"].zero_()
-        # In place: the same tensors, now in shared memory, so the worker's updates are this process's.
-        self.q_net.share_memory()
-        self.q_target.share_memory()
-        for state in self.optimizer.state.values():
-            for value in state.values():
-                if isinstance(value, th.Tensor):
-                    value.share_memory_()
-        frozen.share_memory()
-        context = multiprocessing.get_context("fork")
-        parent_end, child_end = context.Pipe()
-        worker = context.Process(
-            target=_serve, args=(child_end, parent_end, self, frozen), name="sb3_vds-ensemble", daemon=True
-        )
-        worker.start()
-        child_end.close()
-        self._worker.append((worker, parent_end))
 
     def wait(self) -> None:
         """Wait for the updates :meth:`train_in_background` started; :meth:`collect` returns their losses."""
         while self._pending:
-            worker, connection = self._worker[0]
             try:
-                reply = connection.recv()
-            except (EOFError, OSError):
-                worker.join(timeout=5)
-                self._pending = 0
-                self._worker.clear()
-                raise RuntimeError(
-                    f"The ensemble's worker process (pid {worker.pid}) ended with exit code {worker.exitcode} during "
-                    "its updates: out of memory, or killed. Train without it: VDSCallback(background_updates=False)."
-                ) from None
-            self._pending -= 1
-            if reply[0] == "error":
+                losses, seconds = self._worker[0].result()
+            except RuntimeError:
                 self._pending = 0
                 self._stop_worker()
-                raise RuntimeError(f"The ensemble's worker process failed during its updates:\n{reply[1]}")
-            self._finished_losses.extend(reply[1])
-            self._finished_seconds += reply[2]
+                raise
+            self._pending -= 1
+            self._finished_losses.extend(losses)
+            self._finished_seconds += seconds
 
     def close(self) -> None:
         """Wait for the background updates and end the worker process; a later :meth:`train_in_background`
@@ -403,16 +359,8 @@ class QEnsemble(nn.Module):
             self._stop_worker()
 
     def _stop_worker(self) -> None:
-        for worker, connection in self._worker:
-            try:
-                connection.send(None)
-            except OSError:
-                pass  # it is gone already
-            connection.close()
-            worker.join(timeout=10)
-            if worker.is_alive():
-                worker.terminate()
-                worker.join()
+        for worker in self._worker:
+            worker.stop()
         self._worker.clear()
 
     def collect(self) -> tuple[list[float], float]:
@@ -421,55 +369,3 @@ class QEnsemble(nn.Module):
         losses, seconds = self._finished_losses, self._finished_seconds
         self._finished_losses, self._finished_seconds = [], 0.0
         return losses, seconds
-
-
-def can_fork() -> bool:
-    """Whether :meth:`QEnsemble.train_in_background` can fork its worker here (Linux: fork is safe with torch on
-    CPU, as DataLoader's workers use it; macOS's system libraries are not, Windows has no fork)."""
-    return sys.platform.startswith("linux")
-
-
-def _as_arrays(samples: DictReplayBufferSamples) -> tuple[Any, ...]:
-    """The fields of a batch as numpy arrays (dicts of them, None), to be pickled through the worker's pipe."""
-    return tuple(
-        None if field is None
-        else {key: value.numpy() for key, value in field.items()} if isinstance(field, dict)
-        else field.numpy()
-        for field in samples
-    )  # fmt: skip
-
-
-def _as_samples(arrays: tuple[Any, ...]) -> DictReplayBufferSamples:
-    """:func:`_as_arrays`'s inverse: the same values, the same dtypes."""
-    fields = [
-        None if field is None
-        else {key: th.as_tensor(value) for key, value in field.items()} if isinstance(field, dict)
-        else th.as_tensor(field)
-        for field in arrays
-    ]  # fmt: skip
-    return DictReplayBufferSamples(*fields)  # type: ignore[arg-type]  # each field's type, in the tuple's order
-
-
-def _serve(connection: Connection, parent_end: Connection, ensemble: QEnsemble, policy: BasePolicy) -> None:
-    """The worker process: train the (shared) ensemble on each batch set it receives, until None or the end of
-    the pipe (its parent gone)."""
-    # The parent's end, copied by the fork: closed, so that the parent's death ends the pipe here.
-    parent_end.close()
-    # One thread, as DataLoader's forked workers: the parent's OpenMP threads are not in this process, and a
-    # parallel region waiting for them never ends. (The parent's count when it uses one: the same numbers.)
-    th.set_num_threads(1)
-    while True:
-        try:
-            message = connection.recv()
-        except (EOFError, OSError, KeyboardInterrupt):
-            return
-        if message is None:
-            return
-        arrays, n_steps = message
-        start = time.perf_counter()
-        try:
-            losses, _ = ensemble.train_steps(_as_samples(arrays), n_steps, policy)
-        except Exception:
-            connection.send(("error", traceback.format_exc()))
-        else:
-            connection.send(("done", losses, time.perf_counter() - start))

@@ -7,6 +7,7 @@ the policy trains, so an update that read the live actor instead of the frozen c
 import math
 import multiprocessing
 import os
+import sys
 from unittest import mock
 
 import numpy as np
@@ -125,3 +126,12 @@ def test_a_worker_that_fails_or_dies_stops_training_with_its_cause():
         with pytest.raises(RuntimeError, match=r"worker process \(pid \d+\) ended with exit code 7.*background_updates=False"):
             _train(True, steps=300)
     assert not multiprocessing.active_children()
+
+
+def test_where_the_worker_cannot_be_forked_the_updates_stay_in_the_loop(monkeypatch):
+    _, vds = _train(False, steps=10)
+    assert vds.ensemble.spare_core() == (len(os.sched_getaffinity(0)) > 1)  # Linux, one torch thread
+    monkeypatch.setattr(sys, "platform", "darwin")
+    assert not vds.ensemble.spare_core()
+    with pytest.raises(ValueError, match=r"needs Linux \(this is darwin\): pass None"):
+        VDSCallback(background_updates=True)
