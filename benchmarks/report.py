@@ -776,7 +776,7 @@ def goal_choice_section(
         "Share of each finished grid run's training wall-clock spent choosing goals: drawing candidates, scoring",
         "them, setting the goals, and for MEGA and OMEGA the fits of their densities (and alpha), which serve only",
         "the goal choice. VDS's ensemble updates are its training cost, in the tables above. Runs of two grids",
-        "count once; runs that ran two at a time on the two cores, as the grids do.",
+        "count once; they trained two at a time on the two cores, as the grids do.",
         "",
         "| curriculum | runs | mean share | largest share (run) |",
         "|---|---|---|---|",

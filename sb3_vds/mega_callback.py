@@ -118,7 +118,6 @@ class MEGACallback(CurriculumCallback):
         self._omega_fitted_at = 0
         self._offset = 0.0
         self._reached = np.zeros(0, dtype=bool)
-        # The desired goals of the last step's observation, as the envs drew them, and that step's count.
         # Whether an episode ended since the last choice: refits are due only right before a goal choice.
         self._choice_pending = False
 
