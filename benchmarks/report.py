@@ -617,7 +617,8 @@ def grid_section(grid: str, tables: Tables | None = None) -> list[str]:
             incumbent, challenger, users = BASELINE_CHOICES[grid]
             lines.append(f"- {baseline_choice(incumbent, challenger, users, verdicts.get((challenger, incumbent)))}")
         shares = {method: list(d["infeasible"].values()) for method, d in data.items()}
-        shares = {m: v for m, v in shares.items() if v and max(v) > 0}
+        # Every method's, where any chose an unreachable goal (MEGA's 0.000 included); none on envs without them.
+        shares = {m: v for m, v in shares.items() if v} if any(max(v, default=0) > 0 for v in shares.values()) else {}
         for method, values in sorted(shares.items()):
             lines.append(f"- Share of chosen training goals that are unreachable, {method}: {fmt_interval(values, 3)}.")
         if shares:
