@@ -145,8 +145,8 @@ class QEnsemble(nn.Module):
         self.to(policy.device)
         # Lists, so that nn.Module does not register the copy of the policy as a submodule (saved, optimised).
         self._frozen: list[BasePolicy] = []
-        #: The worker process, while one runs (see train_in_background).
-        self._worker: list[EnsembleWorker] = []
+        #: The worker process, while one runs (see train_in_background; not a module, so no list is needed).
+        self._worker: EnsembleWorker | None = None
         self._pending = 0
         self._finished_losses: list[float] = []
         self._finished_seconds = 0.0
@@ -331,17 +331,18 @@ class QEnsemble(nn.Module):
         frozen = self._frozen[0]
         # Into the frozen copy's own tensors (shared with the worker, which is idle until the send below).
         self._actor(frozen).load_state_dict(self._actor(policy).state_dict())
-        if not self._worker:
-            self._worker.append(EnsembleWorker(self, frozen))
-        self._worker[0].submit(gather(), n_steps)
+        if self._worker is None:
+            self._worker = EnsembleWorker(self, frozen)
+        self._worker.submit(gather(), n_steps)
         self._pending += 1
         self._finished_seconds += time.perf_counter() - start
 
     def wait(self) -> None:
         """Wait for the updates :meth:`train_in_background` started; :meth:`collect` returns their losses."""
         while self._pending:
+            assert self._worker is not None
             try:
-                losses, seconds = self._worker[0].result()
+                losses, seconds = self._worker.result()
             except RuntimeError:
                 self._pending = 0
                 self._stop_worker()
@@ -359,9 +360,9 @@ class QEnsemble(nn.Module):
             self._stop_worker()
 
     def _stop_worker(self) -> None:
-        for worker in self._worker:
-            worker.stop()
-        self._worker.clear()
+        if self._worker is not None:
+            self._worker.stop()
+            self._worker = None
 
     def collect(self) -> tuple[list[float], float]:
         """Wait for the background updates; their losses and seconds since the last call."""
