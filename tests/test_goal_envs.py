@@ -325,11 +325,14 @@ def test_panda_goals_are_set_in_the_task_and_the_sim(env_id):
 def test_subproc_panda_matches_dummy():
     pytest.importorskip("panda_gym")
     kwargs = {"env_kwargs": SHORT, "seed": 0}
-    dummy = VecGoalCurriculum(make_vec_env("PandaPush-v3", n_envs=2, **kwargs), n_candidates=8)
+    # Reach, not Push: panda-gym reseeds its task from OS entropy at every reset without a seed, so Push's
+    # object lands elsewhere in each run after the first episode and, where it lands within 0.05 of the new
+    # goal, ends that episode early (CI saw it). Reach's resets place only the robot, the same every time.
+    dummy = VecGoalCurriculum(make_vec_env("PandaReach-v3", n_envs=2, **kwargs), n_candidates=8)
     subproc = VecGoalCurriculum(
         # "module:id": each worker imports panda_gym (its own process has not registered the ids).
         make_vec_env(
-            "panda_gym:PandaPush-v3", n_envs=2, vec_env_cls=SubprocVecEnv, wrapper_class=CurriculumGoalWrapper, **kwargs
+            "panda_gym:PandaReach-v3", n_envs=2, vec_env_cls=SubprocVecEnv, wrapper_class=CurriculumGoalWrapper, **kwargs
         ),
         n_candidates=8,
     )
