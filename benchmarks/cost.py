@@ -29,7 +29,7 @@ from typing import IO
 
 from sb3_vds import __version__
 from sb3_vds.presets import ALGORITHMS, CURRICULA
-from sb3_vds.run_dir import RunDirectory, atomic_write
+from sb3_vds.run_dir import RunDirectory, atomic_write, rename_counters
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
@@ -133,6 +133,18 @@ def measure(
     }  # fmt: skip
 
 
+def read_rows(path: str) -> list[dict[str, str]]:
+    """The rows of a cost.csv under the current column names (none when there is no file yet).
+
+    :param path: the file
+    :return: its rows; a file holding a column under both its old and its current name is refused
+    """
+    if not os.path.exists(path):
+        return []
+    with open(path, newline="") as file:
+        return [rename_counters(row, RENAMED_COLUMNS, f"{path}'s columns") for row in csv.DictReader(file)]
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point."""
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
@@ -148,6 +160,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--output", default=os.path.join(HERE, "results", "cost.csv"))
     args = parser.parse_args(argv)
     vds_args = shlex.split(args.vds_args)
+    read_rows(args.output)  # a damaged file is refused before minutes of measuring, not after
     rows = [
         measure(
             env_id,
@@ -160,14 +173,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         )
         for env_id in args.env
     ]
-    existing = []
-    if os.path.exists(args.output):
-        with open(args.output, newline="") as file:
-            existing = [
-                {RENAMED_COLUMNS.get(key, key): value for key, value in row.items()}
-                for row in csv.DictReader(file)
-                if row["command"] not in {r["command"] for r in rows}
-            ]
+    measured = {row["command"] for row in rows}
+    existing = [row for row in read_rows(args.output) if row["command"] not in measured]
     os.makedirs(os.path.dirname(os.path.abspath(args.output)), exist_ok=True)
 
     def write(file: IO[str]) -> None:

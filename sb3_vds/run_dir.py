@@ -23,7 +23,7 @@ import io
 import json
 import os
 import shutil
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Mapping
 from typing import IO, Any
 
 EVALUATIONS_FILE = "evaluations.csv"
@@ -148,17 +148,21 @@ def check_summary(summary: Any, path: str) -> dict[str, Any]:
     return summary
 
 
-def rename_counters(counters: dict[str, Any]) -> dict[str, Any]:
+def rename_counters(
+    counters: dict[str, Any], renames: Mapping[str, str] = RENAMED_COUNTERS, source: str = "Run counters"
+) -> dict[str, Any]:
     """``counters`` (a summary, or a checkpoint's counters) with the names of :data:`RENAMED_COUNTERS` updated.
 
     :param counters: as read from the file
+    :param renames: old name to new name (the benchmarks' cost.csv passes its columns')
+    :param source: what holds ``counters``, for the message
     :return: a copy under the current names (a file holding both the old and the new name is refused)
     """
     renamed = dict(counters)
-    for old, new in RENAMED_COUNTERS.items():
+    for old, new in renames.items():
         if old in renamed:
             if new in renamed:
-                raise ValueError(f"Run counters hold both {old!r} and {new!r} (one is the other's old name): damaged.")
+                raise ValueError(f"{source} hold both {old!r} and {new!r} (one is the other's old name): damaged.")
             renamed[new] = renamed.pop(old)
     return renamed
 

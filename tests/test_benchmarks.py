@@ -227,6 +227,10 @@ def test_cost_benchmark_names_the_algorithm_it_measured(tmp_path, monkeypatch):
         old_row = {**dict.fromkeys(old_fields, "1"), "sb3_vds": "0.1.0", "algo": "ddpg", "curriculum": ""}
         writer.writerow({**old_row, "command": "python benchmarks/cost.py"})
     tiny = ["--timesteps", "120", "--vds-args", " ".join(TINY_NETS), "--output", str(output)]
+    both = tmp_path / "both.csv"
+    both.write_text("command,vds_seconds,curriculum_seconds\nx,1,1\n")
+    with pytest.raises(ValueError, match=r"both\.csv's columns hold both 'vds_seconds' and 'curriculum_seconds'"):
+        cost.main(["--env", "MazeA-v0", "--output", str(both)])
     assert cost.main(["--algo", "sac", "--env", "MazeA-v0", *tiny]) == 0
     with open(output, newline="") as file:
         rows = list(csv.DictReader(file))
