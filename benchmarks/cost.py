@@ -160,7 +160,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--output", default=os.path.join(HERE, "results", "cost.csv"))
     args = parser.parse_args(argv)
     vds_args = shlex.split(args.vds_args)
-    read_rows(args.output)  # a damaged file is refused before minutes of measuring, not after
+    earlier = read_rows(args.output)  # a damaged file is refused before minutes of measuring, not after
     rows = [
         measure(
             env_id,
@@ -174,7 +174,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         for env_id in args.env
     ]
     measured = {row["command"] for row in rows}
-    existing = [row for row in read_rows(args.output) if row["command"] not in measured]
+    existing = [row for row in earlier if row["command"] not in measured]
     os.makedirs(os.path.dirname(os.path.abspath(args.output)), exist_ok=True)
 
     def write(file: IO[str]) -> None:

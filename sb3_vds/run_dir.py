@@ -151,10 +151,10 @@ def check_summary(summary: Any, path: str) -> dict[str, Any]:
 def rename_counters(
     counters: dict[str, Any], renames: Mapping[str, str] = RENAMED_COUNTERS, source: str = "Run counters"
 ) -> dict[str, Any]:
-    """``counters`` (a summary, or a checkpoint's counters) with the names of :data:`RENAMED_COUNTERS` updated.
+    """``counters`` (a summary, or a checkpoint's counters) with the old names in ``renames`` updated.
 
     :param counters: as read from the file
-    :param renames: old name to new name (the benchmarks' cost.csv passes its columns')
+    :param renames: old name to new name (:data:`RENAMED_COUNTERS`; the benchmarks' cost.csv passes its columns')
     :param source: what holds ``counters``, for the message
     :return: a copy under the current names (a file holding both the old and the new name is refused)
     """
