@@ -118,6 +118,8 @@ class MEGACallback(CurriculumCallback):
         self._omega_fitted_at = 0
         self._offset = 0.0
         self._reached = np.zeros(0, dtype=bool)
+        # The curriculum's reset count at the last training start: whether the next learn() reset the envs.
+        self._resets_seen = 0
         # Whether an episode ended since the last choice: refits are due only right before a goal choice.
         self._choice_pending = False
 
@@ -160,6 +162,7 @@ class MEGACallback(CurriculumCallback):
         self._check_normalization()
         curriculum.defer_choice = True
         self._reached = np.zeros(curriculum.num_envs, dtype=bool)
+        self._resets_seen = 0
         self._sync(curriculum)
 
     def _reattach_summary(self, curriculum: VecGoalCurriculum) -> str:
@@ -208,9 +211,15 @@ class MEGACallback(CurriculumCallback):
     # Training ----------------------------------------------------------------------------------------
 
     def _on_training_start(self) -> None:
-        # learn() has just reset the envs: every episode starts anew.
-        assert self.curriculum is not None
+        assert self.curriculum is not None and self.desired_goals is not None
+        if self.curriculum.resets == self._resets_seen:
+            return  # learn(reset_num_timesteps=False) goes on with the episodes under way
+        # learn() has just reset the envs: every episode starts anew, with the env's own goals to record
+        # (OMEGA's p_dg counts every episode start, as the auto-resets' in _on_step).
+        self._resets_seen = self.curriculum.resets
         self._reached = np.zeros(self.curriculum.num_envs, dtype=bool)
+        if self.omega and self.curriculum.own_goals is not None:
+            self.desired_goals.add(self.curriculum.own_goals)
 
     def _choose_deferred(self, *copies: dict[str, np.ndarray] | None) -> None:
         assert self.curriculum is not None

@@ -71,10 +71,8 @@ def check_goal_observation_space(venv: VecEnv) -> None:
     """Raise a ValueError naming the missing keys unless ``venv`` has goal-conditioned dict observations."""
     spaces = getattr(venv.observation_space, "spaces", None)
     if not isinstance(spaces, dict):
-        raise ValueError(
-            f"VecGoalCurriculum needs a goal-conditioned env with Dict observations {list(GOAL_KEYS)}, "
-            f"got {type(venv.observation_space).__name__}."
-        )
+        got = type(venv.observation_space).__name__
+        raise ValueError(f"VecGoalCurriculum needs a goal-conditioned env with Dict observations {GOAL_KEYS}, got {got}.")
     missing = [key for key in GOAL_KEYS if key not in spaces]
     if missing:
         raise ValueError(f"VecGoalCurriculum needs a goal-conditioned env: its Dict observation space lacks {missing}.")
@@ -93,10 +91,9 @@ class VecGoalCurriculum(VecEnvWrapper):
     env proposes ``n_candidates`` goals from its own goal distribution, the selector scores them from the start
     observation, one goal is drawn with probability proportional to the score, set in the env (so rewards
     and ``info["is_success"]`` follow it) and written into the observation the algorithm receives (with the
-    start too, when the env's start rule made it re-draw the start for that goal). The
-    terminal observation of the finished episode keeps its old goal. With the default
-    :class:`~sb3_vds.selectors.UniformGoalSelector` this is plain HER; a :class:`~sb3_vds.VDSCallback` plugs
-    in the value-disagreement selector when training starts.
+    start too, when the env's start rule made it re-draw the start for that goal). The terminal observation of
+    the finished episode keeps its old goal. With the default :class:`~sb3_vds.selectors.UniformGoalSelector`
+    this is plain HER; a :class:`~sb3_vds.VDSCallback` plugs in the value-disagreement selector at training start.
 
     :param venv: the vec env (``DummyVecEnv``, or ``SubprocVecEnv`` whose envs have ``sample_goals`` and
         ``set_goal``: the mazes do, other envs get them from :class:`~sb3_vds.CurriculumGoalWrapper`)
@@ -174,9 +171,10 @@ class VecGoalCurriculum(VecEnvWrapper):
         self._pending_stats: list[dict[str, float]] = []
         #: Wall-clock seconds spent drawing candidates, scoring them and setting goals (IPC included).
         self.timings = {"candidates": 0.0, "scoring": 0.0, "set_goal": 0.0}
-        #: Leave the goals of episodes begun at an auto-reset to :meth:`choose_deferred_goals` (a callback calls
-        #: it right before those episodes' first action, after the training SB3 does in between), instead of
-        #: choosing them inside ``step``; ``reset()`` always chooses at once.
+        #: How many times ``reset()`` ran: a callback tells a ``learn()`` that reset the envs from one that went on.
+        self.resets = 0
+        #: Leave the goals of episodes begun at an auto-reset to :meth:`choose_deferred_goals` (a callback calls it
+        #: right before their first action, after SB3's training in between); ``reset()`` always chooses at once.
         self.defer_choice = False
         #: Proposes the candidates instead of the envs' own goal distributions, where a curriculum draws them
         #: elsewhere (MEGA: the replay buffer's achieved goals): ``fn(indices, n, rng) -> (len(indices), n,
@@ -202,8 +200,8 @@ class VecGoalCurriculum(VecEnvWrapper):
         """Goals chosen for episodes that have not taken an action yet (not in :attr:`chosen_goals`).
 
         They join :attr:`chosen_goals` at the next ``step``. A run that stops now (the end of ``learn``, or a
-        checkpoint that a run resumes from) never plays them: the resumed ``learn`` resets the envs and chooses
-        new goals. So ``chosen_goals`` as saved at a checkpoint is exact as it is; a resume restores it as saved.
+        checkpoint resumed from) never plays them: the resumed ``learn`` resets the envs and chooses new goals,
+        so ``chosen_goals`` as saved at a checkpoint is exact; a resume restores it as saved.
 
         :return: goals ``(n_pending, goal_dim)``, in env order (empty before the first reset)
         """
@@ -246,6 +244,7 @@ class VecGoalCurriculum(VecEnvWrapper):
             raise _worker_died("reset()", self.venv) from error
         raise_info_errors(getattr(self.venv, "reset_infos", None), "reset()")
         self._deferred = None
+        self.resets += 1
         self._choose_goals(obs, np.arange(self.num_envs))  # type: ignore[arg-type]
         return obs
 

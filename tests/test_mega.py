@@ -304,11 +304,36 @@ def test_learn_on_maze_a_chooses_achieved_goals_in_free_cells(omega):
     if omega:
         # alpha fitted from the recorded own goals (every 4 gradient steps here): early on, far from 1.
         assert callback.n_omega_fits >= 1 and 0 < callback.alpha < 1 and logged["mega/alpha"] == callback.alpha
-        assert len(callback.desired_goals) == 8  # the own goals of every auto-reset, the last step's included
+        # The own goals of every episode start: learn()'s reset (2 envs) and the auto-resets, the last step's included.
+        assert len(callback.desired_goals) == 2 + 8
     else:
         # MEGA's goals (from the second rollout on) are achieved goals of the buffer.
         stored = _buffer_goals(model)
         assert all(np.any(np.all(np.isclose(stored, goal), axis=1)) for goal in goals[2:])
+
+
+def test_omega_records_the_own_goals_of_a_learns_reset_only_when_it_resets():
+    env = maze_curriculum()
+    own_at_resets = []
+    reset = env.reset
+
+    def recording_reset():
+        obs = reset()
+        own_at_resets.append(env.own_goals.copy())
+        return obs
+
+    env.reset = recording_reset
+    model = DDPG(env=env, **tiny())
+    callback = MEGACallback(omega=True, n_candidates=8, density_samples=200)
+    model.learn(200, callback=callback)
+    assert len(callback.desired_goals) == 2 + 2 * 2  # the reset's 2 goals, then 2 auto-resets per env
+    np.testing.assert_array_equal(callback.desired_goals.goals[:2], own_at_resets[0])
+    # Going on (no reset): only the 2 auto-resets of its 100 steps; a new learn() resets both envs again.
+    model.learn(100, callback=callback, reset_num_timesteps=False)
+    assert len(callback.desired_goals) == 6 + 2 and len(own_at_resets) == 1
+    model.learn(100, callback=callback)
+    assert len(callback.desired_goals) == 8 + 2 + 2 and env.resets == 2
+    np.testing.assert_array_equal(callback.desired_goals.goals[8:10], own_at_resets[1])
 
 
 def test_omega_can_keep_the_envs_goal_at_the_reset_that_begins_a_learn():
