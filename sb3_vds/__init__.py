@@ -27,6 +27,7 @@ from sb3_vds.presets import (
 )
 from sb3_vds.random_state import get_random_state, set_random_state
 from sb3_vds.replay_goals import DesiredGoalRecord, ReplayGoalProposer
+from sb3_vds.seeded_resets import SeededResets, seed_resets_where_needed
 from sb3_vds.selectors import DISAGREEMENT_FUNCTIONS, GoalSelector, UniformGoalSelector, ValueDisagreementSelector
 from sb3_vds.wrapper import VecGoalCurriculum, find_curriculum
 
@@ -72,6 +73,7 @@ __all__ = [
     "OmegaSelector",
     "QEnsemble",
     "ReplayGoalProposer",
+    "SeededResets",
     "UniformGoalSelector",
     "VDSCallback",
     "ValueDisagreementSelector",
@@ -90,5 +92,6 @@ __all__ = [
     "parse_method",
     "register_envs",
     "sample_ensemble_batch",
+    "seed_resets_where_needed",
     "set_random_state",
 ]

@@ -13,6 +13,7 @@ import pickle
 from dataclasses import dataclass
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.env_util import make_vec_env
@@ -40,6 +41,7 @@ from sb3_vds.run_dir import (
     fsync_file,
     rename_counters,
 )
+from sb3_vds.seeded_resets import seed_resets_where_needed
 from sb3_vds.wrapper import VecGoalCurriculum
 
 
@@ -54,15 +56,19 @@ def make_train_env(env_id: str, n_envs: int, seed: int, vec_env: str = "dummy") 
     """
     ensure_env_registered(env_id)
     if vec_env == "subproc":
-        venv = make_vec_env(env_id, n_envs=n_envs, seed=seed, vec_env_cls=SubprocVecEnv, wrapper_class=CurriculumGoalWrapper)
+        venv = make_vec_env(env_id, n_envs=n_envs, seed=seed, vec_env_cls=SubprocVecEnv, wrapper_class=_goal_wrappers)
     else:
-        venv = make_vec_env(env_id, n_envs=n_envs, seed=seed, vec_env_cls=DummyVecEnv)
+        venv = make_vec_env(env_id, n_envs=n_envs, seed=seed, vec_env_cls=DummyVecEnv, wrapper_class=seed_resets_where_needed)
     return VecGoalCurriculum(venv)
+
+
+def _goal_wrappers(env: gym.Env) -> gym.Env:
+    return CurriculumGoalWrapper(seed_resets_where_needed(env))
 
 
 def make_eval_env(env_id: str, n_envs: int, seed: int) -> VecEnv:
     """The evaluation vec env: the env's own goal distribution, seeded apart from training (``seed + 10000``)."""
-    return make_vec_env(env_id, n_envs=n_envs, seed=seed + 10_000)
+    return make_vec_env(env_id, n_envs=n_envs, seed=seed + 10_000, wrapper_class=seed_resets_where_needed)
 
 
 @dataclass

@@ -101,8 +101,9 @@ def zoo_hyperparams(algo: str, env_ids: Sequence[str] = ()) -> dict[str, dict[st
             # The zoo evaluates this name where SB3's HerReplayBuffer is imported.
             "replay_buffer_class": "HerReplayBuffer",
             **kwargs,
-            # Candidate drawing and goal setting inside each env's process, for --vec-env subproc.
-            "env_wrapper": "sb3_vds.CurriculumGoalWrapper",
+            # Seeded resets where the env reseeds from OS entropy otherwise (panda-gym), then candidate drawing
+            # and goal setting inside each env's process, for --vec-env subproc.
+            "env_wrapper": ["sb3_vds.seed_resets_where_needed", "sb3_vds.CurriculumGoalWrapper"],
             "vec_env_wrapper": "sb3_vds.zoo.goal_curriculum",
             "callback": [{"sb3_vds.VDSCallback": dict(VDS_KWARGS)}],
             "monitor_kwargs": {"info_keywords": (success_key,)},

@@ -379,7 +379,7 @@ def test_resume_in_the_default_directory_keeps_the_checkpoints_n_envs(tmp_path, 
     "env_id, steps, packages",
     [("PointMaze_UMaze-v3", 1200, []), ("PandaReach-v3", 200, ["--gym-packages", "panda_gym"])],
 )
-def test_cli_trains_goal_envs_sb3_vds_does_not_ship(env_id, steps, packages, tmp_path, capsys):
+def test_cli_trains_goal_envs_sb3_vds_does_not_ship(env_id, steps, packages, tmp_path, capsys, recwarn):
     if packages:
         pytest.importorskip(packages[-1])
     log_dir = str(tmp_path / "run")
@@ -391,3 +391,5 @@ def test_cli_trains_goal_envs_sb3_vds_does_not_ship(env_id, steps, packages, tmp
     summary = run_dir.RunDirectory(log_dir).read_summary()
     assert summary["timesteps"] == steps and summary["curriculum_update_seconds"] > 0
     assert [int(row["timesteps"]) for row in read_rows(os.path.join(log_dir, "evaluations.csv"))] == [steps]
+    # panda-gym's envs are wrapped in SeededResets (training and evaluation), so nothing warns of its reseeding.
+    assert not [w for w in recwarn if "reseeds from OS entropy" in str(w.message)]

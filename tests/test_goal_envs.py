@@ -3,6 +3,7 @@
 import math
 import os
 import re
+import warnings
 
 import gymnasium as gym
 import numpy as np
@@ -322,17 +323,58 @@ def test_panda_goals_are_set_in_the_task_and_the_sim(env_id):
     check_buffer_goals(make_vec_env(env_id, n_envs=2, seed=1, env_kwargs=SHORT), 28)
 
 
+def _panda_object_positions(env, n_steps):
+    """The object's position after each of ``n_steps`` zero-action steps of a seeded vec env."""
+    env.seed(3)
+    env.reset()
+    positions = []
+    for _ in range(n_steps):
+        obs, *_ = env.step(np.zeros((env.num_envs, 3)))
+        positions.append(obs["achieved_goal"].copy())
+    return np.array(positions)
+
+
+def test_seeded_resets_repeat_panda_episodes_from_the_seed():
+    pytest.importorskip("panda_gym")
+    from sb3_vds import SeededResets, seed_resets_where_needed
+
+    runs = [
+        _panda_object_positions(make_vec_env("PandaPush-v3", n_envs=2, env_kwargs=SHORT, wrapper_class=SeededResets), 40)
+        for _ in range(2)
+    ]
+    # Three auto-resets per env (12-step episodes), each placing the object anew: the same places in both runs.
+    np.testing.assert_array_equal(runs[0], runs[1])
+    after_resets = runs[0][[11, 23, 35]]
+    assert len({tuple(np.round(p[0], 6)) for p in after_resets}) == 3  # still a new placement per episode
+    env = gym.make("PandaPush-v3")
+    assert isinstance(seed_resets_where_needed(env), SeededResets)
+    maze = gym.make("MazeA-v0")
+    assert seed_resets_where_needed(maze) is maze
+    # Without it, sb3_vds says what to do (the placements would differ from run to run).
+    with pytest.warns(UserWarning, match=r"reseeds from OS entropy.*SeededResets"):
+        GoalSource(env)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        GoalSource(SeededResets(env))  # no warning
+
+
 def test_subproc_panda_matches_dummy():
     pytest.importorskip("panda_gym")
+    from sb3_vds import SeededResets
+
     kwargs = {"env_kwargs": SHORT, "seed": 0}
-    # Reach, not Push: panda-gym reseeds its task from OS entropy at every reset without a seed, so Push's
-    # object lands elsewhere in each run after the first episode and, where it lands within 0.05 of the new
-    # goal, ends that episode early (CI saw it). Reach's resets place only the robot, the same every time.
-    dummy = VecGoalCurriculum(make_vec_env("PandaReach-v3", n_envs=2, **kwargs), n_candidates=8)
+    # Push, under SeededResets: panda-gym reseeds its task from OS entropy at every reset without a seed, so
+    # without it the object lands elsewhere in each run after the first episode (and, within 0.05 of the new
+    # goal, ends that episode early).
+    dummy = VecGoalCurriculum(make_vec_env("PandaPush-v3", n_envs=2, wrapper_class=SeededResets, **kwargs), n_candidates=8)
     subproc = VecGoalCurriculum(
         # "module:id": each worker imports panda_gym (its own process has not registered the ids).
         make_vec_env(
-            "panda_gym:PandaReach-v3", n_envs=2, vec_env_cls=SubprocVecEnv, wrapper_class=CurriculumGoalWrapper, **kwargs
+            "panda_gym:PandaPush-v3",
+            n_envs=2,
+            vec_env_cls=SubprocVecEnv,
+            wrapper_class=lambda env: CurriculumGoalWrapper(SeededResets(env)),
+            **kwargs,
         ),
         n_candidates=8,
     )
@@ -341,14 +383,18 @@ def test_subproc_panda_matches_dummy():
         for env in (dummy, subproc):
             env.seed(3)
             obs = env.reset()
-            for _ in range(14):
+            for _ in range(26):
                 obs, *_ = env.step(np.zeros((2, 3)))
-            shown.append(obs["desired_goal"])
-        # The same goals, drawn and set in the workers; in the Dummy env they are the task's (and the sim's) goal.
-        np.testing.assert_allclose(np.array([e.unwrapped.task.goal for e in dummy.venv.envs]), shown[0], atol=1e-6)
-        np.testing.assert_array_equal(shown[0], shown[1])
+            shown.append(obs)
+        # The same goals and object placements, drawn and set in the workers; in the Dummy env they are the
+        # task's (and the sim's) goal.
+        np.testing.assert_allclose(
+            np.array([e.unwrapped.task.goal for e in dummy.venv.envs]), shown[0]["desired_goal"], atol=1e-6
+        )
+        for key in ("desired_goal", "achieved_goal", "observation"):
+            np.testing.assert_array_equal(shown[0][key], shown[1][key])
         np.testing.assert_array_equal(np.array(dummy.chosen_goals), np.array(subproc.chosen_goals))
-        assert len(dummy.chosen_goals) == 4
+        assert len(dummy.chosen_goals) >= 6  # resets at steps 0, 12 and 24, and episodes ended by a success
     finally:
         subproc.close()
 
