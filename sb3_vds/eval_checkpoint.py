@@ -53,7 +53,7 @@ class EvalCheckpointCallback(BaseCallback):
     :param n_eval_episodes: episodes per evaluation
     :param checkpoint_freq: env steps between checkpoints, each written at the first rollout start at or after
         its step, once that step's transitions are stored and trained on (0: only at the end)
-    :param vds_callback: the curriculum's callback (VDS, MEGA) whose state goes into checkpoints, if any
+    :param curriculum_callback: the curriculum's callback (VDS, MEGA) whose state goes into checkpoints, if any
     :param run_config: the run's arguments, stored with checkpoints
     :param wall_offset: wall-clock seconds of the run before this process (resume)
     :param eval_offset: evaluation seconds of the run before this process (resume)
@@ -68,7 +68,7 @@ class EvalCheckpointCallback(BaseCallback):
         eval_freq: int,
         n_eval_episodes: int,
         checkpoint_freq: int,
-        vds_callback: CurriculumCallback | None = None,
+        curriculum_callback: CurriculumCallback | None = None,
         run_config: dict[str, Any] | None = None,
         wall_offset: float = 0.0,
         eval_offset: float = 0.0,
@@ -80,7 +80,7 @@ class EvalCheckpointCallback(BaseCallback):
         self.eval_freq = eval_freq
         self.n_eval_episodes = n_eval_episodes
         self.checkpoint_freq = checkpoint_freq
-        self.vds_callback = vds_callback
+        self.curriculum_callback = curriculum_callback
         self.run_config = run_config or {}
         self.wall_offset = wall_offset
         self.eval_offset = eval_offset
@@ -155,8 +155,8 @@ class EvalCheckpointCallback(BaseCallback):
         def write_files(directory: str) -> list[str]:
             model_path = os.path.join(directory, MODEL_FILE)
             self.model.save(model_path)
-            if self.vds_callback is not None:
-                self.vds_callback.save(model_path)
+            if self.curriculum_callback is not None:
+                self.curriculum_callback.save(model_path)
             self.model.save_replay_buffer(os.path.join(directory, REPLAY_BUFFER_FILE))  # type: ignore[attr-defined]
             # Chosen goals and time counters cover the whole run, so that a resumed run's summary does too.
             goals = np.array(curriculum.chosen_goals)
@@ -168,7 +168,7 @@ class EvalCheckpointCallback(BaseCallback):
         meta = {
             "timesteps": self.model.num_timesteps,
             "wall_seconds": self.wall_seconds(),
-            "counters": run_counters(self.total_eval_seconds(), self.vds_callback, curriculum),
+            "counters": run_counters(self.total_eval_seconds(), self.curriculum_callback, curriculum),
             "config": self.run_config,
         }
         self.run_dir.write_checkpoint(write_files, meta)

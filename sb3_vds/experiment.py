@@ -1,6 +1,6 @@
 """What a training run is made of, built new or restored from its checkpoint (the CLI's building blocks).
 
-:func:`build_run` makes the envs, the model and the VDS callback of a :class:`~sb3_vds.naming.Method`;
+:func:`build_run` makes the envs, the model and the curriculum's callback of a :class:`~sb3_vds.naming.Method`;
 :func:`restore_run` makes the same from a run directory's checkpoint, every random stream where it stopped;
 :func:`summarize_run` writes the finished run's ``summary.json``. ``python -m sb3_vds.train`` is these three
 calls around ``model.learn``.
@@ -76,14 +76,14 @@ class RunParts:
     """A run's model and callbacks, new or restored.
 
     :param model: the model
-    :param vds: the curriculum's callback, VDS or MEGA (None for uniform goals)
+    :param curriculum: the curriculum's callback, VDS or MEGA (None for uniform goals)
     :param wall_offset: training seconds of the run before this process
     :param eval_offset: evaluation seconds of the run before this process
     :param counters_since: the step the time counters start at (0 unless an old checkpoint lacked them)
     """
 
     model: OffPolicyAlgorithm
-    vds: CurriculumCallback | None
+    curriculum: CurriculumCallback | None
     wall_offset: float = 0.0
     eval_offset: float = 0.0
     counters_since: int = 0
@@ -93,7 +93,7 @@ class RunParts:
         return EvalCheckpointCallback(
             run_dir=run_dir,
             eval_env=eval_env,
-            vds_callback=self.vds,
+            curriculum_callback=self.curriculum,
             wall_offset=self.wall_offset,
             eval_offset=self.eval_offset,
             **kwargs,
@@ -176,21 +176,21 @@ def restore_run(
         # A budget raised past the buffer the run was sized for (benchmarks size buffers to the budget).
         grow_replay_buffer(model.replay_buffer, buffer_size, model.num_timesteps)
         model.buffer_size = max(model.buffer_size, buffer_size)
-    vds: CurriculumCallback | None = None
+    callback: CurriculumCallback | None = None
     if method.curriculum != "uniform":
         callback_class = _callback_class(method)
         what = f"the checkpoint's {callback_class.STATE_NAME} state"
-        vds = _load(model_path, what, lambda: callback_class.load(model_path, model=model))
+        callback = _load(model_path, what, lambda: callback_class.load(model_path, model=model))
     run_dir.trim_evaluations(int(meta["timesteps"]))
-    parts = RunParts(model, vds, wall_offset=float(meta["wall_seconds"]))
+    parts = RunParts(model, callback, wall_offset=float(meta["wall_seconds"]))
     counters = None if meta.get("counters") is None else rename_counters(meta["counters"])
     if counters is None:
         # A checkpoint from before sb3_vds recorded them: the counters start at this step.
         parts.counters_since = int(meta["timesteps"])
     else:
         parts.eval_offset = float(counters["eval_seconds"])
-        if vds is not None:
-            vds.update_seconds = float(counters["curriculum_update_seconds"])
+        if callback is not None:
+            callback.update_seconds = float(counters["curriculum_update_seconds"])
         for key in env.timings:
             env.timings[key] = float(counters[f"curriculum_{key}_seconds"])
         goals_path = run_dir.checkpoint_file(CHOSEN_GOALS_FILE)
@@ -224,7 +224,7 @@ def summarize_run(
         "seed": seed,
         "timesteps": model.num_timesteps,
         "wall_seconds": eval_callback.wall_seconds(),
-        **run_counters(eval_callback.total_eval_seconds(), parts.vds, env),
+        **run_counters(eval_callback.total_eval_seconds(), parts.curriculum, env),
         # 0 unless the run resumed a checkpoint that lacked the counters: they cover the steps after this one.
         "counters_since_timesteps": parts.counters_since,
         # The version that finished the run; a resumed run's earlier parts may have used others.
@@ -238,13 +238,13 @@ def summarize_run(
     return summary
 
 
-def save_final_model(run_dir: RunDirectory, model: BaseAlgorithm, vds: CurriculumCallback | None) -> str:
+def save_final_model(run_dir: RunDirectory, model: BaseAlgorithm, curriculum: CurriculumCallback | None) -> str:
     """Save ``final_model.zip`` (with the curriculum's state) into the run directory; return its path."""
     path = run_dir.file(FINAL_MODEL_FILE)
     tmp = run_dir.file(FINAL_MODEL_TMP_FILE)
     model.save(tmp)
-    if vds is not None:
-        vds.save(tmp)
+    if curriculum is not None:
+        curriculum.save(tmp)
     # As atomic_write: on disk before the rename, so that a crash leaves the old file or the whole new one.
     fsync_file(tmp)
     os.replace(tmp, path)

@@ -222,7 +222,7 @@ def plot_runs(
 
 def render_heatmaps(run_dirs: Sequence[str], output: str, steps: Sequence[int] | None = None) -> list[str]:
     """Render the saved frontier maps of each run (all steps, or the chosen ones) next to ``output``."""
-    from sb3_vds.heatmaps import render_maps
+    from sb3_vds.heatmaps import PANELS, render_maps
 
     written = []
     out_dir = os.path.splitext(output)[0] + "_heatmaps"
@@ -231,7 +231,9 @@ def render_heatmaps(run_dirs: Sequence[str], output: str, steps: Sequence[int] |
             try:
                 with np.load(path) as data:
                     step = int(data["step"])
-                    maps = {key: data[key] for key in ("p", "q_mean", "delta", "free")}
+                    maps = {key: data[key] for key in ("free", *PANELS) if key in data.files}
+                    if len(maps) < 2 or "free" not in maps:
+                        raise KeyError(f"it holds {sorted(data.files)}, not the free mask and a map of {list(PANELS)}")
             except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as error:
                 raise PlotError(
                     f"{path} is not a readable heatmap file ({type(error).__name__}: {error}): delete it "
@@ -273,7 +275,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     if args.heatmaps:
         if not written:
-            print("no heatmaps found: train with --heatmap-freq N on a maze with --sampler vds", file=sys.stderr)
+            print("no heatmaps found: train with --heatmap-freq N on a maze", file=sys.stderr)
             return 1
         for name in written:
             print("wrote", name)

@@ -18,6 +18,7 @@ import warnings
 from collections.abc import Sequence
 from typing import Any
 
+import gymnasium as gym
 import torch as th
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.vec_env import DummyVecEnv
@@ -123,7 +124,7 @@ def build_parser() -> argparse.ArgumentParser:
         choices=("auto", "on", "off"),
         help="VDS: the ensemble's updates in a process beside the policy's training (same numbers); auto: on a spare core",
     )
-    parser.add_argument("--heatmap-freq", type=non_negative_int, default=0, help="mazes + VDS: env steps between heatmaps")
+    parser.add_argument("--heatmap-freq", type=non_negative_int, default=0, help="mazes: env steps between goal heatmaps")
     parser.add_argument("--tau", type=float, default=None, help="override the configuration's Polyak tau (SB3 convention)")
     parser.add_argument(
         "--buffer-size", type=positive_int, default=None, help="replay buffer size; with --resume, a larger one grows it"
@@ -210,7 +211,6 @@ def method_from_args(args: argparse.Namespace) -> Method:
     if args.curriculum != "vds":
         given = [arg for arg, _ in _ENSEMBLE_ARGS if getattr(args, arg) is not None]
         given += ["ensemble_preset"] if args.ensemble_preset != "default" else []
-        given += ["heatmap_freq"] if args.heatmap_freq > 0 else []
         if given:
             raise UsageError(
                 f"{', '.join(_flag(name) for name in given)}: only --curriculum vds has an ensemble to set, this run is "
@@ -294,6 +294,15 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     check_args(args)
     th.set_num_threads(args.torch_threads)
     ensure_env_registered(args.env)
+    if args.heatmap_freq > 0:
+        probe = gym.make(args.env)
+        is_maze = isinstance(probe.unwrapped, MazeEnv)
+        probe.close()
+        if not is_maze:
+            raise UsageError(
+                f"--heatmap-freq {args.heatmap_freq}: heatmaps map the goals of sb3_vds's 2-D mazes (MazeA-v0, MazeB-v0, "
+                f"MazeC-v0), not {args.env}: drop --heatmap-freq."
+            )
     defaults = env_defaults(args.env)
     if args.env not in ENV_DEFAULTS and args.verbose:
         print(
@@ -336,12 +345,12 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         run_config=config,
         verbose=int(args.verbose > 0),
     )
-    if isinstance(parts.vds, VDSCallback) and args.background_updates != "auto":
-        parts.vds.background_updates = args.background_updates == "on"
-    callbacks: list[BaseCallback] = [eval_cb] if parts.vds is None else [parts.vds, eval_cb]
+    if isinstance(parts.curriculum, VDSCallback) and args.background_updates != "auto":
+        parts.curriculum.background_updates = args.background_updates == "on"
+    callbacks: list[BaseCallback] = [eval_cb] if parts.curriculum is None else [parts.curriculum, eval_cb]
     maze = eval_env.envs[0].unwrapped if isinstance(eval_env, DummyVecEnv) else None
-    if args.heatmap_freq > 0 and isinstance(parts.vds, VDSCallback) and isinstance(maze, MazeEnv):
-        callbacks.append(HeatmapCallback(parts.vds, maze, run_dir.file(HEATMAPS_DIR), args.heatmap_freq))
+    if args.heatmap_freq > 0 and isinstance(maze, MazeEnv):
+        callbacks.append(HeatmapCallback(parts.curriculum, maze, run_dir.file(HEATMAPS_DIR), args.heatmap_freq))
     remaining = total - model.num_timesteps
     cycle = training_cycle(model)
     if remaining > 0 and cycle is not None and remaining % cycle:
@@ -363,7 +372,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         eval_cb.checkpoint()
     else:
         eval_cb.init_callback(model)  # nothing left to train: the checkpoint is already at the budget
-    save_final_model(run_dir, model, parts.vds)
+    save_final_model(run_dir, model, parts.curriculum)
     summary = summarize_run(run_dir, method, args.env, args.seed, model, parts, eval_cb, env, sb3_vds.__version__)
     env.close()
     eval_env.close()

@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 from conftest import TINY_CLI, TINY_NETS, TINY_VARIANT, read_rows
 
-from sb3_vds import __version__, experiment, logger, run_dir, train
+from sb3_vds import __version__, experiment, logger, plot, run_dir, train
 from sb3_vds.eval_checkpoint import EvalCheckpointCallback
 from sb3_vds.evaluation import evaluate_success
-from sb3_vds.naming import format_method
+from sb3_vds.naming import format_method, parse_method
 
 
 def test_cli_trains_evaluates_checkpoints_and_resumes(tmp_path):
@@ -299,6 +299,8 @@ def test_mid_run_checkpoint_holds_whole_episodes(tmp_path):
         (["--curriculum", "uniform", "--no-her"], "ddpg"),
         (["--algo", "sac", "--vec-env", "subproc", *TINY_NETS], f"sac+her+vds[{TINY_VARIANT}]"),
         (["--config", "sb3", "--algo", "td3", "--heatmap-freq", "200", *TINY_NETS], f"td3+her+vds[sb3,{TINY_VARIANT}]"),
+        (["--curriculum", "omega", "--heatmap-freq", "200"], "ddpg+her+omega"),
+        (["--curriculum", "uniform", "--heatmap-freq", "200"], "ddpg+her"),
     ],
 )
 def test_cli_variants(tmp_path, extra, method):
@@ -324,7 +326,15 @@ def test_cli_variants(tmp_path, extra, method):
     row = read_rows(os.path.join(log_dir, "evaluations.csv"))[0]
     assert 0 <= float(row["success_rate_all"]) <= 1
     if "--heatmap-freq" in extra:
-        assert os.path.exists(os.path.join(log_dir, "heatmaps", "step_200.npz"))
+        # Each curriculum's maps (VDS: the frontier figure; MEGA/OMEGA: density, Q, cutoff; HER: the critic's Q),
+        # which the plot renders.
+        with np.load(os.path.join(log_dir, "heatmaps", "step_200.npz")) as data:
+            maps = set(data.files) - {"step", "free"}
+        expected = {"vds": {"p", "q_mean", "delta"}, "omega": {"log_density", "q", "eligible"}, "uniform": {"q"}}
+        assert maps == expected[parse_method(method).curriculum]
+        assert [os.path.basename(name) for name in plot.render_heatmaps([log_dir], str(tmp_path / "out.png"))] == [
+            "run_step_200.png"
+        ]
 
 
 def test_n_envs_defaults_to_the_papers_or_the_checkpoints():

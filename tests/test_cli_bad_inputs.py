@@ -106,6 +106,11 @@ CLI_CASES: list[tuple[str, Callable[[str, Any], list[str]], str]] = [
         r"only --curriculum vds has an ensemble",
     ),
     (
+        "heatmaps-off-the-mazes",
+        _new("--env", "FetchReach-v4", "--heatmap-freq", "100"),
+        r"--heatmap-freq 100: heatmaps map the goals of sb3_vds's 2-D mazes .* not FetchReach-v4: drop --heatmap-freq",
+    ),
+    (
         "unknown-option",
         _new("--ensemble-lr", "1"),
         r"unrecognized arguments: --ensemble-lr 1 \(see python -m sb3_vds.train --help\)",

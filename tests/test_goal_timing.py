@@ -30,7 +30,7 @@ def _model_and_callbacks(tmp_path, normalize=False):
         eval_freq=100,
         n_eval_episodes=1,
         checkpoint_freq=0,
-        vds_callback=vds,
+        curriculum_callback=vds,
         verbose=0,
     )
     return model, vds, evaluations

@@ -16,6 +16,7 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
 from sb3_vds import (
+    CriticValue,
     CutoffSchedule,
     GaussianKDE,
     MEGACallback,
@@ -117,6 +118,36 @@ def test_density_ranks_a_sparse_region_below_a_dense_one():
     selector = MinimumDensitySelector(kde, constant_values(lambda goals: np.zeros(len(goals))), CutoffSchedule(0.98, 50))
     candidates = np.array([[[-0.5, -0.5], [0.6, 0.6], [-0.45, -0.5]]])
     assert selector.select(start_obs(1), candidates, np.random.default_rng(0)).tolist() == [1]
+
+
+def test_density_heatmaps_show_what_the_selector_scores_over_the_maze():
+    from sb3_vds.heatmaps import critic_maps, density_maps, goal_grid
+
+    maze = gym.make("MazeA-v0").unwrapped
+    observations, free = goal_grid(maze, resolution=9)
+    goals = observations["desired_goal"]
+    # Achieved goals around the start: the density falls with the distance from it.
+    start = maze.start_position
+    kde = GaussianKDE(0.2).fit(np.random.default_rng(0).normal(start, 0.1, size=(500, 2)))
+    # A fake critic: Q = -10 x the distance of the goal from the start, so the cutoff (-3) keeps the near goals.
+    values = constant_values(lambda g: -10.0 * np.linalg.norm(g - start, axis=1))
+    selector = MinimumDensitySelector(kde, values, CutoffSchedule(0.98, 50))
+    before = selector.cutoff.get_state()
+    maps = density_maps(selector, maze, resolution=9)
+    assert set(maps) == {"free", "log_density", "q", "eligible"} and free.any() and (~free).any()
+    for key in ("log_density", "q", "eligible"):
+        np.testing.assert_array_equal(np.isnan(maps[key]), ~free)
+    distance = np.linalg.norm(goals - start, axis=1)
+    np.testing.assert_allclose(maps["q"][free], -10.0 * distance, rtol=1e-6)
+    np.testing.assert_array_equal(maps["eligible"][free], (-10.0 * distance >= -3.0).astype(float))
+    near, far = distance.argmin(), distance.argmax()
+    assert maps["log_density"][free][near] > maps["log_density"][free][far]
+    np.testing.assert_allclose(maps["log_density"][free], kde.log_density(goals.astype(np.float64)))
+    assert selector.cutoff.get_state() == before and selector.last_stats == {}  # mapping records nothing
+    # Uniform goals: the model's critic over the same grid.
+    model = DDPG(env=maze_curriculum(), **tiny())
+    q = critic_maps(model.policy, maze, resolution=9)
+    np.testing.assert_allclose(q["q"][free], CriticValue(model.policy)(observations), rtol=1e-6)
 
 
 # Proposer ----------------------------------------------------------------------------------------------
@@ -260,8 +291,6 @@ def test_critic_value_is_the_minimum_over_the_critics_heads(algo):
     from sb3_contrib import TQC
     from stable_baselines3 import TD3
     from stable_baselines3.common.utils import obs_as_tensor
-
-    from sb3_vds import CriticValue
 
     # No HER here: a plain DictReplayBuffer, whose completed episodes the proposer reads too.
     env = maze_curriculum()
