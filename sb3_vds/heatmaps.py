@@ -126,7 +126,9 @@ def render_maps(maps: dict[str, np.ndarray], title: str = "") -> Any:
     axes = np.atleast_1d(fig.subplots(1, len(panels)))
     for ax, (key, label) in zip(axes, panels, strict=True):
         ax.imshow(~maps["free"], cmap="Greys", vmin=0, vmax=3, extent=(-1, 1, 1, -1))
-        image = ax.imshow(maps[key], extent=(-1, 1, 1, -1), cmap="viridis")
+        # A KDE's log density plunges far from its data: the colours span its upper 90% of free cells.
+        low = float(np.nanpercentile(maps[key], 10)) if key == "log_density" and np.isfinite(maps[key]).any() else None
+        image = ax.imshow(maps[key], extent=(-1, 1, 1, -1), cmap="viridis", vmin=low)
         ax.set_title(label)
         ax.set_xlabel("p1")
         ax.set_ylabel("p0")
