@@ -63,6 +63,7 @@ def make_train_env(env_id: str, n_envs: int, seed: int, vec_env: str = "dummy") 
 
 
 def _goal_wrappers(env: gym.Env) -> gym.Env:
+    """A subprocess env's wrappers: seeded resets where needed, beneath the curriculum's goal wrapper."""
     return CurriculumGoalWrapper(seed_resets_where_needed(env))
 
 
@@ -239,7 +240,13 @@ def summarize_run(
 
 
 def save_final_model(run_dir: RunDirectory, model: BaseAlgorithm, curriculum: CurriculumCallback | None) -> str:
-    """Save ``final_model.zip`` (with the curriculum's state) into the run directory; return its path."""
+    """Save ``final_model.zip`` (with the curriculum's state) into the run directory.
+
+    :param run_dir: the run's directory
+    :param model: the trained model
+    :param curriculum: the curriculum's callback, whose state goes into the zip (None: uniform goals)
+    :return: the file's path
+    """
     path = run_dir.file(FINAL_MODEL_FILE)
     tmp = run_dir.file(FINAL_MODEL_TMP_FILE)
     model.save(tmp)

@@ -246,6 +246,7 @@ class GoalSource:
 
 
 def _has_wrapper(env: gym.Env, wrapper: type[gym.Wrapper]) -> bool:
+    """Whether ``wrapper`` is among the gym wrappers around ``env``'s core."""
     while isinstance(env, gym.Wrapper):
         if isinstance(env, wrapper):
             return True

@@ -54,7 +54,12 @@ def goal_grid(maze: Any, resolution: int = 65) -> tuple[dict[str, np.ndarray], n
 
 
 def _as_maps(free: np.ndarray, **values: np.ndarray) -> dict[str, np.ndarray]:
-    """Values of the free cells as maps (NaN in walls), with the ``free`` mask."""
+    """Values of the free cells as maps (NaN in walls), with the ``free`` mask.
+
+    :param free: the grid's free mask
+    :param values: per map, one value per free cell (in :func:`goal_grid`'s order)
+    :return: the maps and ``free``
+    """
     maps = {"free": free}
     for key, value in values.items():
         grid = np.full(free.shape, np.nan)
@@ -185,7 +190,11 @@ class HeatmapCallback(BaseCallback):
         self._next = (self.model.num_timesteps // self.freq + 1) * self.freq
 
     def maps(self) -> dict[str, np.ndarray] | None:
-        """The curriculum's maps now, or None while its parts are not ready."""
+        """The curriculum's maps now.
+
+        :return: the maps (:func:`goal_grid_maps`, :func:`density_maps` or :func:`critic_maps`), or None while
+            the curriculum's parts are not ready
+        """
         curriculum = self.curriculum
         if isinstance(curriculum, VDSCallback):
             ensemble = curriculum.ensemble
@@ -196,15 +205,21 @@ class HeatmapCallback(BaseCallback):
         return critic_maps(self.model.policy, self.maze)
 
     def _on_step(self) -> bool:
-        if self.model.num_timesteps >= self._next:
+        step = self.model.num_timesteps
+        if step >= self._next:
             maps = self.maps()
             if maps is not None:
-                self._next += self.freq
-                self.save(self.model.num_timesteps, maps)
+                # The next multiple of freq: one snapshot, not one per step, after waiting for the parts.
+                self._next = (step // self.freq + 1) * self.freq
+                self.save(step, maps)
         return True
 
     def save(self, step: int, maps: dict[str, np.ndarray]) -> None:
-        """Save ``maps`` as ``step_<step>.npz`` and ``.png`` and log the figure."""
+        """Save ``maps`` as ``step_<step>.npz`` and ``.png`` and log the figure.
+
+        :param step: the env step the maps are of
+        :param maps: output of :meth:`maps`
+        """
         from stable_baselines3.common.logger import Image
 
         os.makedirs(self.out_dir, exist_ok=True)

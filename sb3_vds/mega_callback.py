@@ -212,8 +212,8 @@ class MEGACallback(CurriculumCallback):
 
     def _on_training_start(self) -> None:
         assert self.curriculum is not None and self.desired_goals is not None
-        if self.curriculum.resets == self._resets_seen:
-            return  # learn(reset_num_timesteps=False) goes on with the episodes under way
+        if not self.curriculum.just_reset or self.curriculum.resets == self._resets_seen:
+            return  # learn(reset_num_timesteps=False) goes on with the episodes under way (or this reset is recorded)
         # learn() has just reset the envs: every episode starts anew, with the env's own goals to record
         # (OMEGA's p_dg counts every episode start, as the auto-resets' in _on_step).
         self._resets_seen = self.curriculum.resets

@@ -161,24 +161,23 @@ class VecGoalCurriculum(VecEnvWrapper):
             seed = pending[0] if pending and pending[0] is not None else None
         self._rng = np.random.default_rng(None if seed is None else [seed, 0x5653])
         self._sources = self._make_sources(layer, candidate_sampler)
-        #: The goal of every episode that took at least one step, in order (for analysis; not part of the saved
-        #: state). A goal enters it when its episode's first action is taken, so that a goal chosen at the last
-        #: step of ``learn`` (or before a checkpoint that a run resumes from) is not counted: see
-        #: :meth:`pending_goals`.
+        #: The goal of every episode that took at least one step, in order (for analysis; not saved). A goal enters
+        #: it at its episode's first action, so a goal chosen at the end of ``learn`` is not counted (:meth:`pending_goals`).
         self.chosen_goals: list[np.ndarray] = []
         # Goals chosen for episodes that have not taken an action yet, per env index.
         self._unplayed: dict[int, np.ndarray] = {}
         self._pending_stats: list[dict[str, float]] = []
         #: Wall-clock seconds spent drawing candidates, scoring them and setting goals (IPC included).
         self.timings = {"candidates": 0.0, "scoring": 0.0, "set_goal": 0.0}
-        #: How many times ``reset()`` ran: a callback tells a ``learn()`` that reset the envs from one that went on.
+        #: How many times ``reset()`` ran, and whether no step followed the last one: a callback tells a ``learn()``
+        #: that reset the envs from one that went on with the episodes under way.
         self.resets = 0
+        self.just_reset = False
         #: Leave the goals of episodes begun at an auto-reset to :meth:`choose_deferred_goals` (a callback calls it
         #: right before their first action, after SB3's training in between); ``reset()`` always chooses at once.
         self.defer_choice = False
-        #: Proposes the candidates instead of the envs' own goal distributions, where a curriculum draws them
-        #: elsewhere (MEGA: the replay buffer's achieved goals): ``fn(indices, n, rng) -> (len(indices), n,
-        #: goal_dim)`` for the starting envs ``indices``; None: each env's own distribution.
+        #: Proposes the candidates instead of the envs' own goal distributions (MEGA: the buffer's achieved goals):
+        #: ``fn(indices, n, rng) -> (len(indices), n, goal_dim)`` for the starting envs ``indices``; None: the envs'.
         self.proposer: Callable[[np.ndarray, int, np.random.Generator], np.ndarray] | None = None
         #: The goals the starting envs drew themselves (their start observations' ``desired_goal``, flattened per
         #: env), set before each choice, at a reset as at an auto-reset: what a proposer may offer among its
@@ -245,6 +244,7 @@ class VecGoalCurriculum(VecEnvWrapper):
         raise_info_errors(getattr(self.venv, "reset_infos", None), "reset()")
         self._deferred = None
         self.resets += 1
+        self.just_reset = True
         self._choose_goals(obs, np.arange(self.num_envs))  # type: ignore[arg-type]
         return obs
 
@@ -252,8 +252,8 @@ class VecGoalCurriculum(VecEnvWrapper):
         """Choose the goals that ``step`` left to this call (:attr:`defer_choice`), now.
 
         The goals, and the starts that a goal moved, are written into that step's observation arrays in place
-        (the observation SB3 keeps as ``model._last_obs`` for the next action, so that the policy acts on
-        them) and into ``copies`` of it (a ``VecNormalize(norm_obs=False)`` above hands SB3 a copy).
+        (SB3's ``model._last_obs``, which the policy acts on next) and into ``copies`` of it (a
+        ``VecNormalize(norm_obs=False)`` above hands SB3 a copy).
 
         :param copies: other observation dicts of the same step to update alike (None: skipped)
         :return: the number of goals chosen
@@ -287,9 +287,9 @@ class VecGoalCurriculum(VecEnvWrapper):
             )
             for index in indices:
                 self._unplayed[int(index)] = np.array(obs["desired_goal"][index], copy=True)
-        for index in sorted(self._unplayed):
-            self.chosen_goals.append(self._unplayed[index])
+        self.chosen_goals += [self._unplayed[index] for index in sorted(self._unplayed)]
         self._unplayed = {}
+        self.just_reset = False
         self.venv.step_async(actions)
 
     def step_wait(self) -> VecEnvStepReturn:

@@ -338,14 +338,28 @@ def test_seeded_resets_repeat_panda_episodes_from_the_seed():
     pytest.importorskip("panda_gym")
     from sb3_vds import SeededResets, seed_resets_where_needed
 
-    runs = [
-        _panda_object_positions(make_vec_env("PandaPush-v3", n_envs=2, env_kwargs=SHORT, wrapper_class=SeededResets), 40)
-        for _ in range(2)
-    ]
-    # Three auto-resets per env (12-step episodes), each placing the object anew: the same places in both runs.
-    np.testing.assert_array_equal(runs[0], runs[1])
-    after_resets = runs[0][[11, 23, 35]]
-    assert len({tuple(np.round(p[0], 6)) for p in after_resets}) == 3  # still a new placement per episode
+    def push():
+        return make_vec_env("PandaPush-v3", n_envs=2, env_kwargs=SHORT, wrapper_class=SeededResets)
+
+    first, second = push(), push()
+    try:
+        runs = [_panda_object_positions(env, 40) for env in (first, second)]
+        # Three auto-resets per env (12-step episodes), each placing the object anew: the same places in both runs.
+        np.testing.assert_array_equal(runs[0], runs[1])
+        assert len({tuple(np.round(position[0], 6)) for position in runs[0][[11, 23, 35]]}) == 3
+        # The seeds come from each env's np_random, which a checkpoint saves (get_random_state): an env given
+        # those streams, and reset without a seed as a resumed learn() does, goes on as the original.
+        resumed = push()
+        for index, generator in enumerate(first.get_attr("np_random")):
+            copied = np.random.Generator(type(generator.bit_generator)())
+            copied.bit_generator.state = generator.bit_generator.state
+            resumed.set_attr("np_random", copied, indices=[index])
+        resumed._reset_seeds()
+        np.testing.assert_array_equal(resumed.reset()["achieved_goal"], first.reset()["achieved_goal"])
+        resumed.close()
+    finally:
+        first.close()
+        second.close()
     env = gym.make("PandaPush-v3")
     assert isinstance(seed_resets_where_needed(env), SeededResets)
     maze = gym.make("MazeA-v0")
@@ -356,6 +370,7 @@ def test_seeded_resets_repeat_panda_episodes_from_the_seed():
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         GoalSource(SeededResets(env))  # no warning
+    env.close()
 
 
 def test_subproc_panda_matches_dummy():

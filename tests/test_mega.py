@@ -150,6 +150,21 @@ def test_density_heatmaps_show_what_the_selector_scores_over_the_maze():
     np.testing.assert_allclose(q["q"][free], CriticValue(model.policy)(observations), rtol=1e-6)
 
 
+def test_heatmaps_wait_for_the_first_density_fit_then_keep_their_schedule(tmp_path):
+    from sb3_vds.heatmaps import HeatmapCallback
+
+    env = maze_curriculum()
+    model = DDPG(env=env, **tiny())
+    mega = MEGACallback(n_candidates=8, density_samples=200)
+    heatmaps = HeatmapCallback(mega, env.venv.envs[0].unwrapped, str(tmp_path), freq=40)
+    model.learn(300, callback=[mega, heatmaps])
+    steps = sorted(int(name[len("step_") : -len(".npz")]) for name in os.listdir(tmp_path) if name.endswith(".npz"))
+    # No map before the first density fit (the first episodes end at step 100), then one per multiple of 40.
+    assert steps[0] >= 100 and steps[1:] == list(range(40 * (steps[0] // 40 + 1), 301, 40))
+    with np.load(tmp_path / f"step_{steps[-1]}.npz") as data:
+        assert {"log_density", "q", "eligible", "free"} <= set(data.files)
+
+
 # Proposer ----------------------------------------------------------------------------------------------
 
 
@@ -360,8 +375,17 @@ def test_omega_records_the_own_goals_of_a_learns_reset_only_when_it_resets():
     # Going on (no reset): only the 2 auto-resets of its 100 steps; a new learn() resets both envs again.
     model.learn(100, callback=callback, reset_num_timesteps=False)
     assert len(callback.desired_goals) == 6 + 2 and len(own_at_resets) == 1
+    # A training start without a reset keeps the reached-goal flags of the episodes under way (MEGA's cutoff
+    # schedule counts them at their end) and records nothing, also for a new callback, which saw no reset.
+    callback._reached[:] = True
+    callback.on_training_start({}, {})
+    assert callback._reached.all() and len(callback.desired_goals) == 8
+    fresh = MEGACallback(omega=True, n_candidates=8, density_samples=200)
+    fresh.init_callback(model)
+    fresh.on_training_start({}, {})
+    assert len(fresh.desired_goals) == 0
     model.learn(100, callback=callback)
-    assert len(callback.desired_goals) == 8 + 2 + 2 and env.resets == 2
+    assert len(callback.desired_goals) == 8 + 2 + 2 and env.resets == 2 and not callback._reached.all()
     np.testing.assert_array_equal(callback.desired_goals.goals[8:10], own_at_resets[1])
 
 
