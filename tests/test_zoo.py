@@ -22,10 +22,10 @@ ROOT = pathlib.Path(__file__).resolve().parent.parent
 ZOO_ENVS = ["MazeA-v0", "MazeB-v0", "MazeC-v0", "FetchReach-v4", "FetchPush-v4", "FetchPickAndPlace-v4", "FetchSlide-v4"]
 
 
-def zoo_arguments(algo, env_id, log_folder, n_timesteps=400, packages=("sb3_vds",)):
+def zoo_arguments(algo, env_id, log_folder, n_timesteps=400, packages=("sb3_vds",), conf="sb3_vds.zoo"):
     """The documented command's arguments, with a tiny budget and a small evaluation (on the zoo's wrapped eval env)."""
     return [
-        *("--algo", algo, "--env", env_id, "--gym-packages", *packages, "--conf-file", "sb3_vds.zoo"),
+        *("--algo", algo, "--env", env_id, "--gym-packages", *packages, "--conf-file", conf),
         *("-n", str(n_timesteps), "--eval-freq", "200", "--eval-episodes", "2", "--num-threads", "1"),
         *("-f", str(log_folder), "--seed", "0"),
     ]
@@ -44,6 +44,43 @@ def test_hyperparams_per_algo(algo):
         assert entry["train_freq"][0] == entry["learning_starts"] == (100 if env_id.startswith("HandManipulate") else 50)
     # Fresh dicts on every call: the zoo edits the entry it reads.
     assert sb3_vds.zoo.zoo_hyperparams(algo) is not entries
+
+
+def test_the_conf_file_names_the_curriculum(monkeypatch):
+    import importlib
+
+    monkeypatch.setattr(sys, "argv", ["train.py", "--algo", "ddpg", "--env", "MazeB-v0"])
+    callbacks = {}
+    for curriculum in ("vds", "uniform", "mega", "omega"):
+        entry = importlib.import_module(f"sb3_vds.zoo.{curriculum}").hyperparams["MazeB-v0"]
+        callbacks[curriculum] = entry.get("callback")
+        # Everything but the callback is the same as sb3_vds.zoo's (VDS).
+        assert {key: value for key, value in entry.items() if key != "callback"} == {
+            key: value for key, value in sb3_vds.zoo.hyperparams["MazeB-v0"].items() if key != "callback"
+        }
+    assert callbacks == {
+        "vds": [{"sb3_vds.VDSCallback": sb3_vds.zoo.VDS_KWARGS}],
+        "uniform": None,
+        "mega": [{"sb3_vds.MEGACallback": {}}],
+        "omega": [{"sb3_vds.MEGACallback": {"omega": True}}],
+    }
+    with pytest.raises(ValueError, match="unknown curriculum 'her'"):
+        sb3_vds.zoo.zoo_hyperparams("ddpg", curriculum="her")
+    with pytest.raises(AttributeError, match=r"sb3_vds\.zoo\.mega' has no attribute 'hyperparameters'"):
+        importlib.import_module("sb3_vds.zoo.mega").hyperparameters  # noqa: B018
+
+
+def test_zoo_cli_trains_with_omega(tmp_path):
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+    arguments = zoo_arguments("ddpg", "MazeA-v0", tmp_path, conf="sb3_vds.zoo.omega")
+    result = subprocess.run(
+        [sys.executable, "-m", "rl_zoo3.train", *arguments], cwd=ROOT, env=env, capture_output=True, text=True, timeout=300
+    )
+    assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-3000:]
+    assert "sb3_vds.MEGACallback" in (tmp_path / "ddpg" / "MazeA-v0_1" / "MazeA-v0" / "config.yml").read_text()
+    # OMEGA ran: the zoo's logs show its density and own-goal share under mega/ (no ensemble was trained).
+    assert "| mega/" in result.stdout and "chosen_log_density" in result.stdout and "own_goal_share" in result.stdout
+    assert "ensemble_updates" not in result.stdout
 
 
 def test_hyperparams_follow_the_command_line(monkeypatch):

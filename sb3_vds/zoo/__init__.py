@@ -2,6 +2,9 @@
 
     python -m rl_zoo3.train --algo tqc --env FetchPush-v4 --gym-packages sb3_vds --conf-file sb3_vds.zoo
 
+The curriculum is the conf file's name: ``sb3_vds.zoo`` (or ``sb3_vds.zoo.vds``) for VDS, ``sb3_vds.zoo.uniform``
+for plain HER, ``sb3_vds.zoo.mega`` and ``sb3_vds.zoo.omega`` for MEGA and OMEGA; everything else is the same.
+
 ``--gym-packages sb3_vds`` registers the mazes and gymnasium-robotics' Fetch ``-v4`` and Hand envs;
 ``--conf-file sb3_vds.zoo`` makes the zoo read :data:`hyperparams` here, one entry per env of
 :data:`sb3_vds.presets.ENV_DEFAULTS` and one for the zoo's ``--env`` if it is another registered goal env
@@ -30,6 +33,7 @@ with a fresh ensemble (and streams re-seeded); ``python -m sb3_vds.train --resum
 from __future__ import annotations
 
 import argparse
+import copy
 import sys
 from collections.abc import Sequence
 from typing import Any
@@ -42,6 +46,13 @@ from sb3_vds.wrapper import VecGoalCurriculum
 
 #: The VDS callback of every entry (K, N and f of the paper; the ensemble's other settings: VDSCallback's defaults).
 VDS_KWARGS: dict[str, Any] = {"ensemble_size": 3, "n_candidates": 1000, "disagreement": "std"}
+#: The callback that chooses each curriculum's goals, as the zoo's ``callback`` entry (uniform goals: none).
+CURRICULUM_CALLBACKS: dict[str, list[dict[str, dict[str, Any]]]] = {
+    "vds": [{"sb3_vds.VDSCallback": VDS_KWARGS}],
+    "mega": [{"sb3_vds.MEGACallback": {}}],
+    "omega": [{"sb3_vds.MEGACallback": {"omega": True}}],
+    "uniform": [],
+}
 
 
 def goal_curriculum(venv: VecEnv) -> VecGoalCurriculum:
@@ -63,7 +74,7 @@ def _class_path(cls: type) -> str:
     return f"{cls.__module__}.{cls.__qualname__}"
 
 
-def zoo_hyperparams(algo: str, env_ids: Sequence[str] = ()) -> dict[str, dict[str, Any]]:
+def zoo_hyperparams(algo: str, env_ids: Sequence[str] = (), curriculum: str = "vds") -> dict[str, dict[str, Any]]:
     """The zoo's hyperparameters of ``algo`` for every env of :data:`~sb3_vds.presets.ENV_DEFAULTS` and ``env_ids``.
 
     Classes are given by name (as the zoo's YAML files do), so that the zoo's saved ``config.yml`` stays
@@ -71,11 +82,15 @@ def zoo_hyperparams(algo: str, env_ids: Sequence[str] = ()) -> dict[str, dict[st
 
     :param algo: ``"ddpg"``, ``"td3"``, ``"sac"`` or ``"tqc"``
     :param env_ids: other registered goal envs (their episode length and budget: :func:`~sb3_vds.presets.env_defaults`)
+    :param curriculum: ``"vds"``, ``"uniform"`` (plain HER), ``"mega"`` or ``"omega"`` (:data:`CURRICULUM_CALLBACKS`)
     :return: ``{env_id: hyperparameters}``
     """
     algo = algo.lower()
     if algo not in ALGORITHMS:
-        raise ValueError(f"sb3_vds.zoo: VDS supports --algo {' | '.join(ALGORITHMS)}, got {algo!r}.")
+        raise ValueError(f"sb3_vds.zoo supports --algo {' | '.join(ALGORITHMS)}, got {algo!r}.")
+    if curriculum not in CURRICULUM_CALLBACKS:
+        raise ValueError(f"sb3_vds.zoo: unknown curriculum {curriculum!r}: use one of {list(CURRICULUM_CALLBACKS)}.")
+    callbacks = copy.deepcopy(CURRICULUM_CALLBACKS[curriculum])
     entries: dict[str, dict[str, Any]] = {}
     every = {**ENV_DEFAULTS, **{env_id: env_defaults(env_id) for env_id in env_ids if env_id not in ENV_DEFAULTS}}
     for env_id, defaults in every.items():
@@ -105,9 +120,10 @@ def zoo_hyperparams(algo: str, env_ids: Sequence[str] = ()) -> dict[str, dict[st
             # and goal setting inside each env's process, for --vec-env subproc.
             "env_wrapper": ["sb3_vds.seed_resets_where_needed", "sb3_vds.CurriculumGoalWrapper"],
             "vec_env_wrapper": "sb3_vds.zoo.goal_curriculum",
-            "callback": [{"sb3_vds.VDSCallback": dict(VDS_KWARGS)}],
             "monitor_kwargs": {"info_keywords": (success_key,)},
         }
+        if callbacks:
+            entries[env_id]["callback"] = callbacks
     return entries
 
 
@@ -128,16 +144,28 @@ def _command_line(argv: list[str] | None = None) -> tuple[str, str | None]:
     return str(known.algo), known.env
 
 
+def conf_hyperparams(module: str, name: str, curriculum: str) -> dict[str, dict[str, Any]]:
+    """A conf module's ``hyperparams``, built on access for the zoo's ``--algo`` and ``--env`` and ``curriculum``.
+
+    ``--conf-file sb3_vds.zoo`` (VDS) and ``sb3_vds.zoo.<curriculum>`` make the zoo read
+    ``importlib.import_module(conf_file).hyperparams`` after parsing its command line.
+
+    :param module: the conf module's name (for the error of another attribute)
+    :param name: the attribute asked for
+    :param curriculum: the module's curriculum
+    :return: :func:`zoo_hyperparams` of the command line's algorithm, with its env if sb3_vds does not ship it
+    """
+    if name != "hyperparams":
+        raise AttributeError(f"module {module!r} has no attribute {name!r}")
+    algo, env_id = _command_line()
+    if algo.lower() not in ALGORITHMS:
+        raise ValueError(
+            f"sb3_vds.zoo builds its hyperparameters for the zoo's --algo, which must be one of {list(ALGORITHMS)} "
+            f"(got {algo!r}). Outside the zoo's command line, use sb3_vds.zoo.zoo_hyperparams(algo)."
+        )
+    # The zoo imported its --gym-packages before reading the conf: a goal env of theirs is registered now.
+    return zoo_hyperparams(algo, [env_id] if env_id is not None else [], curriculum)
+
+
 def __getattr__(name: str) -> Any:
-    # ``hyperparams`` is built on access, for the algorithm the zoo runs: ``--conf-file sb3_vds.zoo`` makes
-    # the zoo read ``importlib.import_module("sb3_vds.zoo").hyperparams`` after parsing its command line.
-    if name == "hyperparams":
-        algo, env_id = _command_line()
-        if algo.lower() not in ALGORITHMS:
-            raise ValueError(
-                f"sb3_vds.zoo builds its hyperparameters for the zoo's --algo, which must be one of {list(ALGORITHMS)} "
-                f"(got {algo!r}). Outside the zoo's command line, use sb3_vds.zoo.zoo_hyperparams(algo)."
-            )
-        # The zoo imported its --gym-packages before reading the conf: a goal env of theirs is registered now.
-        return zoo_hyperparams(algo, [env_id] if env_id is not None else [])
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    return conf_hyperparams(__name__, name, "vds")
