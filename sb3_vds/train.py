@@ -27,15 +27,7 @@ import sb3_vds
 from sb3_vds.arguments import CommandLineParser, non_negative_int, positive_int
 from sb3_vds.callback import VDSCallback
 from sb3_vds.envs import MazeEnv
-from sb3_vds.experiment import (
-    RunParts,
-    build_run,
-    make_eval_env,
-    make_train_env,
-    restore_run,
-    save_final_model,
-    summarize_run,
-)
+from sb3_vds.experiment import RunParts, build_run, make_eval_env, make_train_env, restore_run, save_final_model, summarize_run
 from sb3_vds.heatmaps import HeatmapCallback
 from sb3_vds.logger import make_logger
 from sb3_vds.naming import ENSEMBLE_OPTIONS, Method, format_method
@@ -92,7 +84,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--vec-env", default="dummy", choices=("dummy", "subproc"))
     parser.add_argument("--log-dir", default=None, help="run directory (default: runs/<env>_<method>_s<seed>)")
-    parser.add_argument("--eval-freq", type=positive_int, default=None, help="env steps between evaluations")
+    parser.add_argument(
+        "--eval-freq", type=positive_int, default=None, help="env steps between evaluations (a resume: the run's)"
+    )
     parser.add_argument("--eval-episodes", type=positive_int, default=None, help="default 100 (a resume: the run's)")
     parser.add_argument(
         "--eval-envs",
@@ -197,6 +191,9 @@ def complete_args(args: argparse.Namespace, saved: dict[str, Any] | None) -> Non
                     f"{_spell(name, saved[name])}: pass that to continue the run, or train a new one in another --log-dir."
                 )
             if value is None and name in saved:
+                setattr(args, name, saved[name])
+        for name in ("eval_freq", "checkpoint_freq"):  # the run's schedule unless changed now
+            if getattr(args, name) is None and saved.get(name) is not None:
                 setattr(args, name, saved[name])
     for name, default in _NEW_RUN_DEFAULTS.items():
         if getattr(args, name) is None:

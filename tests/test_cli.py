@@ -385,6 +385,18 @@ def test_resume_in_the_default_directory_keeps_the_checkpoints_n_envs(tmp_path, 
     assert meta["timesteps"] == 200 and meta["config"]["n_envs"] == 2
 
 
+def test_resume_keeps_the_runs_evaluation_schedule_unless_told_otherwise(tmp_path):
+    log_dir = str(tmp_path / "run")
+    args = ["--env", "MazeA-v0", "--curriculum", "uniform", "--log-dir", log_dir, *TINY_CLI]
+    assert train.main([*args, "--timesteps", "200", "--eval-freq", "100"]) == 0
+    # Left out on resume: the run's --eval-freq 100 (MazeA's default would be 5000), so rows at 300 and 400.
+    assert train.main([*args, "--timesteps", "400", "--resume"]) == 0
+    # Given: the new schedule.
+    assert train.main([*args, "--timesteps", "600", "--resume", "--eval-freq", "200"]) == 0
+    rows = [int(row["timesteps"]) for row in read_rows(os.path.join(log_dir, "evaluations.csv"))]
+    assert rows == [100, 200, 300, 400, 600]
+
+
 @pytest.mark.parametrize(
     "env_id, steps, packages",
     [("PointMaze_UMaze-v3", 1200, []), ("PandaReach-v3", 200, ["--gym-packages", "panda_gym"])],
