@@ -23,6 +23,7 @@ from sb3_vds.curriculum_callback import CurriculumCallback
 from sb3_vds.ensemble import QEnsemble
 from sb3_vds.mega import CriticValue, MinimumDensitySelector
 from sb3_vds.mega_callback import MEGACallback
+from sb3_vds.run_dir import atomic_write
 from sb3_vds.selectors import resolve_disagreement
 
 #: Every map a heatmap file may hold, with its panel title, in the order the panels are drawn.
@@ -154,8 +155,9 @@ def figure_to_array(fig: Any) -> np.ndarray:
 
 
 def save_maps(path: str, maps: dict[str, np.ndarray], step: int) -> None:
-    """Store the maps of one step as ``.npz`` (what ``python -m sb3_vds.plot --heatmaps`` renders)."""
-    np.savez_compressed(path, step=np.array(step), **maps)  # type: ignore[arg-type]
+    """Store the maps of one step as ``.npz`` (what ``python -m sb3_vds.plot --heatmaps`` renders), atomically:
+    a run killed meanwhile leaves the previous files whole."""
+    atomic_write(path, lambda file: np.savez_compressed(file, step=np.array(step), **maps), binary=True)  # type: ignore[arg-type]
 
 
 class HeatmapCallback(BaseCallback):
@@ -225,5 +227,6 @@ class HeatmapCallback(BaseCallback):
         os.makedirs(self.out_dir, exist_ok=True)
         save_maps(os.path.join(self.out_dir, f"step_{step}.npz"), maps, step)
         fig = render_maps(maps, f"{self.maze.maze_name} at {step} steps")
-        fig.savefig(os.path.join(self.out_dir, f"step_{step}.png"), dpi=80)
+        png = os.path.join(self.out_dir, f"step_{step}.png")
+        atomic_write(png, lambda file: fig.savefig(file, dpi=80, format="png"), binary=True)
         self.logger.record(self.tag, Image(figure_to_array(fig), "HWC"), exclude=("stdout", "log", "json", "csv"))
