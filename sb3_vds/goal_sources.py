@@ -15,7 +15,6 @@ simplest case a ``candidate_sampler`` callable replaces ``sample_goals``.
 
 from __future__ import annotations
 
-import warnings
 from collections.abc import Callable
 from typing import Any, SupportsFloat
 
@@ -25,7 +24,6 @@ import numpy as np
 from sb3_vds.goal_checks import OWN_GOAL_ENV_ROUTE, check_candidates
 from sb3_vds.panda import is_panda_task_env, panda_goals, set_panda_goal
 from sb3_vds.robotics_mazes import is_robotics_maze, robotics_maze_goals, set_robotics_maze_goal
-from sb3_vds.seeded_resets import SeededResets, reseeds_every_reset
 from sb3_vds.worker_errors import INFO_KEY, WorkerError, run_captured
 
 #: ``candidate_sampler(env, n, rng) -> goals (n, goal_dim)``: draws candidates for an unsupported env
@@ -169,14 +167,6 @@ class GoalSource:
     def __init__(self, env: gym.Env, candidate_sampler: CandidateSampler | None = None) -> None:
         self.env = env
         unwrapped: Any = env.unwrapped
-        if reseeds_every_reset(env) and not _has_wrapper(env, SeededResets):
-            warnings.warn(
-                f"{type(unwrapped).__name__} reseeds from OS entropy at every reset without a seed (panda-gym), so the "
-                "episodes after the first differ from run to run whatever the seed: wrap each env, for training and "
-                "evaluation, in sb3_vds.SeededResets (make_vec_env(..., seed=s, wrapper_class=SeededResets)).",
-                UserWarning,
-                stacklevel=3,
-            )
         self._own_set_goal = env.has_wrapper_attr("set_goal")
         # The env's own methods, or those of a wrapper such as CurriculumGoalWrapper (then with its sampler).
         self._native = candidate_sampler is None and env.has_wrapper_attr("sample_goals") and self._own_set_goal
@@ -243,15 +233,6 @@ class GoalSource:
         # gymnasium-robotics: reset() set self.goal = self._sample_goal(); step() reads self.goal.
         unwrapped.goal = np.array(goal, dtype=np.asarray(unwrapped.goal).dtype).reshape(np.shape(unwrapped.goal))
         return None
-
-
-def _has_wrapper(env: gym.Env, wrapper: type[gym.Wrapper]) -> bool:
-    """Whether ``wrapper`` is among the gym wrappers around ``env``'s core."""
-    while isinstance(env, gym.Wrapper):
-        if isinstance(env, wrapper):
-            return True
-        env = env.env
-    return False
 
 
 class CurriculumGoalWrapper(gym.Wrapper):

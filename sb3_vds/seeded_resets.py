@@ -11,9 +11,14 @@ outside the env.
 
 from __future__ import annotations
 
+import warnings
 from typing import Any
 
 import gymnasium as gym
+from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
+
+#: The package whose envs reseed at every unseeded reset.
+_RESEEDING_PACKAGE = "panda_gym."
 
 
 def reseeds_every_reset(env: gym.Env) -> bool:
@@ -22,7 +27,7 @@ def reseeds_every_reset(env: gym.Env) -> bool:
     :param env: an environment, wrapped or not
     :return: True where :class:`SeededResets` is needed for a seeded run to repeat
     """
-    return type(env.unwrapped).__module__.startswith("panda_gym.")
+    return type(env.unwrapped).__module__.startswith(_RESEEDING_PACKAGE)
 
 
 class SeededResets(gym.Wrapper):
@@ -64,3 +69,35 @@ def seed_resets_where_needed(env: gym.Env) -> gym.Env:
     :return: ``SeededResets(env)`` where :func:`reseeds_every_reset`, else ``env``
     """
     return SeededResets(env) if reseeds_every_reset(env) else env
+
+
+def warn_unless_seeded(venv: VecEnv, stacklevel: int = 2) -> None:
+    """Warn, in this process, if an env of ``venv`` reseeds at every unseeded reset without :class:`SeededResets`.
+
+    Every wrapper of the env counts, wherever it sits (SB3's ``env_is_wrapped``), so that an env built in a
+    ``SubprocVecEnv`` worker is judged here, where its user sees the warning.
+
+    :param venv: the vec env (not a ``VecEnvWrapper``: the envs' own container)
+    :param stacklevel: as ``warnings.warn`` takes it, counted from the caller of this function
+    """
+    if isinstance(venv, DummyVecEnv):
+        reseeds = [reseeds_every_reset(env) for env in venv.envs]
+    else:
+        # An env in another process: its registration names its class (one built without gym.make is not seen).
+        entry_points = [getattr(spec, "entry_point", None) for spec in venv.get_attr("spec")]
+        reseeds = [_entry_module(entry_point).startswith(_RESEEDING_PACKAGE) for entry_point in entry_points]
+    if any(needs and not wrapped for needs, wrapped in zip(reseeds, venv.env_is_wrapped(SeededResets), strict=True)):
+        warnings.warn(
+            "panda-gym's envs reseed from OS entropy at every reset without a seed, so the episodes after the first "
+            "differ from run to run whatever the seed: wrap each env, for training and evaluation, in "
+            "sb3_vds.SeededResets (make_vec_env(..., seed=s, wrapper_class=SeededResets)).",
+            UserWarning,
+            stacklevel=stacklevel + 1,
+        )
+
+
+def _entry_module(entry_point: Any) -> str:
+    """The module of a registered entry point (``"module:Class"`` or the class itself); "" for none."""
+    if isinstance(entry_point, str):
+        return entry_point.split(":")[0] + "."
+    return f"{getattr(entry_point, '__module__', '')}."

@@ -14,6 +14,7 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepR
 from sb3_vds._validation import check_int
 from sb3_vds.goal_checks import check_candidates
 from sb3_vds.goal_sources import CandidateSampler, GoalSource
+from sb3_vds.seeded_resets import warn_unless_seeded
 from sb3_vds.selectors import GoalSelector, UniformGoalSelector
 from sb3_vds.worker_errors import raise_info_errors, raise_worker_error
 
@@ -129,7 +130,6 @@ class VecGoalCurriculum(VecEnvWrapper):
                 "use VecGoalCurriculum(make_vec_env(env_id, n_envs=2)) or VecGoalCurriculum(DummyVecEnv([lambda: env]))."
             )
         check_goal_observation_space(venv)
-        n_candidates = check_int("VecGoalCurriculum", "n_candidates", n_candidates, 1, 1000)
         if selector is not None and not callable(getattr(selector, "select", None)):
             raise TypeError(
                 f"VecGoalCurriculum: selector must be a GoalSelector (e.g. sb3_vds.UniformGoalSelector()), "
@@ -161,6 +161,7 @@ class VecGoalCurriculum(VecEnvWrapper):
             seed = pending[0] if pending and pending[0] is not None else None
         self._rng = np.random.default_rng(None if seed is None else [seed, 0x5653])
         self._sources = self._make_sources(layer, candidate_sampler)
+        warn_unless_seeded(layer, stacklevel=2)
         #: The goal of every episode that took at least one step, in order (for analysis; not saved). A goal enters
         #: it at its episode's first action, so a goal chosen at the end of ``learn`` is not counted (:meth:`pending_goals`).
         self.chosen_goals: list[np.ndarray] = []

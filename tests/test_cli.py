@@ -414,4 +414,4 @@ def test_cli_trains_goal_envs_sb3_vds_does_not_ship(env_id, steps, packages, tmp
     assert summary["timesteps"] == steps and summary["curriculum_update_seconds"] > 0
     assert [int(row["timesteps"]) for row in read_rows(os.path.join(log_dir, "evaluations.csv"))] == [steps]
     # panda-gym's envs are wrapped in SeededResets (training and evaluation), so nothing warns of its reseeding.
-    assert not [w for w in recwarn if "reseeds from OS entropy" in str(w.message)]
+    assert not [w for w in recwarn if "reseed from OS entropy" in str(w.message)]

@@ -364,13 +364,16 @@ def test_seeded_resets_repeat_panda_episodes_from_the_seed():
     assert isinstance(seed_resets_where_needed(env), SeededResets)
     maze = gym.make("MazeA-v0")
     assert seed_resets_where_needed(maze) is maze
-    # Without it, sb3_vds says what to do (the placements would differ from run to run).
-    with pytest.warns(UserWarning, match=r"reseeds from OS entropy.*SeededResets"):
-        GoalSource(env)
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        GoalSource(SeededResets(env))  # no warning
     env.close()
+    # Without it, the curriculum says what to do (the placements would differ from run to run), pointing at the
+    # user's line; SeededResets anywhere among the env's wrappers silences it.
+    with pytest.warns(UserWarning, match=r"reseed from OS entropy.*SeededResets") as caught:
+        VecGoalCurriculum(make_vec_env("PandaPush-v3", n_envs=1), n_candidates=8).close()
+    assert [w.filename for w in caught if "reseed" in str(w.message)] == [__file__]
+    for wrapper_class in (SeededResets, lambda env: SeededResets(CurriculumGoalWrapper(env))):
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            VecGoalCurriculum(make_vec_env("PandaPush-v3", n_envs=1, wrapper_class=wrapper_class), n_candidates=8).close()
 
 
 def test_subproc_panda_matches_dummy():
@@ -382,17 +385,20 @@ def test_subproc_panda_matches_dummy():
     # without it the object lands elsewhere in each run after the first episode (and, within 0.05 of the new
     # goal, ends that episode early).
     dummy = VecGoalCurriculum(make_vec_env("PandaPush-v3", n_envs=2, wrapper_class=SeededResets, **kwargs), n_candidates=8)
-    subproc = VecGoalCurriculum(
+
+    def in_workers(n_envs, wrapper_class):
         # "module:id": each worker imports panda_gym (its own process has not registered the ids).
-        make_vec_env(
-            "panda_gym:PandaPush-v3",
-            n_envs=2,
-            vec_env_cls=SubprocVecEnv,
-            wrapper_class=lambda env: CurriculumGoalWrapper(SeededResets(env)),
-            **kwargs,
-        ),
-        n_candidates=8,
-    )
+        venv = make_vec_env("panda_gym:PandaPush-v3", n_envs, vec_env_cls=SubprocVecEnv, wrapper_class=wrapper_class, **kwargs)
+        return VecGoalCurriculum(venv, n_candidates=8)
+
+    # The envs of the workers are judged in this process: warned of without SeededResets, not with it.
+    with pytest.warns(UserWarning, match=r"reseed from OS entropy") as caught:
+        in_workers(1, CurriculumGoalWrapper).close()
+    assert [w.filename for w in caught if "reseed" in str(w.message)] == [__file__]
+    with warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter("always")
+        subproc = in_workers(2, lambda env: CurriculumGoalWrapper(SeededResets(env)))
+    assert not [w for w in seen if "reseed" in str(w.message)]
     try:
         shown = []
         for env in (dummy, subproc):

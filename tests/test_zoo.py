@@ -143,7 +143,7 @@ def test_zoo_trains_goal_envs_sb3_vds_does_not_ship(env_id, steps, packages, tmp
     updates = [int(line.split("|")[2]) for line in result.stdout.splitlines() if "ensemble_updates" in line]
     assert updates and updates[-1] > 0
     # panda-gym's envs run under SeededResets (the conf's env_wrapper), so nothing warns of their reseeding.
-    assert "reseeds from OS entropy" not in result.stderr
+    assert "reseed from OS entropy" not in result.stderr
 
 
 def test_vds_drives_the_training_env_only(tmp_path, monkeypatch):
