@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import importlib.util
 from typing import NoReturn
 
 
@@ -24,6 +25,21 @@ def positive_int(text: str) -> int:
 def non_negative_int(text: str) -> int:
     """An integer of at least 0, or argparse's error naming the value."""
     return _int_at_least(text, 0, "0 or more")
+
+
+def feature_switch(value: bool | None, flag: str, modules: tuple[str, ...]) -> bool:
+    """Resolve an on/off option that is on by default where the packages it needs are installed.
+
+    :param value: the option's value (None: left out)
+    :param flag: the option, e.g. ``"--tensorboard"``
+    :param modules: the modules it needs (``sb3_vds[extra]`` installs them)
+    :return: whether the option is on
+    :raises ImportError: for the option given without its modules, naming how to install them or turn it off
+    """
+    missing = [module for module in modules if importlib.util.find_spec(module) is None]
+    if value and missing:
+        raise ImportError(f"{flag} needs {', '.join(missing)}: pip install 'sb3_vds[extra]', or pass --no-{flag[2:]}.")
+    return not missing if value is None else value
 
 
 class CommandLineParser(argparse.ArgumentParser):

@@ -137,7 +137,9 @@ class MEGACallback(CurriculumCallback):
             horizon = getattr(curriculum.get_attr("spec", indices=[0])[0], "max_episode_steps", None)
             if horizon is None:
                 raise ValueError("MEGACallback: the env has no time limit (spec.max_episode_steps): pass max_episode_steps=T.")
-        self._offset = value_offset(reward_convention(curriculum), model.gamma)
+        # The cutoff compares Q with returns of sparse rewards (its schedule's -T .. 0 scale).
+        needs = ("MEGACallback's achievability cutoff reads Q as a sparse return", "Use another curriculum (uniform, vds)")
+        self._offset = value_offset(reward_convention(curriculum, needs), model.gamma)
         self.cutoff = CutoffSchedule(model.gamma, int(horizon))
         goal_space = curriculum.observation_space.spaces["desired_goal"]  # type: ignore[attr-defined]
         assert isinstance(goal_space, spaces.Box)

@@ -354,7 +354,7 @@ def sb3_plain_kwargs(
     :param her: use ``HerReplayBuffer``
     :param n_actions: action dimension (for the Gaussian noise of DDPG/TD3)
     :param env: the training env: T from its time limit, ``learning_starts`` one episode per env (as
-        :func:`her_paper_kwargs`)
+        :func:`her_original_kwargs`)
     :return: keyword arguments for ``Algo(env=env, **kwargs)``, including ``policy``
     """
     import numpy as np

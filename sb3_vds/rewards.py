@@ -55,10 +55,18 @@ def _base_goal(space: spaces.Space | None, rng: np.random.Generator) -> np.ndarr
     return np.where(finite, inside, rng.standard_normal(space.shape))
 
 
-def reward_convention(env: gym.Env | VecEnv) -> str:
+#: What a clipped TD target needs of the rewards, and what to do without it (:func:`reward_convention`'s default).
+CLIP_NEEDS = (
+    "a clipped target range would be wrong",
+    "Turn target clipping off (VDSCallback(clip_return=False), target_q_clip=None)",
+)
+
+
+def reward_convention(env: gym.Env | VecEnv, needs: tuple[str, str] = CLIP_NEEDS) -> str:
     """The sparse-reward convention of ``env``: :data:`MINUS_ONE_ZERO` or :data:`ZERO_ONE`.
 
     :param env: a goal env (wrapped or not) or a vec env of them (env 0 is probed)
+    :param needs: for the error about other rewards, ``(why the caller needs sparse rewards, what else to do)``
     :return: ``"-1/0"`` or ``"0/1"``
     :raises ValueError: for any other reward (dense rewards, other values), naming the fix
     """
@@ -94,8 +102,8 @@ def reward_convention(env: gym.Env | VecEnv) -> str:
         return ZERO_ONE
     raise ValueError(
         f"The env's rewards are neither sparse -1/0 nor 0/1 (compute_reward gave {sorted(values)[:6]} from the goal "
-        "outwards): a clipped target range would be wrong. Turn target clipping off (VDSCallback(clip_return=False), "
-        "target_q_clip=None), or give the env a reward_convention attribute ('-1/0' or '0/1') if its rewards are sparse."
+        f"outwards): {needs[0]}. {needs[1]}, or give the env a reward_convention attribute ('-1/0' or '0/1') if its "
+        "rewards are sparse."
     )
 
 
@@ -153,5 +161,5 @@ def check_target_clip(target_q_clip: tuple[float, float] | None, env: gym.Env | 
         raise ValueError(
             f"The policy clips target Q-values to {tuple(target_q_clip)}, but the env's {convention} rewards give returns "
             f"in ({low:g}, {high:g}): build the policy with target_q_clip=({low:g}, {high:g}) "
-            "(sb3_vds.presets.her_paper_kwargs(algo, env=env) does), or target_q_clip=None."
+            "(sb3_vds.presets.her_kwargs(algo, env=env) does), or target_q_clip=None."
         )

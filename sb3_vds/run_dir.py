@@ -9,11 +9,12 @@ A run directory (``python -m sb3_vds.train --log-dir DIR``) holds::
     final_model.zip   the final model, with the curriculum's state
     heatmaps/         the mazes' frontier heatmaps (--heatmap-freq)
     checkpoint/       model.zip, replay_buffer.pkl, chosen_goals.npy, random_state.pkl, meta.json
+    events.out.tfevents.*  TensorBoard's log (--tensorboard), one file per start or resume
 
-Every file is written to a temporary file, fsynced and renamed over the old one, so that a process killed at
-any instant leaves either the old or the new version. A checkpoint is written into ``checkpoint.tmp/`` and
-swapped in by two renames; it counts as complete only when its ``meta.json`` parses and every file that
-meta.json lists is there with the size it records.
+Every file but TensorBoard's (appended to; its reader skips a record cut short) is written to a temporary file,
+fsynced and renamed over the old one, so a process killed at any instant leaves the old or the new version. A
+checkpoint is written into ``checkpoint.tmp/`` and swapped in by two renames; it counts as complete only when
+its ``meta.json`` parses and every file that meta.json lists is there with the size it records.
 """
 
 from __future__ import annotations
@@ -44,6 +45,8 @@ CHOSEN_GOALS_FILE = "chosen_goals.npy"
 RANDOM_STATE_FILE = "random_state.pkl"
 META_FILE = "meta.json"
 
+#: How TensorBoard's event files are named; ``--overwrite`` removes them too (else TensorBoard shows both runs).
+TENSORBOARD_PREFIX = "events.out.tfevents."
 #: What a run writes into its directory (``--overwrite`` removes them first).
 RUN_OUTPUTS = (EVALUATIONS_FILE, PROGRESS_FILE, SUMMARY_FILE, FINAL_MODEL_FILE, HEATMAPS_DIR, CHECKPOINT_DIR, RUN_FILE)
 
@@ -233,8 +236,9 @@ class RunDirectory:
     def clear(self) -> None:
         """Remove everything a run writes (``--overwrite``)."""
         os.makedirs(self.path, exist_ok=True)
-        if os.path.exists(self.file(FINAL_MODEL_TMP_FILE)):
-            os.remove(self.file(FINAL_MODEL_TMP_FILE))
+        for name in os.listdir(self.path):
+            if name.startswith(TENSORBOARD_PREFIX) or name == FINAL_MODEL_TMP_FILE:
+                os.remove(self.file(name))
         for name in RUN_OUTPUTS:
             path = self.file(name)
             for candidate in (path, f"{path}.tmp", f"{path}.old"):

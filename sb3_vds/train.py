@@ -24,7 +24,7 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 import sb3_vds
-from sb3_vds.arguments import CommandLineParser, non_negative_int, positive_int
+from sb3_vds.arguments import CommandLineParser, feature_switch, non_negative_int, positive_int
 from sb3_vds.callback import VDSCallback
 from sb3_vds.envs import MazeEnv
 from sb3_vds.experiment import RunParts, build_run, make_eval_env, make_train_env, restore_run, save_final_model, summarize_run
@@ -124,8 +124,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--buffer-size", type=positive_int, default=None, help="replay buffer size; with --resume, a larger one grows it"
     )
     parser.add_argument("--torch-threads", type=positive_int, default=1)
-    parser.add_argument("--progress-bar", action=argparse.BooleanOptionalAction, default=True)
-    parser.add_argument("--tensorboard", action=argparse.BooleanOptionalAction, default=True)
+    parser.add_argument("--progress-bar", action=argparse.BooleanOptionalAction, help="default: on where tqdm, rich are")
+    parser.add_argument("--tensorboard", action=argparse.BooleanOptionalAction, help="default: on where tensorboard is")
     parser.add_argument("--verbose", type=int, default=1)
     parser.add_argument("--debug", action="store_true", help="show the traceback of an error")
     return parser
@@ -228,6 +228,8 @@ def check_args(args: argparse.Namespace) -> None:
     """Refuse option values that would fail later, naming the option to change."""
     if args.tau is not None and not 0.0 < args.tau <= 1.0:
         raise UsageError(f"--tau {args.tau}: the Polyak coefficient (SB3 convention) must be in (0, 1].")
+    args.progress_bar = feature_switch(args.progress_bar, "--progress-bar", ("tqdm", "rich"))
+    args.tensorboard = feature_switch(args.tensorboard, "--tensorboard", ("tensorboard",))
     if args.resume and args.overwrite:
         raise UsageError("--resume continues the run in --log-dir and --overwrite replaces it: pass one of them.")
     if args.ensemble_size is not None and args.ensemble_size < 2:

@@ -215,8 +215,11 @@ def test_cli_refuses_to_lose_or_mix_runs(tmp_path, capsys):
     # Options left out keep the checkpoint's; --overwrite starts the run again.
     assert train.main([*args, "--resume", "--timesteps", "200"]) == 0
     assert len(read_rows(os.path.join(log_dir, "evaluations.csv"))) == 2
+    # TensorBoard's event files go too (TensorBoard would show the old run's curves beside the new one's).
+    open(os.path.join(log_dir, "events.out.tfevents.1.host.1.0"), "wb").close()
     assert train.main([*args, "--overwrite"]) == 0
     assert len(read_rows(os.path.join(log_dir, "evaluations.csv"))) == 1
+    assert not [name for name in os.listdir(log_dir) if name.startswith("events.out.tfevents.")]
 
 
 def test_method_names_spell_the_variant():

@@ -202,3 +202,27 @@ def test_resume_trains_a_run_stopped_before_its_first_checkpoint_again(base_run:
     assert train.main([*BASE, "--log-dir", log_dir, "--resume"]) == 0
     assert "stopped before its first checkpoint was complete: training it again from step 0" in capfd.readouterr().err
     assert train.RunDirectory(log_dir).read_evaluations()[-1]["timesteps"] == 200
+
+
+def test_tensorboard_and_progress_bar_are_on_where_installed(monkeypatch: Any) -> None:
+    import importlib.util
+
+    base = ["--env", "MazeA-v0", "--log-dir", "unused"]
+
+    def resolved(*extra: str) -> tuple[bool, bool]:
+        args = train.build_parser().parse_args([*base, *extra])
+        train.check_args(args)
+        return args.tensorboard, args.progress_bar
+
+    assert resolved() == (True, True)  # this environment has sb3_vds[extra]
+    assert resolved("--no-tensorboard", "--no-progress-bar") == (False, False)
+    # A plain `pip install sb3_vds` has neither: left out, they are off; asked for, the error says what to install.
+    real_find_spec = importlib.util.find_spec
+    absent = {"tensorboard", "tqdm", "rich"}
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name in absent else real_find_spec(name, *a))
+    assert resolved() == (False, False)
+    install = r"pip install 'sb3_vds\[extra\]', or pass"
+    with pytest.raises(ImportError, match=rf"--tensorboard needs tensorboard: {install} --no-tensorboard"):
+        resolved("--tensorboard")
+    with pytest.raises(ImportError, match=rf"--progress-bar needs tqdm, rich: {install} --no-progress-bar"):
+        resolved("--progress-bar")

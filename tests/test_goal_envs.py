@@ -13,7 +13,7 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
 import sb3_vds  # noqa: F401  (registers the mazes and gymnasium_robotics)
-from sb3_vds import CurriculumGoalWrapper, GoalSource, VDSCallback, VecGoalCurriculum
+from sb3_vds import CurriculumGoalWrapper, GoalSource, MEGACallback, VDSCallback, VecGoalCurriculum
 from sb3_vds.evaluation import evaluate_success
 from sb3_vds.goal_sources import builtin_candidate_sampler
 from sb3_vds.presets import her_original_kwargs
@@ -589,6 +589,12 @@ def test_reward_conventions_and_target_clips():
     assert reward_convention(maze) == ZERO_ONE
     with pytest.raises(ValueError, match=r"neither sparse -1/0 nor 0/1.*clip_return=False"):
         reward_convention(gym.make("FetchReachDense-v4"))
+    # MEGA's cutoff needs them too, and says so in its own terms (it has no clip to turn off).
+    dense_env = VecGoalCurriculum(make_vec_env("FetchReachDense-v4"))
+    dense = DDPG("MultiInputPolicy", dense_env, replay_buffer_class=HerReplayBuffer)
+    with pytest.raises(ValueError, match=r"nor 0/1.*MEGACallback's achievability cutoff.*another curriculum") as raised:
+        dense.learn(1, callback=MEGACallback())
+    assert "clip_return" not in str(raised.value)
     kwargs = her_original_kwargs("ddpg", env=maze)
     assert kwargs["policy_kwargs"]["target_q_clip"] == pytest.approx((0.0, 300.0))
     assert kwargs["learning_starts"] == 600 and kwargs["gamma"] == pytest.approx(1 - 1 / 300)
