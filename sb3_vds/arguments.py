@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import argparse
 import importlib.util
-from typing import NoReturn
+from collections.abc import Sequence
+from typing import Any, NoReturn
 
 
 def _int_at_least(text: str, minimum: int, wording: str) -> int:
@@ -40,6 +41,29 @@ def feature_switch(value: bool | None, flag: str, modules: tuple[str, ...]) -> b
     if value and missing:
         raise ImportError(f"{flag} needs {', '.join(missing)}: pip install 'sb3_vds[extra]', or pass --no-{flag[2:]}.")
     return not missing if value is None else value
+
+
+class DeprecatedAlias(argparse.Action):
+    """An option's old name: it sets the new option, and ``namespace.deprecated_names`` records it for a warning.
+
+    The command warns after parsing (argparse's own frames would hide a DeprecationWarning raised here).
+
+    :param option_strings: the old names
+    :param dest: the new option's destination
+    :param new: the new option, as the warning names it
+    :param kwargs: as ``argparse.Action`` takes them
+    """
+
+    def __init__(self, option_strings: Sequence[str], dest: str, new: str, **kwargs: Any) -> None:
+        super().__init__(option_strings, dest, help=argparse.SUPPRESS, **kwargs)
+        self.new = new
+
+    def __call__(
+        self, parser: argparse.ArgumentParser, namespace: argparse.Namespace, values: Any, option: Any = None
+    ) -> None:
+        """Set the new option's value and record the old name."""
+        setattr(namespace, self.dest, values)
+        namespace.deprecated_names = [*getattr(namespace, "deprecated_names", []), (option, self.new)]
 
 
 class CommandLineParser(argparse.ArgumentParser):

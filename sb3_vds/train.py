@@ -24,7 +24,7 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 import sb3_vds
-from sb3_vds.arguments import CommandLineParser, feature_switch, non_negative_int, positive_int
+from sb3_vds.arguments import CommandLineParser, DeprecatedAlias, feature_switch, non_negative_int, positive_int
 from sb3_vds.callback import VDSCallback
 from sb3_vds.envs import MazeEnv
 from sb3_vds.experiment import RunParts, build_run, make_eval_env, make_train_env, restore_run, save_final_model, summarize_run
@@ -66,7 +66,7 @@ def build_parser() -> argparse.ArgumentParser:
         choices=CURRICULA,
         help="vds (default), uniform (plain HER), mega or omega (MEGA/OMEGA, Pitis et al. 2020)",
     )
-    parser.add_argument("--sampler", dest="curriculum", choices=CURRICULA, help=argparse.SUPPRESS)  # deprecated alias
+    parser.add_argument("--sampler", dest="curriculum", choices=CURRICULA, action=DeprecatedAlias, new="--curriculum")
     parser.add_argument("--no-her", action="store_const", const=True, default=None, help="DictReplayBuffer, no relabelling")
     parser.add_argument(
         "--config",
@@ -89,10 +89,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--eval-episodes", type=positive_int, default=None, help="default 100 (a resume: the run's)")
     parser.add_argument(
-        "--eval-envs",
-        type=positive_int,
-        default=None,
-        help="parallel envs of the evaluation (default 10; a resume: the run's)",
+        "--eval-envs", type=positive_int, default=None, help="parallel eval envs (default 10; a resume: the run's)"
     )
     parser.add_argument(
         "--checkpoint-freq",
@@ -102,10 +99,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--resume", action="store_true", help="continue from the run directory's last checkpoint")
     parser.add_argument("--overwrite", action="store_true", help="replace the run already in --log-dir (default: refuse)")
+    presets = sorted(ENSEMBLE_PRESETS)
+    parser.add_argument("--ensemble-preset", default=None, choices=presets, help="paper: the paper's ensemble")
     parser.add_argument(
-        "--ensemble-preset", default=None, choices=sorted(ENSEMBLE_PRESETS), help="paper: the paper's ensemble"
+        "--vds-preset", dest="ensemble_preset", choices=presets, action=DeprecatedAlias, new="--ensemble-preset"
     )
-    parser.add_argument("--vds-preset", dest="ensemble_preset", choices=sorted(ENSEMBLE_PRESETS), help=argparse.SUPPRESS)
     parser.add_argument("--ensemble-size", type=positive_int, default=None)
     parser.add_argument("--n-candidates", type=positive_int, default=None)
     parser.add_argument("--disagreement", default=None, choices=sorted(DISAGREEMENT_FUNCTIONS))
@@ -172,6 +170,8 @@ def complete_args(args: argparse.Namespace, saved: dict[str, Any] | None) -> Non
     :param args: the parsed arguments (completed in place)
     :param saved: the checkpoint's recorded arguments when resuming, else None
     """
+    for old, new in getattr(args, "deprecated_names", ()):
+        warnings.warn(f"{old} is deprecated (removed in 0.6): use {new}", DeprecationWarning, stacklevel=2)
     if args.config in _OLD_CONFIG_NAMES:
         new = _OLD_CONFIG_NAMES[args.config]
         warnings.warn(

@@ -237,8 +237,14 @@ def test_method_names_spell_the_variant():
     assert name("--tau", "0.05", "--ensemble-hidden", "64", "64", "--ensemble-updates-per-step", "0.5") == "ddpg+her+vds"
     assert name("--ensemble-hidden", "32", "--ensemble-updates-per-step", "1") == "ddpg+her+vds[hidden=32,u=1]"
     # The deprecated spellings of 0.4 still train what they named then.
-    with pytest.warns(DeprecationWarning):
+    with pytest.warns(DeprecationWarning) as caught:
         assert name("--sampler", "uniform", "--config", "paper") == "ddpg+her[original-her]"
+        assert name("--vds-preset", "paper") == "ddpg+her+vds[paper-ensemble]"
+    assert sorted(str(w.message) for w in caught) == [
+        "--config paper is deprecated (removed in 0.6): use --config original-her",
+        "--sampler is deprecated (removed in 0.6): use --curriculum",
+        "--vds-preset is deprecated (removed in 0.6): use --ensemble-preset",
+    ]
 
 
 def test_recover_checkpoint_prefers_the_finished_swap(tmp_path):
