@@ -22,6 +22,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import gymnasium as gym
+import numpy as np
 from stable_baselines3 import DDPG, SAC, TD3, HerReplayBuffer
 from stable_baselines3.common.noise import NormalActionNoise
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
@@ -234,14 +235,16 @@ def her_kwargs(
     :param max_episode_steps: T, the episode length (gamma = 1 - 1/T; one cycle is T steps per env)
     :param her: use ``HerReplayBuffer`` (else SB3's plain ``DictReplayBuffer``: the "no HER" ablation)
     :param config: ``"default"``, ``"original-her"`` or ``"sb3"``
-    :param n_actions: the action dimension (``"sb3"`` only: DDPG/TD3's Gaussian action noise)
+    :param n_actions: the action dimension (``"sb3"`` only: DDPG/TD3's Gaussian action noise; default: ``env``'s)
     :param env: the training env: T, the target clip and ``learning_starts`` follow it (see :func:`her_original_kwargs`)
     :return: keyword arguments for ``Algo(env=env, **kwargs)``, including ``policy``
     """
     if config == "sb3":
-        if n_actions is None:
-            raise ValueError("her_kwargs(config='sb3') needs n_actions (the env's action dimension) for the action noise.")
-        return sb3_plain_kwargs(algo, max_episode_steps, her=her, n_actions=n_actions, env=env)
+        if n_actions is None and env is not None:
+            n_actions = int(np.prod(env.action_space.shape or ()))
+        if n_actions is None and algo in ("ddpg", "td3"):
+            raise ValueError("her_kwargs(config='sb3') needs n_actions (the action dimension) or env= for the action noise.")
+        return sb3_plain_kwargs(algo, max_episode_steps, her=her, n_actions=n_actions or 1, env=env)
     if config not in CONFIGS:
         raise ValueError(f"Unknown configuration {config!r}: use one of {list(CONFIGS)}.")
     kwargs = her_original_kwargs(algo, max_episode_steps, her=her, env=env)
@@ -357,7 +360,6 @@ def sb3_plain_kwargs(
         :func:`her_original_kwargs`)
     :return: keyword arguments for ``Algo(env=env, **kwargs)``, including ``policy``
     """
-    import numpy as np
 
     algo = algo.lower()
     algorithm_class(algo)

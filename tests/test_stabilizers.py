@@ -9,7 +9,7 @@ import sb3_vds  # noqa: F401
 from sb3_vds import VDSCallback, VecGoalCurriculum
 from sb3_vds.normalization import NormalizedCombinedExtractor, ObsNormalizer, RunningMeanStd
 from sb3_vds.policies import HerSACPolicy, HerTD3Policy
-from sb3_vds.presets import CYCLE_EQUIVALENT_TAU, her_original_kwargs, paper_n_envs, sb3_plain_kwargs
+from sb3_vds.presets import CYCLE_EQUIVALENT_TAU, her_kwargs, her_original_kwargs, paper_n_envs, sb3_plain_kwargs
 
 
 def small_paper_kwargs(algo="ddpg"):
@@ -219,6 +219,12 @@ def test_presets_spell_out_the_original_settings():
     assert [paper_n_envs(algo) for algo in ("ddpg", "td3", "sac", "tqc")] == [2, 2, 1, 1]
     assert "replay_buffer_class" not in her_original_kwargs("ddpg", her=False)
     assert sb3_plain_kwargs("ddpg")["tau"] == 0.05
+    # Plain SB3's DDPG noise takes the action dimension from the env; SAC has no noise to size.
+    fetch = make_vec_env("FetchPush-v4")
+    assert her_kwargs("ddpg", config="sb3", env=fetch)["action_noise"]._mu.shape == (4,)
+    assert "action_noise" not in her_kwargs("sac", config="sb3")
+    with pytest.raises(ValueError, match=r"needs n_actions \(the action dimension\) or env="):
+        her_kwargs("td3", config="sb3")
     for preset in (her_original_kwargs, paper_n_envs):
         with pytest.raises(ValueError, match="Unsupported algorithm"):
             preset("ppo")

@@ -1,4 +1,4 @@
-"""RL Baselines3 Zoo configuration: HER + VDS with the paper's settings, from the zoo's command line alone::
+"""RL Baselines3 Zoo configuration: HER + a goal curriculum in the default configuration, from the zoo's command line::
 
     python -m rl_zoo3.train --algo tqc --env FetchPush-v4 --gym-packages sb3_vds --conf-file sb3_vds.zoo
 
@@ -11,7 +11,8 @@ for plain HER, ``sb3_vds.zoo.mega`` and ``sb3_vds.zoo.omega`` for MEGA and OMEGA
 (its episode length from its spec): the default configuration (:func:`sb3_vds.presets.her_kwargs`, the
 benchmarks' DDPG+HER baseline), the paper's number of envs (:func:`sb3_vds.presets.paper_n_envs`: 2 for
 ddpg/td3, 1 for sac/tqc), the default budget, the training env wrapped in a :class:`~sb3_vds.VecGoalCurriculum`
-(``vec_env_wrapper``) driven by a :class:`~sb3_vds.VDSCallback` (``callback``), and ``is_success`` written
+(``vec_env_wrapper``) driven by the curriculum's callback (``callback``: :class:`~sb3_vds.VDSCallback`,
+:class:`~sb3_vds.MEGACallback`, none for uniform goals), and ``is_success`` written
 to the monitor files (``monitor_kwargs``; the zoo does so only for old robotics entry points).
 
 The algorithm: the zoo gives a conf module no algorithm (its own configs are one YAML file per algorithm),
@@ -22,9 +23,9 @@ holding ``hyperparams = sb3_vds.zoo.zoo_hyperparams("tqc")``.
 
 The evaluation env: the zoo wraps its ``EvalCallback`` env in the same ``vec_env_wrapper``.
 :func:`goal_curriculum` starts every curriculum with the uniform sampler and one candidate per episode,
-which is the env's own goal distribution; only the VDS callback, which attaches to the model's env (the
-training env), switches a curriculum to value disagreement with N candidates. So the zoo's ``eval/``
-success is measured on uniform goals.
+which is the env's own goal distribution; only the curriculum's callback, which attaches to the model's env
+(the training env), switches a curriculum to its selector and N candidates. So the zoo's ``eval/`` success is
+measured on uniform goals.
 
 Not covered: the zoo's ``model.save`` stores no curriculum state, so ``--trained-agent`` (``-i``) resumes
 with a fresh ensemble (and streams re-seeded); ``python -m sb3_vds.train --resume`` restores both.
@@ -59,7 +60,7 @@ def goal_curriculum(venv: VecEnv) -> VecGoalCurriculum:
     """The zoo's ``vec_env_wrapper``: a uniform :class:`~sb3_vds.VecGoalCurriculum` with one candidate per episode.
 
     On the evaluation env it stays so (the env's own goal distribution); on the training env the
-    :class:`~sb3_vds.VDSCallback` plugs in its sampler and N. The curriculum's generator is seeded from the
+    curriculum's callback plugs in its selector and N. The curriculum's generator is seeded from the
     seed the zoo gave ``make_vec_env`` (the model's seed replaces it on the training env), so that
     evaluation goals repeat with ``--seed``.
 
