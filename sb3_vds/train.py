@@ -170,7 +170,7 @@ def complete_args(args: argparse.Namespace, saved: dict[str, Any] | None) -> Non
     :param args: the parsed arguments (completed in place)
     :param saved: the checkpoint's recorded arguments when resuming, else None
     """
-    for old, new in getattr(args, "deprecated_names", ()):
+    for old, new in vars(args).pop("deprecated_names", ()):  # warned once, and not recorded in run.json
         warnings.warn(f"{old} is deprecated (removed in 0.6): use {new}", DeprecationWarning, stacklevel=2)
     if args.config in _OLD_CONFIG_NAMES:
         new = _OLD_CONFIG_NAMES[args.config]
