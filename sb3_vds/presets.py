@@ -360,7 +360,6 @@ def sb3_plain_kwargs(
         :func:`her_original_kwargs`)
     :return: keyword arguments for ``Algo(env=env, **kwargs)``, including ``policy``
     """
-
     algo = algo.lower()
     algorithm_class(algo)
     max_episode_steps, n_envs = _env_episodes(env, max_episode_steps)

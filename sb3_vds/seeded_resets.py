@@ -18,7 +18,7 @@ import gymnasium as gym
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
 #: The package whose envs reseed at every unseeded reset.
-_RESEEDING_PACKAGE = "panda_gym."
+_RESEEDING_PACKAGE = "panda_gym"
 
 
 def reseeds_every_reset(env: gym.Env) -> bool:
@@ -27,7 +27,7 @@ def reseeds_every_reset(env: gym.Env) -> bool:
     :param env: an environment, wrapped or not
     :return: True where :class:`SeededResets` is needed for a seeded run to repeat
     """
-    return type(env.unwrapped).__module__.startswith(_RESEEDING_PACKAGE)
+    return _in_reseeding_package(type(env.unwrapped).__module__)
 
 
 class SeededResets(gym.Wrapper):
@@ -85,7 +85,7 @@ def warn_unless_seeded(venv: VecEnv, stacklevel: int = 2) -> None:
     else:
         # An env in another process: its registration names its class (one built without gym.make is not seen).
         entry_points = [getattr(spec, "entry_point", None) for spec in venv.get_attr("spec")]
-        reseeds = [_entry_module(entry_point).startswith(_RESEEDING_PACKAGE) for entry_point in entry_points]
+        reseeds = [_in_reseeding_package(_entry_module(entry_point)) for entry_point in entry_points]
     if any(needs and not wrapped for needs, wrapped in zip(reseeds, venv.env_is_wrapped(SeededResets), strict=True)):
         warnings.warn(
             "panda-gym's envs reseed from OS entropy at every reset without a seed, so the episodes after the first "
@@ -96,8 +96,13 @@ def warn_unless_seeded(venv: VecEnv, stacklevel: int = 2) -> None:
         )
 
 
+def _in_reseeding_package(module: str) -> bool:
+    """Whether ``module`` is panda-gym or one of its submodules."""
+    return module == _RESEEDING_PACKAGE or module.startswith(f"{_RESEEDING_PACKAGE}.")
+
+
 def _entry_module(entry_point: Any) -> str:
     """The module of a registered entry point (``"module:Class"`` or the class itself); "" for none."""
     if isinstance(entry_point, str):
-        return entry_point.split(":")[0] + "."
-    return f"{getattr(entry_point, '__module__', '')}."
+        return entry_point.split(":")[0]
+    return str(getattr(entry_point, "__module__", ""))
