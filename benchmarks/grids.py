@@ -216,6 +216,14 @@ GRIDS: dict[str, list[Run]] = {
         for seed in range(3)
         for curriculum in CURRICULA
     ],
+    # The ensemble's actor passes in bfloat16 (actor_precision="auto" on CPUs with AMX, as here, from sb3_vds 0.5.6)
+    # against float32 on curricula-mazes' held-out MazeB seeds: its HER and VDS runs (sb3_vds 0.5.3, float32, the
+    # only precision then) are shared, the bfloat16 runs are new.
+    "actor-precision-mazeb": [
+        Run("MazeB-v0", curriculum=curriculum, seed=seed, ensemble=ensemble)
+        for seed in range(10, 15)
+        for curriculum, ensemble in (("uniform", ()), ("vds", ()), ("vds", (("actor_precision", "bfloat16"),)))
+    ],
 }
 
 #: Order in which ``--grid all`` runs them on these machines (the fair baseline first).
@@ -237,4 +245,5 @@ DEFAULT_ORDER = (
     "curricula-mazes",
     "curricula-navigation",
     "curricula-fetchpush",
+    "actor-precision-mazeb",
 )

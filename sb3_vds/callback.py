@@ -19,7 +19,7 @@ from sb3_vds._deprecation import module_getattr
 from sb3_vds._validation import check_bool, check_float, check_int
 from sb3_vds.buffers import draw_ensemble_batches
 from sb3_vds.curriculum_callback import CurriculumCallback
-from sb3_vds.ensemble import QEnsemble
+from sb3_vds.ensemble import ACTOR_PRECISIONS, QEnsemble, actor_dtype
 from sb3_vds.ensemble_worker import can_fork
 from sb3_vds.rewards import check_target_clip, env_target_clip
 from sb3_vds.rollouts import cover_first_episodes
@@ -60,6 +60,9 @@ class VDSCallback(CurriculumCallback):
     :param clip_return: clip targets and scores to the discounted return's range under the env's sparse rewards:
         ``[-1/(1-gamma), 0]`` for -1/0 rewards, ``[0, 1/(1-gamma)]`` for 0/1 rewards (PointMaze/AntMaze); other
         rewards are refused (pass ``clip_return=False``), see :func:`sb3_vds.rewards.reward_convention`
+    :param actor_precision: precision of the actor's passes for the ensemble (its targets' next actions, the
+        candidates' actions): ``"auto"`` is bfloat16 on CPUs with AMX, else float32 (:func:`sb3_vds.ensemble.actor_dtype`);
+        a resumed run keeps the precision it trained with unless this names one
     :param background_updates: run the ensemble's updates in a worker process beside the policy's training
         (:meth:`QEnsemble.train_in_background`, Linux: the same numbers as running them first); None: where torch
         runs on one thread and the machine has a core more (:meth:`QEnsemble.spare_core`) and a rollout ends
@@ -92,6 +95,7 @@ class VDSCallback(CurriculumCallback):
         tau: float = 0.05,
         relabel: bool = False,
         clip_return: bool = True,
+        actor_precision: str = "auto",
         background_updates: bool | None = None,
         verbose: int = 0,
     ) -> None:
@@ -129,6 +133,9 @@ class VDSCallback(CurriculumCallback):
         )
         self.relabel = check_bool("VDSCallback", "relabel", relabel)
         self.clip_return = check_bool("VDSCallback", "clip_return", clip_return)
+        if actor_precision not in ACTOR_PRECISIONS:
+            raise ValueError(f"VDSCallback: actor_precision={actor_precision!r}: use one of {list(ACTOR_PRECISIONS)}.")
+        self.actor_precision = actor_precision
         self.background_updates = (
             None if background_updates is None else check_bool("VDSCallback", "background_updates", background_updates)
         )
@@ -159,6 +166,7 @@ class VDSCallback(CurriculumCallback):
             tau=self.tau,
             clip_return=self.clip_return,
             clip_range=env_target_clip(self.curriculum, model.gamma) if self.clip_return else None,
+            actor_precision=self.actor_precision,
         )
         # Seeded from the model's seed, apart from SB3's own streams: same seed, same run.
         self._rng = np.random.default_rng(None if model.seed is None else [model.seed, 0x454E53])
@@ -276,6 +284,7 @@ class VDSCallback(CurriculumCallback):
             "tau": self.tau,
             "relabel": self.relabel,
             "clip_return": self.clip_return,
+            "actor_precision": self.actor_precision,
         }
 
     def get_state(self) -> dict[str, Any]:
@@ -292,6 +301,7 @@ class VDSCallback(CurriculumCallback):
             "curriculum": self.curriculum.get_curriculum_state(),
             "n_ensemble_updates": self.n_ensemble_updates,
             "update_budget": self._update_budget,
+            "actor_dtype": str(self.ensemble.actor_dtype).removeprefix("torch."),
             "env": env_signature(self.curriculum),
         }
 
@@ -313,6 +323,8 @@ class VDSCallback(CurriculumCallback):
         self.curriculum.set_curriculum_state(state["curriculum"])
         if self.n_candidates is not None:
             self.curriculum.n_candidates = self.n_candidates  # the callback's setting (overridable at load) wins
+        if self.actor_precision == "auto":  # the run's own precision (float32 before sb3_vds 0.5.6), on any machine
+            self.ensemble.actor_dtype = actor_dtype(state.get("actor_dtype", "float32"), self.ensemble.device)
         self.n_ensemble_updates = int(state["n_ensemble_updates"])
         self._update_budget = float(state["update_budget"])
 

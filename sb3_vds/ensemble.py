@@ -44,6 +44,29 @@ def deterministic_actions(policy: BasePolicy, observations: dict[str, th.Tensor]
     return actions.float().reshape(len(actions), -1)
 
 
+#: Precisions of the actor's passes for the ensemble (next actions of its TD targets, candidates' pi(s0, g)).
+ACTOR_PRECISIONS = ("auto", "float32", "bfloat16")
+
+
+def actor_dtype(precision: str, device: th.device) -> th.dtype:
+    """The dtype of the ensemble's actor passes for ``precision`` (:data:`ACTOR_PRECISIONS`) on ``device``.
+
+    ``"auto"``: bfloat16 on CPUs with AMX tiles (the actor's 3 x 256 pass over 768 next observations took 0.5-0.6 ms
+    against 2.2 in float32, sb3_vds 0.5.6), else float32. Members, targets and the policy's training stay float32;
+    the actions differ by about 1e-3 (at most 2e-2).
+
+    :param precision: the requested precision
+    :param device: the ensemble's device
+    :return: ``th.bfloat16`` or ``th.float32``
+    """
+    if precision not in ACTOR_PRECISIONS:
+        raise ValueError(f"actor_precision={precision!r}: use one of {list(ACTOR_PRECISIONS)}.")
+    if precision == "auto":
+        amx = getattr(th.cpu, "_is_amx_tile_supported", None)
+        return th.bfloat16 if device.type == "cpu" and amx is not None and amx() else th.float32
+    return th.bfloat16 if precision == "bfloat16" else th.float32
+
+
 class BatchedLinear(nn.Module):
     """K independent linear layers applied with one batched matrix product.
 
@@ -110,6 +133,8 @@ class QEnsemble(nn.Module):
     :param clip_return: clip targets and scores to ``clip_range``
     :param clip_range: the discounted return's range under the env's rewards (:func:`sb3_vds.rewards.target_clip`);
         default ``(-1/(1-gamma), 0)``, sparse -1/0 rewards
+    :param actor_precision: precision of the actor's passes for the ensemble (:func:`actor_dtype`); the resolved
+        dtype is :attr:`actor_dtype`
     """
 
     def __init__(
@@ -122,9 +147,11 @@ class QEnsemble(nn.Module):
         tau: float = 0.05,
         clip_return: bool = True,
         clip_range: tuple[float, float] | None = None,
+        actor_precision: str = "auto",
     ) -> None:
         super().__init__()
         actor = self._actor(policy)
+        self.actor_dtype = actor_dtype(actor_precision, policy.device)
         action_dim = int(np.prod(policy.action_space.shape))  # type: ignore[arg-type]
         in_features = int(actor.features_extractor.features_dim) + action_dim
         self.policy = [policy]  # a list, so that the policy is not a submodule (not saved, not optimised here)
@@ -143,10 +170,8 @@ class QEnsemble(nn.Module):
         # Fused: the same update in one kernel per step, as the stabilised policies' optimisers (policies.py).
         self.optimizer = th.optim.Adam(self.q_net.parameters(), lr=learning_rate, fused=True)
         self.to(policy.device)
-        # Lists, so that nn.Module does not register the copy of the policy as a submodule (saved, optimised).
-        self._frozen: list[BasePolicy] = []
-        #: The worker process, while one runs (see train_in_background; not a module, so no list is needed).
-        self._worker: EnsembleWorker | None = None
+        self._frozen: list[BasePolicy] = []  # the policy's copy for the worker, in a list as self.policy
+        self._worker: EnsembleWorker | None = None  # the worker process, while one runs (train_in_background)
         self._pending = 0
         self._finished_losses: list[float] = []
         self._finished_seconds = 0.0
@@ -198,7 +223,10 @@ class QEnsemble(nn.Module):
         :return: features ``(B, F)`` and actions ``(B, A)`` in the buffer's [-1, 1] scale
         """
         policy = self.policy[0] if policy is None else policy
-        return self.features(observations, policy), deterministic_actions(policy, observations)
+        # Autocast runs the actor's layers in bfloat16 (actor_dtype) and leaves its normalisation in float32.
+        with th.autocast(policy.device.type, dtype=th.bfloat16, enabled=self.actor_dtype == th.bfloat16):
+            actions = deterministic_actions(policy, observations)
+        return self.features(observations, policy), actions
 
     def q_values(self, features: th.Tensor, actions: th.Tensor, target: bool = False) -> th.Tensor:
         """Q-values of all members.

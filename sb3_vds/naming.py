@@ -37,6 +37,7 @@ ENSEMBLE_OPTIONS: tuple[tuple[str, str, str], ...] = (
     ("hidden_sizes", "hidden", "--ensemble-hidden"),
     ("batch_size", "batch", "--ensemble-batch"),
     ("updates_per_step", "u", "--ensemble-updates-per-step"),
+    ("actor_precision", "actor", "--actor-precision"),
 )
 _LABEL_TO_OPTION = {label: name for name, label, _ in ENSEMBLE_OPTIONS}
 _NAME_PATTERN = re.compile(r"(?P<parts>[a-z0-9]+(?:\+[a-z0-9]+)*)(?:\[(?P<variant>[^\[\]]*)\])?")

@@ -56,6 +56,7 @@ ENSEMBLE_DEFAULTS: dict[str, Any] = {
     "hidden_sizes": (64, 64),
     "batch_size": 256,
     "updates_per_step": 0.5,
+    "actor_precision": "auto",
 }
 
 #: The ensemble as in the paper (Appendix D): the critic's 3 x 256, 1000 transitions per member, one ensemble

@@ -3,6 +3,7 @@ the option or file and the fix, and a damaged run directory is left as it was.""
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import shutil
@@ -10,9 +11,10 @@ from collections.abc import Callable
 from typing import Any
 
 import pytest
-from conftest import TINY_CLI, TINY_NETS
+from conftest import TINY_CLI, TINY_NETS, TINY_VARIANT
 
 from sb3_vds import train
+from sb3_vds.naming import format_method
 
 #: A finished two-checkpoint run that the rows below copy and damage.
 BASE = ["--env", "MazeA-v0", "--curriculum", "vds", "--timesteps", "200", "--eval-freq", "100", *TINY_CLI, *TINY_NETS]
@@ -226,3 +228,46 @@ def test_tensorboard_and_progress_bar_are_on_where_installed(monkeypatch: Any) -
         resolved("--tensorboard")
     with pytest.raises(ImportError, match=rf"--progress-bar needs tqdm, rich: {install} --no-progress-bar"):
         resolved("--progress-bar")
+
+
+def test_resume_accepts_a_default_spelled_out(base_run: str, tmp_path: Any) -> None:
+    # Left out when the run started, these took the ensemble's and the configuration's defaults: spelled out at those
+    # values they train the same method, so the resume goes on (sb3_vds 0.5.5 refused them as differing).
+    log_dir = _copy(base_run, tmp_path)
+    spelled = ["--ensemble-size", "3", "--tau", "0.05", "--disagreement", "std", "--ensemble-updates-per-step", "0.5"]
+    assert train.main([*BASE, "--log-dir", log_dir, "--resume", "--timesteps", "300", *spelled]) == 0
+    with open(os.path.join(log_dir, "summary.json")) as file:
+        assert json.load(file)["method"] == f"ddpg+her+vds[{TINY_VARIANT}]"
+    assert [row["timesteps"] for row in train.RunDirectory(log_dir).read_evaluations()] == [100, 200, 300]
+
+
+def test_a_resume_compares_the_method_not_the_spelling() -> None:
+    parser = train.build_parser()
+
+    def recorded(*options: str) -> dict[str, Any]:
+        args = parser.parse_args(["--env", "MazeA-v0", *options])
+        train.complete_args(args, None)
+        return vars(args)
+
+    def resumed(saved: dict[str, Any], *options: str) -> Any:
+        args = parser.parse_args(["--env", "MazeA-v0", "--resume", *options])
+        train.complete_args(args, saved)
+        return train.method_from_args(args)
+
+    paper = recorded("--ensemble-preset", "paper")
+    assert format_method(resumed(paper, "--ensemble-hidden", "256", "256", "256", "--ensemble-batch", "1000")) == (
+        "ddpg+her+vds[paper-ensemble]"
+    )
+    # The default preset's sizes are not the paper preset's: another method.
+    with pytest.raises(train.UsageError, match=r"--ensemble-hidden 64 64 differs from the checkpoint .* trained with no"):
+        resumed(paper, "--ensemble-hidden", "64", "64")
+    with pytest.raises(train.UsageError, match=r"--tau 0\.01 differs from the checkpoint"):
+        resumed(recorded(), "--tau", "0.01")
+    # A run that chose a value keeps it: its own value spelled out is the same, the default is not.
+    five = recorded("--ensemble-size", "5")
+    assert format_method(resumed(five, "--ensemble-size", "5")) == "ddpg+her+vds[k=5]"
+    with pytest.raises(train.UsageError, match=r"--ensemble-size 3 differs from the checkpoint .* --ensemble-size 5"):
+        resumed(five, "--ensemble-size", "3")
+    # Settings a uniform run has no place for are refused, whatever their value.
+    with pytest.raises(train.UsageError, match=r"--ensemble-size 3 differs from the checkpoint"):
+        resumed(recorded("--curriculum", "uniform"), "--ensemble-size", "3")
