@@ -21,6 +21,7 @@ from sb3_vds import (
     get_random_state,
 )
 from sb3_vds.buffers import draw_ensemble_batches, grow_replay_buffer, sample_ensemble_batch
+from sb3_vds.ensemble import actor_dtype
 from sb3_vds.selectors import DISAGREEMENT_FUNCTIONS
 
 
@@ -293,6 +294,51 @@ def test_disagreement_is_std_of_clipped_member_values():
     delta = ensemble.disagreement(obs)
     # Member values clipped to [-50, 0]: (-10, -20, 0), population std.
     np.testing.assert_allclose(delta.numpy(), np.std([-10.0, -20.0, 0.0]), rtol=1e-5)
+
+
+def test_actor_passes_in_bfloat16_where_asked_and_on_cpus_with_amx(monkeypatch):
+    cpu = th.device("cpu")
+    assert actor_dtype("float32", cpu) == th.float32 and actor_dtype("bfloat16", cpu) == th.bfloat16
+    for amx, expected in ((False, th.float32), (True, th.bfloat16)):
+        monkeypatch.setattr(th.cpu, "_is_amx_tile_supported", lambda amx=amx: amx)
+        assert actor_dtype("auto", cpu) == expected
+    assert actor_dtype("auto", th.device("cuda")) == th.float32  # measured on CPUs only
+    with pytest.raises(ValueError, match=r"actor_precision='fp16': use one of \['auto', 'float32', 'bfloat16'\]"):
+        actor_dtype("fp16", cpu)
+    with pytest.raises(ValueError, match=r"VDSCallback: actor_precision='fp16': use one of"):
+        VDSCallback(actor_precision="fp16")
+    model = _ensemble_model(env_id="FetchReach-v4")
+    space = model.env.observation_space
+    obs = {key: th.as_tensor(np.stack([space[key].sample() for _ in range(64)])) for key in space.spaces}
+    features, actions = {}, {}
+    for precision in ("float32", "bfloat16"):
+        ensemble = QEnsemble(model.policy, gamma=0.98, actor_precision=precision)
+        features[precision], actions[precision] = ensemble.policy_inputs(obs)
+    # The members' inputs (the actor's normalised features) stay float32; the actions are bfloat16's, near float32's.
+    assert th.equal(features["float32"], features["bfloat16"]) and actions["bfloat16"].dtype == th.float32
+    assert 0 < float((actions["bfloat16"] - actions["float32"]).abs().max()) < 0.05
+
+
+def test_a_resumed_ensemble_keeps_the_precision_it_trained_with(tmp_path, monkeypatch):
+    monkeypatch.setattr(th.cpu, "_is_amx_tile_supported", lambda: True)
+    model = DDPG(env=make_curriculum(), seed=0, replay_buffer_class=HerReplayBuffer, **tiny())
+    callback = VDSCallback(**TINY_VDS)
+    model.learn(200, callback=callback)
+    assert callback.ensemble.actor_dtype == th.bfloat16 and callback.get_state()["actor_dtype"] == "bfloat16"
+    model.save(tmp_path / "model")
+    callback.save(tmp_path / "model")
+    # Resumed on a machine without AMX, "auto" keeps the run's bfloat16; a precision asked for wins.
+    monkeypatch.setattr(th.cpu, "_is_amx_tile_supported", lambda: False)
+    for kwargs, expected in (({}, th.bfloat16), ({"actor_precision": "float32"}, th.float32)):
+        loaded = DDPG.load(tmp_path / "model", env=make_curriculum())
+        assert VDSCallback.load(tmp_path / "model", model=loaded, **kwargs).ensemble.actor_dtype == expected
+    # A state of sb3_vds < 0.5.6 trained in float32, the only precision then.
+    restored = VDSCallback.load(tmp_path / "model", model=DDPG.load(tmp_path / "model", env=make_curriculum()))
+    state = callback.get_state()
+    del state["actor_dtype"]
+    monkeypatch.setattr(th.cpu, "_is_amx_tile_supported", lambda: True)
+    restored._restore(state)
+    assert restored.ensemble.actor_dtype == th.float32
 
 
 @pytest.mark.parametrize("disagreement", [*DISAGREEMENT_FUNCTIONS, "callable"])
