@@ -4,6 +4,7 @@
     python -m benchmarks.cost --env MazeA-v0 --timesteps 10000 --vds-args "--ensemble-updates-per-step 1"
     python -m benchmarks.cost --algo sac --env MazeB-v0 --timesteps 10000
     python -m benchmarks.cost --curriculum mega --env MazeB-v0 --timesteps 10000
+    python -m benchmarks.cost --env MazeB-v0 --timesteps 10000 --repeats 3    # the median of 3 pairs
 
 For each env both runs start at the same time as separate processes (1 torch thread each), so that they
 share the machine alike and neither has a spare core: the VDS run's ensemble updates run in its training
@@ -25,9 +26,10 @@ import subprocess
 import sys
 import tempfile
 from collections.abc import Sequence
-from typing import IO
+from typing import IO, Any
 
 from sb3_vds import __version__
+from sb3_vds.arguments import positive_int
 from sb3_vds.presets import ALGORITHMS, CURRICULA
 from sb3_vds.run_dir import RunDirectory, atomic_write, rename_counters
 
@@ -49,6 +51,8 @@ FIELDS = (
     "scoring_seconds",
     "candidate_seconds",
     "set_goal_seconds",
+    "repeats",
+    "ratio_range",
     "command",
 )
 #: Columns that cost.csv files of sb3_vds < 0.5.3 name otherwise (they were named after VDS alone).
@@ -64,8 +68,10 @@ def measure(
     vds_args: Sequence[str] = (),
     algo: str = "ddpg",
     curriculum: str = "vds",
+    repeats: int = 1,
 ) -> dict[str, object]:
-    """Train HER and HER+``curriculum`` side by side; return the row of ``cost.csv``.
+    """Train HER and HER+``curriculum`` side by side, ``repeats`` pairs one after the other; return the row of
+    ``cost.csv``: the seconds and ratio of the pair with the median ratio, and the range of the pairs' ratios.
 
     :param env_id: the env
     :param timesteps: env steps of each run
@@ -75,7 +81,49 @@ def measure(
     :param vds_args: CLI arguments of the VDS run only (ensemble settings)
     :param algo: the algorithm of both runs (``--algo`` of the CLI)
     :param curriculum: the compared run's curriculum (``--curriculum`` of the CLI): vds, mega or omega
+    :param repeats: pairs to train
     """
+    pairs = [_pair(env_id, timesteps, ensemble_preset, vec_env, extra, vds_args, algo, curriculum) for _ in range(repeats)]
+    ratios = [vds["wall_seconds"] / her["wall_seconds"] for her, vds in pairs]
+    her, vds = pairs[sorted(range(repeats), key=ratios.__getitem__)[(repeats - 1) // 2]]
+    return {
+        "sb3_vds": __version__,
+        "curriculum": curriculum,
+        "algo": algo,
+        "env": env_id,
+        "vec_env": vec_env,
+        "timesteps": timesteps,
+        "ensemble_preset": " ".join([ensemble_preset, *vds_args]) if curriculum == "vds" else "",
+        "her_seconds": round(her["wall_seconds"], 1),
+        "curriculum_seconds": round(vds["wall_seconds"], 1),
+        "ratio": round(vds["wall_seconds"] / her["wall_seconds"], 3),
+        "curriculum_update_seconds": round(vds["curriculum_update_seconds"], 2),
+        "scoring_seconds": round(vds["curriculum_scoring_seconds"], 2),
+        "candidate_seconds": round(vds["curriculum_candidates_seconds"], 2),
+        "set_goal_seconds": round(vds["curriculum_set_goal_seconds"], 2),
+        "repeats": repeats,
+        "ratio_range": f"{min(ratios):.3f}-{max(ratios):.3f}" if repeats > 1 else "",
+        "command": " ".join(["python", "-m", "benchmarks.cost"] + (["--algo", algo] if algo != "ddpg" else [])
+                            + (["--curriculum", curriculum] if curriculum != "vds" else [])
+                            + ["--env", env_id, "--timesteps", str(timesteps)]
+                            + (["--ensemble-preset", ensemble_preset] if curriculum == "vds" else [])
+                            + ["--vec-env", vec_env]
+                            + (["--vds-args", shlex.quote(" ".join(vds_args))] if vds_args else [])
+                            + (["--repeats", str(repeats)] if repeats > 1 else [])),
+    }  # fmt: skip
+
+
+def _pair(
+    env_id: str,
+    timesteps: int,
+    ensemble_preset: str,
+    vec_env: str,
+    extra: Sequence[str],
+    vds_args: Sequence[str],
+    algo: str,
+    curriculum: str,
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    """One pair of :func:`measure`: the HER run's summary and the curriculum run's."""
     with tempfile.TemporaryDirectory() as tmp:
         base = [
             sys.executable, "-m", "sb3_vds.train", "--env", env_id, "--algo", algo, "--timesteps", str(timesteps),
@@ -108,29 +156,7 @@ def measure(
             if process.returncode != 0:
                 raise RuntimeError(f"{name} run failed:\n{stderr[-3000:]}")
             summaries[name] = RunDirectory(os.path.join(tmp, name)).read_summary()
-    her, vds = summaries["her"], summaries["vds"]
-    return {
-        "sb3_vds": __version__,
-        "curriculum": curriculum,
-        "algo": algo,
-        "env": env_id,
-        "vec_env": vec_env,
-        "timesteps": timesteps,
-        "ensemble_preset": " ".join([ensemble_preset, *vds_args]) if curriculum == "vds" else "",
-        "her_seconds": round(her["wall_seconds"], 1),
-        "curriculum_seconds": round(vds["wall_seconds"], 1),
-        "ratio": round(vds["wall_seconds"] / her["wall_seconds"], 3),
-        "curriculum_update_seconds": round(vds["curriculum_update_seconds"], 2),
-        "scoring_seconds": round(vds["curriculum_scoring_seconds"], 2),
-        "candidate_seconds": round(vds["curriculum_candidates_seconds"], 2),
-        "set_goal_seconds": round(vds["curriculum_set_goal_seconds"], 2),
-        "command": " ".join(["python", "-m", "benchmarks.cost"] + (["--algo", algo] if algo != "ddpg" else [])
-                            + (["--curriculum", curriculum] if curriculum != "vds" else [])
-                            + ["--env", env_id, "--timesteps", str(timesteps)]
-                            + (["--ensemble-preset", ensemble_preset] if curriculum == "vds" else [])
-                            + ["--vec-env", vec_env]
-                            + (["--vds-args", shlex.quote(" ".join(vds_args))] if vds_args else [])),
-    }  # fmt: skip
+    return summaries["her"], summaries["vds"]
 
 
 def read_rows(path: str) -> list[dict[str, str]]:
@@ -157,6 +183,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--vds-preset", dest="ensemble_preset", choices=("default", "paper"), help=argparse.SUPPRESS)
     parser.add_argument("--vec-env", default="dummy", choices=("dummy", "subproc"))
     parser.add_argument("--vds-args", default="", help='CLI arguments of the VDS run only, e.g. "--ensemble-batch 512"')
+    parser.add_argument("--repeats", type=positive_int, default=1, help="pairs per env; the row gives the median pair")
     parser.add_argument("--output", default=os.path.join(HERE, "results", "cost.csv"))
     args = parser.parse_args(argv)
     vds_args = shlex.split(args.vds_args)
@@ -170,6 +197,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             vds_args=vds_args,
             algo=args.algo,
             curriculum=args.curriculum,
+            repeats=args.repeats,
         )
         for env_id in args.env
     ]

@@ -728,6 +728,13 @@ def read_result_rows(name: str) -> list[dict[str, str]]:
         return list(csv.DictReader(file))
 
 
+def _ratio(row: dict[str, str]) -> str:
+    """A cost row's ratio; of several pairs, the median's and the range (cost.csv of sb3_vds >= 0.5.6)."""
+    if not row.get("ratio_range"):
+        return row["ratio"]
+    return f"{row['ratio']} (pairs {row['ratio_range']}, median of {row['repeats']})"
+
+
 def _cost_rows(rows: Sequence[dict[str, str]]) -> list[str]:
     lines = [
         "| sb3_vds | curriculum | algo | env | vec env | steps | VDS settings | HER s | HER+curriculum s | ratio | "
@@ -741,7 +748,7 @@ def _cost_rows(rows: Sequence[dict[str, str]]) -> list[str]:
         lines.append(
             f"| {row.get('sb3_vds', '')} | {curriculum} | {row['algo']} | {row['env']} | {row['vec_env']} | "
             f"{row['timesteps']} | {row['ensemble_preset'] or 'n/a'} | {row['her_seconds']} | {row['curriculum_seconds']} | "
-            f"{row['ratio']} | {row['curriculum_update_seconds']} | {row['scoring_seconds']} | "
+            f"{_ratio(row)} | {row['curriculum_update_seconds']} | {row['scoring_seconds']} | "
             f"{row['candidate_seconds']} | {row['set_goal_seconds']} | "
             f"{100 * choice / float(row['curriculum_seconds']):.1f}% |"
         )

@@ -239,11 +239,18 @@ def test_cost_benchmark_names_the_algorithm_it_measured(tmp_path, monkeypatch):
     assert rows[1]["command"].startswith("python -m benchmarks.cost --algo sac --env MazeA-v0 --timesteps 120")
     assert float(rows[1]["her_seconds"]) > 0 and float(rows[1]["curriculum_update_seconds"]) > 0
     assert rows[1]["curriculum"] == "vds" and rows[1]["sb3_vds"] == report.__version__
-    assert cost.main(["--curriculum", "mega", "--env", "MazeA-v0", "--timesteps", "120", "--output", str(output)]) == 0
+    mega = ["--curriculum", "mega", "--env", "MazeA-v0", "--timesteps", "120", "--repeats", "2", "--output", str(output)]
+    assert cost.main(mega) == 0
     with open(output, newline="") as file:
         rows = list(csv.DictReader(file))
     assert rows[2]["curriculum"] == "mega" and rows[2]["ensemble_preset"] == ""
-    assert rows[2]["command"] == "python -m benchmarks.cost --curriculum mega --env MazeA-v0 --timesteps 120 --vec-env dummy"
+    assert rows[2]["command"] == (
+        "python -m benchmarks.cost --curriculum mega --env MazeA-v0 --timesteps 120 --vec-env dummy --repeats 2"
+    )
+    # Two pairs: the row is the pair of the median ratio (the lower of two), with the range of both.
+    low, high = map(float, rows[2]["ratio_range"].split("-"))
+    assert rows[2]["repeats"] == "2" and low <= high and float(rows[2]["ratio"]) == pytest.approx(low, abs=1e-3)
+    assert rows[1]["repeats"] == "1" and rows[1]["ratio_range"] == ""
     speed = [
         {"sb3_vds": report.__version__, "env": "MazeB-v0", "timesteps": "100", "method": method, "wall_seconds": "1",
          "steps_per_second": str(value), "relative_to_sb3": "1", "command": "python -m sb3_vds.train"}
@@ -261,6 +268,7 @@ def test_cost_benchmark_names_the_algorithm_it_measured(tmp_path, monkeypatch):
         ["mega", "ddpg"],
     ]
     assert any(line.startswith("| 0.1.0 | vds | ddpg |") for line in lines[earlier:])
+    assert any(f"| {rows[2]['ratio']} (pairs {rows[2]['ratio_range']}, median of 2) |" in line for line in lines)
     assert (
         lines.count(
             "| sb3_vds | env | steps | method | wall-clock s | env steps/s | relative to plain SB3 | relative to sb3_vds HER |"
