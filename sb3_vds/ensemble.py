@@ -291,23 +291,23 @@ class QEnsemble(nn.Module):
         # The stored actions are the ones taken; only the next observations need the policy's action.
         features = self._in_chunks(lambda obs: self.features(obs, policy), batches.observations)
         next_features, next_actions = self._in_chunks(lambda obs: self.policy_inputs(obs, policy), batches.next_observations)
-        actions = batches.actions.float().reshape(len(batches.actions), -1)
-        discounts = batches.discounts
+        # Every step's member inputs at once, so that the steps only slice them (row by row q_values' concatenation).
+        inputs = th.cat([features, batches.actions.float().reshape(len(batches.actions), -1)], dim=-1)
+        next_inputs = th.cat([next_features, next_actions], dim=-1)
+        rewards, not_done = batches.rewards.reshape(-1), 1.0 - batches.dones.reshape(-1)
+        discounts = None if batches.discounts is None else batches.discounts.reshape(-1)
+
+        def per_member(x: th.Tensor, step: int) -> th.Tensor:
+            return x[step * rows : step * rows + n * self.n_members].reshape(self.n_members, n, *x.shape[1:])
+
         losses = []
         for step in range(n_steps):
-
-            def per_member(x: th.Tensor, offset: int = step * rows) -> th.Tensor:
-                return x[offset : offset + n * self.n_members].reshape(self.n_members, n, -1)
-
             with th.no_grad():
-                next_q = self.q_values(per_member(next_features), per_member(next_actions), target=True)
-                rewards = per_member(batches.rewards).squeeze(-1)
-                not_done = 1.0 - per_member(batches.dones).squeeze(-1)
-                gamma = per_member(discounts).squeeze(-1) if discounts is not None else self.gamma
-                # Clipped TD target, as the original HER clips its critic's:
-                # clip(r + gamma Q'(o', g, pi(o', g)), -1/(1-gamma), 0).
-                targets = (rewards + not_done * gamma * next_q).clamp(*self.clip_range)
-            q = self.q_values(per_member(features), per_member(actions))
+                next_q = self.q_target(per_member(next_inputs, step)).squeeze(-1)
+                gamma = self.gamma if discounts is None else per_member(discounts, step)
+                # Clipped TD target, as the original HER's critic's: clip(r + gamma Q'(o', g, pi(o', g)), -1/(1-gamma), 0)
+                targets = (per_member(rewards, step) + per_member(not_done, step) * gamma * next_q).clamp(*self.clip_range)
+            q = self.q_net(per_member(inputs, step)).squeeze(-1)
             # Sum over members of each member's mean squared error: each member's gradient is its own loss's.
             loss = ((q - targets) ** 2).mean(dim=1).sum()
             self.optimizer.zero_grad()
