@@ -517,6 +517,10 @@ PURPOSES = {
     "(663k steps, mean over main-fetchpush's 3 seeds): the first 700k steps of main-fetchpush's HER and VDS runs "
     "(sb3_vds 0.4.1) are shared, MEGA and OMEGA are new. FetchPush declares an unbounded goal space, so MEGA's "
     "achieved goals are not filtered (a block pushed off the table would be a goal below it; README).",
+    "actor-precision-mazeb": "The ensemble's actor passes (its TD targets' next actions, the candidates' actions) in "
+    'bfloat16, `[actor=bfloat16]`, what `actor_precision="auto"` (the default from sb3_vds 0.5.6) chooses on CPUs '
+    "with AMX such as these, against float32 on curricula-mazes' held-out MazeB seeds 10-14, 100k steps: its HER "
+    "and VDS runs (sb3_vds 0.5.3, float32, the only precision then) are shared, the bfloat16 runs are new.",
 }
 
 
