@@ -42,9 +42,10 @@ class VDSCallback(CurriculumCallback):
     settings (:data:`sb3_vds.presets.PAPER_ENSEMBLE_KWARGS`) and were chosen by measurement on MazeB
     (``benchmarks/RESULTS.md``, grid ``ensemble-defaults-mazeb``): small members trained every second policy
     step beat HER (3 seeds); trained every fourth step, the curriculum did no better than HER;
-    ``updates_per_step=1.0`` was not clearly better than every second step (its interval spans zero). On 2
-    cores, 10k MazeB steps took 1.04x HER's wall-clock alone (sb3_vds 0.5.3, the updates in the worker process;
-    FetchPush 1.06x) and 1.14x side by side with another run (0.5.2; ``updates_per_step=1.0``: 1.28x on MazeA).
+    ``updates_per_step=1.0`` was not clearly better than every second step (its interval spans zero). Side by
+    side with another run on 2 cores, 10k steps took 1.08x HER's wall-clock on MazeB and 1.07x on FetchPush
+    (sb3_vds 0.5.6, median of 3 pairs; 1.16x and 1.18x with ``actor_precision="float32"``); alone, the updates in
+    the worker process, MazeB took 1.05x.
 
     :param ensemble_size: K, number of Q-functions (at least 2 unless ``disagreement="uniform"``)
     :param n_candidates: N, candidate goals per episode start; replaces the ``VecGoalCurriculum``'s own
