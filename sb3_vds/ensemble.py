@@ -51,9 +51,9 @@ ACTOR_PRECISIONS = ("auto", "float32", "bfloat16")
 def actor_dtype(precision: str, device: th.device) -> th.dtype:
     """The dtype of the ensemble's actor passes for ``precision`` (:data:`ACTOR_PRECISIONS`) on ``device``.
 
-    ``"auto"``: bfloat16 on CPUs with AMX tiles (the actor's 3 x 256 pass over 768 next observations took 0.5-0.6 ms
-    against 2.2 in float32, sb3_vds 0.5.6), else float32. Members, targets and the policy's training stay float32;
-    the actions differ by about 1e-3 (at most 2e-2).
+    ``"auto"``: bfloat16 on CPUs with AMX tiles (the actor's 3 x 256 pass over 768 next observations took 0.8 ms
+    against 1.9-2.0 in float32, sb3_vds 0.5.6), else float32. Members, targets and the policy's training stay float32;
+    the actions differ by about 2e-3 (at most 1.4e-2 over a MazeB batch).
 
     :param precision: the requested precision
     :param device: the ensemble's device
