@@ -36,6 +36,8 @@ class Run:
     :param ensemble_preset: the ensemble's preset (``sb3_vds.presets.ENSEMBLE_PRESETS``)
     :param ensemble: ensemble settings, as ``(VDSCallback argument, value)`` pairs
     :param extra_args: further ``sb3_vds.train`` options, appended to the command (the tests' tiny budgets)
+    :param series: the code version a run's results belong to (``"0.6"``: the ensemble's targets once per cycle);
+        runs of different series never share results, since a method name means what its version's defaults say
     """
 
     env: str
@@ -50,6 +52,7 @@ class Run:
     ensemble_preset: str = "default"
     ensemble: tuple[tuple[str, Any], ...] = field(default_factory=tuple)
     extra_args: tuple[str, ...] = field(default_factory=tuple)
+    series: str = ""
 
     @property
     def spec(self) -> Method:
@@ -70,8 +73,9 @@ class Run:
 
     @property
     def key(self) -> str:
-        """Directory of the run inside its grid: ``<env>/<method>/s<seed>``."""
-        return f"{self.env}/{self.method}/s{self.seed}"
+        """Directory of the run inside its grid: ``<env>/<method>/s<seed>``, under ``v<series>/`` for a series."""
+        key = f"{self.env}/{self.method}/s{self.seed}"
+        return f"v{self.series}/{key}" if self.series else key
 
     def train_args(self, log_dir: str) -> list[str]:
         """Arguments of ``python -m sb3_vds.train`` for this run."""
@@ -167,7 +171,7 @@ GRIDS: dict[str, list[Run]] = {
     # members trained every fourth step (sb3_vds 0.1.0's defaults, [u=0.25]) and every step ([u=1]), and the
     # authors' maze configuration ([hidden=256x256x256,u=1]: critic-sized 3 x 256 members, 256 per member,
     # one update per policy update).
-    "ensemble-defaults-mazeb": [
+    "ensemble-defaults-mazeb-per-update": [
         Run("MazeB-v0", curriculum=curriculum, seed=seed, ensemble=ensemble)
         for seed in range(3)
         for curriculum, ensemble in (
@@ -226,10 +230,53 @@ GRIDS: dict[str, list[Run]] = {
     ],
 }
 
+
+#: The code version of the grids that train VDS's ensemble as its authors did (targets once per cycle).
+SERIES = "0.6"
+MAZE_SEEDS = (("MazeA-v0", range(5)), ("MazeB-v0", range(10, 15)), ("MazeC-v0", range(5)))
+#: The ensembles that compete for VDSCallback's defaults on MazeB s0-2.
+DEFAULT_CANDIDATES: tuple[tuple[tuple[str, Any], ...], ...] = (
+    _ensemble((64, 64), 0.25),
+    _ensemble((64, 64), 0.5),
+    _ensemble((64, 64), 1.0),
+)
+
+GRIDS.update(
+    {
+        # VDSCallback's defaults chosen again, the ensemble's targets moving once per cycle: 2 x 64 members at 256 per
+        # member, trained every fourth, every second and every policy step, against the authors' maze ensemble and HER.
+        "ensemble-defaults-mazeb": [
+            Run("MazeB-v0", curriculum=curriculum, seed=seed, ensemble=ensemble, ensemble_preset=preset, series=SERIES)
+            for seed in range(3)
+            for curriculum, preset, ensemble in (
+                ("uniform", "default", ()),
+                *(("vds", "default", candidate) for candidate in DEFAULT_CANDIDATES),
+                ("vds", "authors-maze", ()),
+            )
+        ],
+        # The paper's comparison in the paper's regime: the original HER's exact settings in both arms (its targets
+        # too move once per cycle), VDS with the authors' maze ensemble, and OMEGA, on seeds that chose nothing.
+        "authors-regime-mazes": [
+            Run(maze, curriculum=curriculum, seed=seed, config="original-her", ensemble_preset=preset, series=SERIES)
+            for maze, seeds in MAZE_SEEDS
+            for seed in seeds
+            for curriculum, preset in (("uniform", "default"), ("vds", "authors-maze"), ("omega", "default"))
+        ],
+        # The same in the default configuration (SB3's per-step tau 0.05 for the policy): HER, the authors' maze
+        # ensemble and VDSCallback's defaults.
+        "authors-default-mazes": [
+            Run(maze, curriculum=curriculum, seed=seed, ensemble_preset=preset, series=SERIES)
+            for maze, seeds in MAZE_SEEDS
+            for seed in seeds
+            for curriculum, preset in (("uniform", "default"), ("vds", "authors-maze"), ("vds", "default"))
+        ],
+    }
+)
+
 #: Order in which ``--grid all`` runs them on these machines (the fair baseline first).
 DEFAULT_ORDER = (
     "baseline-mazeb",
-    "ensemble-defaults-mazeb",
+    "ensemble-defaults-mazeb-per-update",
     "main-mazes",
     "main-fetchreach",
     "ablation-f-disagreement",
@@ -246,4 +293,7 @@ DEFAULT_ORDER = (
     "curricula-navigation",
     "curricula-fetchpush",
     "actor-precision-mazeb",
+    "ensemble-defaults-mazeb",
+    "authors-regime-mazes",
+    "authors-default-mazes",
 )

@@ -917,9 +917,13 @@ def main() -> int:
         "update tau 0.05; `[original-her]` is the original's exact settings (`--config original-her`), whose per-step "
         "tau equals its Polyak 0.95 once per 40-step cycle; `[sb3]` is plain SB3 DDPG (`--config sb3`); other brackets "
         "name the ensemble settings that differ from VDSCallback's defaults (`u=0.25`: one update every fourth policy "
-        "step; `hidden=256x256x256`; `paper-ensemble`: the paper's ensemble). The baseline sections say why the "
-        "grids use the default. Every VDS ensemble updates its targets with tau 0.05 after each of its updates, the "
-        "paper's Polyak 0.95 (Appendix D).",
+        "step; `hidden=256x256x256`; `paper-ensemble`: Appendix D's sizes; `authors-maze-ensemble`, "
+        "`authors-fetch-ensemble`: the authors' value ensembles). The baseline sections say why the grids use the "
+        "default. The grids of series 0.6 (run keys under `v0.6/`) train the ensemble as the authors' code does: its "
+        "targets move by Polyak 0.95 once per training cycle, after the cycle's updates. Every earlier VDS run moved "
+        "them by tau 0.05 after each of its updates, 20-40 times faster than the authors' schedule (not, as those "
+        "versions said, the paper's Polyak 0.95), initialised its members as PyTorch does and used the policy's "
+        "normaliser; their `f=tanh` is tanh of the std, the series 0.6's tanh of the variance.",
         "- Resumes: checkpoints before sb3_vds 0.3.0 kept only VDS's own generators, so a run resumed from one "
         "drew its starts, exploration noise, relabelling and (with uniform goals) its goals from its seed again, "
         "repeating its first episodes' draws on new weights and data; from 0.3.0 every stream continues.",

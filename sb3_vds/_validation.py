@@ -81,3 +81,17 @@ def check_bool(owner: str, name: str, value: Any) -> bool:
     if not isinstance(value, bool) and type(value).__name__ != "bool_":
         raise TypeError(f"{owner}: {name} must be True or False, got {value!r} ({type(value).__name__}).")
     return bool(value)
+
+
+def check_choice(owner: str, name: str, value: Any, choices: tuple[str, ...]) -> str:
+    """``value`` if it is one of ``choices``, else a ValueError naming the option and the choices.
+
+    :param owner: the class or function that takes the option (named in the message)
+    :param name: the option's name
+    :param value: what was given
+    :param choices: the valid values
+    :return: the value
+    """
+    if not isinstance(value, str) or value not in choices:
+        raise ValueError(f"{owner}: {name}={value!r}: use one of {list(choices)}.")
+    return value

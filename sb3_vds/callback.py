@@ -16,16 +16,21 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
 from sb3_vds._deprecation import module_getattr
-from sb3_vds._validation import check_bool, check_float, check_int
+from sb3_vds._validation import check_bool, check_choice, check_float, check_int
 from sb3_vds.buffers import draw_ensemble_batches
 from sb3_vds.curriculum_callback import CurriculumCallback
-from sb3_vds.ensemble import ACTOR_PRECISIONS, QEnsemble, actor_dtype
+from sb3_vds.ensemble import ACTOR_PRECISIONS, MEMBER_INITS, NORMALIZERS, TARGET_UPDATES, QEnsemble, actor_dtype
 from sb3_vds.ensemble_worker import can_fork
 from sb3_vds.rewards import check_target_clip, env_target_clip
 from sb3_vds.rollouts import cover_first_episodes
 from sb3_vds.selectors import ValueDisagreementSelector, resolve_disagreement
 from sb3_vds.vds_state import ARCHITECTURE_KEYS, STATE_ENTRY, env_signature, read_state, short_error
 from sb3_vds.wrapper import VecGoalCurriculum
+
+
+#: How saved VDS states without these settings trained (sb3_vds before 0.6): targets moved after every update,
+#: PyTorch's initialisation, the policy's normaliser.
+LEGACY_SETTINGS = {"target_update": "update", "init": "torch", "normalizer": "policy"}
 
 
 class VDSCallback(CurriculumCallback):
@@ -37,15 +42,12 @@ class VDSCallback(CurriculumCallback):
         model = DDPG("MultiInputPolicy", env, replay_buffer_class=HerReplayBuffer)
         model.learn(100_000, callback=VDSCallback(ensemble_size=3, n_candidates=1000, disagreement="std"))
 
-    The ensemble trains on the model's replay buffer right before each of the model's training phases, with
-    ``updates_per_step`` ensemble updates per policy gradient step. The defaults are cheaper than the paper's
-    settings (:data:`sb3_vds.presets.PAPER_ENSEMBLE_KWARGS`) and were chosen by measurement on MazeB
-    (``benchmarks/RESULTS.md``, grid ``ensemble-defaults-mazeb``): small members trained every second policy
-    step beat HER (3 seeds); trained every fourth step, the curriculum did no better than HER;
-    ``updates_per_step=1.0`` was not clearly better than every second step (its interval spans zero). Side by
-    side with another run on 2 cores, 10k steps took 1.08x HER's wall-clock on MazeB and 1.07x on FetchPush
-    (sb3_vds 0.5.6, median of 3 pairs; 1.16x and 1.18x with ``actor_precision="float32"``); alone, the updates in
-    the worker process, MazeB took 1.05x.
+    The ensemble trains on the model's replay buffer right before each of the model's training phases (a training
+    cycle: SB3's rollout), with ``updates_per_step`` ensemble updates per policy gradient step; after the cycle's
+    updates its targets move once by Polyak 0.95, as in the authors' code. Its members start as the authors'
+    (``init="xavier"``) and normalise their inputs with their own statistics of the real transitions
+    (``normalizer="own"``). The sizes are smaller than the authors' (``sb3_vds.presets.ENSEMBLE_PRESETS``:
+    ``"authors-maze"``, ``"authors-fetch"``), chosen on MazeB; ``benchmarks/RESULTS.md`` has the grids and the cost.
 
     :param ensemble_size: K, number of Q-functions (at least 2 unless ``disagreement="uniform"``)
     :param n_candidates: N, candidate goals per episode start; replaces the ``VecGoalCurriculum``'s own
@@ -56,7 +58,13 @@ class VDSCallback(CurriculumCallback):
     :param batch_size: transitions per member and update
     :param updates_per_step: ensemble updates per policy gradient step (fractions accumulate)
     :param learning_rate: Adam learning rate of the ensemble
-    :param tau: Polyak coefficient of the ensemble's targets (SB3 convention)
+    :param tau: Polyak coefficient of the ensemble's targets (SB3 convention: 0.05 is the authors' Polyak 0.95)
+    :param target_update: ``"cycle"``: ``tau`` applied once per training cycle, after its updates (the authors');
+        ``"update"``: after every ensemble update (SB3's schedule for its own networks, 20-40 times faster here)
+    :param init: the members' initial weights: ``"xavier"`` (the authors': Glorot-uniform, zero biases) or
+        ``"torch"`` (PyTorch's ``nn.Linear`` default)
+    :param normalizer: ``"own"``: the members' observation inputs normalised by the ensemble's own running
+        statistics of the real transitions (the authors'); ``"policy"``: the actor's features (its normaliser)
     :param relabel: train the ensemble on HER-relabelled transitions too (the original: real ones only)
     :param clip_return: clip targets and scores to the discounted return's range under the env's sparse rewards:
         ``[-1/(1-gamma), 0]`` for -1/0 rewards, ``[0, 1/(1-gamma)]`` for 0/1 rewards (PointMaze/AntMaze); other
@@ -94,6 +102,9 @@ class VDSCallback(CurriculumCallback):
         updates_per_step: float = 0.5,
         learning_rate: float = 1e-3,
         tau: float = 0.05,
+        target_update: str = "cycle",
+        init: str = "xavier",
+        normalizer: str = "own",
         relabel: bool = False,
         clip_return: bool = True,
         actor_precision: str = "auto",
@@ -132,11 +143,12 @@ class VDSCallback(CurriculumCallback):
         self.tau = check_float(
             "VDSCallback", "tau", tau, 0.05, low=0.0, high=1.0, low_open=True, note="Polyak coefficient, SB3 convention"
         )
+        self.target_update = check_choice("VDSCallback", "target_update", target_update, TARGET_UPDATES)
+        self.init = check_choice("VDSCallback", "init", init, MEMBER_INITS)
+        self.normalizer = check_choice("VDSCallback", "normalizer", normalizer, NORMALIZERS)
         self.relabel = check_bool("VDSCallback", "relabel", relabel)
         self.clip_return = check_bool("VDSCallback", "clip_return", clip_return)
-        if actor_precision not in ACTOR_PRECISIONS:
-            raise ValueError(f"VDSCallback: actor_precision={actor_precision!r}: use one of {list(ACTOR_PRECISIONS)}.")
-        self.actor_precision = actor_precision
+        self.actor_precision = check_choice("VDSCallback", "actor_precision", actor_precision, ACTOR_PRECISIONS)
         self.background_updates = (
             None if background_updates is None else check_bool("VDSCallback", "background_updates", background_updates)
         )
@@ -149,6 +161,8 @@ class VDSCallback(CurriculumCallback):
         self.n_ensemble_updates = 0
         self._update_budget = 0.0
         self._losses: list[float] = []
+        #: Vec-env steps of the replay buffer already added to the ensemble's own normaliser.
+        self._normalized_steps = 0
 
     # Set-up ------------------------------------------------------------------------------------------
 
@@ -165,6 +179,9 @@ class VDSCallback(CurriculumCallback):
             hidden_sizes=self.hidden_sizes,
             learning_rate=self.learning_rate,
             tau=self.tau,
+            target_update=self.target_update,
+            init=self.init,
+            normalizer=self.normalizer,
             clip_return=self.clip_return,
             clip_range=env_target_clip(self.curriculum, model.gamma) if self.clip_return else None,
             actor_precision=self.actor_precision,
@@ -191,6 +208,7 @@ class VDSCallback(CurriculumCallback):
     def _on_rollout_end(self) -> None:
         model = self.model
         assert isinstance(model, OffPolicyAlgorithm) and self.ensemble is not None and self.curriculum is not None
+        self._normalize_new_transitions(model)
         # Same condition and count as OffPolicyAlgorithm.learn uses for the policy's training right after.
         if model.num_timesteps > 0 and model.num_timesteps > model.learning_starts:
             if model.gradient_steps >= 0:
@@ -203,6 +221,24 @@ class VDSCallback(CurriculumCallback):
             if n_updates > 0:
                 self._train_ensemble(model, n_updates)
         self._log()
+
+    def _normalize_new_transitions(self, model: OffPolicyAlgorithm) -> None:
+        """Add the observations stored since the last cycle to the ensemble's own normaliser (the authors' value
+        ensemble updated its statistics with every new episode's real transitions, before the cycle's updates)."""
+        assert self.ensemble is not None
+        buffer = model.replay_buffer
+        steps = model.num_timesteps // model.n_envs
+        if self.ensemble.obs_normalizer is None or buffer is None or not isinstance(buffer.observations, dict):
+            self._normalized_steps = steps
+            return
+        new = min(steps - self._normalized_steps, buffer.buffer_size)
+        self._normalized_steps = steps
+        if new <= 0:
+            return
+        rows = (buffer.pos - new + np.arange(new)) % buffer.buffer_size
+        self.ensemble.update_normalizer(
+            {key: value[rows].reshape(new * buffer.n_envs, *value.shape[2:]) for key, value in buffer.observations.items()}
+        )
 
     def _train_ensemble(self, model: OffPolicyAlgorithm, n_updates: int) -> None:
         assert self.ensemble is not None
@@ -283,6 +319,9 @@ class VDSCallback(CurriculumCallback):
             "updates_per_step": self.updates_per_step,
             "learning_rate": self.learning_rate,
             "tau": self.tau,
+            "target_update": self.target_update,
+            "init": self.init,
+            "normalizer": self.normalizer,
             "relabel": self.relabel,
             "clip_return": self.clip_return,
             "actor_precision": self.actor_precision,
@@ -302,6 +341,7 @@ class VDSCallback(CurriculumCallback):
             "curriculum": self.curriculum.get_curriculum_state(),
             "n_ensemble_updates": self.n_ensemble_updates,
             "update_budget": self._update_budget,
+            "normalized_steps": self._normalized_steps,
             "actor_dtype": str(self.ensemble.actor_dtype).removeprefix("torch."),
             "env": env_signature(self.curriculum),
         }
@@ -328,10 +368,15 @@ class VDSCallback(CurriculumCallback):
             self.ensemble.actor_dtype = actor_dtype(state.get("actor_dtype", "float32"), self.ensemble.device)
         self.n_ensemble_updates = int(state["n_ensemble_updates"])
         self._update_budget = float(state["update_budget"])
+        self._normalized_steps = int(state.get("normalized_steps", 0))
 
     @classmethod
     def _read_state(cls, path: str) -> dict[str, Any]:
-        return read_state(path)
+        state = read_state(path)
+        # A state saved before these settings existed trained as they say: the run resumes as it trained.
+        for key, value in LEGACY_SETTINGS.items():
+            state["config"].setdefault(key, value)
+        return state
 
     @classmethod
     def _check_overrides(cls, state: dict[str, Any], kwargs: dict[str, Any], path: str) -> None:

@@ -1,8 +1,8 @@
 """The value ensemble of VDS: K Q-functions batched in one module, each with its own target network.
 
-Every member sees exactly what the policy sees: observations go through the actor's own preprocessing
-and features extractor (so any normalisation the policy applies applies here too), and actions are the
-current policy's deterministic actions, in the [-1, 1] scale of the replay buffer.
+As the authors' value ensemble (Section 3.2, Appendix D, and their code): each member is an MLP Q(o, g, u) with its
+own target network, trained on real transitions by clipped TD learning towards the current policy's deterministic
+actions (in the [-1, 1] scale of the replay buffer); the targets move by Polyak 0.95 once per training cycle.
 
 The updates can run in a worker process beside the policy's training (:meth:`QEnsemble.train_in_background`,
 :mod:`sb3_vds.ensemble_worker`), on a frozen copy of the actor and on batches drawn beforehand: the same
@@ -21,12 +21,15 @@ from typing import Any
 
 import numpy as np
 import torch as th
+from gymnasium import spaces
 from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.preprocessing import get_flattened_obs_dim
 from stable_baselines3.common.type_aliases import DictReplayBufferSamples
 from stable_baselines3.common.utils import obs_as_tensor
 from torch import nn
 
 from sb3_vds.ensemble_worker import EnsembleWorker, can_fork
+from sb3_vds.normalization import ObsNormalizer
 
 
 @th.no_grad()
@@ -51,9 +54,9 @@ ACTOR_PRECISIONS = ("auto", "float32", "bfloat16")
 def actor_dtype(precision: str, device: th.device) -> th.dtype:
     """The dtype of the ensemble's actor passes for ``precision`` (:data:`ACTOR_PRECISIONS`) on ``device``.
 
-    ``"auto"``: bfloat16 on CPUs with AMX tiles (the actor's 3 x 256 pass over 768 next observations took 0.8 ms
-    against 1.9-2.0 in float32, sb3_vds 0.5.6), else float32. Members, targets and the policy's training stay float32;
-    the actions differ by about 2e-3 (at most 1.4e-2 over a MazeB batch).
+    ``"auto"``: bfloat16 on CPUs with AMX tiles, where the actor's matrix products are several times faster (the
+    Performance page has the figures), else float32. Members, targets and the policy's training stay float32; the
+    actions differ by about 2e-3.
 
     :param precision: the requested precision
     :param device: the ensemble's device
@@ -67,22 +70,43 @@ def actor_dtype(precision: str, device: th.device) -> th.dtype:
     return th.bfloat16 if precision == "bfloat16" else th.float32
 
 
+#: How the members' weights start: ``"xavier"`` as the authors' value ensemble (Glorot-uniform weights, zero
+#: biases: TensorFlow's dense layers with the Xavier initialiser), ``"torch"`` as PyTorch's ``nn.Linear``.
+MEMBER_INITS = ("xavier", "torch")
+#: When the targets move towards the online members: ``"cycle"`` once per training cycle (rollout), after all
+#: of its updates, as the authors' code (``vds.py``: the cycle's ensemble updates, then one target update);
+#: ``"update"`` after every update, as SB3's own ``polyak_update``.
+TARGET_UPDATES = ("cycle", "update")
+#: Where the members' observation inputs are normalised: ``"own"``, the ensemble's own running statistics of the
+#: real transitions it trains on, as the authors' value ensemble; ``"policy"``, the actor's features.
+NORMALIZERS = ("own", "policy")
+
+
 class BatchedLinear(nn.Module):
     """K independent linear layers applied with one batched matrix product.
 
     :param n_members: K
     :param in_features: input size
     :param out_features: output size
+    :param init: how the weights start, one of :data:`MEMBER_INITS`
     """
 
-    def __init__(self, n_members: int, in_features: int, out_features: int) -> None:
+    def __init__(self, n_members: int, in_features: int, out_features: int, init: str = "xavier") -> None:
         super().__init__()
+        if init not in MEMBER_INITS:
+            raise ValueError(f"init={init!r}: use one of {list(MEMBER_INITS)}.")
         self.weight = nn.Parameter(th.empty(n_members, in_features, out_features))
         self.bias = nn.Parameter(th.empty(n_members, 1, out_features))
-        # Each member initialised like its own nn.Linear (uniform in +-1/sqrt(in_features)).
-        bound = 1.0 / math.sqrt(in_features)
-        nn.init.uniform_(self.weight, -bound, bound)
-        nn.init.uniform_(self.bias, -bound, bound)
+        if init == "xavier":
+            # Glorot uniform, +-sqrt(6 / (in + out)), per member; zero biases.
+            bound = math.sqrt(6.0 / (in_features + out_features))
+            nn.init.uniform_(self.weight, -bound, bound)
+            nn.init.zeros_(self.bias)
+        else:
+            # Each member like its own nn.Linear: uniform in +-1/sqrt(in_features), biases alike.
+            bound = 1.0 / math.sqrt(in_features)
+            nn.init.uniform_(self.weight, -bound, bound)
+            nn.init.uniform_(self.bias, -bound, bound)
 
     def forward(self, x: th.Tensor) -> th.Tensor:
         """``(K, B, in) -> (K, B, out)``."""
@@ -96,14 +120,17 @@ class BatchedMLP(nn.Module):
     :param in_features: input size
     :param hidden_sizes: hidden layer sizes (the critic's 3 x 256 in the paper)
     :param out_features: output size
+    :param init: how the weights start, one of :data:`MEMBER_INITS`
     """
 
-    def __init__(self, n_members: int, in_features: int, hidden_sizes: Sequence[int], out_features: int = 1) -> None:
+    def __init__(
+        self, n_members: int, in_features: int, hidden_sizes: Sequence[int], out_features: int = 1, init: str = "xavier"
+    ) -> None:
         super().__init__()
         sizes = [in_features, *hidden_sizes, out_features]
         layers: list[nn.Module] = []
         for i, (n_in, n_out) in enumerate(itertools.pairwise(sizes)):
-            layers.append(BatchedLinear(n_members, n_in, n_out))
+            layers.append(BatchedLinear(n_members, n_in, n_out, init))
             if i < len(sizes) - 2:
                 layers.append(nn.ReLU())
         self.net = nn.Sequential(*layers)
@@ -117,19 +144,26 @@ class BatchedMLP(nn.Module):
 
 
 class QEnsemble(nn.Module):
-    """K Q-functions Q_k(o, g, u) over the policy's features, trained by clipped TD learning.
+    """K Q-functions Q_k(o, g, u), trained by clipped TD learning on the policy's deterministic actions.
 
-    The features are the actor's, so o holds every key but the desired goal g, SB3's ``achieved_goal``
-    included, as SB3's ``MultiInputPolicy`` critic sees it (redundant with the observation on the paper's tasks).
+    A member's input is every key of the observation (o, SB3's ``achieved_goal`` and the desired goal g, as SB3's
+    ``MultiInputPolicy`` critic sees them) and the action. With ``normalizer="own"`` (the authors' value ensemble)
+    the observation goes through the ensemble's own running normaliser, fed with the real transitions it trains on
+    (:meth:`update_normalizer`); with ``"policy"`` through the actor's preprocessing and features extractor, so
+    that any normalisation the policy applies applies here too.
 
-    :param policy: the SB3 policy (DDPG/TD3/SAC/TQC) whose actor gives actions and features
+    :param policy: the SB3 policy (DDPG/TD3/SAC/TQC) whose actor gives the actions (and, with ``normalizer="policy"``,
+        the features)
     :param gamma: discount factor of the model
     :param n_members: K (the paper uses 3)
-    :param hidden_sizes: hidden sizes of every member (paper: the critic's 3 x 256)
-    :param learning_rate: Adam learning rate (paper: 1e-3)
-    :param tau: Polyak coefficient of the targets, SB3 convention, applied after every ensemble update (the
-        paper's Polyak 0.95, Appendix D, i.e. tau = 0.05; an update once per 40-step cycle, as the original
-        HER did for its policy, would be about 0.0013 per update, see ``sb3_vds.presets.CYCLE_EQUIVALENT_TAU``)
+    :param hidden_sizes: hidden sizes of every member (the authors: the critic's 3 x 256)
+    :param learning_rate: Adam learning rate (the authors: 1e-3)
+    :param tau: Polyak coefficient of the targets, SB3 convention (target <- (1 - tau) target + tau online): 0.05 is
+        the authors' Polyak 0.95 (Appendix D)
+    :param target_update: when ``tau`` is applied, one of :data:`TARGET_UPDATES`: ``"cycle"`` once per
+        :meth:`train_steps` call, after its updates (a call is one training cycle), ``"update"`` after every update
+    :param init: how the members' weights start, one of :data:`MEMBER_INITS`
+    :param normalizer: ``"own"`` or ``"policy"`` (see above)
     :param clip_return: clip targets and scores to ``clip_range``
     :param clip_range: the discounted return's range under the env's rewards (:func:`sb3_vds.rewards.target_clip`);
         default ``(-1/(1-gamma), 0)``, sparse -1/0 rewards
@@ -145,24 +179,41 @@ class QEnsemble(nn.Module):
         hidden_sizes: Sequence[int] = (256, 256, 256),
         learning_rate: float = 1e-3,
         tau: float = 0.05,
+        target_update: str = "cycle",
+        init: str = "xavier",
+        normalizer: str = "own",
         clip_return: bool = True,
         clip_range: tuple[float, float] | None = None,
         actor_precision: str = "auto",
     ) -> None:
         super().__init__()
+        if target_update not in TARGET_UPDATES:
+            raise ValueError(f"target_update={target_update!r}: use one of {list(TARGET_UPDATES)}.")
+        if normalizer not in NORMALIZERS:
+            raise ValueError(f"normalizer={normalizer!r}: use one of {list(NORMALIZERS)}.")
         actor = self._actor(policy)
         self.actor_dtype = actor_dtype(actor_precision, policy.device)
         action_dim = int(np.prod(policy.action_space.shape))  # type: ignore[arg-type]
-        in_features = int(actor.features_extractor.features_dim) + action_dim
+        self.obs_normalizer: ObsNormalizer | None = None
+        if normalizer == "own":
+            space = policy.observation_space
+            if not isinstance(space, spaces.Dict):
+                raise TypeError(f"QEnsemble needs a Dict observation space (a goal env), got {type(space).__name__}.")
+            self.obs_normalizer = ObsNormalizer(space)
+            self._keys = list(space.spaces)
+            in_features = sum(get_flattened_obs_dim(sub) for sub in space.spaces.values()) + action_dim
+        else:
+            in_features = int(actor.features_extractor.features_dim) + action_dim
         self.policy = [policy]  # a list, so that the policy is not a submodule (not saved, not optimised here)
         self.gamma = gamma
         self.n_members = n_members
         self.hidden_sizes = tuple(hidden_sizes)
         self.tau = tau
+        self.target_update = target_update
         default_range = (-1.0 / (1.0 - gamma), 0.0) if clip_range is None else (float(clip_range[0]), float(clip_range[1]))
         self.clip_range = default_range if clip_return else (-math.inf, math.inf)
-        self.q_net = BatchedMLP(n_members, in_features, self.hidden_sizes)
-        self.q_target = BatchedMLP(n_members, in_features, self.hidden_sizes)
+        self.q_net = BatchedMLP(n_members, in_features, self.hidden_sizes, init=init)
+        self.q_target = BatchedMLP(n_members, in_features, self.hidden_sizes, init=init)
         self.q_target.load_state_dict(self.q_net.state_dict())
         self.q_target.requires_grad_(False)
         self._online_params: list[th.Tensor] = list(self.q_net.parameters())
@@ -203,14 +254,27 @@ class QEnsemble(nn.Module):
 
     @th.no_grad()
     def features(self, observations: dict[str, th.Tensor], policy: BasePolicy | None = None) -> th.Tensor:
-        """Features of the observations as the actor sees them (its preprocessing and normalisation).
+        """The members' observation inputs: normalised by the ensemble's own statistics, or as the actor sees them.
 
         :param observations: a batch of Dict observations as tensors, each key ``(B, ...)``
-        :param policy: the policy whose actor to use (default: the model's)
+        :param policy: the policy whose actor to use with ``normalizer="policy"`` (default: the model's)
         :return: features ``(B, F)``
         """
+        if self.obs_normalizer is not None:
+            normalizer = self.obs_normalizer
+            return th.cat([normalizer.normalize(key, observations[key]) for key in self._keys], dim=1)
         actor = self._actor(self.policy[0] if policy is None else policy)
         return actor.extract_features(observations, actor.features_extractor).float()
+
+    @th.no_grad()
+    def update_normalizer(self, observations: dict[str, np.ndarray]) -> None:
+        """Add real observations to the ensemble's own normaliser (nothing with ``normalizer="policy"``).
+
+        :param observations: a batch of Dict observations as numpy arrays, each key ``(B, ...)``
+        """
+        if self.obs_normalizer is not None and len(next(iter(observations.values()))):
+            self.wait()
+            self.obs_normalizer.update(obs_as_tensor(observations, self.device))  # type: ignore[arg-type]
 
     @th.no_grad()
     def policy_inputs(
@@ -260,7 +324,7 @@ class QEnsemble(nn.Module):
         return self.clipped_values(observations).std(dim=0, correction=0)
 
     def train_step(self, batch: DictReplayBufferSamples, policy: BasePolicy | None = None) -> float:
-        """One gradient step of every member on its own slice of ``batch``; then the Polyak target update.
+        """One gradient step of every member on its own slice of ``batch``, then the targets' update (a cycle of one).
 
         :param batch: ``K * B`` transitions (already shuffled), member k takes rows ``k*B .. (k+1)*B - 1``
         :param policy: the policy whose actions the targets bootstrap with (default: the model's)
@@ -271,7 +335,8 @@ class QEnsemble(nn.Module):
     def train_steps(
         self, batches: DictReplayBufferSamples, n_steps: int, policy: BasePolicy | None = None
     ) -> tuple[list[float], float]:
-        """:meth:`train_step` on each of ``n_steps`` batches concatenated in ``batches``, in turn.
+        """One training cycle: a gradient step of every member on each of ``n_steps`` batches concatenated in
+        ``batches``, in turn; the targets move once at the end (``target_update="cycle"``) or after every step.
 
         The actor is the same for all of them, so the features and the next actions of all batches come from
         passes of :attr:`PASS_ROWS` rows (row by row the same numbers as batch by batch); only the members'
@@ -313,12 +378,20 @@ class QEnsemble(nn.Module):
             self.optimizer.zero_grad()
             loss.backward()
             self.optimizer.step()
-            with th.no_grad():
-                # SB3's polyak_update as two multi-tensor operations (the same arithmetic, fewer dispatches).
-                th._foreach_mul_(self._target_params, 1.0 - self.tau)
-                th._foreach_add_(self._target_params, self._online_params, alpha=self.tau)
+            if self.target_update == "update":
+                self.update_targets()
             losses.append(float(loss.item()) / self.n_members)
+        if self.target_update == "cycle":
+            # The authors' schedule: all of a cycle's updates against the same targets, then one Polyak step.
+            self.update_targets()
         return losses, time.perf_counter() - start
+
+    @th.no_grad()
+    def update_targets(self) -> None:
+        """target <- (1 - tau) target + tau online, for every member (SB3's ``polyak_update``, as two multi-tensor
+        operations: the same arithmetic, fewer dispatches)."""
+        th._foreach_mul_(self._target_params, 1.0 - self.tau)
+        th._foreach_add_(self._target_params, self._online_params, alpha=self.tau)
 
     #: Rows per pass of the actor over a set of batches: two to three batches of 768 were fastest here (3.6 ms an
     #: update against 4.6 in one pass over 20 batches, whose activations outgrow the cache).

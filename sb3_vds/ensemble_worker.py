@@ -57,6 +57,9 @@ class EnsembleWorker:
         # In place: the same tensors, now in shared memory, so the worker's updates are this process's.
         ensemble.q_net.share_memory()
         ensemble.q_target.share_memory()
+        if ensemble.obs_normalizer is not None:
+            # Its statistics are updated in place by this process before each cycle's batches are sent.
+            ensemble.obs_normalizer.share_memory()
         for state in optimizer.state.values():
             for value in state.values():
                 if isinstance(value, th.Tensor):

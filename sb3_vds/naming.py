@@ -37,6 +37,9 @@ ENSEMBLE_OPTIONS: tuple[tuple[str, str, str], ...] = (
     ("hidden_sizes", "hidden", "--ensemble-hidden"),
     ("batch_size", "batch", "--ensemble-batch"),
     ("updates_per_step", "u", "--ensemble-updates-per-step"),
+    ("target_update", "targets", "--ensemble-target-update"),
+    ("init", "init", "--ensemble-init"),
+    ("normalizer", "norm", "--ensemble-normalizer"),
     ("actor_precision", "actor", "--actor-precision"),
 )
 _LABEL_TO_OPTION = {label: name for name, label, _ in ENSEMBLE_OPTIONS}

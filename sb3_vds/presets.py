@@ -12,7 +12,9 @@ Agent configurations (:data:`CONFIGS`), for ``Algo(env=env, **her_kwargs(algo, T
 - ``"sb3"``: plain SB3 at the same sizes and schedule, none of the stabilisers.
 
 Ensemble presets (:data:`ENSEMBLE_PRESETS`), for ``VDSCallback(**ENSEMBLE_PRESETS[name])``: ``"default"``
-(``VDSCallback``'s own, cheaper, defaults) and ``"paper"`` (the paper's ensemble, Appendix D).
+(``VDSCallback``'s own, cheaper, defaults), ``"authors-maze"`` and ``"authors-fetch"`` (the authors' value ensembles
+for the mazes and for Fetch/Hand, from their code) and ``"paper"`` (Appendix D's sizes). All of them move the
+ensemble's targets by Polyak 0.95 once per training cycle, as the authors' code does.
 """
 
 from __future__ import annotations
@@ -56,23 +58,46 @@ ENSEMBLE_DEFAULTS: dict[str, Any] = {
     "hidden_sizes": (64, 64),
     "batch_size": 256,
     "updates_per_step": 0.5,
+    "target_update": "cycle",
+    "init": "xavier",
+    "normalizer": "own",
     "actor_precision": "auto",
 }
 
-#: The ensemble as in the paper (Appendix D): the critic's 3 x 256, 1000 transitions per member, one ensemble
-#: update per policy gradient step, Polyak 0.95 as tau 0.05 after every update. ``VDSCallback(**PAPER_ENSEMBLE_KWARGS)``.
-PAPER_ENSEMBLE_KWARGS: dict[str, Any] = {
+#: The authors' value ensemble for the mazes (their ``vds_config.py``): 3 members of the critic's 3 x 256, 256
+#: transitions per member, as many ensemble updates per cycle as policy updates (40 of 40), Adam 1e-3, Polyak 0.95
+#: once per cycle, Xavier initialisation, its own normaliser. ``VDSCallback(**AUTHORS_MAZE_ENSEMBLE_KWARGS)``.
+AUTHORS_MAZE_ENSEMBLE_KWARGS: dict[str, Any] = {
     "ensemble_size": 3,
     "n_candidates": 1000,
     "hidden_sizes": (256, 256, 256),
-    "batch_size": 1000,
+    "batch_size": 256,
     "updates_per_step": 1.0,
     "learning_rate": 1e-3,
     "tau": 0.05,
+    "target_update": "cycle",
+    "init": "xavier",
+    "normalizer": "own",
 }
 
+#: The authors' value ensemble for Fetch and Hand (their ``experiment/config.py``, the command of their README):
+#: as for the mazes, with 1000 transitions per member and 100 ensemble updates per 40-update cycle.
+AUTHORS_FETCH_ENSEMBLE_KWARGS: dict[str, Any] = {
+    **AUTHORS_MAZE_ENSEMBLE_KWARGS,
+    "batch_size": 1000,
+    "updates_per_step": 2.5,
+}
+
+#: Appendix D's sizes: the critic's 3 x 256 and "batch size 1000" per member, one ensemble update per policy update.
+PAPER_ENSEMBLE_KWARGS: dict[str, Any] = {**AUTHORS_MAZE_ENSEMBLE_KWARGS, "batch_size": 1000}
+
 #: Named ensembles for ``VDSCallback(**ENSEMBLE_PRESETS[name])`` (``--ensemble-preset`` in the CLI).
-ENSEMBLE_PRESETS: dict[str, dict[str, Any]] = {"default": {}, "paper": PAPER_ENSEMBLE_KWARGS}
+ENSEMBLE_PRESETS: dict[str, dict[str, Any]] = {
+    "default": {},
+    "authors-maze": AUTHORS_MAZE_ENSEMBLE_KWARGS,
+    "authors-fetch": AUTHORS_FETCH_ENSEMBLE_KWARGS,
+    "paper": PAPER_ENSEMBLE_KWARGS,
+}
 
 
 @dataclass(frozen=True)

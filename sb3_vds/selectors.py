@@ -24,12 +24,12 @@ if TYPE_CHECKING:
 ObsDict = dict[str, np.ndarray]
 
 #: Monotone maps from the ensemble's standard deviation delta to an (unnormalised) weight, Appendix E.
-#: ``tanh`` is tanh(delta) as Appendix E writes it (pass ``lambda delta: th.tanh(delta**2)`` for tanh of the
-#: variance).
+#: ``tanh`` is tanh of the variance, as the authors' code computes it (Appendix E writes tanh(delta); pass
+#: ``th.tanh`` for that).
 DISAGREEMENT_FUNCTIONS: dict[str, Callable[[th.Tensor], th.Tensor]] = {
     "std": lambda delta: delta,
     "var": lambda delta: delta**2,
-    "tanh": th.tanh,
+    "tanh": lambda delta: th.tanh(delta**2),
     "exp": th.exp,
     "uniform": th.ones_like,
 }

@@ -8,7 +8,7 @@ import warnings
 from typing import Any
 
 from sb3_vds.arguments import CommandLineParser, DeprecatedAlias, feature_switch, non_negative_int, positive_int
-from sb3_vds.ensemble import ACTOR_PRECISIONS
+from sb3_vds.ensemble import ACTOR_PRECISIONS, MEMBER_INITS, NORMALIZERS, TARGET_UPDATES
 from sb3_vds.naming import ENSEMBLE_OPTIONS, Method
 from sb3_vds.presets import ALGORITHMS, CONFIGS, CURRICULA, ENSEMBLE_PRESETS, paper_n_envs
 from sb3_vds.selectors import DISAGREEMENT_FUNCTIONS
@@ -71,7 +71,13 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--resume", action="store_true", help="continue from the run directory's last checkpoint")
     parser.add_argument("--overwrite", action="store_true", help="replace the run already in --log-dir (default: refuse)")
     presets = sorted(ENSEMBLE_PRESETS)
-    parser.add_argument("--ensemble-preset", default=None, choices=presets, help="paper: the paper's ensemble")
+    parser.add_argument(
+        "--ensemble-preset",
+        default=None,
+        choices=presets,
+        help="authors-maze / authors-fetch: the authors' value ensembles for the mazes / Fetch and Hand; paper: Appendix "
+        "D's sizes",
+    )
     parser.add_argument(
         "--vds-preset", dest="ensemble_preset", choices=presets, action=DeprecatedAlias, new="--ensemble-preset"
     )
@@ -81,6 +87,21 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--ensemble-hidden", type=positive_int, nargs="+", default=None, help="hidden sizes, e.g. 64 64")
     parser.add_argument("--ensemble-batch", type=positive_int, default=None, help="transitions per member and update")
     parser.add_argument("--ensemble-updates-per-step", type=float, default=None)
+    parser.add_argument(
+        "--ensemble-target-update",
+        default=None,
+        choices=TARGET_UPDATES,
+        help="cycle (default, the authors'): Polyak 0.95 once per training cycle; update: after every ensemble update",
+    )
+    parser.add_argument(
+        "--ensemble-init", default=None, choices=MEMBER_INITS, help="xavier (default, the authors') or torch"
+    )
+    parser.add_argument(
+        "--ensemble-normalizer",
+        default=None,
+        choices=NORMALIZERS,
+        help="own (default, the authors'): the ensemble's own statistics of real transitions; policy: the actor's",
+    )
     parser.add_argument(
         "--actor-precision", default=None, choices=ACTOR_PRECISIONS, help="VDS: the actor's passes for the ensemble"
     )

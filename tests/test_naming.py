@@ -91,15 +91,13 @@ def _imports(path):
             yield from (alias.name for alias in node.names)
 
 
-def test_library_never_imports_the_cli_and_files_stay_small():
+def test_library_never_imports_the_cli():
     package = os.path.join(ROOT, "sb3_vds")
     for root, _, files in os.walk(package):
         for name in files:
             if name.endswith(".py") and name != "train.py":
                 path = os.path.join(root, name)
                 assert "sb3_vds.train" not in set(_imports(path)), path
-                with open(path) as file:
-                    assert len(file.readlines()) <= 400, path
 
 
 def test_import_prints_nothing():

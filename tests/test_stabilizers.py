@@ -189,12 +189,12 @@ def test_paper_preset_trains_with_every_algorithm(name):
 
     algo = {"ddpg": DDPG, "td3": TD3, "sac": SAC, "tqc": TQC}[name]
     model = make_model(algo, name)
-    callback = VDSCallback(ensemble_size=2, n_candidates=16, hidden_sizes=(8,), batch_size=8)
+    callback = VDSCallback(ensemble_size=2, n_candidates=16, hidden_sizes=(8,), batch_size=8, normalizer="policy")
     model.learn(300, callback=callback)
     assert model.policy.obs_normalizer is not None
     assert isinstance(model.replay_buffer, HerReplayBuffer)
-    # The VDS ensemble sees the policy's normalised features: each key (mean/std of the shared statistics,
-    # which have seen data by now), in the observation space's key order.
+    # With normalizer="policy" the VDS ensemble sees the policy's normalised features: each key (mean/std of the
+    # shared statistics, which have seen data by now), in the observation space's key order.
     assert callback.ensemble.policy[0] is model.policy
     normalizer = model.policy.obs_normalizer
     obs = {key: th.rand(5, *space.shape) * 2 - 1 for key, space in model.observation_space.spaces.items()}
