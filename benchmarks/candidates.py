@@ -21,7 +21,7 @@ import numpy as np
 
 import sb3_vds  # noqa: F401  (registers gymnasium-robotics)
 from benchmarks.grids import FETCH_TASKS, HAND_TASKS
-from sb3_vds.goal_sources import builtin_candidate_sampler, looped_goals
+from sb3_vds.envs.goal_sources import builtin_candidate_sampler, looped_goals
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 

@@ -29,9 +29,9 @@ from collections.abc import Sequence
 from typing import IO, Any
 
 from sb3_vds import __version__
-from sb3_vds.arguments import positive_int
-from sb3_vds.presets import ALGORITHMS, CURRICULA
-from sb3_vds.run_dir import RunDirectory, atomic_write, rename_counters
+from sb3_vds.her.presets import ALGORITHMS, CURRICULA
+from sb3_vds.tools.arguments import positive_int
+from sb3_vds.tools.run_dir import RunDirectory, atomic_write, rename_counters
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)

@@ -44,7 +44,7 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any
 
-from sb3_vds.arguments import CommandLineParser, positive_int
+from sb3_vds.tools.arguments import CommandLineParser, positive_int
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 TIMESTEPS = 400
@@ -198,7 +198,7 @@ def reference_run(work: str) -> Reference:
 
 def run_trial(point: str, work: str, reference: Reference) -> Trial:
     """Kill a run at ``point``, resume it until it finishes, and check it against ``reference``."""
-    from sb3_vds.run_dir import RunDirectory
+    from sb3_vds.tools.run_dir import RunDirectory
 
     start = time.perf_counter()
     log_dir = os.path.join(work, point.replace(":", "_"))
@@ -246,8 +246,8 @@ def _check_outputs(log_dir: str) -> str:
     from stable_baselines3 import DDPG
 
     from sb3_vds import VDSCallback
-    from sb3_vds.experiment import make_train_env
-    from sb3_vds.run_dir import RunDirectory
+    from sb3_vds.tools.experiment import make_train_env
+    from sb3_vds.tools.run_dir import RunDirectory
 
     run_dir = RunDirectory(log_dir)
     if run_dir.read_summary()["timesteps"] != TIMESTEPS:
@@ -271,7 +271,7 @@ def run_trials(points: Sequence[str], work: str, jobs: int = 1) -> list[Trial]:
 
 def write_results(trials: Sequence[Trial], path: str) -> None:
     """One CSV row per trial."""
-    from sb3_vds.run_dir import atomic_write
+    from sb3_vds.tools.run_dir import atomic_write
 
     def write(file: Any) -> None:
         writer = csv.writer(file, lineterminator="\n")

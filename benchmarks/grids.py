@@ -1,7 +1,7 @@
 """Benchmark grids: which (env, method, seed) runs each comparison of the paper needs.
 
-A run is a set of ``python -m sb3_vds.train`` arguments; its method is a :class:`sb3_vds.naming.Method`,
-named by :func:`sb3_vds.naming.format_method` exactly as the CLI names it (``ddpg+her``, ``ddpg+her+vds``,
+A run is a set of ``python -m sb3_vds.train`` arguments; its method is a :class:`sb3_vds.tools.naming.Method`,
+named by :func:`sb3_vds.tools.naming.format_method` exactly as the CLI names it (``ddpg+her``, ``ddpg+her+vds``,
 ``sac+her+vds``, ``ddpg+vds``, ``ddpg``, with the settings that differ from the defaults in brackets:
 ``ddpg+her+vds[f=tanh]``, ``ddpg+her+vds[k=5]``, ``ddpg+her[original-her]``, ``ddpg+her[sb3]``).
 
@@ -16,8 +16,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-from sb3_vds.naming import CURRICULA, Method, format_method
-from sb3_vds.presets import ENV_DEFAULTS
+from sb3_vds.her.presets import ENV_DEFAULTS
+from sb3_vds.tools.naming import CURRICULA, Method, format_method
 
 
 @dataclass(frozen=True)
@@ -27,15 +27,15 @@ class Run:
     :param env: the env id
     :param algo: the algorithm
     :param her: hindsight relabelling
-    :param curriculum: the goal curriculum (``sb3_vds.CURRICULA``: uniform goals is plain HER)
+    :param curriculum: the goal curriculum (``sb3_vds.her.presets.CURRICULA``: uniform goals is plain HER)
     :param seed: the seed
     :param timesteps: the budget
     :param eval_freq: env steps between evaluations
     :param eval_episodes: episodes per evaluation
-    :param config: the agent's configuration (``sb3_vds.presets.CONFIGS``)
-    :param ensemble_preset: the ensemble's preset (``sb3_vds.presets.ENSEMBLE_PRESETS``)
+    :param config: the agent's configuration (``sb3_vds.her.presets.CONFIGS``)
+    :param ensemble_preset: the ensemble's preset (``sb3_vds.her.presets.ENSEMBLE_PRESETS``)
     :param ensemble: ensemble settings, as ``(VDSCallback argument, value)`` pairs
-    :param extra_args: further ``sb3_vds.train`` options, appended to the command (the tests' tiny budgets)
+    :param extra_args: further ``python -m sb3_vds.train`` options, appended to the command (the tests' tiny budgets)
     :param series: the code version a run's results belong to (``"0.6"``: the ensemble's targets once per cycle);
         runs of different series never share results, since a method name means what its version's defaults say
     """

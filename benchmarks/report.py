@@ -20,14 +20,15 @@ from importlib import metadata
 from typing import NamedTuple
 
 import numpy as np
+from packaging.version import Version
 
 from benchmarks.grids import DEFAULT_ORDER, GRIDS, Run
 from benchmarks.run_grid import RESULTS_DIR, command_threads, is_finished, read_evaluations, result_dir
 from sb3_vds import __version__
-from sb3_vds.naming import format_method, her_twin, parse_method
+from sb3_vds.her.presets import CURRICULA
 from sb3_vds.plot import bootstrap_interval, plot_runs
-from sb3_vds.presets import CURRICULA
-from sb3_vds.run_dir import rename_counters
+from sb3_vds.tools.naming import format_method, her_twin, parse_method
+from sb3_vds.tools.run_dir import rename_counters
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 
@@ -797,8 +798,8 @@ def goal_choice_section(
     ]
 
 
-def _version_key(version: str) -> tuple[int, ...]:
-    return tuple(int(part) for part in version.split("."))
+def _version_key(version: str) -> Version:
+    return Version(version)
 
 
 def cost_section() -> list[str]:
@@ -912,7 +913,7 @@ def main() -> int:
         f"- Versions where this report was generated: Python {platform.python_version()}, {versions()}. Each "
         "section says which sb3_vds its runs finished with.",
         "- Runner: `python -m benchmarks.run_grid --grid <grid>` (resumable); report: `python -m benchmarks.report`.",
-        "- Methods are named as `python -m sb3_vds.train` names them (`sb3_vds.naming`): `ddpg+her` and every method "
+        "- Methods are named as `python -m sb3_vds.train` names them (`sb3_vds.tools.naming`): `ddpg+her` and every method "
         "without a bracket use the default configuration, the original HER's stabilisers with SB3's per-step target "
         "update tau 0.05; `[original-her]` is the original's exact settings (`--config original-her`), whose per-step "
         "tau equals its Polyak 0.95 once per 40-step cycle; `[sb3]` is plain SB3 DDPG (`--config sb3`); other brackets "

@@ -34,9 +34,9 @@ from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
 from benchmarks.grids import DEFAULT_ORDER, GRIDS, Run
-from sb3_vds.arguments import positive_int
-from sb3_vds.naming import method_algo
-from sb3_vds.run_dir import EVALUATIONS_FILE, SUMMARY_FILE, RunDirectory
+from sb3_vds.tools.arguments import positive_int
+from sb3_vds.tools.naming import method_algo
+from sb3_vds.tools.run_dir import EVALUATIONS_FILE, SUMMARY_FILE, RunDirectory
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)

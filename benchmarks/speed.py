@@ -26,9 +26,9 @@ from collections.abc import Sequence
 import numpy as np
 
 from sb3_vds import __version__
-from sb3_vds.arguments import CommandLineParser, positive_int
-from sb3_vds.presets import ALGORITHMS
-from sb3_vds.run_dir import atomic_write
+from sb3_vds.her.presets import ALGORITHMS
+from sb3_vds.tools.arguments import CommandLineParser, positive_int
+from sb3_vds.tools.run_dir import atomic_write
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
@@ -47,7 +47,7 @@ FIELDS = (
 
 
 def methods(algo: str = "ddpg") -> dict[str, list[str]]:
-    """The compared runs of ``algo``: their names and ``sb3_vds.train`` options."""
+    """The compared runs of ``algo``: their names and ``python -m sb3_vds.train`` options."""
     return {
         f"sb3 {algo}+her": ["--algo", algo, "--config", "sb3", "--curriculum", "uniform"],
         f"sb3_vds {algo}+her": ["--algo", algo, "--curriculum", "uniform"],
@@ -66,7 +66,17 @@ def measure(env_id: str, timesteps: int, seed: int = 0, algo: str = "ddpg", repe
         for round_ in range(repeats):
             for name, options in methods(algo).items():
                 command = [
-                    *("-m", "sb3_vds.train", "--env", env_id, *options, "--seed", str(seed), "--timesteps", str(timesteps)),
+                    *(
+                        "-m",
+                        "sb3_vds.train",
+                        "--env",
+                        env_id,
+                        *options,
+                        "--seed",
+                        str(seed),
+                        "--timesteps",
+                        str(timesteps),
+                    ),
                     *("--eval-freq", str(timesteps), "--eval-episodes", "10", "--checkpoint-freq", "0"),
                     *("--no-progress-bar", "--no-tensorboard", "--verbose", "0", "--torch-threads", "1"),
                 ]

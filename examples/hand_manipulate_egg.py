@@ -18,9 +18,9 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.env_util import make_vec_env
 
 from sb3_vds import MEGACallback, VDSCallback, VecGoalCurriculum  # importing sb3_vds registers the mazes, Fetch and Hand envs
-from sb3_vds.evaluation import evaluate_success
-from sb3_vds.policies import HerTD3Policy
-from sb3_vds.presets import CURRICULA, ENV_DEFAULTS
+from sb3_vds.common.evaluation import evaluate_success
+from sb3_vds.her.policies import HerTD3Policy
+from sb3_vds.her.presets import CURRICULA, ENV_DEFAULTS
 
 ENV_ID = "HandManipulateEgg-v1"
 T = 100  # episode length

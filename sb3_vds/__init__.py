@@ -1,35 +1,21 @@
-"""sb3_vds: Value Disagreement Sampling (VDS), an automatic goal curriculum for Stable-Baselines3 + HER."""
+"""sb3_vds: goal curricula for Stable-Baselines3 + HER: Value Disagreement Sampling (VDS), MEGA and OMEGA.
+
+What users construct is here; everything else is importable from its module (``sb3_vds.curricula``,
+``sb3_vds.envs``, ``sb3_vds.her``, ``sb3_vds.common``; the run tooling in ``sb3_vds.tools``).
+"""
 
 import multiprocessing.forkserver
 import os
 
 from sb3_vds import _quiet_import  # noqa: F401  (first: gymnasium-robotics imported without its notice)
 from sb3_vds._deprecation import module_getattr
-from sb3_vds.buffers import grow_replay_buffer, sample_ensemble_batch
-from sb3_vds.callback import VDSCallback
-from sb3_vds.curriculum_callback import CurriculumCallback
-from sb3_vds.density import GaussianKDE
-from sb3_vds.ensemble import BatchedMLP, QEnsemble
-from sb3_vds.envs import MazeEnv, register_envs
-from sb3_vds.evaluation import evaluate_success
-from sb3_vds.goal_sources import CurriculumGoalWrapper, GoalSource
-from sb3_vds.mega import CriticValue, CutoffSchedule, MinimumDensitySelector, OmegaSelector, omega_alpha
-from sb3_vds.mega_callback import MEGACallback
-from sb3_vds.naming import Method, format_method, parse_method
-from sb3_vds.policies import HerSACPolicy, HerTD3Policy
-from sb3_vds.presets import (
-    ENSEMBLE_PRESETS,
-    PAPER_ENSEMBLE_KWARGS,
-    her_kwargs,
-    her_original_kwargs,
-    her_paper_kwargs,
-    paper_n_envs,
-)
-from sb3_vds.random_state import get_random_state, set_random_state
-from sb3_vds.replay_goals import DesiredGoalRecord, ReplayGoalProposer
-from sb3_vds.seeded_resets import SeededResets, seed_resets_where_needed
-from sb3_vds.selectors import DISAGREEMENT_FUNCTIONS, GoalSelector, UniformGoalSelector, ValueDisagreementSelector
-from sb3_vds.wrapper import VecGoalCurriculum, find_curriculum
+from sb3_vds.curricula.mega.callback import MEGACallback
+from sb3_vds.curricula.vds.callback import VDSCallback
+from sb3_vds.curricula.wrapper import VecGoalCurriculum
+from sb3_vds.envs import register_envs
+from sb3_vds.envs.goal_sources import CurriculumGoalWrapper
+from sb3_vds.her.policies import HerSACPolicy, HerTD3Policy
+from sb3_vds.her.presets import her_kwargs
 
 register_envs()
 
@@ -49,49 +35,15 @@ _preload_in_forkserver()
 with open(os.path.join(os.path.dirname(__file__), "version.txt")) as file_handler:
     __version__ = file_handler.read().strip()
 
-__getattr__ = module_getattr(__name__, ("GoalSampler", "UniformGoalSampler", "ValueDisagreementSampler", "PAPER_VDS_KWARGS"))
+__getattr__ = module_getattr(__name__)
 
 __all__ = [
-    "DISAGREEMENT_FUNCTIONS",
-    "ENSEMBLE_PRESETS",
-    "PAPER_ENSEMBLE_KWARGS",
-    "BatchedMLP",
-    "CriticValue",
-    "CurriculumCallback",
     "CurriculumGoalWrapper",
-    "CutoffSchedule",
-    "DesiredGoalRecord",
-    "GaussianKDE",
-    "GoalSelector",
-    "GoalSource",
     "HerSACPolicy",
     "HerTD3Policy",
     "MEGACallback",
-    "MazeEnv",
-    "Method",
-    "MinimumDensitySelector",
-    "OmegaSelector",
-    "QEnsemble",
-    "ReplayGoalProposer",
-    "SeededResets",
-    "UniformGoalSelector",
     "VDSCallback",
-    "ValueDisagreementSelector",
     "VecGoalCurriculum",
     "__version__",
-    "evaluate_success",
-    "find_curriculum",
-    "format_method",
-    "get_random_state",
-    "grow_replay_buffer",
     "her_kwargs",
-    "her_original_kwargs",
-    "her_paper_kwargs",
-    "omega_alpha",
-    "paper_n_envs",
-    "parse_method",
-    "register_envs",
-    "sample_ensemble_batch",
-    "seed_resets_where_needed",
-    "set_random_state",
 ]

@@ -1,24 +1,7 @@
-"""sb3-contrib integration: TQC with the original HER's stabilisers (``pip install 'sb3_vds[contrib]'``)."""
+"""Deprecated module path: :mod:`sb3_vds.her.contrib` (this one is removed in 0.7)."""
 
-from __future__ import annotations
+import sys
 
-from sb3_contrib.tqc.policies import TQCPolicy
+from sb3_vds._deprecation import moved_module
 
-from sb3_vds.policies import HerStabilizersMixin
-
-
-class HerTQCPolicy(HerStabilizersMixin, TQCPolicy):
-    """TQC ``MultiInputPolicy`` with normalisation, action L2 penalty (on the squashed mean action) and
-    target (quantile) clipping.
-
-    :param observation_space: observation space (Dict)
-    :param action_space: action space
-    :param lr_schedule: learning-rate schedule
-    :param kwargs: ``normalize``, ``action_l2``, ``target_q_clip`` (:class:`~sb3_vds.policies.HerStabilizersMixin`)
-        and the rest of ``TQCPolicy``'s arguments
-    """
-
-    squashed_mu = True
-
-
-__all__ = ["HerTQCPolicy"]
+sys.modules[__name__] = moved_module(__name__, "sb3_vds.her.contrib")

@@ -18,8 +18,8 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.utils import set_random_seed
 
 from sb3_vds import VDSCallback, VecGoalCurriculum
-from sb3_vds.ensemble import QEnsemble
-from sb3_vds.presets import her_kwargs
+from sb3_vds.curricula.vds.ensemble import QEnsemble
+from sb3_vds.her.presets import her_kwargs
 
 
 @pytest.fixture(autouse=True)

@@ -26,11 +26,14 @@ from stable_baselines3 import DDPG, PPO
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
-from sb3_vds import MazeEnv, QEnsemble, UniformGoalSelector, ValueDisagreementSelector, VDSCallback, VecGoalCurriculum
+from sb3_vds import VDSCallback, VecGoalCurriculum
+from sb3_vds.curricula.selectors import UniformGoalSelector, ValueDisagreementSelector
+from sb3_vds.curricula.state import STATE_ENTRY
+from sb3_vds.curricula.vds.ensemble import QEnsemble
+from sb3_vds.envs import MazeEnv
 from sb3_vds.envs.maze import cell_to_position, cell_to_position32, position_to_cell
 from sb3_vds.plot import main as plot_main
 from sb3_vds.plot import plot_runs
-from sb3_vds.vds_state import STATE_ENTRY
 
 TINY_VDS = dict(ensemble_size=3, n_candidates=16, hidden_sizes=(16,), batch_size=16, updates_per_step=1.0)
 

@@ -14,7 +14,7 @@ from conftest import TINY_CLI, TINY_NETS, read_rows
 
 from benchmarks import report, run_grid
 from benchmarks.grids import GRIDS, Run
-from sb3_vds import run_dir
+from sb3_vds.tools import run_dir
 
 
 def test_grid_methods_are_spelled_as_combinations():

@@ -9,9 +9,9 @@ import pytest
 from conftest import TINY_CLI, TINY_NETS, TINY_VARIANT, read_rows
 
 from sb3_vds import __version__, experiment, logger, plot, run_dir, train
-from sb3_vds.eval_checkpoint import EvalCheckpointCallback
-from sb3_vds.evaluation import evaluate_success
-from sb3_vds.naming import format_method, parse_method
+from sb3_vds.common.evaluation import evaluate_success
+from sb3_vds.tools.eval_checkpoint import EvalCheckpointCallback
+from sb3_vds.tools.naming import format_method, parse_method
 
 
 def test_cli_trains_evaluates_checkpoints_and_resumes(tmp_path):
@@ -84,7 +84,9 @@ def test_random_state_survives_the_reseeding_of_load():
     from stable_baselines3 import DDPG, HerReplayBuffer
     from stable_baselines3.common.env_util import make_vec_env
 
-    from sb3_vds import VecGoalCurriculum, evaluate_success, get_random_state, set_random_state
+    from sb3_vds import VecGoalCurriculum
+    from sb3_vds.common.evaluation import evaluate_success
+    from sb3_vds.common.random_state import get_random_state, set_random_state
 
     env = VecGoalCurriculum(make_vec_env("MazeA-v0", n_envs=2, seed=0), n_candidates=8)
     eval_env = make_vec_env("MazeA-v0", n_envs=2, seed=10_000)
@@ -236,15 +238,10 @@ def test_method_names_spell_the_variant():
     # A setting equal to its default names the same configuration, so the same method.
     assert name("--tau", "0.05", "--ensemble-hidden", "64", "64", "--ensemble-updates-per-step", "0.5") == "ddpg+her+vds"
     assert name("--ensemble-hidden", "32", "--ensemble-updates-per-step", "1") == "ddpg+her+vds[hidden=32,u=1]"
-    # The deprecated spellings of 0.4 still train what they named then.
-    with pytest.warns(DeprecationWarning) as caught:
-        assert name("--sampler", "uniform", "--config", "paper") == "ddpg+her[original-her]"
-        assert name("--vds-preset", "paper") == "ddpg+her+vds[paper-ensemble]"
-    assert sorted(str(w.message) for w in caught) == [
-        "--config paper is deprecated (removed in 0.6): use --config original-her",
-        "--sampler is deprecated (removed in 0.6): use --curriculum",
-        "--vds-preset is deprecated (removed in 0.6): use --ensemble-preset",
-    ]
+    # The spellings of 0.4, deprecated in 0.5, are gone in 0.6.
+    for old in (["--sampler", "uniform"], ["--vds-preset", "paper"], ["--config", "paper"]):
+        with pytest.raises(SystemExit):
+            name(*old)
 
 
 def test_recover_checkpoint_prefers_the_finished_swap(tmp_path):
@@ -273,7 +270,7 @@ def test_recover_checkpoint_prefers_the_finished_swap(tmp_path):
 def test_mid_run_checkpoint_holds_whole_episodes(tmp_path):
     from stable_baselines3 import DDPG
 
-    from sb3_vds.presets import her_original_kwargs
+    from sb3_vds.her.presets import her_original_kwargs
 
     env = experiment.make_train_env("MazeA-v0", 2, 0, "dummy")
     eval_env = experiment.make_vec_env("MazeA-v0", n_envs=2, seed=1)

@@ -14,7 +14,7 @@ import pytest
 from conftest import TINY_CLI, TINY_NETS, TINY_VARIANT
 
 from sb3_vds import train
-from sb3_vds.naming import format_method
+from sb3_vds.tools.naming import format_method
 
 #: A finished two-checkpoint run that the rows below copy and damage.
 BASE = ["--env", "MazeA-v0", "--curriculum", "vds", "--timesteps", "200", "--eval-freq", "100", *TINY_CLI, *TINY_NETS]

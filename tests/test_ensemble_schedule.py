@@ -9,16 +9,16 @@ from unittest import mock
 import numpy as np
 import pytest
 import torch as th
+from conftest import tiny_ddpg_her
 from stable_baselines3 import DDPG
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.type_aliases import DictReplayBufferSamples
 
 from sb3_vds import VDSCallback, VecGoalCurriculum
-from sb3_vds.ensemble import BatchedLinear, QEnsemble
-from sb3_vds.naming import format_method, parse_method
-from sb3_vds.presets import ENSEMBLE_PRESETS
-from sb3_vds.selectors import DISAGREEMENT_FUNCTIONS
-from conftest import tiny_ddpg_her
+from sb3_vds.curricula.selectors import DISAGREEMENT_FUNCTIONS
+from sb3_vds.curricula.vds.ensemble import BatchedLinear, QEnsemble
+from sb3_vds.her.presets import ENSEMBLE_PRESETS
+from sb3_vds.tools.naming import format_method, parse_method
 
 KEYS = ("observation", "achieved_goal", "desired_goal")
 

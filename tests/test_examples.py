@@ -8,7 +8,7 @@ import sys
 
 import pytest
 
-from sb3_vds.presets import ENV_DEFAULTS
+from sb3_vds.her.presets import ENV_DEFAULTS
 
 EXAMPLES_DIR = pathlib.Path(__file__).resolve().parent.parent / "examples"
 ROOT = EXAMPLES_DIR.parent

@@ -13,12 +13,12 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
 import sb3_vds  # noqa: F401  (registers the mazes and gymnasium_robotics)
-from sb3_vds import CurriculumGoalWrapper, GoalSource, MEGACallback, VDSCallback, VecGoalCurriculum
-from sb3_vds.evaluation import evaluate_success
-from sb3_vds.goal_sources import builtin_candidate_sampler
-from sb3_vds.presets import her_original_kwargs
-from sb3_vds.rewards import MINUS_ONE_ZERO, ZERO_ONE, check_target_clip, info_success, reward_convention
-from sb3_vds.robotics_mazes import robotics_maze_goals, start_radius
+from sb3_vds import CurriculumGoalWrapper, MEGACallback, VDSCallback, VecGoalCurriculum
+from sb3_vds.common.evaluation import evaluate_success
+from sb3_vds.common.rewards import MINUS_ONE_ZERO, ZERO_ONE, check_target_clip, info_success, reward_convention
+from sb3_vds.envs.goal_sources import GoalSource, builtin_candidate_sampler
+from sb3_vds.envs.robotics_mazes import robotics_maze_goals, start_radius
+from sb3_vds.her.presets import her_original_kwargs
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 ROBOTICS_MAZES = sorted(env_id for env_id in gym.registry if env_id.startswith(("PointMaze_", "AntMaze_")))
@@ -179,7 +179,7 @@ def test_uniform_curriculum_draws_goals_and_starts_as_the_env_does(env_id):
 def test_the_distribution_test_detects_goals_drawn_without_the_start_rule():
     # The goals of the env's own distribution, set after reset() without the start rule (sb3_vds 0.4.1's way):
     # some episodes start at their goal, and the chi-square test on (goal cell, start cell) pairs sees it.
-    from sb3_vds.robotics_mazes import _env_goal_draws
+    from sb3_vds.envs.robotics_mazes import _env_goal_draws
 
     env = gym.make("PointMaze_UMaze-v3")
     own, plain = [], []
@@ -303,7 +303,7 @@ def test_panda_flip_candidates_are_uniform_rotations():
     pytest.importorskip("panda_gym")
     from scipy.spatial.transform import Rotation
 
-    from sb3_vds.panda import PANDA_GOAL_SAMPLERS
+    from sb3_vds.envs.panda import PANDA_GOAL_SAMPLERS
 
     vectorised = PANDA_GOAL_SAMPLERS["Flip"](None, 2000, np.random.default_rng(0))
     reference = Rotation.random(2000, random_state=1).as_quat()
@@ -336,7 +336,7 @@ def _panda_object_positions(env, n_steps):
 
 def test_seeded_resets_repeat_panda_episodes_from_the_seed():
     pytest.importorskip("panda_gym")
-    from sb3_vds import SeededResets, seed_resets_where_needed
+    from sb3_vds.envs.seeded_resets import SeededResets, seed_resets_where_needed
 
     def push():
         return make_vec_env("PandaPush-v3", n_envs=2, env_kwargs=SHORT, wrapper_class=SeededResets)
@@ -378,7 +378,7 @@ def test_seeded_resets_repeat_panda_episodes_from_the_seed():
 
 def test_subproc_panda_matches_dummy():
     pytest.importorskip("panda_gym")
-    from sb3_vds import SeededResets
+    from sb3_vds.envs.seeded_resets import SeededResets
 
     kwargs = {"env_kwargs": SHORT, "seed": 0}
     # Push, under SeededResets: panda-gym reseeds its task from OS entropy at every reset without a seed, so

@@ -10,10 +10,10 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import VecNormalize
 
 from sb3_vds import VDSCallback, VecGoalCurriculum, eval_checkpoint
-from sb3_vds.presets import her_kwargs
-from sb3_vds.run_dir import RunDirectory
-from sb3_vds.selectors import ValueDisagreementSelector
-from sb3_vds.wrapper import find_curriculum
+from sb3_vds.curricula.selectors import ValueDisagreementSelector
+from sb3_vds.curricula.wrapper import find_curriculum
+from sb3_vds.her.presets import her_kwargs
+from sb3_vds.tools.run_dir import RunDirectory
 
 
 def _model_and_callbacks(tmp_path, normalize=False):

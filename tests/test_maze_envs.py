@@ -41,7 +41,7 @@ def test_registered_and_checked(env_id):
 
 def test_register_envs_like_gymnasium_robotics():
     gym.register_envs(sb3_vds)
-    sb3_vds.register_envs()  # idempotent
+    sb3_vds.envs.register_envs()  # idempotent
     assert all(env_id in gym.registry for env_id in MAZE_IDS)
 
 

@@ -15,23 +15,19 @@ from stable_baselines3.common.buffers import DictReplayBuffer
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
-from sb3_vds import (
+from sb3_vds import MEGACallback, VecGoalCurriculum, density, train
+from sb3_vds.curricula.mega.density import GaussianKDE
+from sb3_vds.curricula.mega.replay_goals import ReplayGoalProposer, completed_transitions
+from sb3_vds.curricula.mega.selectors import (
     CriticValue,
     CutoffSchedule,
-    GaussianKDE,
-    MEGACallback,
     MinimumDensitySelector,
     OmegaSelector,
-    ReplayGoalProposer,
-    UniformGoalSelector,
-    VecGoalCurriculum,
-    density,
     omega_alpha,
-    train,
+    value_offset,
 )
-from sb3_vds.mega import value_offset
-from sb3_vds.naming import Method, format_method, parse_method
-from sb3_vds.replay_goals import completed_transitions
+from sb3_vds.curricula.selectors import UniformGoalSelector
+from sb3_vds.tools.naming import Method, format_method, parse_method
 
 BOX = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
 GOAL_SPACES = spaces.Dict({"observation": BOX, "achieved_goal": BOX, "desired_goal": BOX})
@@ -121,7 +117,7 @@ def test_density_ranks_a_sparse_region_below_a_dense_one():
 
 
 def test_density_heatmaps_show_what_the_selector_scores_over_the_maze():
-    from sb3_vds.heatmaps import critic_maps, density_maps, goal_grid
+    from sb3_vds.tools.heatmaps import critic_maps, density_maps, goal_grid
 
     maze = gym.make("MazeA-v0").unwrapped
     observations, free = goal_grid(maze, resolution=9)
@@ -151,7 +147,7 @@ def test_density_heatmaps_show_what_the_selector_scores_over_the_maze():
 
 
 def test_heatmaps_wait_for_the_first_density_fit_then_keep_their_schedule(tmp_path):
-    from sb3_vds.heatmaps import HeatmapCallback
+    from sb3_vds.tools.heatmaps import HeatmapCallback
 
     env = maze_curriculum()
     model = DDPG(env=env, **tiny())

@@ -13,8 +13,8 @@ from conftest import ROOT
 from benchmarks.grids import GRIDS
 from benchmarks.run_grid import result_dir, run_command
 from sb3_vds import VDSCallback
-from sb3_vds.naming import Method, format_method, her_twin, parse_method
-from sb3_vds.presets import ENSEMBLE_DEFAULTS
+from sb3_vds.her.presets import ENSEMBLE_DEFAULTS
+from sb3_vds.tools.naming import Method, format_method, her_twin, parse_method
 
 NAMES = [
     "ddpg",
@@ -91,13 +91,17 @@ def _imports(path):
             yield from (alias.name for alias in node.names)
 
 
-def test_library_never_imports_the_cli():
+def test_library_never_imports_the_tooling():
     package = os.path.join(ROOT, "sb3_vds")
     for root, _, files in os.walk(package):
+        relative = os.path.relpath(root, package)
+        if relative.split(os.sep)[0] in ("tools", "zoo"):
+            continue
         for name in files:
-            if name.endswith(".py") and name != "train.py":
+            # train.py and plot.py at the top are the CLIs' entry points (python -m sb3_vds.train).
+            if name.endswith(".py") and not (relative == "." and name in ("train.py", "plot.py")):
                 path = os.path.join(root, name)
-                assert "sb3_vds.train" not in set(_imports(path)), path
+                assert not any(module.startswith("sb3_vds.tools") for module in _imports(path)), path
 
 
 def test_import_prints_nothing():
@@ -105,12 +109,26 @@ def test_import_prints_nothing():
     assert result.returncode == 0 and result.stdout == "" and result.stderr == ""
 
 
-def test_old_names_still_work_with_a_warning():
+def test_old_names_and_module_paths_still_work_with_a_warning():
     import sb3_vds
+    from sb3_vds.curricula.selectors import GoalSelector
+    from sb3_vds.curricula.vds import callback
+    from sb3_vds.her.presets import PAPER_ENSEMBLE_KWARGS
 
-    with pytest.warns(DeprecationWarning, match="GoalSelector"):
-        assert sb3_vds.GoalSampler is sb3_vds.GoalSelector
-    with pytest.warns(DeprecationWarning, match="PAPER_ENSEMBLE_KWARGS"):
-        assert sb3_vds.PAPER_VDS_KWARGS is sb3_vds.PAPER_ENSEMBLE_KWARGS
-    with pytest.warns(DeprecationWarning, match="her_original_kwargs"):
-        assert sb3_vds.her_paper_kwargs("ddpg", 50) == sb3_vds.her_original_kwargs("ddpg", 50)
+    with pytest.warns(DeprecationWarning, match=r"sb3_vds.GoalSelector is deprecated .*sb3_vds.curricula.selectors"):
+        assert sb3_vds.GoalSelector is GoalSelector
+    with pytest.warns(DeprecationWarning, match="sb3_vds.her.presets"):
+        assert sb3_vds.PAPER_ENSEMBLE_KWARGS is PAPER_ENSEMBLE_KWARGS
+    # An old module path is the new module itself (pickles that name it still load), with a warning.
+    code = (
+        "import warnings; warnings.simplefilter('always')\n"
+        "with warnings.catch_warnings(record=True) as caught:\n"
+        "    import sb3_vds.callback as old\n"
+        "    import sb3_vds.curricula.vds.callback as new\n"
+        "print(old is new, [str(w.message) for w in caught if w.category is DeprecationWarning])"
+    )
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert result.stdout.startswith("True ['sb3_vds: the module sb3_vds.callback moved to sb3_vds.curricula.vds.callback")
+    assert callback.VDSCallback is sb3_vds.VDSCallback
+    with pytest.raises(AttributeError, match="has no attribute 'GoalSampler'"):
+        sb3_vds.GoalSampler  # noqa: B018  (removed in 0.6, as announced)

@@ -8,7 +8,7 @@ import numpy as np
 
 from sb3_vds.plot import bootstrap_interval, plot_runs
 from sb3_vds.plot import main as plot_main
-from sb3_vds.run_dir import EVAL_FIELDS
+from sb3_vds.tools.run_dir import EVAL_FIELDS
 
 
 def test_plot_writes_success_curves_with_intervals(tmp_path):

@@ -7,9 +7,9 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import SubprocVecEnv
 
 import sb3_vds  # noqa: F401  (also registers gymnasium_robotics)
-from sb3_vds import CurriculumGoalWrapper, GoalSource, VecGoalCurriculum
-from sb3_vds.goal_sources import builtin_candidate_sampler, looped_goals
-from sb3_vds.presets import ENV_DEFAULTS
+from sb3_vds import CurriculumGoalWrapper, VecGoalCurriculum
+from sb3_vds.envs.goal_sources import GoalSource, builtin_candidate_sampler, looped_goals
+from sb3_vds.her.presets import ENV_DEFAULTS
 
 FETCH = [env_id for env_id in ENV_DEFAULTS if env_id.startswith("Fetch")]
 HAND = [env_id for env_id in ENV_DEFAULTS if env_id.startswith("Hand")]

@@ -7,9 +7,9 @@ from stable_baselines3.common.utils import polyak_update
 
 import sb3_vds  # noqa: F401
 from sb3_vds import VDSCallback, VecGoalCurriculum
-from sb3_vds.normalization import NormalizedCombinedExtractor, ObsNormalizer, RunningMeanStd
-from sb3_vds.policies import HerSACPolicy, HerTD3Policy
-from sb3_vds.presets import CYCLE_EQUIVALENT_TAU, her_kwargs, her_original_kwargs, paper_n_envs, sb3_plain_kwargs
+from sb3_vds.common.normalization import NormalizedCombinedExtractor, ObsNormalizer, RunningMeanStd
+from sb3_vds.her.policies import HerSACPolicy, HerTD3Policy
+from sb3_vds.her.presets import CYCLE_EQUIVALENT_TAU, her_kwargs, her_original_kwargs, paper_n_envs, sb3_plain_kwargs
 
 
 def small_paper_kwargs(algo="ddpg"):

@@ -10,19 +10,11 @@ from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNorm
 from torch import nn
 
 import sb3_vds  # noqa: F401
-from sb3_vds import (
-    BatchedMLP,
-    GoalSelector,
-    QEnsemble,
-    UniformGoalSelector,
-    ValueDisagreementSelector,
-    VDSCallback,
-    VecGoalCurriculum,
-    get_random_state,
-)
-from sb3_vds.buffers import draw_ensemble_batches, grow_replay_buffer, sample_ensemble_batch
-from sb3_vds.ensemble import actor_dtype
-from sb3_vds.selectors import DISAGREEMENT_FUNCTIONS
+from sb3_vds import VDSCallback, VecGoalCurriculum
+from sb3_vds.common.buffers import draw_ensemble_batches, grow_replay_buffer, sample_ensemble_batch
+from sb3_vds.common.random_state import get_random_state
+from sb3_vds.curricula.selectors import DISAGREEMENT_FUNCTIONS, GoalSelector, UniformGoalSelector, ValueDisagreementSelector
+from sb3_vds.curricula.vds.ensemble import BatchedMLP, QEnsemble, actor_dtype
 
 
 def tiny():
@@ -375,7 +367,7 @@ def test_vds_score_is_f_of_each_candidates_disagreement(disagreement):
 
 
 def test_heatmaps_are_the_samplers_disagreement_over_the_maze():
-    from sb3_vds.heatmaps import goal_grid_maps
+    from sb3_vds.tools.heatmaps import goal_grid_maps
 
     model = _ensemble_model(env_id="MazeB-v0")
     ensemble = QEnsemble(model.policy, gamma=0.98, n_members=3, hidden_sizes=(8,))
@@ -496,7 +488,7 @@ def test_every_algorithm_trains_with_vds(algo_index, her):
 
 def test_paper_preset_builds_the_papers_ensemble_and_trains_it_every_policy_step():
     from sb3_vds import train
-    from sb3_vds.presets import PAPER_ENSEMBLE_KWARGS as PAPER_VDS_KWARGS
+    from sb3_vds.her.presets import PAPER_ENSEMBLE_KWARGS as PAPER_VDS_KWARGS
 
     # Appendix D: K=3 critic-sized 3 x 256 members, 1000 per member, Adam 1e-3.
     args = train.build_parser().parse_args(["--env", "MazeA-v0", "--ensemble-preset", "paper"])
@@ -527,7 +519,7 @@ def test_logging_under_vds_prefix():
 
 
 def test_relabelled_batches_unclipped_targets_and_curriculum_timings(monkeypatch):
-    import sb3_vds.callback
+    import sb3_vds.curricula.vds.callback
 
     relabel_flags = []
 
@@ -535,7 +527,7 @@ def test_relabelled_batches_unclipped_targets_and_curriculum_timings(monkeypatch
         relabel_flags.append((relabel, args[1]))
         return draw_ensemble_batches(*args, relabel=relabel, **kwargs)
 
-    monkeypatch.setattr(sb3_vds.callback, "draw_ensemble_batches", recording)
+    monkeypatch.setattr(sb3_vds.curricula.vds.callback, "draw_ensemble_batches", recording)
     env = make_curriculum()
     model = DDPG(env=env, seed=0, replay_buffer_class=HerReplayBuffer, **tiny())
     callback = VDSCallback(**TINY_VDS, relabel=True, clip_return=False)

@@ -14,9 +14,9 @@ from stable_baselines3.common.env_util import make_vec_env
 
 import sb3_vds.zoo
 from sb3_vds import VDSCallback
-from sb3_vds.presets import ALGORITHMS, her_original_kwargs
-from sb3_vds.selectors import UniformGoalSelector, ValueDisagreementSelector
-from sb3_vds.wrapper import find_curriculum
+from sb3_vds.curricula.selectors import UniformGoalSelector, ValueDisagreementSelector
+from sb3_vds.curricula.wrapper import find_curriculum
+from sb3_vds.her.presets import ALGORITHMS, her_original_kwargs
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 ZOO_ENVS = ["MazeA-v0", "MazeB-v0", "MazeC-v0", "FetchReach-v4", "FetchPush-v4", "FetchPickAndPlace-v4", "FetchSlide-v4"]
@@ -87,7 +87,7 @@ def test_hyperparams_follow_the_command_line(monkeypatch):
     assert sb3_vds.zoo.command_line_algo(["--env", "MazeA-v0", "--algo", "tqc", "-n", "10"]) == "tqc"
     assert sb3_vds.zoo.command_line_algo(["--algo=sac"]) == "sac"
     monkeypatch.setattr(sys, "argv", ["train.py", "--algo", "td3", "--env", "MazeA-v0"])
-    assert sb3_vds.zoo.hyperparams["MazeA-v0"]["policy"] == "sb3_vds.policies.HerTD3Policy"
+    assert sb3_vds.zoo.hyperparams["MazeA-v0"]["policy"] == "sb3_vds.her.policies.HerTD3Policy"
     monkeypatch.setattr(sys, "argv", ["train.py", "--env", "MazeA-v0"])  # the zoo's default algo, ppo
     with pytest.raises(ValueError, match="--algo"):
         sb3_vds.zoo.hyperparams  # noqa: B018

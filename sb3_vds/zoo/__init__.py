@@ -7,9 +7,9 @@ for plain HER, ``sb3_vds.zoo.mega`` and ``sb3_vds.zoo.omega`` for MEGA and OMEGA
 
 ``--gym-packages sb3_vds`` registers the mazes and gymnasium-robotics' Fetch ``-v4`` and Hand envs;
 ``--conf-file sb3_vds.zoo`` makes the zoo read :data:`hyperparams` here, one entry per env of
-:data:`sb3_vds.presets.ENV_DEFAULTS` and one for the zoo's ``--env`` if it is another registered goal env
-(its episode length from its spec): the default configuration (:func:`sb3_vds.presets.her_kwargs`, the
-benchmarks' DDPG+HER baseline), the paper's number of envs (:func:`sb3_vds.presets.paper_n_envs`: 2 for
+:data:`sb3_vds.her.presets.ENV_DEFAULTS` and one for the zoo's ``--env`` if it is another registered goal env
+(its episode length from its spec): the default configuration (:func:`sb3_vds.her.presets.her_kwargs`, the
+benchmarks' DDPG+HER baseline), the paper's number of envs (:func:`sb3_vds.her.presets.paper_n_envs`: 2 for
 ddpg/td3, 1 for sac/tqc), the default budget, the training env wrapped in a :class:`~sb3_vds.VecGoalCurriculum`
 (``vec_env_wrapper``) driven by the curriculum's callback (``callback``: :class:`~sb3_vds.VDSCallback`,
 :class:`~sb3_vds.MEGACallback`, none for uniform goals), and ``is_success`` written
@@ -42,8 +42,8 @@ from typing import Any
 import gymnasium as gym
 from stable_baselines3.common.vec_env import VecEnv
 
-from sb3_vds.presets import ALGORITHMS, ENV_DEFAULTS, env_defaults, her_kwargs, paper_n_envs
-from sb3_vds.wrapper import VecGoalCurriculum
+from sb3_vds.curricula.wrapper import VecGoalCurriculum
+from sb3_vds.her.presets import ALGORITHMS, ENV_DEFAULTS, env_defaults, her_kwargs, paper_n_envs
 
 #: The VDS callback of every entry (K, N and f of the paper; the ensemble's other settings: VDSCallback's defaults).
 VDS_KWARGS: dict[str, Any] = {"ensemble_size": 3, "n_candidates": 1000, "disagreement": "std"}
@@ -76,13 +76,13 @@ def _class_path(cls: type) -> str:
 
 
 def zoo_hyperparams(algo: str, env_ids: Sequence[str] = (), curriculum: str = "vds") -> dict[str, dict[str, Any]]:
-    """The zoo's hyperparameters of ``algo`` for every env of :data:`~sb3_vds.presets.ENV_DEFAULTS` and ``env_ids``.
+    """The zoo's hyperparameters of ``algo`` for every env of :data:`~sb3_vds.her.presets.ENV_DEFAULTS` and ``env_ids``.
 
     Classes are given by name (as the zoo's YAML files do), so that the zoo's saved ``config.yml`` stays
     readable; every call builds new dicts (the zoo edits the entry it reads).
 
     :param algo: ``"ddpg"``, ``"td3"``, ``"sac"`` or ``"tqc"``
-    :param env_ids: other registered goal envs (their episode length and budget: :func:`~sb3_vds.presets.env_defaults`)
+    :param env_ids: other registered goal envs (their episode length and budget: :func:`~sb3_vds.her.presets.env_defaults`)
     :param curriculum: ``"vds"``, ``"uniform"`` (plain HER), ``"mega"`` or ``"omega"`` (:data:`CURRICULUM_CALLBACKS`)
     :return: ``{env_id: hyperparameters}``
     """
@@ -119,7 +119,7 @@ def zoo_hyperparams(algo: str, env_ids: Sequence[str] = (), curriculum: str = "v
             **kwargs,
             # Seeded resets where the env reseeds from OS entropy otherwise (panda-gym), then candidate drawing
             # and goal setting inside each env's process, for --vec-env subproc.
-            "env_wrapper": ["sb3_vds.seed_resets_where_needed", "sb3_vds.CurriculumGoalWrapper"],
+            "env_wrapper": ["sb3_vds.envs.seeded_resets.seed_resets_where_needed", "sb3_vds.CurriculumGoalWrapper"],
             "vec_env_wrapper": "sb3_vds.zoo.goal_curriculum",
             "monitor_kwargs": {"info_keywords": (success_key,)},
         }

@@ -1,0 +1,165 @@
+"""The env's sparse-reward convention, the value range it implies, and the success key it reports.
+
+The original HER clips TD targets to the discounted return's range (paper, Appendix D): ``[-1/(1-gamma), 0]``
+for the -1/0 rewards of Fetch, Hand, panda-gym and the sb3_vds mazes. gymnasium-robotics' PointMaze/AntMaze
+pay 0/1 instead, whose range is ``[0, 1/(1-gamma)]``; with any other reward (dense) there is no such clip.
+:func:`reward_convention` tells them apart from the env itself: its ``reward_convention`` attribute if it
+has one, else ``compute_reward`` probed at distances from 0 (reached) to far away.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from stable_baselines3.common.vec_env import VecEnv
+
+#: Sparse rewards -1 until the goal is reached, 0 there (Fetch, Hand, panda-gym, the sb3_vds mazes).
+MINUS_ONE_ZERO = "-1/0"
+#: Sparse rewards 0 until the goal is reached, 1 there (gymnasium-robotics' PointMaze/AntMaze).
+ZERO_ONE = "0/1"
+CONVENTIONS = (MINUS_ONE_ZERO, ZERO_ONE)
+#: Success keys of ``info``, in the order they are looked up.
+SUCCESS_KEYS = ("is_success", "success")
+#: Offsets from the achieved goal at which ``compute_reward`` is probed.
+_PROBE_SCALES = np.array([0.0, 1e-4, 1e-3, 1e-2, 0.03, 0.1, 0.2, 0.3, 0.5, 1.0, 2.0, 5.0, 20.0, 100.0, 1e4])
+
+
+def _env_attr(env: gym.Env | VecEnv, name: str) -> Any:
+    if isinstance(env, VecEnv):
+        return env.get_attr(name, indices=[0])[0] if env.has_attr(name) else None
+    return env.get_wrapper_attr(name) if env.has_wrapper_attr(name) else None
+
+
+def _compute_reward_function(env: gym.Env | VecEnv) -> Callable[[np.ndarray, np.ndarray, Any], Any] | None:
+    if isinstance(env, VecEnv):
+        if not env.has_attr("compute_reward"):
+            return None
+        return lambda achieved, desired, info: env.env_method("compute_reward", achieved, desired, info, indices=[0])[0]
+    return env.get_wrapper_attr("compute_reward") if env.has_wrapper_attr("compute_reward") else None
+
+
+def _base_goal(space: spaces.Space | None, rng: np.random.Generator) -> np.ndarray:
+    if not isinstance(space, spaces.Box):
+        raise ValueError(
+            "sb3_vds cannot tell the env's reward convention: it needs a Box 'achieved_goal' observation space. "
+            "Give the env a reward_convention attribute ('-1/0' or '0/1')."
+        )
+    low = np.broadcast_to(space.low, space.shape).astype(np.float64)
+    high = np.broadcast_to(space.high, space.shape).astype(np.float64)
+    finite = np.isfinite(low) & np.isfinite(high)
+    inside = np.where(finite, low, 0.0) + np.where(finite, high - low, 0.0) * rng.uniform(size=space.shape)
+    return np.where(finite, inside, rng.standard_normal(space.shape))
+
+
+#: What a clipped TD target needs of the rewards, and what to do without it (:func:`reward_convention`'s default).
+CLIP_NEEDS = (
+    "a clipped target range would be wrong",
+    "Turn target clipping off (VDSCallback(clip_return=False), target_q_clip=None)",
+)
+
+
+def reward_convention(env: gym.Env | VecEnv, needs: tuple[str, str] = CLIP_NEEDS) -> str:
+    """The sparse-reward convention of ``env``: :data:`MINUS_ONE_ZERO` or :data:`ZERO_ONE`.
+
+    :param env: a goal env (wrapped or not) or a vec env of them (env 0 is probed)
+    :param needs: for the error about other rewards, ``(why the caller needs sparse rewards, what else to do)``
+    :return: ``"-1/0"`` or ``"0/1"``
+    :raises ValueError: for any other reward (dense rewards, other values), naming the fix
+    """
+    declared = _env_attr(env, "reward_convention")
+    if declared is not None:
+        if declared not in CONVENTIONS:
+            raise ValueError(f"The env's reward_convention is {declared!r}; sb3_vds knows {list(CONVENTIONS)}.")
+        return str(declared)
+    compute_reward = _compute_reward_function(env)
+    if compute_reward is None:
+        raise ValueError(
+            "sb3_vds cannot tell the env's reward convention: it has no compute_reward(). "
+            "Give the env a reward_convention attribute ('-1/0' or '0/1')."
+        )
+    observation_space = getattr(env, "observation_space", None)
+    goal_space = getattr(observation_space, "spaces", {}).get("achieved_goal")
+    rng = np.random.default_rng(0)
+    base = _base_goal(goal_space, rng).reshape(-1)
+    direction = rng.standard_normal(base.shape)
+    direction /= np.linalg.norm(direction)
+    achieved = np.repeat(base[None], len(_PROBE_SCALES), axis=0)
+    desired = achieved + _PROBE_SCALES[:, None] * direction
+    shape = (len(_PROBE_SCALES), *(goal_space.shape or ()))  # type: ignore[union-attr]
+    infos = np.array([{} for _ in _PROBE_SCALES])
+    rewards = np.asarray(compute_reward(achieved.reshape(shape), desired.reshape(shape), infos), dtype=np.float64)
+    rewards = rewards.reshape(-1) + 0.0  # -0.0 (panda-gym) is 0
+    values = set(np.unique(rewards).tolist())
+    # The probe's goals need not be valid ones (a Hand task's random quaternions score -1 even when achieved ==
+    # desired), so the values alone decide: -1 only appears in -1/0 rewards, 1 only in 0/1 rewards.
+    if -1.0 in values and values <= {-1.0, 0.0}:
+        return MINUS_ONE_ZERO
+    if 1.0 in values and values <= {0.0, 1.0}:
+        return ZERO_ONE
+    raise ValueError(
+        f"The env's rewards are neither sparse -1/0 nor 0/1 (compute_reward gave {sorted(values)[:6]} from the goal "
+        f"outwards): {needs[0]}. {needs[1]}, or give the env a reward_convention attribute ('-1/0' or '0/1') if its "
+        "rewards are sparse."
+    )
+
+
+def target_clip(convention: str, gamma: float) -> tuple[float, float]:
+    """The range of discounted returns under ``convention``, to clip TD targets to.
+
+    :param convention: :data:`MINUS_ONE_ZERO` or :data:`ZERO_ONE`
+    :param gamma: the discount
+    :return: ``(-1/(1-gamma), 0)`` for -1/0 rewards, ``(0, 1/(1-gamma))`` for 0/1 rewards
+    """
+    if convention == MINUS_ONE_ZERO:
+        return (-1.0 / (1.0 - gamma), 0.0)
+    if convention == ZERO_ONE:
+        return (0.0, 1.0 / (1.0 - gamma))
+    raise ValueError(f"Unknown reward convention {convention!r}; choose one of {list(CONVENTIONS)}.")
+
+
+def env_target_clip(env: gym.Env | VecEnv, gamma: float) -> tuple[float, float]:
+    """:func:`target_clip` for ``env``'s own convention (see :func:`reward_convention`).
+
+    :param env: a goal env or vec env
+    :param gamma: the discount
+    :return: the clip range
+    """
+    return target_clip(reward_convention(env), gamma)
+
+
+def info_success(info: dict[str, Any]) -> float:
+    """Success as the env reports it: ``info["is_success"]`` (gymnasium-robotics, panda-gym) or ``info["success"]``
+    (PointMaze/AntMaze); 0.0 when neither is there.
+
+    :param info: one step's info
+    :return: 1.0 or 0.0
+    """
+    for key in SUCCESS_KEYS:
+        if key in info:
+            return float(info[key])
+    return 0.0
+
+
+def check_target_clip(target_q_clip: tuple[float, float] | None, env: gym.Env | VecEnv, gamma: float) -> None:
+    """Refuse a target clip that cuts off returns the env's rewards can give (e.g. ``(-T, 0)`` on 0/1 rewards).
+
+    :param target_q_clip: the policy's ``(low, high)`` clip, or None (no clipping: nothing to check)
+    :param env: the training env
+    :param gamma: the discount
+    :raises ValueError: naming the clip that fits the env
+    """
+    if target_q_clip is None:
+        return
+    convention = reward_convention(env)
+    low, high = target_clip(convention, gamma)
+    tolerance = 1e-6 * max(1.0, abs(low), abs(high))
+    if target_q_clip[0] > low + tolerance or target_q_clip[1] < high - tolerance:
+        raise ValueError(
+            f"The policy clips target Q-values to {tuple(target_q_clip)}, but the env's {convention} rewards give returns "
+            f"in ({low:g}, {high:g}): build the policy with target_q_clip=({low:g}, {high:g}) "
+            "(sb3_vds.her.presets.her_kwargs(algo, env=env) does), or target_q_clip=None."
+        )

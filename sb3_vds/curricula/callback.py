@@ -1,0 +1,243 @@
+"""What every goal-curriculum callback shares: attaching to the model's ``VecGoalCurriculum``, following
+``model.set_env``, choosing deferred goals right before their episodes' first action, logging the chosen
+goals' statistics, and keeping the callback's state in the model's zip.
+
+:class:`~sb3_vds.VDSCallback` (value disagreement) and :class:`~sb3_vds.MEGACallback` (MEGA/OMEGA) are
+subclasses: each builds its own parts in :meth:`CurriculumCallback._setup`, plugs them into a curriculum in
+:meth:`CurriculumCallback._install`, and says what its state is.
+"""
+
+from __future__ import annotations
+
+import inspect
+import io
+import os
+import warnings
+import zipfile
+from typing import Any, ClassVar
+
+import numpy as np
+import torch as th
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+
+from sb3_vds.common.rollouts import rollout_ends
+from sb3_vds.curricula.state import env_signature, zip_path
+from sb3_vds.curricula.wrapper import VecGoalCurriculum, find_curriculum
+
+
+class CurriculumCallback(BaseCallback):
+    """Base class of the callbacks that choose a ``VecGoalCurriculum``'s goals (see the module's docstring).
+
+    :param verbose: verbosity
+    """
+
+    #: The callback's entry in the model's zip.
+    STATE_ENTRY: ClassVar[str]
+    #: How messages name the curriculum's state (``"The VDS state of ..."``).
+    STATE_NAME: ClassVar[str]
+    #: How messages name an instance (``"vds_callback.save(path)"``).
+    HANDLE: ClassVar[str]
+    #: What goes on when a saved state is loaded into a model with another number of envs.
+    CARRIED_STATE: ClassVar[str]
+    #: Prefix of the logged goal statistics.
+    LOG_PREFIX: ClassVar[str]
+
+    def __init__(self, verbose: int = 0) -> None:
+        super().__init__(verbose)
+        self.curriculum: VecGoalCurriculum | None = None
+        self._rng = np.random.default_rng()
+        self._attached_to: BaseAlgorithm | None = None
+        self._pending_state: dict[str, Any] | None = None
+        self._pending_path: str | None = None
+        #: Wall-clock seconds the callback spends on its own models (VDS: the ensemble's updates; MEGA: the
+        #: density refits), apart from the curriculum's own timings.
+        self.update_seconds = 0.0
+
+    # Set-up ------------------------------------------------------------------------------------------
+
+    def _init_callback(self) -> None:
+        name = type(self).__name__
+        if self._attached_to is self.model:
+            curriculum = find_curriculum(self.model.get_env(), name)
+            if curriculum is not self.curriculum:
+                self._reattach(curriculum)
+            return
+        model = self.model
+        if not isinstance(model, OffPolicyAlgorithm) or not hasattr(model.policy, "actor"):
+            raise TypeError(
+                f"{name} supports the off-policy actor-critics DDPG, TD3, SAC (SB3) and TQC (sb3-contrib), "
+                f"got {type(model).__name__}."
+            )
+        self.curriculum = find_curriculum(model.get_env(), name)
+        self._setup(model)
+        self._install(self.curriculum)
+        if self._pending_state is not None:
+            self._restore(self._pending_state)
+            self._pending_state = None
+        self._attached_to = model
+
+    def _setup(self, model: OffPolicyAlgorithm) -> None:
+        """Build the callback's parts for ``model`` (once, at the first attachment)."""
+        raise NotImplementedError
+
+    def _install(self, curriculum: VecGoalCurriculum) -> None:
+        """Plug the callback's selector (and proposer, N) into ``curriculum``; goals are chosen when deferred."""
+        raise NotImplementedError
+
+    def _reattach_summary(self, curriculum: VecGoalCurriculum) -> str:
+        """What the warning about ``model.set_env`` says the callback now does."""
+        raise NotImplementedError
+
+    def _check_normalization(self) -> None:
+        normalize_env = self.model._vec_normalize_env
+        if normalize_env is not None and normalize_env.norm_obs:
+            raise ValueError(
+                f"{type(self).__name__} scores candidates on raw observations, but VecNormalize(norm_obs=True) trains the "
+                "networks on normalised ones: use VecNormalize(..., norm_obs=False) (reward normalisation only) and "
+                "normalise inside the policy instead (sb3_vds.her.policies.HerTD3Policy, normalize=True)."
+            )
+
+    def _reattach(self, curriculum: VecGoalCurriculum) -> None:
+        """Follow ``model.set_env``: choose the new curriculum's goals with the same parts."""
+        self._install(curriculum)
+        already = len(curriculum.chosen_goals) + len(curriculum.pending_goals())
+        earlier = (
+            f"; the {already} goals it chose before (learn() resets the env before callbacks start) were its "
+            f"own sampler's: call {self.HANDLE}.init_callback(model) right after set_env to score those too"
+            if already
+            else ""
+        )
+        warnings.warn(
+            f"{type(self).__name__}: the model's env changed (model.set_env): {self._reattach_summary(curriculum)}{earlier}.",
+            UserWarning,
+        )
+        self.curriculum = curriculum
+
+    # Goal timing -------------------------------------------------------------------------------------
+
+    def _choose_deferred(self, *copies: dict[str, np.ndarray] | None) -> None:
+        """Choose the goals the curriculum deferred (subclasses refresh their parts first).
+
+        :param copies: SB3's observation dicts of that step, updated alike (see ``choose_deferred_goals``)
+        """
+        assert self.curriculum is not None
+        self.curriculum.choose_deferred_goals(*copies)
+
+    def _on_step(self) -> bool:
+        # Goals of episodes begun at this step are chosen right before their first action, by the networks as
+        # they are then: now within a rollout, after the rollout's training at its last step (the original
+        # HER/VDS loop chose them after each cycle's training; SB3's auto-reset comes before it).
+        if not rollout_ends(self.locals):
+            self._choose_deferred(self.locals.get("new_obs"))
+        return True
+
+    def _on_rollout_start(self) -> None:
+        self._choose_deferred(self.model._last_obs, self.model._last_original_obs)  # type: ignore[arg-type]
+
+    def _log_goal_stats(self) -> None:
+        """Log the mean of each statistic of the goals chosen since the last call (maxima of ``*_max`` keys)."""
+        assert self.curriculum is not None
+        stats = self.curriculum.pop_goal_stats()
+        keys = list(dict.fromkeys(key for entry in stats for key in entry))
+        for key in keys:
+            values = [entry[key] for entry in stats if key in entry]
+            value = float(np.max(values)) if key.endswith("_max") else float(np.mean(values))
+            self.logger.record(f"{self.LOG_PREFIX}/{key}", value)
+
+    # Save / load -------------------------------------------------------------------------------------
+
+    def get_state(self) -> dict[str, Any]:
+        """Everything a resumed run needs (subclasses)."""
+        raise NotImplementedError
+
+    def _check_env(self, saved: dict[str, Any], source: str) -> None:
+        """Raise unless the saved state's env is this model's; warn if only the number of envs differs."""
+        assert self.curriculum is not None
+        current = env_signature(self.curriculum)
+        fix = (
+            f"load it into a model of the env it was saved with: "
+            f"Model.load(path, env=VecGoalCurriculum(make_vec_env({saved['env_id']!r}, n_envs={saved['n_envs']})))"
+        )
+        if saved["env_id"] is not None and current["env_id"] is not None and saved["env_id"] != current["env_id"]:
+            raise ValueError(f"{source} was saved on {saved['env_id']}, the model's env is {current['env_id']}: {fix}.")
+        for key in ("observation_space", "action_space"):
+            if saved[key] != current[key]:
+                raise ValueError(
+                    f"{source} was saved with the {key.replace('_', ' ')} {saved[key]}, the model's env has {current[key]}: "
+                    f"{fix}."
+                )
+        if saved["n_envs"] != current["n_envs"]:
+            warnings.warn(
+                f"{source} was saved with {saved['n_envs']} envs, the model's env has {current['n_envs']}: "
+                f"{self.CARRIED_STATE} go on, but the goal sequence is not the one the saved run would have drawn.",
+                UserWarning,
+            )
+
+    def _state_source(self) -> str:
+        return f"The {self.STATE_NAME} state of {self._pending_path}" if self._pending_path else f"The {self.STATE_NAME} state"
+
+    def _restore(self, state: dict[str, Any]) -> None:
+        """Put a saved state back into the attached callback (subclasses restore their parts)."""
+        raise NotImplementedError
+
+    def save(self, path: str | os.PathLike[str]) -> None:
+        """Store the curriculum state in the model's zip, next to what ``model.save(path)`` wrote.
+
+        Call it after ``model.save(path)`` (which rewrites the zip); ``Model.load`` ignores the entry.
+
+        :param path: the model's file (``.zip`` is added if missing, as SB3 does)
+        """
+        path = zip_path(path)
+        if not os.path.exists(path):
+            raise FileNotFoundError(f"{path} does not exist: call model.save(path) first, then {self.HANDLE}.save(path).")
+        buffer = io.BytesIO()
+        th.save(self.get_state(), buffer)
+        with zipfile.ZipFile(path) as archive:
+            entries = {name: archive.read(name) for name in archive.namelist() if name != self.STATE_ENTRY}
+        with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED) as archive:
+            for name, data in entries.items():
+                archive.writestr(name, data)
+            archive.writestr(self.STATE_ENTRY, buffer.getvalue())
+
+    @classmethod
+    def _read_state(cls, path: str) -> dict[str, Any]:
+        """The saved state in the model's zip at ``path``, checked (subclasses)."""
+        raise NotImplementedError
+
+    @classmethod
+    def _check_overrides(cls, state: dict[str, Any], kwargs: dict[str, Any], path: str) -> None:
+        """Refuse overrides the saved state cannot take (VDS: the ensemble's architecture)."""
+
+    @classmethod
+    def _check_config(cls, config: dict[str, Any]) -> None:
+        """Refuse a configuration that lacks what could not be saved (a callable)."""
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str], model: BaseAlgorithm | None = None, **kwargs: Any) -> Any:
+        """Rebuild the callback saved by :meth:`save`; with ``model``, attach it now so that the restored
+        selector already chooses the goals of the first episode of the next ``learn``.
+
+        :param path: the model's file
+        :param model: the loaded model (``Model.load(path, env=VecGoalCurriculum(...))``)
+        :param kwargs: settings to override (callables that could not be saved are required)
+        :return: the callback, to pass to ``model.learn(..., reset_num_timesteps=False)``
+        """
+        path = zip_path(path)
+        state = cls._read_state(path)
+        cls._check_overrides(state, kwargs, path)
+        settings = set(inspect.signature(cls).parameters)
+        unknown = sorted(set(kwargs) - settings)
+        if unknown:
+            raise TypeError(f"{cls.__name__}.load: unknown settings {unknown}; the ones it can override: {sorted(settings)}.")
+        config = {**state["config"], **kwargs}
+        cls._check_config(config)
+        callback = cls(**config)
+        callback._pending_state = state
+        callback._pending_path = path
+        if model is not None:
+            # The next learn() resets the env before callbacks start: attached now, the restored selector
+            # already chooses those goals.
+            callback.init_callback(model)
+        return callback

@@ -1,0 +1,259 @@
+"""What a training run is made of, built new or restored from its checkpoint (the CLI's building blocks).
+
+:func:`build_run` makes the envs, the model and the curriculum's callback of a :class:`~sb3_vds.tools.naming.Method`;
+:func:`restore_run` makes the same from a run directory's checkpoint, every random stream where it stopped;
+:func:`summarize_run` writes the finished run's ``summary.json``. ``python -m sb3_vds.train`` is these three
+calls around ``model.learn``.
+"""
+
+from __future__ import annotations
+
+import os
+import pickle
+from dataclasses import dataclass
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
+
+from sb3_vds.common.buffers import grow_replay_buffer
+from sb3_vds.common.random_state import set_random_state
+from sb3_vds.curricula.callback import CurriculumCallback
+from sb3_vds.curricula.mega.callback import MEGACallback
+from sb3_vds.curricula.vds.callback import VDSCallback
+from sb3_vds.curricula.wrapper import VecGoalCurriculum
+from sb3_vds.envs.goal_sources import CurriculumGoalWrapper
+from sb3_vds.envs.seeded_resets import seed_resets_where_needed
+from sb3_vds.her.presets import ENV_DEFAULTS, algorithm_class, ensure_env_registered, her_kwargs
+from sb3_vds.tools.eval_checkpoint import EvalCheckpointCallback, run_counters
+from sb3_vds.tools.naming import Method, format_method
+from sb3_vds.tools.run_dir import (
+    CHOSEN_GOALS_FILE,
+    FINAL_MODEL_FILE,
+    FINAL_MODEL_TMP_FILE,
+    MODEL_FILE,
+    RANDOM_STATE_FILE,
+    REPLAY_BUFFER_FILE,
+    RunDirectory,
+    fsync_dir,
+    fsync_file,
+    rename_counters,
+)
+
+
+def make_train_env(env_id: str, n_envs: int, seed: int, vec_env: str = "dummy") -> VecGoalCurriculum:
+    """The curriculum-wrapped training vec env (subprocesses get :class:`~sb3_vds.CurriculumGoalWrapper`).
+
+    :param env_id: a registered goal env
+    :param n_envs: parallel envs
+    :param seed: the run's seed
+    :param vec_env: ``"dummy"`` or ``"subproc"``
+    :return: the training env
+    """
+    ensure_env_registered(env_id)
+    if vec_env == "subproc":
+        venv = make_vec_env(env_id, n_envs=n_envs, seed=seed, vec_env_cls=SubprocVecEnv, wrapper_class=_goal_wrappers)
+    else:
+        venv = make_vec_env(env_id, n_envs=n_envs, seed=seed, vec_env_cls=DummyVecEnv, wrapper_class=seed_resets_where_needed)
+    return VecGoalCurriculum(venv)
+
+
+def _goal_wrappers(env: gym.Env) -> gym.Env:
+    """A subprocess env's wrappers: seeded resets where needed, beneath the curriculum's goal wrapper."""
+    return CurriculumGoalWrapper(seed_resets_where_needed(env))
+
+
+def make_eval_env(env_id: str, n_envs: int, seed: int) -> VecEnv:
+    """The evaluation vec env: the env's own goal distribution, seeded apart from training (``seed + 10000``)."""
+    return make_vec_env(env_id, n_envs=n_envs, seed=seed + 10_000, wrapper_class=seed_resets_where_needed)
+
+
+@dataclass
+class RunParts:
+    """A run's model and callbacks, new or restored.
+
+    :param model: the model
+    :param curriculum: the curriculum's callback, VDS or MEGA (None for uniform goals)
+    :param wall_offset: training seconds of the run before this process
+    :param eval_offset: evaluation seconds of the run before this process
+    :param counters_since: the step the time counters start at (0 unless an old checkpoint lacked them)
+    """
+
+    model: OffPolicyAlgorithm
+    curriculum: CurriculumCallback | None
+    wall_offset: float = 0.0
+    eval_offset: float = 0.0
+    counters_since: int = 0
+
+    def eval_callback(self, run_dir: RunDirectory, eval_env: VecEnv, **kwargs: Any) -> EvalCheckpointCallback:
+        """The run's :class:`~sb3_vds.tools.eval_checkpoint.EvalCheckpointCallback` (``kwargs``: its other arguments)."""
+        return EvalCheckpointCallback(
+            run_dir=run_dir,
+            eval_env=eval_env,
+            curriculum_callback=self.curriculum,
+            wall_offset=self.wall_offset,
+            eval_offset=self.eval_offset,
+            **kwargs,
+        )
+
+
+def build_run(
+    method: Method, env: VecGoalCurriculum, env_id: str, seed: int, max_episode_steps: int, buffer_size: int | None = None
+) -> RunParts:
+    """A new model and curriculum callback for ``method`` on ``env``.
+
+    :param method: what to train
+    :param env: the training env
+    :param env_id: its id
+    :param seed: the model's seed
+    :param max_episode_steps: T, the episode length
+    :param buffer_size: the replay buffer's size (None: the configuration's)
+    :return: the run's parts
+    """
+    n_actions = int(np.prod(env.action_space.shape))  # type: ignore[arg-type]
+    # The envs sb3_vds ships keep the presets' fixed -1/0 settings (their benchmarks' runs); any other goal env's
+    # target clip, episode length and learning_starts follow the env itself (its rewards may be 0/1).
+    follow = None if env_id in ENV_DEFAULTS else env
+    kwargs = her_kwargs(method.algo, max_episode_steps, her=method.her, config=method.config, n_actions=n_actions, env=follow)
+    if buffer_size is not None:
+        kwargs["buffer_size"] = buffer_size
+    if method.tau is not None:
+        kwargs["tau"] = method.tau
+    model = algorithm_class(method.algo)(env=env, seed=seed, verbose=0, **kwargs)
+    return RunParts(model, curriculum_callback(method))
+
+
+def curriculum_callback(method: Method) -> CurriculumCallback | None:
+    """The callback that chooses ``method``'s goals: VDS, MEGA or OMEGA; None for uniform goals (plain HER)."""
+    if method.vds:
+        return VDSCallback(**method.ensemble_kwargs())
+    if method.curriculum in ("mega", "omega"):
+        return MEGACallback(omega=method.curriculum == "omega")
+    return None
+
+
+def _callback_class(method: Method) -> type[CurriculumCallback]:
+    return VDSCallback if method.vds else MEGACallback
+
+
+def _load(path: str, what: str, load: Any) -> Any:
+    try:
+        return load()
+    except Exception as error:
+        raise ValueError(
+            f"{path} ({what}) cannot be read ({type(error).__name__}: {error}): the checkpoint is damaged; "
+            "resume from a copy, or start again with --overwrite."
+        ) from error
+
+
+def restore_run(
+    run_dir: RunDirectory,
+    meta: dict[str, Any],
+    method: Method,
+    env: VecGoalCurriculum,
+    eval_env: VecEnv,
+    buffer_size: int | None = None,
+) -> RunParts:
+    """The model, curriculum callback, counters and random streams of ``run_dir``'s checkpoint.
+
+    :param run_dir: the run's directory (its checkpoint already recovered, see ``RunDirectory.recover_checkpoint``)
+    :param meta: the checkpoint's metadata
+    :param method: what the run trains (its curriculum says whether there is a VDS or MEGA state to load)
+    :param env: the training env
+    :param eval_env: the evaluation env (its random streams are restored too)
+    :param buffer_size: a larger replay buffer to grow the checkpoint's to (budgets raised past the first)
+    :return: the run's parts
+    """
+    model_path = run_dir.checkpoint_file(MODEL_FILE)
+    algo_class = algorithm_class(method.algo)
+    model = _load(model_path, "the checkpoint's model", lambda: algo_class.load(model_path, env=env))
+    buffer_path = run_dir.checkpoint_file(REPLAY_BUFFER_FILE)
+    _load(buffer_path, "the checkpoint's replay buffer", lambda: model.load_replay_buffer(buffer_path))
+    if buffer_size is not None and model.replay_buffer is not None:
+        # A budget raised past the buffer the run was sized for (benchmarks size buffers to the budget).
+        grow_replay_buffer(model.replay_buffer, buffer_size, model.num_timesteps)
+        model.buffer_size = max(model.buffer_size, buffer_size)
+    callback: CurriculumCallback | None = None
+    if method.curriculum != "uniform":
+        callback_class = _callback_class(method)
+        what = f"the checkpoint's {callback_class.STATE_NAME} state"
+        callback = _load(model_path, what, lambda: callback_class.load(model_path, model=model))
+    run_dir.trim_evaluations(int(meta["timesteps"]))
+    parts = RunParts(model, callback, wall_offset=float(meta["wall_seconds"]))
+    counters = None if meta.get("counters") is None else rename_counters(meta["counters"])
+    if counters is None:
+        # A checkpoint from before sb3_vds recorded them: the counters start at this step.
+        parts.counters_since = int(meta["timesteps"])
+    else:
+        parts.eval_offset = float(counters["eval_seconds"])
+        if callback is not None:
+            callback.update_seconds = float(counters["curriculum_update_seconds"])
+        for key in env.timings:
+            env.timings[key] = float(counters[f"curriculum_{key}_seconds"])
+        goals_path = run_dir.checkpoint_file(CHOSEN_GOALS_FILE)
+        env.chosen_goals = list(_load(goals_path, "the checkpoint's chosen goals", lambda: np.load(goals_path)))
+    state_path = run_dir.checkpoint_file(RANDOM_STATE_FILE)
+    state = _load(state_path, "the checkpoint's random streams", lambda: _unpickle(state_path))
+    set_random_state(model, eval_env, state)
+    return parts
+
+
+def _unpickle(path: str) -> Any:
+    with open(path, "rb") as file:
+        return pickle.load(file)
+
+
+def summarize_run(
+    run_dir: RunDirectory,
+    method: Method,
+    env_id: str,
+    seed: int,
+    model: BaseAlgorithm,
+    parts: RunParts,
+    eval_callback: EvalCheckpointCallback,
+    env: VecGoalCurriculum,
+    version: str,
+) -> dict[str, Any]:
+    """Write and return the finished run's ``summary.json`` (keys: ``sb3_vds.tools.run_dir.SUMMARY_FIELDS``)."""
+    summary: dict[str, Any] = {
+        "method": format_method(method),
+        "env": env_id,
+        "seed": seed,
+        "timesteps": model.num_timesteps,
+        "wall_seconds": eval_callback.wall_seconds(),
+        **run_counters(eval_callback.total_eval_seconds(), parts.curriculum, env),
+        # 0 unless the run resumed a checkpoint that lacked the counters: they cover the steps after this one.
+        "counters_since_timesteps": parts.counters_since,
+        # The version that finished the run; a resumed run's earlier parts may have used others.
+        "sb3_vds_version": version,
+    }
+    if env.has_attr("is_reachable") and env.chosen_goals:
+        # Mazes: the share of training goals the curriculum chose that cannot be reached (MazeC's centre).
+        reachable = env.env_method("is_reachable", np.array(env.chosen_goals), indices=[0])[0]
+        summary["infeasible_goal_share"] = float(1.0 - np.mean(reachable))
+    run_dir.write_summary(summary)
+    return summary
+
+
+def save_final_model(run_dir: RunDirectory, model: BaseAlgorithm, curriculum: CurriculumCallback | None) -> str:
+    """Save ``final_model.zip`` (with the curriculum's state) into the run directory.
+
+    :param run_dir: the run's directory
+    :param model: the trained model
+    :param curriculum: the curriculum's callback, whose state goes into the zip (None: uniform goals)
+    :return: the file's path
+    """
+    path = run_dir.file(FINAL_MODEL_FILE)
+    tmp = run_dir.file(FINAL_MODEL_TMP_FILE)
+    model.save(tmp)
+    if curriculum is not None:
+        curriculum.save(tmp)
+    # As atomic_write: on disk before the rename, so that a crash leaves the old file or the whole new one.
+    fsync_file(tmp)
+    os.replace(tmp, path)
+    fsync_dir(run_dir.path)
+    return path

@@ -1,0 +1,204 @@
+"""Method names: one function builds a run's method name, one parses it.
+
+A method name spells what a run trains: the algorithm, ``+her`` with hindsight relabelling, ``+<curriculum>``
+for a curriculum other than uniform goals, and in brackets every setting that differs from the defaults::
+
+    ddpg+her                        DDPG+HER, the default configuration, uniform goals (plain HER)
+    ddpg+her+vds                    the same agent with the VDS curriculum and its default ensemble
+    ddpg+her[original-her]          the original HER's exact settings (its slow target schedule)
+    ddpg+her+vds[k=5,f=tanh]        VDS with 5 members and f = tanh
+    sac+her+vds[paper-ensemble,u=2] the paper's ensemble, updated twice per policy step
+
+The CLI (``python -m sb3_vds.train``), the benchmark grids, their runner and their report all name runs
+through :func:`format_method` and read names through :func:`parse_method`, so that a name means one
+configuration everywhere. A setting equal to its default is left out of the name.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+from typing import Any
+
+from sb3_vds.her.presets import (
+    ALGORITHMS,
+    CONFIGS,
+    CURRICULA,
+    ENSEMBLE_DEFAULTS,
+    ENSEMBLE_PRESETS,
+    config_tau,
+)
+
+#: The ensemble's settings as ``(VDSCallback argument, label in a method name, CLI option)``.
+ENSEMBLE_OPTIONS: tuple[tuple[str, str, str], ...] = (
+    ("ensemble_size", "k", "--ensemble-size"),
+    ("n_candidates", "n", "--n-candidates"),
+    ("disagreement", "f", "--disagreement"),
+    ("hidden_sizes", "hidden", "--ensemble-hidden"),
+    ("batch_size", "batch", "--ensemble-batch"),
+    ("updates_per_step", "u", "--ensemble-updates-per-step"),
+    ("target_update", "targets", "--ensemble-target-update"),
+    ("init", "init", "--ensemble-init"),
+    ("normalizer", "norm", "--ensemble-normalizer"),
+    ("actor_precision", "actor", "--actor-precision"),
+)
+_LABEL_TO_OPTION = {label: name for name, label, _ in ENSEMBLE_OPTIONS}
+_NAME_PATTERN = re.compile(r"(?P<parts>[a-z0-9]+(?:\+[a-z0-9]+)*)(?:\[(?P<variant>[^\[\]]*)\])?")
+
+
+@dataclasses.dataclass(frozen=True)
+class Method:
+    """What a run trains, as its method name spells it.
+
+    :param algo: ``"ddpg"``, ``"td3"``, ``"sac"`` or ``"tqc"``
+    :param her: hindsight relabelling (``HerReplayBuffer``)
+    :param curriculum: how training goals are chosen (``"uniform"``: the env's own distribution, plain HER)
+    :param config: the agent's configuration, a name of :data:`sb3_vds.her.presets.CONFIGS`
+    :param tau: the Polyak coefficient when it differs from the configuration's, else None
+    :param ensemble_preset: the ensemble's preset, a name of :data:`sb3_vds.her.presets.ENSEMBLE_PRESETS`
+    :param ensemble: ensemble settings that differ from the preset, as sorted ``(VDSCallback argument, value)``
+    """
+
+    algo: str = "ddpg"
+    her: bool = True
+    curriculum: str = "uniform"
+    config: str = "default"
+    tau: float | None = None
+    ensemble_preset: str = "default"
+    ensemble: tuple[tuple[str, Any], ...] = ()
+
+    def __post_init__(self) -> None:
+        if self.algo not in ALGORITHMS:
+            raise ValueError(f"Unknown algorithm {self.algo!r} in a method: use one of {list(ALGORITHMS)}.")
+        if self.curriculum not in CURRICULA:
+            raise ValueError(f"Unknown curriculum {self.curriculum!r} in a method: use one of {list(CURRICULA)}.")
+        if self.config not in CONFIGS:
+            raise ValueError(f"Unknown configuration {self.config!r} in a method: use one of {list(CONFIGS)}.")
+        if self.ensemble_preset not in ENSEMBLE_PRESETS:
+            raise ValueError(f"Unknown ensemble preset {self.ensemble_preset!r}: use one of {list(ENSEMBLE_PRESETS)}.")
+        if self.curriculum != "vds" and (self.ensemble or self.ensemble_preset != "default"):
+            raise ValueError("Only the vds curriculum has an ensemble to set: drop the ensemble settings or use vds.")
+        defaults = {**ENSEMBLE_DEFAULTS, **ENSEMBLE_PRESETS[self.ensemble_preset]}
+        # Canonical form: settings equal to their default dropped, the rest sorted, sequences as tuples.
+        ensemble = {name: tuple(value) if isinstance(value, (list, tuple)) else value for name, value in self.ensemble}
+        unknown = sorted(set(ensemble) - set(ENSEMBLE_DEFAULTS))
+        if unknown:
+            raise ValueError(f"Unknown ensemble settings {unknown}: use {sorted(ENSEMBLE_DEFAULTS)}.")
+        kept = tuple(sorted((name, value) for name, value in ensemble.items() if value != defaults[name]))
+        object.__setattr__(self, "ensemble", kept)
+        if self.tau is not None and float(self.tau) == config_tau(self.config, self.algo):
+            object.__setattr__(self, "tau", None)
+
+    @property
+    def vds(self) -> bool:
+        """Whether the run uses the VDS curriculum."""
+        return self.curriculum == "vds"
+
+    def ensemble_kwargs(self) -> dict[str, Any]:
+        """``VDSCallback`` arguments of this method: the preset's, then the method's own settings."""
+        return {**ENSEMBLE_PRESETS[self.ensemble_preset], **dict(self.ensemble)}
+
+    def cli_args(self) -> list[str]:
+        """The ``python -m sb3_vds.train`` options that train this method (the defaults left out)."""
+        args = ["--algo", self.algo, "--curriculum", self.curriculum]
+        args += [] if self.her else ["--no-her"]
+        args += [] if self.config == "default" else ["--config", self.config]
+        args += [] if self.tau is None else ["--tau", _label_value(self.tau)]
+        args += [] if self.ensemble_preset == "default" else ["--ensemble-preset", self.ensemble_preset]
+        values = dict(self.ensemble)
+        for name, _, option in ENSEMBLE_OPTIONS:
+            if name in values:
+                value = values[name]
+                args += [option, *map(str, value)] if isinstance(value, tuple) else [option, _label_value(value)]
+        return args
+
+
+def _label_value(value: Any) -> str:
+    if isinstance(value, (list, tuple)):
+        return "x".join(str(item) for item in value)
+    return f"{value:g}" if isinstance(value, float) else str(value)
+
+
+def format_method(method: Method) -> str:
+    """The method's name, e.g. ``ddpg+her+vds[k=5,f=tanh]`` (the inverse of :func:`parse_method`).
+
+    :param method: the method
+    :return: its name
+    """
+    parts = [method.algo] + (["her"] if method.her else []) + ([] if method.curriculum == "uniform" else [method.curriculum])
+    variant = [] if method.config == "default" else [method.config]
+    variant += [] if method.tau is None else [f"tau={_label_value(method.tau)}"]
+    variant += [] if method.ensemble_preset == "default" else [f"{method.ensemble_preset}-ensemble"]
+    values = dict(method.ensemble)
+    variant += [f"{label}={_label_value(values[name])}" for name, label, _ in ENSEMBLE_OPTIONS if name in values]
+    name = "+".join(parts)
+    return f"{name}[{','.join(variant)}]" if variant else name
+
+
+def _parse_value(name: str, text: str) -> Any:
+    default = ENSEMBLE_DEFAULTS[name]
+    if isinstance(default, tuple):
+        return tuple(int(item) for item in text.split("x"))
+    if isinstance(default, str):
+        return text
+    return type(default)(float(text)) if isinstance(default, float) else int(text)
+
+
+def parse_method(name: str) -> Method:
+    """The :class:`Method` a name spells (the inverse of :func:`format_method`).
+
+    :param name: a method name, e.g. ``sac+her+vds[u=1]``
+    :return: the method
+    """
+    match = _NAME_PATTERN.fullmatch(name)
+    if match is None:
+        raise ValueError(
+            f"{name!r} is not a method name: write <algo>[+her][+<curriculum>][settings], e.g. ddpg+her+vds[k=5]."
+        )
+    algo, *rest = match.group("parts").split("+")
+    her = bool(rest) and rest[0] == "her"
+    rest = rest[1:] if her else rest
+    if len(rest) > 1:
+        raise ValueError(f"{name!r} names more than one curriculum ({rest}): a run has one.")
+    fields: dict[str, Any] = {"algo": algo, "her": her, "curriculum": rest[0] if rest else "uniform"}
+    ensemble: list[tuple[str, Any]] = []
+    for item in filter(None, (match.group("variant") or "").split(",")):
+        label, _, value = item.partition("=")
+        try:
+            if item in CONFIGS:
+                fields["config"] = item
+            elif item.endswith("-ensemble") and item[: -len("-ensemble")] in ENSEMBLE_PRESETS:
+                fields["ensemble_preset"] = item[: -len("-ensemble")]
+            elif label == "tau" and value:
+                fields["tau"] = float(value)
+            elif label in _LABEL_TO_OPTION and value:
+                ensemble.append((_LABEL_TO_OPTION[label], _parse_value(_LABEL_TO_OPTION[label], value)))
+            else:
+                raise ValueError
+        except ValueError:
+            raise ValueError(
+                f"{name!r}: unknown setting {item!r} in brackets: use a configuration ({', '.join(CONFIGS[1:])}), "
+                f"tau=<value>, <preset>-ensemble or one of {[label for _, label, _ in ENSEMBLE_OPTIONS]}=<value>."
+            ) from None
+    return Method(ensemble=tuple(ensemble), **fields)
+
+
+def method_algo(name: str) -> str:
+    """The algorithm of a method name (``sac`` for ``sac+her+vds``).
+
+    :param name: a method name
+    :return: its algorithm
+    """
+    return parse_method(name).algo
+
+
+def her_twin(name: str) -> str | None:
+    """The name of the same method with uniform goals (plain HER), or None if ``name`` has no curriculum.
+
+    :param name: a method name
+    :return: the twin's name
+    """
+    method = parse_method(name)
+    if method.curriculum == "uniform":
+        return None
+    return format_method(dataclasses.replace(method, curriculum="uniform", ensemble_preset="default", ensemble=()))

@@ -1,0 +1,244 @@
+"""The options of ``python -m sb3_vds.train``: its parser, their completion (from a checkpoint on ``--resume``,
+else the defaults), the checks of their values and the :class:`~sb3_vds.tools.naming.Method` they train."""
+
+from __future__ import annotations
+
+import argparse
+import warnings
+from typing import Any
+
+from sb3_vds.curricula.selectors import DISAGREEMENT_FUNCTIONS
+from sb3_vds.curricula.vds.ensemble import ACTOR_PRECISIONS, MEMBER_INITS, NORMALIZERS, TARGET_UPDATES
+from sb3_vds.her.presets import ALGORITHMS, CONFIGS, CURRICULA, ENSEMBLE_PRESETS, paper_n_envs
+from sb3_vds.tools.arguments import CommandLineParser, feature_switch, non_negative_int, positive_int
+from sb3_vds.tools.naming import ENSEMBLE_OPTIONS, Method
+
+#: The CLI's one-line description (its ``--help``).
+DESCRIPTION = "Train DDPG/TD3/SAC/TQC with HER and a goal curriculum (VDS, MEGA, OMEGA) on a goal env."
+
+
+class UsageError(ValueError):
+    """Arguments that cannot train the run asked for; the message names the option to change."""
+
+
+#: Option values that checkpoints of sb3_vds 0.4 recorded under other names: ``--config paper`` was the original HER.
+_OLD_CONFIG_NAMES = {"paper": "original-her"}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The CLI's arguments (``None`` defaults are filled in by :func:`complete_args`)."""
+    parser = CommandLineParser(prog="python -m sb3_vds.train", description=DESCRIPTION)
+    parser.add_argument("--env", default="MazeA-v0", help="any registered goal env id (sb3_vds's mazes, Fetch, Hand, ...)")
+    parser.add_argument("--gym-packages", nargs="+", default=[], metavar="MODULE", help="modules to import that register envs")
+    parser.add_argument("--algo", default=None, choices=ALGORITHMS, help="default: ddpg")
+    parser.add_argument(
+        "--curriculum",
+        default=None,
+        choices=CURRICULA,
+        help="vds (default), uniform (plain HER), mega or omega (MEGA/OMEGA, Pitis et al. 2020)",
+    )
+    parser.add_argument("--no-her", action="store_const", const=True, default=None, help="DictReplayBuffer, no relabelling")
+    parser.add_argument(
+        "--config",
+        default=None,
+        choices=CONFIGS,
+        help="default: the benchmarks' baseline (the original HER's stabilisers, tau 0.05); original-her: its exact "
+        "settings; sb3: plain SB3",
+    )
+    parser.add_argument(
+        "--timesteps", type=positive_int, default=None, help="env steps (default: per env, presets.ENV_DEFAULTS)"
+    )
+    parser.add_argument("--seed", type=non_negative_int, default=None, help="default: 0")
+    parser.add_argument(
+        "--n-envs", type=positive_int, default=None, help="parallel training envs (default: 2 for ddpg/td3, 1 for sac/tqc)"
+    )
+    parser.add_argument("--vec-env", default="dummy", choices=("dummy", "subproc"))
+    parser.add_argument("--log-dir", default=None, help="run directory (default: runs/<env>_<method>_s<seed>)")
+    parser.add_argument(
+        "--eval-freq", type=positive_int, default=None, help="env steps between evaluations (a resume: the run's)"
+    )
+    parser.add_argument("--eval-episodes", type=positive_int, default=None, help="default 100 (a resume: the run's)")
+    parser.add_argument(
+        "--eval-envs", type=positive_int, default=None, help="parallel eval envs (default 10; a resume: the run's)"
+    )
+    parser.add_argument(
+        "--checkpoint-freq",
+        type=non_negative_int,
+        default=None,
+        help="env steps between checkpoints (default: eval freq; 0: at the end)",
+    )
+    parser.add_argument("--resume", action="store_true", help="continue from the run directory's last checkpoint")
+    parser.add_argument("--overwrite", action="store_true", help="replace the run already in --log-dir (default: refuse)")
+    presets = sorted(ENSEMBLE_PRESETS)
+    parser.add_argument(
+        "--ensemble-preset",
+        default=None,
+        choices=presets,
+        help="authors-maze / authors-fetch: the authors' value ensembles for the mazes / Fetch and Hand; paper: Appendix "
+        "D's sizes",
+    )
+    parser.add_argument("--ensemble-size", type=positive_int, default=None)
+    parser.add_argument("--n-candidates", type=positive_int, default=None)
+    parser.add_argument("--disagreement", default=None, choices=sorted(DISAGREEMENT_FUNCTIONS))
+    parser.add_argument("--ensemble-hidden", type=positive_int, nargs="+", default=None, help="hidden sizes, e.g. 64 64")
+    parser.add_argument("--ensemble-batch", type=positive_int, default=None, help="transitions per member and update")
+    parser.add_argument("--ensemble-updates-per-step", type=float, default=None)
+    parser.add_argument(
+        "--ensemble-target-update",
+        default=None,
+        choices=TARGET_UPDATES,
+        help="cycle (default, the authors'): Polyak 0.95 once per training cycle; update: after every ensemble update",
+    )
+    parser.add_argument("--ensemble-init", default=None, choices=MEMBER_INITS, help="xavier (default, the authors') or torch")
+    parser.add_argument(
+        "--ensemble-normalizer",
+        default=None,
+        choices=NORMALIZERS,
+        help="own (default, the authors'): the ensemble's own statistics of real transitions; policy: the actor's",
+    )
+    parser.add_argument(
+        "--actor-precision", default=None, choices=ACTOR_PRECISIONS, help="VDS: the actor's passes for the ensemble"
+    )
+    parser.add_argument(
+        "--background-updates",
+        default="auto",
+        choices=("auto", "on", "off"),
+        help="VDS: the ensemble's updates in a process beside the policy's training (same numbers); auto: on a spare core",
+    )
+    parser.add_argument("--heatmap-freq", type=non_negative_int, default=0, help="mazes: env steps between goal heatmaps")
+    parser.add_argument("--tau", type=float, default=None, help="override the configuration's Polyak tau (SB3 convention)")
+    parser.add_argument(
+        "--buffer-size", type=positive_int, default=None, help="replay buffer size; with --resume, a larger one grows it"
+    )
+    parser.add_argument("--torch-threads", type=positive_int, default=1)
+    parser.add_argument("--progress-bar", action=argparse.BooleanOptionalAction, help="default: on where tqdm, rich are")
+    parser.add_argument("--tensorboard", action=argparse.BooleanOptionalAction, help="default: on where tensorboard is")
+    parser.add_argument("--verbose", type=int, default=1)
+    parser.add_argument("--debug", action="store_true", help="show the traceback of an error")
+    return parser
+
+
+#: The ensemble's options as ``(argument, VDSCallback argument)``, in the order of the method name.
+_ENSEMBLE_ARGS = tuple((option[2:].replace("-", "_"), name) for name, _, option in ENSEMBLE_OPTIONS)
+#: What a run trains, filled in from the checkpoint on ``--resume`` when left out, refused when it differs.
+RUN_DEFINING_OPTIONS = (
+    *("algo", "curriculum", "no_her", "config", "seed", "tau", "ensemble_preset", "n_envs", "eval_episodes", "eval_envs"),
+    *(arg for arg, _ in _ENSEMBLE_ARGS),
+)
+_NEW_RUN_DEFAULTS: dict[str, Any] = {
+    "algo": "ddpg",
+    "curriculum": "vds",
+    "no_her": False,
+    "config": "default",
+    "seed": 0,
+    "ensemble_preset": "default",
+    # Every evaluation row of a run averages the same number of episodes, so a resume keeps the run's.
+    "eval_episodes": 100,
+    "eval_envs": 10,
+}
+
+
+#: Options that, left out, take the configuration's or the ensemble preset's value: spelled out at that value
+#: (``--tau 0.05``, ``--ensemble-size 3``) they train the same method, so a resume accepts them.
+_METHOD_SETTINGS = ("tau", *(arg for arg, _ in _ENSEMBLE_ARGS))
+
+
+def _same_method(saved: dict[str, Any], name: str, value: Any) -> bool:
+    """Whether the checkpoint's recorded options with ``name`` set to ``value`` train the method they trained."""
+    if name not in _METHOD_SETTINGS:
+        return False
+    recorded = argparse.Namespace(**{**_NEW_RUN_DEFAULTS, **dict.fromkeys(_METHOD_SETTINGS), **saved})
+    try:
+        before = method_from_args(recorded)
+        setattr(recorded, name, value)
+        return method_from_args(recorded) == before
+    except ValueError:  # a setting this run's method has no place for (UsageError is one)
+        return False
+
+
+def _flag(name: str) -> str:
+    return "--" + name.replace("_", "-")
+
+
+def _spell(name: str, value: Any) -> str:
+    """How an option's value reads on the command line (``--no-her``, ``--ensemble-hidden 64 64``)."""
+    if isinstance(value, bool):
+        return _flag(name) if value else f"no {_flag(name)}"
+    if isinstance(value, (list, tuple)):
+        return f"{_flag(name)} {' '.join(str(item) for item in value)}"
+    return f"{_flag(name)} {value}" if value is not None else f"no {_flag(name)}"
+
+
+def complete_args(args: argparse.Namespace, saved: dict[str, Any] | None) -> None:
+    """Fill in the options left out: from the checkpoint's configuration on resume, else the defaults.
+
+    A given run-defining option that differs from the checkpoint's raises a :class:`UsageError`, unless it spells
+    out the value the run took by default (``--ensemble-size 3`` for a run that left it out).
+
+    :param args: the parsed arguments (completed in place)
+    :param saved: the checkpoint's recorded arguments when resuming, else None
+    """
+    for old, new in vars(args).pop("deprecated_names", ()):  # warned once, and not recorded in run.json
+        warnings.warn(f"{old} is deprecated (removed in 0.7): use {new}", DeprecationWarning, stacklevel=2)
+    if saved is not None:
+        saved = dict(saved)
+        saved.setdefault("curriculum", saved.get("sampler"))  # checkpoints of sb3_vds < 0.5
+        saved["config"] = _OLD_CONFIG_NAMES.get(saved.get("config"), saved.get("config"))  # type: ignore[arg-type]
+        for name in RUN_DEFINING_OPTIONS:
+            value = getattr(args, name)
+            # argparse and meta.json both give lists for --ensemble-hidden, so == compares those too.
+            if value is not None and name in saved and value != saved[name]:
+                if _same_method(saved, name, value):
+                    setattr(args, name, saved[name])  # a default spelled out: the run's own spelling (its method name)
+                    continue
+                raise UsageError(
+                    f"--resume: {_spell(name, value)} differs from the checkpoint in {args.log_dir}, trained with "
+                    f"{_spell(name, saved[name])}: pass that to continue the run, or train a new one in another --log-dir."
+                )
+            if value is None and name in saved:
+                setattr(args, name, saved[name])
+        for name in ("eval_freq", "checkpoint_freq"):  # the run's schedule unless changed now
+            if getattr(args, name) is None and saved.get(name) is not None:
+                setattr(args, name, saved[name])
+    for name, default in _NEW_RUN_DEFAULTS.items():
+        if getattr(args, name) is None:
+            setattr(args, name, default)
+    if args.n_envs is None:
+        args.n_envs = paper_n_envs(args.algo)
+
+
+def method_from_args(args: argparse.Namespace) -> Method:
+    """The :class:`~sb3_vds.tools.naming.Method` that the (completed) arguments train."""
+    ensemble = tuple((name, getattr(args, arg)) for arg, name in _ENSEMBLE_ARGS if getattr(args, arg) is not None)
+    if args.curriculum != "vds":
+        given = [arg for arg, _ in _ENSEMBLE_ARGS if getattr(args, arg) is not None]
+        given += ["ensemble_preset"] if args.ensemble_preset != "default" else []
+        if given:
+            raise UsageError(
+                f"{', '.join(_flag(name) for name in given)}: only --curriculum vds has an ensemble to set, this run is "
+                f"--curriculum {args.curriculum}: drop it or use --curriculum vds."
+            )
+    return Method(
+        algo=args.algo,
+        her=not args.no_her,
+        curriculum=args.curriculum,
+        config=args.config,
+        tau=args.tau,
+        ensemble_preset=args.ensemble_preset,
+        ensemble=ensemble,
+    )
+
+
+def check_args(args: argparse.Namespace) -> None:
+    """Refuse option values that would fail later, naming the option to change."""
+    if args.tau is not None and not 0.0 < args.tau <= 1.0:
+        raise UsageError(f"--tau {args.tau}: the Polyak coefficient (SB3 convention) must be in (0, 1].")
+    args.progress_bar = feature_switch(args.progress_bar, "--progress-bar", ("tqdm", "rich"))
+    args.tensorboard = feature_switch(args.tensorboard, "--tensorboard", ("tensorboard",))
+    if args.resume and args.overwrite:
+        raise UsageError("--resume continues the run in --log-dir and --overwrite replaces it: pass one of them.")
+    if args.ensemble_size is not None and args.ensemble_size < 2:
+        raise UsageError(f"--ensemble-size {args.ensemble_size}: a disagreement needs at least 2 members (the paper uses 3).")
+    u = args.ensemble_updates_per_step
+    if u is not None and not (u >= 0 and u != float("inf")):
+        raise UsageError(f"--ensemble-updates-per-step {u}: must be a finite number >= 0 (0.5: every second policy step).")

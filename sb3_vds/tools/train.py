@@ -1,0 +1,220 @@
+"""Training CLI: ``python -m sb3_vds.train --env MazeB-v0 --algo ddpg --curriculum vds``.
+
+Counts (``--timesteps``, ``--eval-freq``, ``--checkpoint-freq``) are environment steps, whatever the
+number of envs. Evaluation runs on a separate env with the environment's own uniform goal distribution
+(never the curriculum's goals) and writes ``evaluations.csv`` in the run directory; checkpoints (model,
+replay buffer, curriculum state and every random stream) let ``--resume`` continue an interrupted run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import os
+import sys
+import traceback
+from collections.abc import Sequence
+from typing import Any
+
+import gymnasium as gym
+import torch as th
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+from stable_baselines3.common.vec_env import DummyVecEnv
+
+import sb3_vds
+from sb3_vds.common.rollouts import training_cycle
+from sb3_vds.curricula.vds.callback import VDSCallback
+from sb3_vds.envs import MazeEnv
+from sb3_vds.her.presets import ENV_DEFAULTS, ensure_env_registered, env_defaults
+from sb3_vds.tools.experiment import (
+    RunParts,
+    build_run,
+    make_eval_env,
+    make_train_env,
+    restore_run,
+    save_final_model,
+    summarize_run,
+)
+from sb3_vds.tools.heatmaps import HeatmapCallback
+from sb3_vds.tools.logger import make_logger
+from sb3_vds.tools.naming import format_method
+from sb3_vds.tools.options import (
+    RUN_DEFINING_OPTIONS,
+    UsageError,
+    build_parser,
+    check_args,
+    complete_args,
+    method_from_args,
+)
+from sb3_vds.tools.run_dir import HEATMAPS_DIR, RunDirectory
+
+#: The CLI's public names; those of its options live in :mod:`sb3_vds.tools.options` (here before sb3_vds 0.5.6).
+__all__ = [
+    "RUN_DEFINING_OPTIONS",
+    "UsageError",
+    "build_parser",
+    "check_args",
+    "complete_args",
+    "main",
+    "method_from_args",
+    "run",
+]
+
+
+def _prepare(args: argparse.Namespace, run_dir: RunDirectory) -> tuple[dict[str, Any] | None, dict[str, Any] | None]:
+    """The checkpoint's metadata to resume from (None: a new run) and the configuration the run was started
+    with (None: none recorded); never lets a new run delete an old one."""
+    run_dir.prepare()
+    if args.resume:
+        run_dir.recover_checkpoint()
+        meta = run_dir.read_checkpoint_meta()
+        if meta is not None:
+            return meta, meta.get("config") or {}
+        damaged = run_dir.damaged_checkpoint()
+        started = None if damaged is not None else run_dir.unfinished_start()
+        if started is not None:
+            print(
+                f"--resume: {run_dir.path} stopped before its first checkpoint was complete: training it again from "
+                "step 0 (same seed, so the same evaluation rows).",
+                file=sys.stderr,
+                flush=True,
+            )
+            run_dir.clear()
+            return None, started
+        if damaged is not None or run_dir.holds_results():
+            why = damaged or f"{run_dir.path} holds results but no checkpoint"
+            raise UsageError(
+                f"--resume: {why}; nothing to continue from: pass --overwrite to replace the run, or another --log-dir."
+            )
+        if args.verbose:
+            print(f"No checkpoint in {run_dir.path}: starting a new run", flush=True)
+        return None, None
+    if args.overwrite:
+        run_dir.clear()
+    elif run_dir.holds_results():
+        raise UsageError(
+            f"{run_dir.path} already holds a run: pass --resume to continue it, --overwrite to replace it, "
+            "or another --log-dir."
+        )
+    return None, None
+
+
+def run(args: argparse.Namespace) -> dict[str, Any]:
+    """Train (or resume) one run as described by ``args``; return its summary (also in ``summary.json``).
+
+    :param args: the parsed arguments of :func:`build_parser`
+    :return: the run's summary
+    """
+    for module in args.gym_packages:
+        try:
+            importlib.import_module(module)
+        except ImportError as error:
+            raise UsageError(
+                f"--gym-packages {module}: cannot import it ({error}): install the package that registers the env, or drop it."
+            ) from None
+    check_args(args)
+    th.set_num_threads(args.torch_threads)
+    ensure_env_registered(args.env)
+    if args.heatmap_freq > 0:
+        probe = gym.make(args.env)
+        is_maze = isinstance(probe.unwrapped, MazeEnv)
+        probe.close()
+        if not is_maze:
+            raise UsageError(
+                f"--heatmap-freq {args.heatmap_freq}: heatmaps map the goals of sb3_vds's 2-D mazes (MazeA-v0, MazeB-v0, "
+                f"MazeC-v0), not {args.env}: drop --heatmap-freq."
+            )
+    defaults = env_defaults(args.env)
+    if args.env not in ENV_DEFAULTS and args.verbose:
+        print(
+            f"{args.env}: T = {defaults.max_episode_steps} (its spec's time limit), {defaults.timesteps} steps by default",
+            flush=True,
+        )
+    if args.log_dir is None:
+        # The default directory names the new-run defaults; on a copy, so that a resume there still fills the
+        # options left out from its checkpoint (not from these defaults, which may differ: --n-envs).
+        named = argparse.Namespace(**vars(args))
+        complete_args(named, None)
+        args.log_dir = os.path.join("runs", f"{args.env}_{format_method(method_from_args(named))}_s{named.seed}")
+    run_dir = RunDirectory(args.log_dir)
+    meta, saved = _prepare(args, run_dir)
+    complete_args(args, saved)
+    method = method_from_args(args)
+    total = args.timesteps if args.timesteps is not None else defaults.timesteps
+    eval_freq = args.eval_freq if args.eval_freq is not None else defaults.eval_freq
+    config = {**vars(args), "method": format_method(method)}
+    if meta is None:
+        run_dir.write_run_config(config)
+
+    env = make_train_env(args.env, args.n_envs, args.seed, args.vec_env)
+    eval_env = make_eval_env(args.env, min(args.eval_envs, args.eval_episodes), args.seed)
+    if meta is not None:
+        parts: RunParts = restore_run(run_dir, meta, method, env, eval_env, args.buffer_size)
+        if args.verbose:
+            print(f"Resuming {run_dir.path} at {parts.model.num_timesteps} steps", flush=True)
+    else:
+        parts = build_run(method, env, args.env, args.seed, defaults.max_episode_steps, args.buffer_size)
+    model = parts.model
+    formats = ["csv"] + (["tensorboard"] if args.tensorboard else [])
+    model.set_logger(make_logger(run_dir.path, formats, None if meta is None else int(meta["timesteps"])))
+    eval_cb = parts.eval_callback(
+        run_dir,
+        eval_env,
+        eval_freq=eval_freq,
+        n_eval_episodes=args.eval_episodes,
+        checkpoint_freq=args.checkpoint_freq if args.checkpoint_freq is not None else eval_freq,
+        run_config=config,
+        verbose=int(args.verbose > 0),
+    )
+    if isinstance(parts.curriculum, VDSCallback) and args.background_updates != "auto":
+        parts.curriculum.background_updates = args.background_updates == "on"
+    callbacks: list[BaseCallback] = [eval_cb] if parts.curriculum is None else [parts.curriculum, eval_cb]
+    maze = eval_env.envs[0].unwrapped if isinstance(eval_env, DummyVecEnv) else None
+    if args.heatmap_freq > 0 and isinstance(maze, MazeEnv):
+        callbacks.append(HeatmapCallback(parts.curriculum, maze, run_dir.file(HEATMAPS_DIR), args.heatmap_freq))
+    remaining = total - model.num_timesteps
+    cycle = training_cycle(model)
+    if remaining > 0 and cycle is not None and remaining % cycle:
+        end = model.num_timesteps + -(-remaining // cycle) * cycle
+        print(
+            f"--timesteps {total}: SB3 trains whole rollouts of {cycle} steps ({cycle // args.n_envs} per env between "
+            f"updates x {args.n_envs} envs), so the run ends at {end}: pass --timesteps {end} to say so.",
+            file=sys.stderr,
+            flush=True,
+        )
+    if remaining > 0:
+        model.learn(
+            remaining,
+            callback=CallbackList(callbacks),
+            reset_num_timesteps=meta is None,
+            progress_bar=args.progress_bar,
+            log_interval=10,
+        )
+        eval_cb.checkpoint()
+    else:
+        eval_cb.init_callback(model)  # nothing left to train: the checkpoint is already at the budget
+    save_final_model(run_dir, model, parts.curriculum)
+    summary = summarize_run(run_dir, method, args.env, args.seed, model, parts, eval_cb, env, sb3_vds.__version__)
+    env.close()
+    eval_env.close()
+    return summary
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``python -m sb3_vds.train``: exit status 2 and one line for an error (``--debug``: traceback)."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        summary = run(args)
+    except (ValueError, TypeError, ImportError, FileNotFoundError, NotADirectoryError, PermissionError) as error:
+        if args.debug:
+            traceback.print_exc()
+        parser.exit(2, f"{parser.prog}: error: {error}\n")
+    if args.verbose:
+        print(json.dumps(summary, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
