@@ -8,13 +8,13 @@ STAMP := $(VENV)/.sb3_vds-installed
 CONSTRAINTS := constraints.txt
 export OMP_NUM_THREADS ?= 1
 
-.PHONY: install demo test lint format clean
+.PHONY: install demo test docs lint format clean
 
 $(STAMP): setup.cfg pyproject.toml $(CONSTRAINTS)
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -c $(CONSTRAINTS) torch
-	$(PY) -m pip install --quiet -c $(CONSTRAINTS) -e ".[extra,contrib,tests]"
+	$(PY) -m pip install --quiet -c $(CONSTRAINTS) -e ".[extra,contrib,tests,docs]"
 	touch $(STAMP)
 
 install: $(STAMP)
@@ -29,14 +29,18 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(PY) -m pytest -n 2 --durations=15 tests
 
+# The documentation, warnings as errors (CI builds it too).
+docs: $(STAMP)
+	$(PY) -m sphinx -W --keep-going -q -b html docs docs/_build/html
+
 lint: $(STAMP)
 	$(PY) -m ruff check sb3_vds tests examples benchmarks
 	$(PY) -m ruff format --check sb3_vds tests examples benchmarks
 	$(PY) -m mypy sb3_vds
 
 format: $(STAMP)
-	$(PY) -m ruff format sb3_vds tests examples benchmarks
+	$(PY) -m ruff format sb3_vds tests examples benchmarks docs/conf.py
 	$(PY) -m ruff check --fix sb3_vds tests examples benchmarks
 
 clean:
-	rm -rf $(VENV) build dist *.egg-info .pytest_cache .mypy_cache .ruff_cache
+	rm -rf $(VENV) build dist *.egg-info .pytest_cache .mypy_cache .ruff_cache docs/_build

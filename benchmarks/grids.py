@@ -16,8 +16,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-from sb3_vds.her.presets import ENV_DEFAULTS
-from sb3_vds.tools.naming import CURRICULA, Method, format_method
+from sb3_vds.her.presets import CURRICULA, ENV_DEFAULTS
+from sb3_vds.tools.naming import Method, format_method
 
 
 @dataclass(frozen=True)

@@ -68,7 +68,7 @@ def test_background_updates_give_the_sequential_numbers():
             values_b = b[key] if isinstance(b[key], dict) else {"": b[key]}
             for name in values_a:
                 assert th.equal(values_a[name], values_b[name]), (key, name)
-    np.testing.assert_array_equal(sequential.curriculum.chosen_goals, background.curriculum.chosen_goals)
+    np.testing.assert_array_equal(sequential.goal_env.chosen_goals, background.goal_env.chosen_goals)
     for a, b in zip(sequential_model.policy.state_dict().values(), background_model.policy.state_dict().values(), strict=True):
         assert th.equal(a, b)
     assert background.update_seconds > 0 and not background.ensemble._pending

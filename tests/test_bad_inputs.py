@@ -27,8 +27,9 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
 from sb3_vds import VDSCallback, VecGoalCurriculum
-from sb3_vds.curricula.selectors import UniformGoalSelector, ValueDisagreementSelector
+from sb3_vds.curricula.base import UniformCurriculum
 from sb3_vds.curricula.state import STATE_ENTRY
+from sb3_vds.curricula.vds.curriculum import VDSCurriculum
 from sb3_vds.curricula.vds.ensemble import QEnsemble
 from sb3_vds.envs import MazeEnv
 from sb3_vds.envs.maze import cell_to_position, cell_to_position32, position_to_cell
@@ -122,7 +123,7 @@ def _load_into(env_id: str, n_envs: int) -> Callable[[SimpleNamespace], Any]:
 
 
 def _set_attribute_later(saved: SimpleNamespace) -> None:
-    curriculum().n_candidates = -3
+    curriculum().n_candidates = -3  # type: ignore[misc]  # the curriculum is built once: N is read-only
 
 
 def _callback_on(env_factory: Callable[[], Any], algo: Callable[..., Any] = tiny_model) -> Callable[[SimpleNamespace], Any]:
@@ -209,12 +210,12 @@ API_CASES = [
         ValueError,
         r"n_candidates must be at least 1, got 0",
     ),
-    Case("curriculum-n_candidates-set-later", _set_attribute_later, ValueError, r"n_candidates must be at least 1, got -3"),
+    Case("curriculum-n_candidates-set-later", _set_attribute_later, AttributeError, r"has no setter"),
     Case(
-        "curriculum-selector-not-a-selector",
-        lambda s: curriculum(selector="vds"),
+        "curriculum-not-a-curriculum",
+        lambda s: curriculum(curriculum="vds"),
         TypeError,
-        r"selector must be a GoalSelector",
+        r"curriculum must be a sb3_vds.curricula.base.Curriculum .*pass callback=VDSCallback\(\) to model.learn",
     ),
     Case(
         "curriculum-candidate_sampler-not-callable",
@@ -320,7 +321,7 @@ API_CASES = [
         "callback-set_env-follows-the-new-curriculum",
         _set_env_then_learn,
         UserWarning,
-        r"model's env changed \(model\.set_env\): the value-disagreement selector now chooses the new VecGoalCurriculum",
+        r"model's env changed \(model\.set_env\): the VDS curriculum now chooses the new VecGoalCurriculum",
         warns=True,
     ),
     # Save and load
@@ -424,12 +425,13 @@ def test_set_env_reattaches_the_callback_to_the_new_curriculum() -> None:
     updates = callback.n_ensemble_updates
     second = curriculum(n_candidates=8)
     model.set_env(second)
-    assert isinstance(second.selector, UniformGoalSelector)
+    assert isinstance(second.curriculum, UniformCurriculum)
     with pytest.warns(UserWarning, match=r"the 2 goals it chose before .* call vds_callback\.init_callback\(model\)"):
         model.learn(200, callback=callback, reset_num_timesteps=False)
     # Plugged in: the same ensemble scores the new curriculum's goals, with the callback's N.
-    assert callback.curriculum is second and isinstance(second.selector, ValueDisagreementSelector)
-    assert second.selector.ensemble is callback.ensemble and second.n_candidates == TINY_VDS["n_candidates"]
+    assert callback.goal_env is second and second.curriculum is callback.curriculum
+    assert isinstance(second.curriculum, VDSCurriculum) and second.curriculum.ensemble is callback.ensemble
+    assert second.n_candidates == TINY_VDS["n_candidates"]
     assert callback.n_ensemble_updates > updates
     # The documented recipe attaches before learn() resets the env: then the first goals are scored too.
     third = curriculum()
@@ -440,7 +442,7 @@ def test_set_env_reattaches_the_callback_to_the_new_curriculum() -> None:
     with warnings.catch_warnings():
         warnings.filterwarnings("error", message=".*model's env changed.*")
         model.learn(100, callback=callback, reset_num_timesteps=False)
-    assert isinstance(third.selector, ValueDisagreementSelector) and callback.curriculum is third
+    assert third.curriculum is callback.curriculum and callback.goal_env is third
 
 
 def test_chosen_goals_count_only_episodes_that_took_a_step(tmp_path: Any) -> None:

@@ -183,7 +183,8 @@ def test_resumed_uniform_run_does_not_replay_its_goals(tmp_path):
 
     from sb3_vds import VecGoalCurriculum
 
-    fresh = VecGoalCurriculum(make_vec_env("MazeA-v0", n_envs=2, seed=0), n_candidates=1)
+    # The run's N (the wrapper's default) and its generator's state.
+    fresh = VecGoalCurriculum(make_vec_env("MazeA-v0", n_envs=2, seed=0), n_candidates=state["curriculum"]["n_candidates"])
     fresh.set_curriculum_state(state["curriculum"])
     np.testing.assert_array_equal(fresh.reset()["desired_goal"], resumed[len(goals) : len(goals) + 2].astype(np.float32))
 

@@ -99,7 +99,11 @@ CLI_CASES: list[tuple[str, Callable[[str, Any], list[str]], str]] = [
     ("zero-candidates", _new("--n-candidates", "0"), r"argument --n-candidates: must be a positive integer, got 0"),
     ("zero-hidden", _new("--ensemble-hidden", "0"), r"argument --ensemble-hidden: must be a positive integer"),
     ("zero-envs", _new("--n-envs", "0"), r"argument --n-envs: must be a positive integer, got 0"),
-    ("unknown-curriculum", _new("--curriculum", "bogus"), r"argument --curriculum: invalid choice: 'bogus'"),
+    (
+        "unknown-curriculum",
+        _new("--curriculum", "bogus"),
+        r"--curriculum bogus: unknown curriculum; use one of uniform, vds, mega, omega",
+    ),
     ("unknown-algo", _new("--algo", "ppo"), r"argument --algo: invalid choice: 'ppo'"),
     ("tau-too-large", _new("--tau", "5"), r"--tau 5\.0: the Polyak coefficient .* must be in \(0, 1\]"),
     (

@@ -445,12 +445,13 @@ class NoGoalDistribution(gym.Wrapper):
 
 
 def test_readme_own_goal_env_snippet_runs():
-    with open(os.path.join(ROOT, "README.md")) as file:
+    page = os.path.join(ROOT, "docs", "guide", "goal_envs.md")
+    with open(page) as file:
         section = file.read().split("## Your own goal env", 1)[1].split("\n## ", 1)[0]
     code = re.findall(r"```python\n(.*?)```", section, flags=re.S)[0]
     assert len(code.strip().splitlines()) <= 10
     namespace: dict = {}
-    exec(compile(code, "README.md", "exec"), namespace)
+    exec(compile(code, page, "exec"), namespace)
     env = namespace["env"]
     obs = env.reset()
     start = env.venv.envs[0].unwrapped.initial_gripper_xpos

@@ -9,10 +9,11 @@ from stable_baselines3 import DDPG
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import VecNormalize
 
-from sb3_vds import VDSCallback, VecGoalCurriculum, eval_checkpoint
-from sb3_vds.curricula.selectors import ValueDisagreementSelector
+from sb3_vds import VDSCallback, VecGoalCurriculum
+from sb3_vds.curricula.vds.curriculum import VDSCurriculum
 from sb3_vds.curricula.wrapper import find_curriculum
 from sb3_vds.her.presets import her_kwargs
+from sb3_vds.tools import eval_checkpoint
 from sb3_vds.tools.run_dir import RunDirectory
 
 
@@ -39,17 +40,17 @@ def _model_and_callbacks(tmp_path, normalize=False):
 def test_each_goal_and_evaluation_sees_the_training_before_it(tmp_path, monkeypatch):
     model, vds, evaluations = _model_and_callbacks(tmp_path)
     choices, evals = [], []
-    select, evaluate = ValueDisagreementSelector.select, eval_checkpoint.evaluate_success
+    select, evaluate = VDSCurriculum.select, eval_checkpoint.evaluate_success
 
-    def spy_select(self, obs, candidates, rng):
+    def spy_select(self, choice, candidates, rng):
         choices.append((model.num_timesteps, model._n_updates, vds.n_ensemble_updates, len(candidates)))
-        return select(self, obs, candidates, rng)
+        return select(self, choice, candidates, rng)
 
     def spy_evaluate(model_, env, n_episodes):
         evals.append((model_.num_timesteps, model_._n_updates))
         return evaluate(model_, env, n_episodes)
 
-    monkeypatch.setattr(ValueDisagreementSelector, "select", spy_select)
+    monkeypatch.setattr(VDSCurriculum, "select", spy_select)
     monkeypatch.setattr(eval_checkpoint, "evaluate_success", spy_evaluate)
     model.learn(400, callback=[vds, evaluations])
     # Episodes begun at steps 100, 200, 300 (both envs at once) got goals chosen after that rollout's training;

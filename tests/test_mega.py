@@ -15,18 +15,13 @@ from stable_baselines3.common.buffers import DictReplayBuffer
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
-from sb3_vds import MEGACallback, VecGoalCurriculum, density, train
-from sb3_vds.curricula.mega.density import GaussianKDE
-from sb3_vds.curricula.mega.replay_goals import ReplayGoalProposer, completed_transitions
-from sb3_vds.curricula.mega.selectors import (
-    CriticValue,
-    CutoffSchedule,
-    MinimumDensitySelector,
-    OmegaSelector,
-    omega_alpha,
-    value_offset,
-)
-from sb3_vds.curricula.selectors import UniformGoalSelector
+from sb3_vds import MEGACallback, VecGoalCurriculum, train
+from sb3_vds.curricula.base import GoalChoice
+from sb3_vds.curricula.mega import density
+from sb3_vds.curricula.mega.achievability import CriticValue, CutoffSchedule, value_offset
+from sb3_vds.curricula.mega.curriculum import MEGACurriculum
+from sb3_vds.curricula.mega.density import GaussianKDE, omega_alpha
+from sb3_vds.curricula.mega.replay_goals import DesiredGoalRecord, ReplayGoalProposer, completed_transitions
 from sb3_vds.tools.naming import Method, format_method, parse_method
 
 BOX = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
@@ -63,6 +58,23 @@ def start_obs(n_envs, desired=None):
     if desired is not None:
         obs["desired_goal"] = np.asarray(desired, dtype=np.float32)
     return obs
+
+
+def choice(n_envs, desired=None):
+    """The GoalChoice of ``n_envs`` envs starting at the origin, with their own goals ``desired``."""
+    obs = start_obs(n_envs, desired)
+    return GoalChoice(obs, obs["desired_goal"].copy(), np.arange(n_envs))
+
+
+def mega(kde, values, cutoff, offset=0.0, omega=False, alpha=0.0):
+    """A MEGA (or OMEGA) curriculum on a fitted density, for its selection alone (no buffer behind it)."""
+    empty = ReplayGoalProposer(lambda: dict_buffer(np.zeros((1, 1, 2)), [False]), BOX)
+    records = DesiredGoalRecord(2, 10) if omega else None
+    curriculum = MEGACurriculum(
+        empty, kde, values, cutoff, offset, lambda: 0, np.random.default_rng(0), omega=omega, desired_goals=records
+    )
+    curriculum.alpha = alpha
+    return curriculum
 
 
 # Density -----------------------------------------------------------------------------------------------
@@ -111,9 +123,9 @@ def test_density_ranks_a_sparse_region_below_a_dense_one():
     log_p = kde.log_density(np.array([[-0.5, -0.5], [0.6, 0.6], [0.0, 0.9]]))
     assert log_p[0] > log_p[1] > log_p[2]
     # MEGA picks the sparse candidate when every candidate is within reach.
-    selector = MinimumDensitySelector(kde, constant_values(lambda goals: np.zeros(len(goals))), CutoffSchedule(0.98, 50))
+    selector = mega(kde, constant_values(lambda goals: np.zeros(len(goals))), CutoffSchedule(0.98, 50))
     candidates = np.array([[[-0.5, -0.5], [0.6, 0.6], [-0.45, -0.5]]])
-    assert selector.select(start_obs(1), candidates, np.random.default_rng(0)).tolist() == [1]
+    assert selector.select(choice(1), candidates, np.random.default_rng(0)).chosen.tolist() == [1]
 
 
 def test_density_heatmaps_show_what_the_selector_scores_over_the_maze():
@@ -127,7 +139,7 @@ def test_density_heatmaps_show_what_the_selector_scores_over_the_maze():
     kde = GaussianKDE(0.2).fit(np.random.default_rng(0).normal(start, 0.1, size=(500, 2)))
     # A fake critic: Q = -10 x the distance of the goal from the start, so the cutoff (-3) keeps the near goals.
     values = constant_values(lambda g: -10.0 * np.linalg.norm(g - start, axis=1))
-    selector = MinimumDensitySelector(kde, values, CutoffSchedule(0.98, 50))
+    selector = mega(kde, values, CutoffSchedule(0.98, 50))
     before = selector.cutoff.get_state()
     maps = density_maps(selector, maze, resolution=9)
     assert set(maps) == {"free", "log_density", "q", "eligible"} and free.any() and (~free).any()
@@ -139,7 +151,7 @@ def test_density_heatmaps_show_what_the_selector_scores_over_the_maze():
     near, far = distance.argmin(), distance.argmax()
     assert maps["log_density"][free][near] > maps["log_density"][free][far]
     np.testing.assert_allclose(maps["log_density"][free], kde.log_density(goals.astype(np.float64)))
-    assert selector.cutoff.get_state() == before and selector.last_stats == {}  # mapping records nothing
+    assert selector.cutoff.get_state() == before  # mapping records nothing
     # Uniform goals: the model's critic over the same grid.
     model = DDPG(env=maze_curriculum(), **tiny())
     q = critic_maps(model.policy, maze, resolution=9)
@@ -196,21 +208,22 @@ def test_cutoff_excludes_low_value_candidates():
     cutoff = CutoffSchedule(0.98, 50)
     # The far candidate has the lowest density but Q = -10 < -3: excluded; the next sparsest is chosen.
     values = constant_values(lambda goals: np.where(goals[:, 0] > 0.9, -10.0, -1.0))
-    selector = MinimumDensitySelector(kde, values, cutoff)
+    selector = mega(kde, values, cutoff)
     candidates = np.array([[[1.0, 1.0], [0.3, 0.3], [0.0, 0.0]]])
-    assert selector.select(start_obs(1), candidates, np.random.default_rng(0)).tolist() == [1]
-    assert selector.last_stats["cutoff"] == -3.0 and selector.last_stats["excluded_share"] == pytest.approx(1 / 3)
-    assert selector.last_stats["chosen_q"] == -1.0 and selector.last_stats["alpha"] == 0.0
+    index, stats = selector.select(choice(1), candidates, np.random.default_rng(0))
+    assert index.tolist() == [1]
+    assert stats["cutoff"] == -3.0 and stats["excluded_share"] == pytest.approx(1 / 3)
+    assert stats["chosen_q"] == -1.0 and stats["alpha"] == 0.0
     # No candidate reaches the cutoff: the one of highest Q.
-    selector.values = constant_values(lambda goals: -10.0 - goals[:, 0])
-    assert selector.select(start_obs(1), candidates, np.random.default_rng(0)).tolist() == [2]
+    selector = mega(kde, constant_values(lambda goals: -10.0 - goals[:, 0]), cutoff)
+    assert selector.select(choice(1), candidates, np.random.default_rng(0)).chosen.tolist() == [2]
     # 0/1 rewards: the same cutoff read in that convention (Q + 1/(1 - gamma)).
     offset = value_offset("0/1", 0.98)
     assert offset == pytest.approx(50.0)
     values = constant_values(lambda goals: np.where(goals[:, 0] > 0.9, 40.0, 49.0))
-    shifted = MinimumDensitySelector(kde, values, cutoff, offset)
-    assert shifted.select(start_obs(1), candidates, np.random.default_rng(0)).tolist() == [1]
-    assert shifted.last_stats["cutoff"] == pytest.approx(47.0)
+    shifted = mega(kde, values, cutoff, offset)
+    index, stats = shifted.select(choice(1), candidates, np.random.default_rng(0))
+    assert index.tolist() == [1] and stats["cutoff"] == pytest.approx(47.0)
 
 
 def test_cutoff_schedule_adapts_every_ten_episodes_within_its_bounds():
@@ -284,14 +297,13 @@ def test_omega_keeps_the_envs_goal_with_probability_alpha_if_reachable():
     candidates = np.concatenate([np.tile([[[0.0, 0.0], [0.9, 0.9]]], (3, 1, 1)), own[:, None]], axis=1)
     # The third env's own goal is out of reach (Q -10), the others' within.
     values = constant_values(lambda goals: np.where(np.isclose(goals[:, 0], 0.6), -10.0, -1.0))
-    selector = OmegaSelector(kde, values, CutoffSchedule(0.98, 50), alpha=1.0)
-    assert selector.select(start_obs(3, own), candidates, np.random.default_rng(0)).tolist() == [2, 2, 1]
-    assert selector.last_stats["own_goal_share"] == pytest.approx(2 / 3) and selector.last_stats["alpha"] == 1.0
-    # alpha 0 is MEGA; a last candidate that is not the env's goal (a reset the callback did not see) is never kept.
+    selector = mega(kde, values, CutoffSchedule(0.98, 50), omega=True, alpha=1.0)
+    index, stats = selector.select(choice(3, own), candidates, np.random.default_rng(0))
+    assert index.tolist() == [2, 2, 1]
+    assert stats["own_goal_share"] == pytest.approx(2 / 3) and stats["alpha"] == 1.0
+    # alpha 0 is MEGA.
     selector.alpha = 0.0
-    assert selector.select(start_obs(3, own), candidates, np.random.default_rng(0)).tolist() == [1, 1, 1]
-    selector.alpha = 1.0
-    assert selector.select(start_obs(3, own + 0.01), candidates, np.random.default_rng(0)).tolist() == [1, 1, 1]
+    assert selector.select(choice(3, own), candidates, np.random.default_rng(0)).chosen.tolist() == [1, 1, 1]
 
 
 # The critic ---------------------------------------------------------------------------------------------
@@ -308,7 +320,7 @@ def test_critic_value_is_the_minimum_over_the_critics_heads(algo):
     model = (TD3 if algo == "td3" else TQC)(env=env, **tiny(replay_buffer_class=None, gradient_steps=2))
     callback = MEGACallback(n_candidates=8, density_samples=100)
     model.learn(200, callback=callback)
-    assert callback.n_refits == 1 and isinstance(env.selector, MinimumDensitySelector)
+    assert callback.n_refits == 1 and isinstance(env.curriculum, MEGACurriculum) and env.curriculum is callback.curriculum
     rng = np.random.default_rng(0)
     obs = {key: rng.uniform(-0.9, 0.9, size=(5, 2)).astype(np.float32) for key in GOAL_SPACES.spaces}
     tensors = obs_as_tensor(obs, model.device)
@@ -339,8 +351,8 @@ def test_learn_on_maze_a_chooses_achieved_goals_in_free_cells(omega):
     assert len(goals) == 2 + 2 * 3 and np.all(maze.is_free(goals))
     logged = model.logger.name_to_value
     assert logged["mega/cutoff"] == -3.0 and "mega/chosen_log_density" in logged and "mega/chosen_q" in logged
-    assert callback.n_refits >= 2 and isinstance(env.selector, OmegaSelector if omega else MinimumDensitySelector)
-    assert env.n_candidates == 16 + omega
+    assert callback.n_refits >= 2 and env.curriculum.omega == omega and env.curriculum.name == ("omega" if omega else "mega")
+    assert env.n_candidates == 16
     if omega:
         # alpha fitted from the recorded own goals (every 4 gradient steps here): early on, far from 1.
         assert callback.n_omega_fits >= 1 and 0 < callback.alpha < 1 and logged["mega/alpha"] == callback.alpha
@@ -359,7 +371,7 @@ def test_omega_records_the_own_goals_of_a_learns_reset_only_when_it_resets():
 
     def recording_reset():
         obs = reset()
-        own_at_resets.append(env.own_goals.copy())
+        own_at_resets.append(env.reset_goals.copy())
         return obs
 
     env.reset = recording_reset
@@ -391,8 +403,8 @@ def test_omega_can_keep_the_envs_goal_at_the_reset_that_begins_a_learn():
     callback = MEGACallback(omega=True, n_candidates=8, density_samples=200, omega_refit_every=4)
     model.learn(400, callback=callback)
     # Every goal kept from now on (alpha 1, no fit due, every candidate above the cutoff).
-    callback.omega_refit_every = 10**6
-    callback.alpha = callback.selector.alpha = 1.0
+    callback.curriculum.omega_refit_every = 10**6
+    callback.curriculum.alpha = 1.0
     callback.cutoff.cutoff = -1e9
     drawn = []
     reset = env.venv.reset
@@ -405,7 +417,7 @@ def test_omega_can_keep_the_envs_goal_at_the_reset_that_begins_a_learn():
     env.venv.reset = spy
     before = len(env.chosen_goals)
     model.learn(100, callback=callback)  # reset_num_timesteps: learn() resets the envs
-    assert env.proposer is not None and len(drawn) == 1
+    assert not callback.curriculum._warming_up and len(drawn) == 1
     np.testing.assert_array_equal(np.array(env.chosen_goals[before : before + 2]), drawn[0])
 
 
@@ -424,15 +436,17 @@ def test_nothing_is_chosen_from_an_empty_buffer():
     model = DDPG(env=env, **tiny())
     callback = MEGACallback()
     callback.init_callback(model)
-    # No completed episode: the env's own goal distribution, one draw per start (the env's goal), no proposer.
-    assert env.proposer is None and isinstance(env.selector, UniformGoalSelector) and env.n_candidates == 1
-    env.reset()
-    assert len(env.pending_goals()) == 2 and callback.n_refits == 0
+    # No completed episode: each episode keeps the goal its env drew (the curriculum's warm-up).
+    assert isinstance(env.curriculum, MEGACurriculum) and env.n_candidates == 100
+    obs = env.reset()
+    np.testing.assert_array_equal(env.pending_goals(), env.reset_goals)
+    np.testing.assert_array_equal(obs["desired_goal"], env.reset_goals)
+    assert callback.curriculum._warming_up and callback.n_refits == 0
     # The first rollout (no data yet) keeps it so; once episodes are stored, MEGA takes over.
     model.learn(100, callback=callback)
-    assert env.proposer is None and callback.n_refits == 0
+    assert callback.curriculum._warming_up and callback.n_refits == 0
     model.learn(100, callback=callback, reset_num_timesteps=False)
-    assert env.proposer is not None and callback.n_refits == 1 and env.n_candidates == 100
+    assert not callback.curriculum._warming_up and callback.n_refits == 1
 
 
 def test_save_load_round_trip(tmp_path):
@@ -454,10 +468,10 @@ def test_save_load_round_trip(tmp_path):
     assert restored.cutoff.get_state() == callback.cutoff.get_state() and restored.alpha == callback.alpha > 0
     np.testing.assert_array_equal(restored.desired_goals.goals, callback.desired_goals.goals)
     assert env2.get_curriculum_state() == env.get_curriculum_state()
-    # Refitted from the restored buffer at once, so that the next learn's first goals are OMEGA's.
-    assert restored.density.fitted and env2.proposer is not None and isinstance(env2.selector, OmegaSelector)
+    # The density is refitted from the restored buffer right before the next choice (the next learn's reset).
+    assert not restored.density.fitted and env2.curriculum is restored.curriculum and restored.curriculum.omega
     loaded.learn(100, callback=restored, reset_num_timesteps=False)
-    assert restored.n_refits > callback.n_refits
+    assert restored.density.fitted and restored.n_refits > callback.n_refits
     # A saved goal_filter (a callable) must be given again; other settings can be overridden.
     with_filter = MEGACallback(goal_filter=lambda goals: goals[:, 0] < 2)
     with_filter.init_callback(model)

@@ -1,4 +1,5 @@
-"""Every command and Python snippet of the README runs (tiny budgets); git keeps results, not run dirs."""
+"""Every command and Python snippet of the README and the documentation runs (tiny budgets); git keeps results,
+not run dirs."""
 
 import os
 import re
@@ -10,10 +11,24 @@ import pytest
 from conftest import ROOT, TINY_CLI, TINY_NETS
 
 
-def _readme_blocks(language):
-    with open(os.path.join(ROOT, "README.md")) as file:
+def _blocks(language, page="README.md"):
+    with open(os.path.join(ROOT, page)) as file:
         text = file.read()
     return re.findall(rf"```{language}\n(.*?)```", text, flags=re.S)
+
+
+def _readme_blocks(language):
+    return _blocks(language)
+
+
+#: The documentation's pages (Markdown), relative to the repository.
+DOC_PAGES = sorted(
+    os.path.relpath(os.path.join(root, name), ROOT)
+    for root, _, names in os.walk(os.path.join(ROOT, "docs"))
+    if "_build" not in root
+    for name in names
+    if name.endswith(".md")
+)
 
 
 #: How the README's commands are shortened for the tests (argparse keeps the last value of a repeated option).
@@ -24,12 +39,15 @@ README_TINY = {
     "-m rl_zoo3.train": ["-n", "300", "--eval-freq", "200", "--eval-episodes", "2", "--num-threads", "1"],
     "-m rl_zoo3.enjoy": [],
     "-m benchmarks.run_grid": ["--list"],
-    "-m benchmarks.cost": ["--timesteps", "200", "--output", "cost.csv"],
+    "-m benchmarks.cost": ["--timesteps", "200", "--repeats", "1", "--output", "cost.csv"],
 }
 
 
-def test_readme_commands_run(tmp_path):
-    commands = [line for block in _readme_blocks("bash") for line in block.splitlines() if line.startswith("python ")]
+def test_readme_and_docs_commands_run(tmp_path):
+    pages = ["README.md", *DOC_PAGES]
+    commands = [
+        line for page in pages for block in _blocks("bash", page) for line in block.splitlines() if line.startswith("python ")
+    ]
     assert len(commands) >= 10
     env = {**os.environ, "PYTHONPATH": ROOT, "OMP_NUM_THREADS": "1"}
     for command in commands:
@@ -40,7 +58,7 @@ def test_readme_commands_run(tmp_path):
         if kind == "-m benchmarks.cost":
             words = [w for w in words if w != "FetchPush-v4"]  # one env is enough to exercise the command
         tiny = README_TINY[kind]
-        if kind == "-m sb3_vds.train" and "uniform" not in words:
+        if kind == "-m sb3_vds.train" and not {"uniform", "mega", "omega", "achieved"} & set(words):
             tiny = [*tiny, "--heatmap-freq", "200", *TINY_NETS]  # small ensembles (a uniform run has none)
         # The same command with a tiny budget, in tmp_path (its runs/, plots/ and logs/ land there). The
         # timeout catches a hang; each takes seconds alone but up to minutes beside two benchmark processes.
@@ -61,6 +79,20 @@ def test_readme_python_snippets_run(tmp_path, monkeypatch):
         code = code.replace("n_candidates=1000", "n_candidates=32")
         exec(compile(code, "README.md", "exec"), namespace)
     assert namespace["model"].num_timesteps > 0
+
+
+@pytest.mark.parametrize("page", [page for page in DOC_PAGES if _blocks("python", page)])
+def test_docs_python_snippets_run(page, tmp_path, monkeypatch):
+    from sb3_vds.curricula import registry
+
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(registry, "_REGISTRY", dict(registry._REGISTRY))  # a page's registrations stay in it
+    namespace: dict = {"__name__": "__main__"}
+    for block in _blocks("python", page):
+        code = re.sub(r"learn\((\d[\d_]*)", "learn(300", block).replace("n_candidates=1000", "n_candidates=32")
+        exec(compile(code, page, "exec"), namespace)
+    assert "env" in namespace
+    assert "model" not in namespace or namespace["model"].num_timesteps > 0
 
 
 @pytest.mark.parametrize("env_id, steps", [("PointMaze_UMaze-v3", 700), ("AntMaze_UMaze-v5", 1500)])

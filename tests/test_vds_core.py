@@ -13,7 +13,8 @@ import sb3_vds  # noqa: F401
 from sb3_vds import VDSCallback, VecGoalCurriculum
 from sb3_vds.common.buffers import draw_ensemble_batches, grow_replay_buffer, sample_ensemble_batch
 from sb3_vds.common.random_state import get_random_state
-from sb3_vds.curricula.selectors import DISAGREEMENT_FUNCTIONS, GoalSelector, UniformGoalSelector, ValueDisagreementSelector
+from sb3_vds.curricula.base import GoalChoice, UniformCurriculum, WeightedCurriculum
+from sb3_vds.curricula.vds.curriculum import DISAGREEMENT_FUNCTIONS, VDSCurriculum
 from sb3_vds.curricula.vds.ensemble import BatchedMLP, QEnsemble, actor_dtype
 
 
@@ -33,15 +34,20 @@ def tiny():
 TINY_VDS = dict(ensemble_size=3, n_candidates=64, hidden_sizes=(16,), batch_size=16, updates_per_step=1.0)
 
 
-class FixedWeights(GoalSelector):
-    """A scorer with given weights, to test the weighted draw itself."""
+class FixedWeights(WeightedCurriculum):
+    """A curriculum with given weights, to test the weighted draw itself."""
 
-    def __init__(self, weights):
-        super().__init__()
-        self.weights = np.asarray(weights, dtype=float)
+    def __init__(self, weights, n_candidates=None):
+        super().__init__(n_candidates or np.shape(weights)[-1])
+        self.fixed = np.asarray(weights, dtype=float)
 
-    def score(self, observations, candidates):
-        return np.broadcast_to(self.weights, candidates.shape[:2])
+    def weights(self, choice, candidates, stats):
+        return np.broadcast_to(self.fixed, candidates.shape[:2])
+
+
+def choice_of(obs):
+    """The GoalChoice of envs starting with the observations ``obs``."""
+    return GoalChoice(obs, np.array(obs["desired_goal"]), np.arange(len(obs["desired_goal"])))
 
 
 def make_curriculum(n_envs=2, vec_env_cls=DummyVecEnv, env_id="MazeA-v0", seed=0, **kwargs):
@@ -59,13 +65,14 @@ def test_choice_frequencies_match_probabilities():
     rng = np.random.default_rng(0)
     counts = np.zeros(len(weights))
     for _ in range(5):
-        np.add.at(counts, sampler.select(obs, candidates, rng), 1)
+        selection = sampler.select(choice_of(obs), candidates, rng)
+        np.add.at(counts, selection.chosen, 1)
     expected = weights / weights.sum() * counts.sum()
     assert counts[0] == 0
     chi2 = np.sum((counts[1:] - expected[1:]) ** 2 / expected[1:])
     # 4 degrees of freedom: P(chi2 > 18.5) < 0.001.
     assert chi2 < 18.5
-    assert 0 < sampler.last_stats["p_entropy"] < 1
+    assert 0 < selection.stats["p_entropy"] < 1
 
 
 def test_uniform_fallback_when_weights_are_degenerate():
@@ -73,20 +80,20 @@ def test_uniform_fallback_when_weights_are_degenerate():
     for bad in ([0.0, 0.0, 0.0], [np.nan, 1.0, 1.0], [np.inf, 1.0, 1.0]):
         sampler = FixedWeights(bad)
         with pytest.warns(RuntimeWarning, match="uniformly"):
-            probs = sampler.probabilities(obs, np.zeros((2, 3, 2)))
+            probs = sampler.probabilities(choice_of(obs), np.zeros((2, 3, 2)), {})
         np.testing.assert_allclose(probs, 1 / 3)
         with warnings.catch_warnings():
             warnings.simplefilter("error")  # warned once only
-            sampler.probabilities(obs, np.zeros((2, 3, 2)))
+            sampler.probabilities(choice_of(obs), np.zeros((2, 3, 2)), {})
     # Only the degenerate row falls back: the other env keeps its own weights.
     with pytest.warns(RuntimeWarning, match="uniformly"):
-        probs = FixedWeights([[0.0, 0.0, 0.0], [1.0, 3.0, 0.0]]).probabilities(obs, np.zeros((2, 3, 2)))
+        probs = FixedWeights([[0.0, 0.0, 0.0], [1.0, 3.0, 0.0]]).probabilities(choice_of(obs), np.zeros((2, 3, 2)), {})
     np.testing.assert_allclose(probs, [[1 / 3, 1 / 3, 1 / 3], [0.25, 0.75, 0.0]])
 
 
 def test_uniform_sampler_is_the_env_distribution():
     env = make_curriculum(n_envs=1)
-    assert isinstance(env.selector, UniformGoalSelector)
+    assert isinstance(env.curriculum, UniformCurriculum) and not env.curriculum.deferred
     env.seed(0)
     goals = []
     env.reset()
@@ -106,7 +113,7 @@ def test_uniform_sampler_is_the_env_distribution():
 
 def _check_injection(env, steps=600):
     """Run random actions through many auto-resets and check every consistency the wrapper promises."""
-    env.selector = FixedWeights(np.linspace(0.0, 1.0, env.n_candidates))
+    env.use(FixedWeights(np.linspace(0.0, 1.0, env.n_candidates)))
     env.seed(3)
     obs = env.reset()
     rng = np.random.default_rng(0)
@@ -153,14 +160,14 @@ def test_goal_injection_dummy_and_subproc_agree():
     assert len({tuple(g) for g in goals_dummy.reshape(-1, 2)}) > 20
 
 
-class LastCandidate(GoalSelector):
-    """All weight on the last candidate; remembers the candidates it was shown."""
+class LastCandidate(WeightedCurriculum):
+    """Weight 1 on the last candidate; remembers what it was shown."""
 
-    def __init__(self):
-        super().__init__()
+    def __init__(self, n_candidates):
+        super().__init__(n_candidates)
         self.shown = []
 
-    def score(self, observations, candidates):
+    def weights(self, choice, candidates, stats):
         self.shown.append(candidates.copy())
         weights = np.zeros(candidates.shape[:2])
         weights[:, -1] = 1.0
@@ -171,7 +178,7 @@ class LastCandidate(GoalSelector):
 def test_each_new_episode_gets_the_sampled_candidate(vec_env_cls):
     env = make_curriculum(n_envs=2, vec_env_cls=vec_env_cls, n_candidates=16)
     try:
-        env.selector = sampler = LastCandidate()
+        env.use(sampler := LastCandidate(16))
         obs = env.reset()
         np.testing.assert_array_equal(obs["desired_goal"], sampler.shown[-1][:, -1].astype(np.float32))
         for _ in range(120):
@@ -347,8 +354,8 @@ def test_vds_score_is_f_of_each_candidates_disagreement(disagreement):
         key: rng.uniform(-0.9, 0.9, size=(2, 2)).astype(np.float32) for key in ("observation", "achieved_goal", "desired_goal")
     }
     candidates = rng.uniform(-0.9, 0.9, size=(2, 7, 2))
-    sampler = ValueDisagreementSelector(ensemble, disagreement=f)
-    weights = sampler.score(obs, candidates)
+    sampler = VDSCurriculum(ensemble, disagreement=f)
+    weights = sampler.weights(choice_of(obs), candidates, {})
     # Reference: each (env, candidate) scored on its own, the candidate in place of the desired goal.
     expected = np.zeros((2, 7))
     for i in range(2):
@@ -359,10 +366,10 @@ def test_vds_score_is_f_of_each_candidates_disagreement(disagreement):
     np.testing.assert_allclose(weights, expected, rtol=1e-5)
     if disagreement != "uniform":
         assert np.ptp(weights, axis=1).min() > 0  # the candidates are told apart
-        sampler.select(obs, candidates, rng)
-        assert sampler.last_stats["p_entropy"] < 1
+        selection = sampler.select(choice_of(obs), candidates, rng)
+        assert selection.stats["p_entropy"] < 1 and selection.stats["disagreement_max"] > 0
     # Scoring in chunks of 3 rows (across envs) gives the same weights.
-    chunked = ValueDisagreementSelector(ensemble, f, score_batch_size=3).score(obs, candidates)
+    chunked = VDSCurriculum(ensemble, disagreement=f, score_batch_size=3).weights(choice_of(obs), candidates, {})
     np.testing.assert_allclose(chunked, weights, rtol=1e-5)
 
 
@@ -477,7 +484,7 @@ def test_every_algorithm_trains_with_vds(algo_index, her):
     model = algo(env=env, seed=0, **kwargs)
     callback = VDSCallback(**TINY_VDS)
     model.learn(300, callback=callback)
-    assert isinstance(env.selector, ValueDisagreementSelector)
+    assert isinstance(env.curriculum, VDSCurriculum) and env.curriculum is callback.curriculum
     # One ensemble update per policy gradient step (updates_per_step=1): 2 training phases of 4 steps.
     assert callback.n_ensemble_updates == model._n_updates == 8
     assert model.logger.name_to_value["vds/ensemble_loss"] > 0
@@ -582,7 +589,7 @@ def test_save_load_continue_gives_identical_ensemble_and_goals(tmp_path):
     # The same start state and candidates give the same goals with the restored generators.
     candidates = np.random.default_rng(1).uniform(-0.5, 0.5, size=(2, 32, 2))
     start = {key: value[:2] for key, value in obs.items()}
-    picks = env.selector.select(start, candidates, env._rng), env2.selector.select(start, candidates, env2._rng)
+    picks = [e.curriculum.select(choice_of(start), candidates, e._rng).chosen for e in (env, env2)]
     np.testing.assert_array_equal(*picks)
     assert env2.get_curriculum_state() == env.get_curriculum_state()
     # And training goes on.
@@ -694,9 +701,9 @@ def test_callback_keeps_the_curriculums_candidates_unless_given():
     env = make_curriculum(n_candidates=8)
     model = DDPG(env=env, seed=0, replay_buffer_class=HerReplayBuffer, **tiny())
     model.learn(10, callback=VDSCallback(**{**TINY_VDS, "n_candidates": None}))
-    assert env.n_candidates == 8
+    assert env.n_candidates == env.curriculum.n_candidates == 8
     model.learn(10, callback=VDSCallback(**TINY_VDS))
-    assert env.n_candidates == TINY_VDS["n_candidates"]
+    assert env.n_candidates == TINY_VDS["n_candidates"] and env.default_n_candidates == 8
 
 
 def test_load_overrides_win_over_the_saved_settings(tmp_path):

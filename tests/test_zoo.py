@@ -14,7 +14,8 @@ from stable_baselines3.common.env_util import make_vec_env
 
 import sb3_vds.zoo
 from sb3_vds import VDSCallback
-from sb3_vds.curricula.selectors import UniformGoalSelector, ValueDisagreementSelector
+from sb3_vds.curricula.base import UniformCurriculum
+from sb3_vds.curricula.vds.curriculum import VDSCurriculum
 from sb3_vds.curricula.wrapper import find_curriculum
 from sb3_vds.her.presets import ALGORITHMS, her_original_kwargs
 
@@ -97,7 +98,7 @@ def test_goal_curriculum_is_uniform_and_seeded():
     goals = []
     for seed in (3, 3, 4):
         curriculum = sb3_vds.zoo.goal_curriculum(make_vec_env("MazeA-v0", n_envs=2, seed=seed))
-        assert isinstance(curriculum.selector, UniformGoalSelector) and curriculum.n_candidates == 1
+        assert isinstance(curriculum.curriculum, UniformCurriculum) and curriculum.n_candidates == 1
         goals.append(curriculum.reset()["desired_goal"])
     np.testing.assert_array_equal(goals[0], goals[1])
     assert not np.array_equal(goals[0], goals[2])
@@ -164,11 +165,11 @@ def test_vds_drives_the_training_env_only(tmp_path, monkeypatch):
     vds = callbacks[0]  # the zoo calls on_training_end() of this one a second time: it did not break
     assert isinstance(vds, VDSCallback) and vds.n_ensemble_updates > 0
     train_curriculum = find_curriculum(model.get_env())
-    assert vds.curriculum is train_curriculum
-    assert isinstance(train_curriculum.selector, ValueDisagreementSelector) and train_curriculum.n_candidates == 1000
+    assert vds.goal_env is train_curriculum and train_curriculum.curriculum is vds.curriculum
+    assert isinstance(vds.curriculum, VDSCurriculum) and train_curriculum.n_candidates == 1000
     (eval_callback,) = [callback for callback in callbacks if isinstance(callback, EvalCallback)]
     eval_curriculum = find_curriculum(eval_callback.eval_env)
     assert eval_curriculum is not train_curriculum
     # The eval env, wrapped too by the zoo, stayed on the env's own goal distribution.
-    assert isinstance(eval_curriculum.selector, UniformGoalSelector) and eval_curriculum.n_candidates == 1
+    assert isinstance(eval_curriculum.curriculum, UniformCurriculum) and eval_curriculum.n_candidates == 1
     assert len(eval_curriculum.chosen_goals) >= 2

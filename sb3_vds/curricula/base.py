@@ -53,11 +53,11 @@ class GoalChoice:
 class Selection(NamedTuple):
     """A curriculum's choice: the index of the chosen candidate per starting env, and what to log about it.
 
-    :param index: ``(n,)`` indices into the candidates' second axis
+    :param chosen: ``(n,)`` indices into the candidates' second axis
     :param stats: diagnostics of this choice (averaged over choices when logged; ``*_max`` keys: maxima)
     """
 
-    index: np.ndarray
+    chosen: np.ndarray
     stats: dict[str, float]
 
 
@@ -67,8 +67,8 @@ class Curriculum(ABC):
     :param n_candidates: N, candidates per episode start
     """
 
-    #: The curriculum's name (``--curriculum``, the method label, the log prefix), set by each implementation.
-    name: ClassVar[str] = ""
+    #: The curriculum's name (``--curriculum``, the method label), set by each implementation.
+    name: str = ""
     #: Whether the goals of episodes begun at SB3's auto-reset are chosen right before their first action (after the
     #: training phase in between, which the scores should see) rather than at once; the callback chooses them then.
     deferred: ClassVar[bool] = False

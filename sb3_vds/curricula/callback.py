@@ -1,10 +1,11 @@
-"""What every goal-curriculum callback shares: attaching to the model's ``VecGoalCurriculum``, following
-``model.set_env``, choosing deferred goals right before their episodes' first action, logging the chosen
-goals' statistics, and keeping the callback's state in the model's zip.
+"""What every curriculum's callback shares: building its curriculum (:class:`~sb3_vds.curricula.base.Curriculum`)
+when it attaches to the model and handing it to the model's ``VecGoalCurriculum``, following ``model.set_env``,
+choosing deferred goals right before their episodes' first action, logging the chosen goals' statistics, and keeping
+the callback's state in the model's zip.
 
 :class:`~sb3_vds.VDSCallback` (value disagreement) and :class:`~sb3_vds.MEGACallback` (MEGA/OMEGA) are
-subclasses: each builds its own parts in :meth:`CurriculumCallback._setup`, plugs them into a curriculum in
-:meth:`CurriculumCallback._install`, and says what its state is.
+subclasses: each builds its curriculum and what it learns from the replay buffer in
+:meth:`CurriculumCallback._setup`, trains that during the run, and says what its state is.
 """
 
 from __future__ import annotations
@@ -23,12 +24,18 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
 from sb3_vds.common.rollouts import rollout_ends
-from sb3_vds.curricula.state import env_signature, zip_path
+from sb3_vds.curricula.base import Curriculum
+from sb3_vds.curricula.state import env_signature, read_state, zip_path
 from sb3_vds.curricula.wrapper import VecGoalCurriculum, find_curriculum
 
 
 class CurriculumCallback(BaseCallback):
-    """Base class of the callbacks that choose a ``VecGoalCurriculum``'s goals (see the module's docstring).
+    """Base class of the callbacks that build a curriculum for the model and feed it (see the module's docstring).
+
+    A subclass gives :meth:`_setup`, which builds its curriculum for the model; the class names its state in the
+    model's zip after itself unless it says otherwise (``AchievedGoalCallback``: ``achievedgoal_curriculum.pt``). Its
+    saved state is its :meth:`_config` and the wrapper's generator; a curriculum that learns more saves more
+    (:meth:`get_state`, :meth:`_restore`).
 
     :param verbose: verbosity
     """
@@ -40,13 +47,28 @@ class CurriculumCallback(BaseCallback):
     #: How messages name an instance (``"vds_callback.save(path)"``).
     HANDLE: ClassVar[str]
     #: What goes on when a saved state is loaded into a model with another number of envs.
-    CARRIED_STATE: ClassVar[str]
+    CARRIED_STATE: ClassVar[str] = "the curriculum's generator"
     #: Prefix of the logged goal statistics.
     LOG_PREFIX: ClassVar[str]
 
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        short = cls.__name__.removesuffix("Callback") or cls.__name__
+        for attribute, default in (
+            ("STATE_NAME", short),
+            ("STATE_ENTRY", f"{short.lower()}_curriculum.pt"),
+            ("HANDLE", f"{short.lower()}_callback"),
+            ("LOG_PREFIX", short.lower()),
+        ):
+            if attribute not in vars(cls) and not any(attribute in vars(base) for base in cls.__mro__[1:-1]):
+                setattr(cls, attribute, default)
+
     def __init__(self, verbose: int = 0) -> None:
         super().__init__(verbose)
-        self.curriculum: VecGoalCurriculum | None = None
+        #: The model's goal-setting vec env, once attached.
+        self.goal_env: VecGoalCurriculum | None = None
+        #: The curriculum this callback built for the model (:meth:`_setup`), once attached.
+        self.curriculum: Curriculum | None = None
         self._rng = np.random.default_rng()
         self._attached_to: BaseAlgorithm | None = None
         self._pending_state: dict[str, Any] | None = None
@@ -60,9 +82,9 @@ class CurriculumCallback(BaseCallback):
     def _init_callback(self) -> None:
         name = type(self).__name__
         if self._attached_to is self.model:
-            curriculum = find_curriculum(self.model.get_env(), name)
-            if curriculum is not self.curriculum:
-                self._reattach(curriculum)
+            goal_env = find_curriculum(self.model.get_env(), name)
+            if goal_env is not self.goal_env:
+                self._reattach(goal_env)
             return
         model = self.model
         if not isinstance(model, OffPolicyAlgorithm) or not hasattr(model.policy, "actor"):
@@ -70,23 +92,29 @@ class CurriculumCallback(BaseCallback):
                 f"{name} supports the off-policy actor-critics DDPG, TD3, SAC (SB3) and TQC (sb3-contrib), "
                 f"got {type(model).__name__}."
             )
-        self.curriculum = find_curriculum(model.get_env(), name)
-        self._setup(model)
-        self._install(self.curriculum)
+        self.goal_env = find_curriculum(model.get_env(), name)
+        self.curriculum = self._setup(model)
+        self._install(self.goal_env)
         if self._pending_state is not None:
             self._restore(self._pending_state)
             self._pending_state = None
         self._attached_to = model
 
-    def _setup(self, model: OffPolicyAlgorithm) -> None:
-        """Build the callback's parts for ``model`` (once, at the first attachment)."""
+    def _setup(self, model: OffPolicyAlgorithm) -> Curriculum:
+        """Build the callback's parts and its curriculum for ``model`` (once, at the first attachment).
+
+        :param model: the model
+        :return: the curriculum
+        """
         raise NotImplementedError
 
-    def _install(self, curriculum: VecGoalCurriculum) -> None:
-        """Plug the callback's selector (and proposer, N) into ``curriculum``; goals are chosen when deferred."""
-        raise NotImplementedError
+    def _install(self, goal_env: VecGoalCurriculum) -> None:
+        """Hand the curriculum to ``goal_env``, which chooses the goals with it from now on."""
+        assert self.curriculum is not None
+        self._check_normalization()
+        goal_env.use(self.curriculum)
 
-    def _reattach_summary(self, curriculum: VecGoalCurriculum) -> str:
+    def _reattach_summary(self, goal_env: VecGoalCurriculum) -> str:
         """What the warning about ``model.set_env`` says the callback now does."""
         raise NotImplementedError
 
@@ -99,10 +127,10 @@ class CurriculumCallback(BaseCallback):
                 "normalise inside the policy instead (sb3_vds.her.policies.HerTD3Policy, normalize=True)."
             )
 
-    def _reattach(self, curriculum: VecGoalCurriculum) -> None:
-        """Follow ``model.set_env``: choose the new curriculum's goals with the same parts."""
-        self._install(curriculum)
-        already = len(curriculum.chosen_goals) + len(curriculum.pending_goals())
+    def _reattach(self, goal_env: VecGoalCurriculum) -> None:
+        """Follow ``model.set_env``: choose the new env's goals with the same curriculum."""
+        self._install(goal_env)
+        already = len(goal_env.chosen_goals) + len(goal_env.pending_goals())
         earlier = (
             f"; the {already} goals it chose before (learn() resets the env before callbacks start) were its "
             f"own sampler's: call {self.HANDLE}.init_callback(model) right after set_env to score those too"
@@ -110,20 +138,20 @@ class CurriculumCallback(BaseCallback):
             else ""
         )
         warnings.warn(
-            f"{type(self).__name__}: the model's env changed (model.set_env): {self._reattach_summary(curriculum)}{earlier}.",
+            f"{type(self).__name__}: the model's env changed (model.set_env): {self._reattach_summary(goal_env)}{earlier}.",
             UserWarning,
         )
-        self.curriculum = curriculum
+        self.goal_env = goal_env
 
     # Goal timing -------------------------------------------------------------------------------------
 
     def _choose_deferred(self, *copies: dict[str, np.ndarray] | None) -> None:
-        """Choose the goals the curriculum deferred (subclasses refresh their parts first).
+        """Choose the goals the curriculum deferred.
 
         :param copies: SB3's observation dicts of that step, updated alike (see ``choose_deferred_goals``)
         """
-        assert self.curriculum is not None
-        self.curriculum.choose_deferred_goals(*copies)
+        assert self.goal_env is not None
+        self.goal_env.choose_deferred_goals(*copies)
 
     def _on_step(self) -> bool:
         # Goals of episodes begun at this step are chosen right before their first action, by the networks as
@@ -136,10 +164,13 @@ class CurriculumCallback(BaseCallback):
     def _on_rollout_start(self) -> None:
         self._choose_deferred(self.model._last_obs, self.model._last_original_obs)  # type: ignore[arg-type]
 
+    def _on_rollout_end(self) -> None:
+        self._log_goal_stats()
+
     def _log_goal_stats(self) -> None:
         """Log the mean of each statistic of the goals chosen since the last call (maxima of ``*_max`` keys)."""
-        assert self.curriculum is not None
-        stats = self.curriculum.pop_goal_stats()
+        assert self.goal_env is not None
+        stats = self.goal_env.pop_goal_stats()
         keys = list(dict.fromkeys(key for entry in stats for key in entry))
         for key in keys:
             values = [entry[key] for entry in stats if key in entry]
@@ -148,14 +179,24 @@ class CurriculumCallback(BaseCallback):
 
     # Save / load -------------------------------------------------------------------------------------
 
+    def _config(self) -> dict[str, Any]:
+        """The callback's settings, as ``load`` passes them back to its constructor (subclasses)."""
+        return {}
+
     def get_state(self) -> dict[str, Any]:
-        """Everything a resumed run needs (subclasses)."""
-        raise NotImplementedError
+        """Everything a resumed run needs: the settings and the wrapper's generator (subclasses add their parts)."""
+        if self.goal_env is None:
+            raise RuntimeError(f"{type(self).__name__} has no state before training started (call model.learn first).")
+        return {
+            "config": self._config(),
+            "curriculum": self.goal_env.get_curriculum_state(),
+            "env": env_signature(self.goal_env),
+        }
 
     def _check_env(self, saved: dict[str, Any], source: str) -> None:
         """Raise unless the saved state's env is this model's; warn if only the number of envs differs."""
-        assert self.curriculum is not None
-        current = env_signature(self.curriculum)
+        assert self.goal_env is not None
+        current = env_signature(self.goal_env)
         fix = (
             f"load it into a model of the env it was saved with: "
             f"Model.load(path, env=VecGoalCurriculum(make_vec_env({saved['env_id']!r}, n_envs={saved['n_envs']})))"
@@ -180,7 +221,9 @@ class CurriculumCallback(BaseCallback):
 
     def _restore(self, state: dict[str, Any]) -> None:
         """Put a saved state back into the attached callback (subclasses restore their parts)."""
-        raise NotImplementedError
+        assert self.goal_env is not None
+        self._check_env(state["env"], self._state_source())
+        self.goal_env.set_curriculum_state(state["curriculum"])
 
     def save(self, path: str | os.PathLike[str]) -> None:
         """Store the curriculum state in the model's zip, next to what ``model.save(path)`` wrote.
@@ -203,8 +246,15 @@ class CurriculumCallback(BaseCallback):
 
     @classmethod
     def _read_state(cls, path: str) -> dict[str, Any]:
-        """The saved state in the model's zip at ``path``, checked (subclasses)."""
-        raise NotImplementedError
+        """The saved state in the model's zip at ``path``, checked."""
+        return read_state(
+            path,
+            entry=cls.STATE_ENTRY,
+            keys=("config", "curriculum", "env"),
+            config_keys=(),
+            name=cls.STATE_NAME,
+            writer=cls.__name__,
+        )
 
     @classmethod
     def _check_overrides(cls, state: dict[str, Any], kwargs: dict[str, Any], path: str) -> None:

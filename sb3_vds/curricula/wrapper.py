@@ -1,10 +1,9 @@
-"""``VecGoalCurriculum``: a vec-env wrapper that chooses every training episode's goal through a selector."""
+"""``VecGoalCurriculum``: a vec-env wrapper that sets every training episode's goal, as its curriculum chooses it."""
 
 from __future__ import annotations
 
 import time
 import warnings
-from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -13,7 +12,7 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepR
 
 from sb3_vds.common._validation import check_int
 from sb3_vds.common.worker_errors import raise_info_errors, raise_worker_error
-from sb3_vds.curricula.selectors import GoalSelector, UniformGoalSelector
+from sb3_vds.curricula.base import Curriculum, GoalChoice, UniformCurriculum
 from sb3_vds.envs.goal_checks import check_candidates
 from sb3_vds.envs.goal_sources import CandidateSampler, GoalSource
 from sb3_vds.envs.seeded_resets import warn_unless_seeded
@@ -86,21 +85,21 @@ def check_goal_observation_space(venv: VecEnv) -> None:
 
 
 class VecGoalCurriculum(VecEnvWrapper):
-    """Choose each training episode's goal among candidates from the env's own goal distribution.
+    """Set each training episode's goal, as the curriculum chooses it among candidate goals.
 
-    At every episode start (the first ``reset()`` and SB3's auto-resets inside ``step()``), each starting
-    env proposes ``n_candidates`` goals from its own goal distribution, the selector scores them from the start
-    observation, one goal is drawn with probability proportional to the score, set in the env (so rewards
-    and ``info["is_success"]`` follow it) and written into the observation the algorithm receives (with the
-    start too, when the env's start rule made it re-draw the start for that goal). The terminal observation of
-    the finished episode keeps its old goal. With the default :class:`~sb3_vds.curricula.selectors.UniformGoalSelector`
-    this is plain HER; a :class:`~sb3_vds.VDSCallback` plugs in the value-disagreement selector at training start.
+    At every episode start (the first ``reset()`` and SB3's auto-resets inside ``step()``), the curriculum
+    (:class:`~sb3_vds.curricula.base.Curriculum`) proposes candidates, or leaves them to the starting envs' own goal
+    distributions (:attr:`n_candidates` per env), and selects one per env; the goal is set in the env (so rewards
+    and ``info["is_success"]`` follow it) and written into the observation the algorithm receives (with the start
+    too, when the env's start rule made it re-draw the start for that goal). The terminal observation of the
+    finished episode keeps its old goal. The default curriculum, uniform goals, is plain HER; a curriculum's
+    callback (:class:`~sb3_vds.VDSCallback`, :class:`~sb3_vds.MEGACallback`) builds its curriculum when training
+    starts and hands it over with :meth:`use`.
 
     :param venv: the vec env (``DummyVecEnv``, or ``SubprocVecEnv`` whose envs have ``sample_goals`` and
         ``set_goal``: the mazes do, other envs get them from :class:`~sb3_vds.CurriculumGoalWrapper`)
-    :param selector: scores the candidates and selects one; uniform by default
-    :param n_candidates: N, candidates per episode start (paper: 1000); a ``VDSCallback`` given its own
-        ``n_candidates`` replaces it when training starts
+    :param curriculum: the curriculum, for one that needs no model; default: uniform goals among ``n_candidates``
+    :param n_candidates: N of the default uniform curriculum (and of a ``VDSCallback`` given none)
     :param candidate_sampler: ``fn(env, n, rng) -> goals`` proposing candidates for goal envs sb3_vds does not
         know (``DummyVecEnv``)
     :param seed: seed of the curriculum's generator (default: the wrapped env's pending seed, if any); the
@@ -110,21 +109,33 @@ class VecGoalCurriculum(VecEnvWrapper):
     def __init__(
         self,
         venv: VecEnv,
-        selector: GoalSelector | None = None,
+        curriculum: Curriculum | None = None,
         n_candidates: int = 1000,
         candidate_sampler: CandidateSampler | None = None,
         seed: int | None = None,
+        selector: Any = None,
     ) -> None:
+        if selector is not None:
+            from sb3_vds.curricula.selectors import SelectorCurriculum
+
+            warnings.warn(
+                "VecGoalCurriculum(selector=...) is deprecated (removed in 0.7): pass curriculum=..., a "
+                "sb3_vds.curricula.base.Curriculum (a WeightedCurriculum for scores).",
+                DeprecationWarning,
+                stacklevel=2,
+            )
+            curriculum = SelectorCurriculum(selector, n_candidates)
         if not isinstance(venv, VecEnv):
             raise TypeError(
                 f"VecGoalCurriculum wraps a vec env, got {type(venv).__name__}: "
                 "use VecGoalCurriculum(make_vec_env(env_id, n_envs=2)) or VecGoalCurriculum(DummyVecEnv([lambda: env]))."
             )
         check_goal_observation_space(venv)
-        if selector is not None and not callable(getattr(selector, "select", None)):
+        if curriculum is not None and not isinstance(curriculum, Curriculum):
             raise TypeError(
-                f"VecGoalCurriculum: selector must be a GoalSelector (e.g. sb3_vds.UniformGoalSelector()), "
-                f"got {type(selector).__name__}."
+                f"VecGoalCurriculum: curriculum must be a sb3_vds.curricula.base.Curriculum (e.g. UniformCurriculum()), "
+                f"got {type(curriculum).__name__}: VDS and MEGA build theirs from the model, pass callback=VDSCallback() "
+                "to model.learn instead."
             )
         if candidate_sampler is not None and not callable(candidate_sampler):
             raise TypeError(
@@ -143,8 +154,8 @@ class VecGoalCurriculum(VecEnvWrapper):
                 )
             layer = layer.venv
         super().__init__(venv)
-        self.selector: GoalSelector = selector if selector is not None else UniformGoalSelector()
-        self.n_candidates = n_candidates
+        self._default_n_candidates = check_int("VecGoalCurriculum", "n_candidates", n_candidates, 1, 1000)
+        self._curriculum: Curriculum = curriculum if curriculum is not None else UniformCurriculum(n_candidates)
         if seed is None:
             # make_vec_env(..., seed=s) leaves [s, s + 1, ...] for the first reset: derive the curriculum's
             # stream from it too, so that a seeded vec env gives the same goals without a model.
@@ -161,31 +172,51 @@ class VecGoalCurriculum(VecEnvWrapper):
         self._pending_stats: list[dict[str, float]] = []
         #: Wall-clock seconds spent drawing candidates, scoring them and setting goals (IPC included).
         self.timings = {"candidates": 0.0, "scoring": 0.0, "set_goal": 0.0}
-        #: How many times ``reset()`` ran, and whether no step followed the last one: a callback tells a ``learn()``
-        #: that reset the envs from one that went on with the episodes under way.
-        self.resets = 0
-        self.just_reset = False
-        #: Leave the goals of episodes begun at an auto-reset to :meth:`choose_deferred_goals` (a callback calls it
-        #: right before their first action, after SB3's training in between); ``reset()`` always chooses at once.
-        self.defer_choice = False
-        #: Proposes the candidates instead of the envs' own goal distributions (MEGA: the buffer's achieved goals):
-        #: ``fn(indices, n, rng) -> (len(indices), n, goal_dim)`` for the starting envs ``indices``; None: the envs'.
-        self.proposer: Callable[[np.ndarray, int, np.random.Generator], np.ndarray] | None = None
-        #: The goals the starting envs drew themselves (their start observations' ``desired_goal``, flattened per
-        #: env), set before each choice, at a reset as at an auto-reset: what a proposer may offer among its
-        #: candidates (OMEGA's kept goal). ``(len(indices), goal_dim)``; None before the first choice.
-        self.own_goals: np.ndarray | None = None
+        self._resets = 0
+        self._just_reset = False
+        self._reset_goals: np.ndarray | None = None
         # The observation of the step whose auto-reset episodes wait for their goals, and their env indices.
         self._deferred: tuple[dict[str, np.ndarray], np.ndarray] | None = None
 
     @property
-    def n_candidates(self) -> int:
-        """N, candidate goals drawn per episode start."""
-        return self._n_candidates
+    def curriculum(self) -> Curriculum:
+        """The curriculum that chooses the goals (:meth:`use` hands it over)."""
+        return self._curriculum
 
-    @n_candidates.setter
-    def n_candidates(self, value: int) -> None:
-        self._n_candidates = check_int("VecGoalCurriculum", "n_candidates", value, 1, 1000)
+    @property
+    def n_candidates(self) -> int:
+        """N, the curriculum's candidate goals per episode start."""
+        return self._curriculum.n_candidates
+
+    @property
+    def default_n_candidates(self) -> int:
+        """The ``n_candidates`` this wrapper was built with (a ``VDSCallback`` given none takes it)."""
+        return self._default_n_candidates
+
+    @property
+    def resets(self) -> int:
+        """How many times ``reset()`` ran (a callback tells a ``learn()`` that reset the envs from one that went on)."""
+        return self._resets
+
+    @property
+    def just_reset(self) -> bool:
+        """Whether no step followed the last ``reset()``."""
+        return self._just_reset
+
+    @property
+    def reset_goals(self) -> np.ndarray | None:
+        """The goals the envs drew themselves at the last ``reset()``, before the curriculum chose, ``(n_envs, ...)``."""
+        return self._reset_goals
+
+    def use(self, curriculum: Curriculum) -> None:
+        """Choose the goals with ``curriculum`` from now on: how a curriculum's callback hands over the curriculum it
+        built (once, at its first attachment; again after ``model.set_env``).
+
+        :param curriculum: the curriculum
+        """
+        if not isinstance(curriculum, Curriculum):
+            raise TypeError(f"VecGoalCurriculum.use needs a Curriculum, got {type(curriculum).__name__}.")
+        self._curriculum = curriculum
 
     def pending_goals(self) -> np.ndarray:
         """Goals chosen for episodes that have not taken an action yet (not in :attr:`chosen_goals`).
@@ -235,13 +266,14 @@ class VecGoalCurriculum(VecEnvWrapper):
             raise _worker_died("reset()", self.venv) from error
         raise_info_errors(getattr(self.venv, "reset_infos", None), "reset()")
         self._deferred = None
-        self.resets += 1
-        self.just_reset = True
+        self._resets += 1
+        self._just_reset = True
+        self._reset_goals = np.array(obs["desired_goal"], copy=True)  # type: ignore[call-overload,index]
         self._choose_goals(obs, np.arange(self.num_envs))  # type: ignore[arg-type]
         return obs
 
     def choose_deferred_goals(self, *copies: dict[str, np.ndarray] | None) -> int:
-        """Choose the goals that ``step`` left to this call (:attr:`defer_choice`), now.
+        """Choose the goals that ``step`` left to this call (a deferred curriculum's), now.
 
         The goals, and the starts that a goal moved, are written into that step's observation arrays in place
         (SB3's ``model._last_obs``, which the policy acts on next) and into ``copies`` of it (a
@@ -267,12 +299,13 @@ class VecGoalCurriculum(VecEnvWrapper):
         :param actions: one action per env
         """
         if self._deferred is not None:
-            # Stepped outside learn() (VDSCallback chooses them there): the observation acted on showed the
+            # Stepped outside learn() (the curriculum's callback chooses them there): the observation acted on showed the
             # env's own goals, so those episodes keep them.
             obs, indices = self._deferred
             self._deferred = None
             warnings.warn(
-                "VecGoalCurriculum: stepped before the deferred goals were chosen (defer_choice=True outside learn()): "
+                "VecGoalCurriculum: stepped before the deferred goals were chosen (a curriculum that chooses after training, "
+                "outside learn()): "
                 "those episodes keep the env's own goals; call choose_deferred_goals() before stepping.",
                 UserWarning,
                 stacklevel=2,
@@ -281,7 +314,7 @@ class VecGoalCurriculum(VecEnvWrapper):
                 self._unplayed[int(index)] = np.array(obs["desired_goal"][index], copy=True)
         self.chosen_goals += [self._unplayed[index] for index in sorted(self._unplayed)]
         self._unplayed = {}
-        self.just_reset = False
+        self._just_reset = False
         self.venv.step_async(actions)
 
     def step_wait(self) -> VecEnvStepReturn:
@@ -292,7 +325,7 @@ class VecGoalCurriculum(VecEnvWrapper):
             raise _worker_died("step()", self.venv) from error
         raise_info_errors(infos, "step()")
         starting = np.flatnonzero(dones)
-        if len(starting) > 0 and self.defer_choice:
+        if len(starting) > 0 and self._curriculum.deferred:
             self._deferred = (obs, starting)  # type: ignore[assignment]
         elif len(starting) > 0:
             self._choose_goals(obs, starting)  # type: ignore[arg-type]
@@ -300,23 +333,34 @@ class VecGoalCurriculum(VecEnvWrapper):
 
     def _choose_goals(self, obs: dict[str, np.ndarray], indices: np.ndarray) -> None:
         start = time.perf_counter()
-        self.own_goals = np.array(obs["desired_goal"][indices], dtype=np.float64).reshape(len(indices), -1)
-        if self.proposer is None:
+        goal_shape = obs["desired_goal"].shape[1:]
+        choice = GoalChoice(
+            observations={key: np.asarray(value)[indices] for key, value in obs.items()},
+            env_goals=np.array(obs["desired_goal"][indices], copy=True),
+            env_indices=np.asarray(indices),
+        )
+        curriculum = self._curriculum
+        proposed = curriculum.propose(choice, self._rng)
+        if proposed is None:
             seeds = self._rng.integers(2**63, size=len(indices))
             candidates = np.stack(
-                [self._sources[i].sample(self.n_candidates, int(seed)) for i, seed in zip(indices, seeds, strict=True)]
+                [self._sources[i].sample(curriculum.n_candidates, int(seed)) for i, seed in zip(indices, seeds, strict=True)]
             )
         else:
-            candidates = np.asarray(self.proposer(indices, self.n_candidates, self._rng))
-            goal_shape = obs["desired_goal"].shape[1:]
-            if candidates.shape != (len(indices), self.n_candidates, int(np.prod(goal_shape))):
+            candidates = np.asarray(proposed)
+            if candidates.ndim < 2 or len(candidates) != len(indices) or np.prod(candidates.shape[2:]) != np.prod(goal_shape):
                 raise ValueError(
-                    f"VecGoalCurriculum.proposer must return candidates of shape (n_starting_envs={len(indices)}, "
-                    f"n_candidates={self.n_candidates}, goal_dim={int(np.prod(goal_shape))}), got {candidates.shape}."
+                    f"{type(curriculum).__name__}.propose must return candidates of shape (n_starting_envs={len(indices)}, "
+                    f"n_candidates, *goal_shape={goal_shape}), got {candidates.shape}."
                 )
-        start_obs = {key: np.asarray(value)[indices] for key, value in obs.items()}
         sampled = time.perf_counter()
-        chosen = self.selector.select(start_obs, candidates, self._rng)
+        selection = curriculum.select(choice, candidates, self._rng)
+        chosen = np.asarray(selection.chosen)
+        if chosen.shape != (len(indices),) or np.any(chosen < 0) or np.any(chosen >= candidates.shape[1]):
+            raise ValueError(
+                f"{type(curriculum).__name__}.select must return one candidate index in [0, {candidates.shape[1]}) per "
+                f"starting env ({len(indices)}), got {chosen!r}."
+            )
         goals = candidates[np.arange(len(indices)), chosen]
         scored = time.perf_counter()
         for i, goal in zip(indices, goals, strict=True):
@@ -325,17 +369,17 @@ class VecGoalCurriculum(VecEnvWrapper):
                 # The env re-drew the start for this goal (gymnasium-robotics mazes' start rule).
                 for key, value in moved_start.items():
                     obs[key][i] = value
-            obs["desired_goal"][i] = goal
+            obs["desired_goal"][i] = np.reshape(goal, goal_shape)
             # Replaces a goal chosen for env i whose episode never took a step (a reset before any action).
             self._unplayed[int(i)] = np.array(goal, copy=True)
         self.timings["candidates"] += sampled - start
         self.timings["scoring"] += scored - sampled
         self.timings["set_goal"] += time.perf_counter() - scored
         distances = np.linalg.norm(
-            start_obs["achieved_goal"].reshape(len(indices), -1) - goals.reshape(len(indices), -1), axis=1
+            choice.observations["achieved_goal"].reshape(len(indices), -1) - goals.reshape(len(indices), -1), axis=1
         )
         for distance in distances:
-            self._pending_stats.append({"goal_distance": float(distance), **self.selector.last_stats})
+            self._pending_stats.append({"goal_distance": float(distance), **selection.stats})
 
     def pop_goal_stats(self) -> list[dict[str, float]]:
         """Statistics of the goals chosen since the last call (distance from the start, selector statistics)."""
@@ -343,7 +387,8 @@ class VecGoalCurriculum(VecEnvWrapper):
         return stats
 
     def get_curriculum_state(self) -> dict[str, Any]:
-        """What a resumed run needs to continue the same goal sequence: the generator state and N.
+        """What a resumed run needs to continue the same goal sequence: the generator's state (and the curriculum's N,
+        which runs of sb3_vds 0.5 restored from it).
 
         :return: a picklable state for :meth:`set_curriculum_state`
         """
@@ -355,7 +400,6 @@ class VecGoalCurriculum(VecEnvWrapper):
         :param state: the saved state
         """
         self._rng.bit_generator.state = state["rng_state"]
-        self.n_candidates = int(state["n_candidates"])
 
 
 def find_curriculum(env: VecEnv | None, needed_by: str = "VDSCallback") -> VecGoalCurriculum:

@@ -23,8 +23,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 from sb3_vds.common.buffers import grow_replay_buffer
 from sb3_vds.common.random_state import set_random_state
 from sb3_vds.curricula.callback import CurriculumCallback
-from sb3_vds.curricula.mega.callback import MEGACallback
-from sb3_vds.curricula.vds.callback import VDSCallback
+from sb3_vds.curricula.registry import make_curriculum_callback, registered_curriculum
 from sb3_vds.curricula.wrapper import VecGoalCurriculum
 from sb3_vds.envs.goal_sources import CurriculumGoalWrapper
 from sb3_vds.envs.seeded_resets import seed_resets_where_needed
@@ -128,16 +127,14 @@ def build_run(
 
 
 def curriculum_callback(method: Method) -> CurriculumCallback | None:
-    """The callback that chooses ``method``'s goals: VDS, MEGA or OMEGA; None for uniform goals (plain HER)."""
-    if method.vds:
-        return VDSCallback(**method.ensemble_kwargs())
-    if method.curriculum in ("mega", "omega"):
-        return MEGACallback(omega=method.curriculum == "omega")
-    return None
+    """The callback that trains ``method``'s curriculum (:mod:`sb3_vds.curricula.registry`); None for uniform goals."""
+    return make_curriculum_callback(method.curriculum, **(method.ensemble_kwargs() if method.vds else {}))
 
 
 def _callback_class(method: Method) -> type[CurriculumCallback]:
-    return VDSCallback if method.vds else MEGACallback
+    callback = registered_curriculum(method.curriculum).callback
+    assert callback is not None, "uniform goals have no callback state"
+    return callback
 
 
 def _load(path: str, what: str, load: Any) -> Any:

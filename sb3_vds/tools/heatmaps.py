@@ -19,10 +19,11 @@ import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_vds.curricula.callback import CurriculumCallback
+from sb3_vds.curricula.mega.achievability import CriticValue
 from sb3_vds.curricula.mega.callback import MEGACallback
-from sb3_vds.curricula.mega.selectors import CriticValue, MinimumDensitySelector
-from sb3_vds.curricula.selectors import resolve_disagreement
+from sb3_vds.curricula.mega.curriculum import MEGACurriculum
 from sb3_vds.curricula.vds.callback import VDSCallback
+from sb3_vds.curricula.vds.curriculum import resolve_disagreement
 from sb3_vds.curricula.vds.ensemble import QEnsemble
 from sb3_vds.tools.run_dir import atomic_write
 
@@ -87,11 +88,11 @@ def goal_grid_maps(ensemble: QEnsemble, maze: Any, disagreement: Any = "std", re
     return _as_maps(free, p=p, q_mean=q.mean(dim=0).cpu().numpy(), delta=delta.cpu().numpy())
 
 
-def density_maps(selector: MinimumDensitySelector, maze: Any, resolution: int = 65) -> dict[str, np.ndarray]:
-    """MEGA and OMEGA: the achieved goals' log density, Q and the cutoff over the grid, as the selector scores
+def density_maps(curriculum: MEGACurriculum, maze: Any, resolution: int = 65) -> dict[str, np.ndarray]:
+    """MEGA and OMEGA: the achieved goals' log density, Q and the cutoff over the grid, as the curriculum scores
     candidates (the same density, critic and cutoff; nothing is recorded in the cutoff schedule).
 
-    :param selector: the run's fitted :class:`~sb3_vds.MinimumDensitySelector` (or OMEGA's)
+    :param curriculum: the run's :class:`~sb3_vds.curricula.mega.curriculum.MEGACurriculum`, its density fitted
     :param maze: the unwrapped :class:`~sb3_vds.MazeEnv`
     :param resolution: grid points per axis over ``[-1, 1]``
     :return: ``log_density``, ``q`` (the env's convention), ``eligible`` (1 where Q reaches the cutoff, else
@@ -99,9 +100,9 @@ def density_maps(selector: MinimumDensitySelector, maze: Any, resolution: int = 
     """
     observations, free = goal_grid(maze, resolution)
     candidates = observations["desired_goal"][None]
-    q = selector.q_values({key: value[:1] for key, value in observations.items()}, candidates)
-    log_density = selector.density.log_density(candidates.astype(np.float64))
-    eligible = (q - selector.value_offset >= selector.cutoff.cutoff).astype(np.float64)
+    q = curriculum.q_values({key: value[:1] for key, value in observations.items()}, candidates)
+    log_density = curriculum.density.log_density(candidates.astype(np.float64))
+    eligible = (q - curriculum.value_offset >= curriculum.cutoff.cutoff).astype(np.float64)
     return _as_maps(free, log_density=log_density, q=q, eligible=eligible)
 
 
@@ -202,8 +203,8 @@ class HeatmapCallback(BaseCallback):
             ensemble = curriculum.ensemble
             return None if ensemble is None else goal_grid_maps(ensemble, self.maze, curriculum.disagreement)
         if isinstance(curriculum, MEGACallback):
-            selector = curriculum.selector
-            return density_maps(selector, self.maze) if selector is not None and curriculum.density.fitted else None
+            mega = curriculum.curriculum
+            return density_maps(mega, self.maze) if mega is not None and curriculum.density.fitted else None
         return critic_maps(self.model.policy, self.maze)
 
     def _on_step(self) -> bool:

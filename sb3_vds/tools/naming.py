@@ -20,10 +20,10 @@ import dataclasses
 import re
 from typing import Any
 
+from sb3_vds.curricula.registry import curriculum_names
 from sb3_vds.her.presets import (
     ALGORITHMS,
     CONFIGS,
-    CURRICULA,
     ENSEMBLE_DEFAULTS,
     ENSEMBLE_PRESETS,
     config_tau,
@@ -70,8 +70,11 @@ class Method:
     def __post_init__(self) -> None:
         if self.algo not in ALGORITHMS:
             raise ValueError(f"Unknown algorithm {self.algo!r} in a method: use one of {list(ALGORITHMS)}.")
-        if self.curriculum not in CURRICULA:
-            raise ValueError(f"Unknown curriculum {self.curriculum!r} in a method: use one of {list(CURRICULA)}.")
+        if self.curriculum not in curriculum_names():
+            raise ValueError(
+                f"Unknown curriculum {self.curriculum!r} in a method: use one of {list(curriculum_names())} "
+                "(sb3_vds.curricula.registry.register_curriculum adds one)."
+            )
         if self.config not in CONFIGS:
             raise ValueError(f"Unknown configuration {self.config!r} in a method: use one of {list(CONFIGS)}.")
         if self.ensemble_preset not in ENSEMBLE_PRESETS:

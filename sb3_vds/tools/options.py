@@ -7,9 +7,10 @@ import argparse
 import warnings
 from typing import Any
 
-from sb3_vds.curricula.selectors import DISAGREEMENT_FUNCTIONS
+from sb3_vds.curricula.registry import curriculum_names
+from sb3_vds.curricula.vds.curriculum import DISAGREEMENT_FUNCTIONS
 from sb3_vds.curricula.vds.ensemble import ACTOR_PRECISIONS, MEMBER_INITS, NORMALIZERS, TARGET_UPDATES
-from sb3_vds.her.presets import ALGORITHMS, CONFIGS, CURRICULA, ENSEMBLE_PRESETS, paper_n_envs
+from sb3_vds.her.presets import ALGORITHMS, CONFIGS, ENSEMBLE_PRESETS, paper_n_envs
 from sb3_vds.tools.arguments import CommandLineParser, feature_switch, non_negative_int, positive_int
 from sb3_vds.tools.naming import ENSEMBLE_OPTIONS, Method
 
@@ -34,8 +35,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--curriculum",
         default=None,
-        choices=CURRICULA,
-        help="vds (default), uniform (plain HER), mega or omega (MEGA/OMEGA, Pitis et al. 2020)",
+        metavar="NAME",
+        help="vds (default), uniform (plain HER), mega or omega (MEGA/OMEGA, Pitis et al. 2020), or one registered "
+        "by a module of --gym-packages (sb3_vds.curricula.registry)",
     )
     parser.add_argument("--no-her", action="store_const", const=True, default=None, help="DictReplayBuffer, no relabelling")
     parser.add_argument(
@@ -210,6 +212,11 @@ def complete_args(args: argparse.Namespace, saved: dict[str, Any] | None) -> Non
 def method_from_args(args: argparse.Namespace) -> Method:
     """The :class:`~sb3_vds.tools.naming.Method` that the (completed) arguments train."""
     ensemble = tuple((name, getattr(args, arg)) for arg, name in _ENSEMBLE_ARGS if getattr(args, arg) is not None)
+    if args.curriculum not in curriculum_names():
+        raise UsageError(
+            f"--curriculum {args.curriculum}: unknown curriculum; use one of {', '.join(curriculum_names())}, or name the "
+            "module that registers yours with --gym-packages (sb3_vds.curricula.registry.register_curriculum)."
+        )
     if args.curriculum != "vds":
         given = [arg for arg, _ in _ENSEMBLE_ARGS if getattr(args, arg) is not None]
         given += ["ensemble_preset"] if args.ensemble_preset != "default" else []

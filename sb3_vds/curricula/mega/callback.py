@@ -1,16 +1,14 @@
-"""``MEGACallback``: MEGA and OMEGA goal curricula (Pitis et al. 2020) on a ``VecGoalCurriculum``.
+"""``MEGACallback``: builds the MEGA or OMEGA curriculum (Pitis et al. 2020) for a model and feeds it.
 
-The callback owns what the selectors of :mod:`sb3_vds.curricula.mega.selectors` need: the achieved-goal density (refitted from
-the replay buffer on a schedule), the cutoff schedule (fed with whether each episode's behavioural goal was
-reached), the replay-buffer proposer (:mod:`sb3_vds.curricula.mega.replay_goals`) and, for OMEGA, the record of the env's
-own desired goals and alpha. Like :class:`~sb3_vds.VDSCallback` it chooses the goals of episodes begun at an
-auto-reset right before their first action, follows ``model.set_env`` and saves its state with the model.
+The curriculum (:class:`~sb3_vds.curricula.mega.curriculum.MEGACurriculum`) proposes achieved goals from the replay
+buffer, refits its density on its schedule and selects; the callback builds it with its parts (the density, the
+critic's values, the cutoff schedule, the replay-buffer proposer and, for OMEGA, the record of the env's own goals),
+tells the cutoff whether each episode's goal was reached, records the env's own goals for OMEGA, and saves the state.
 """
 
 from __future__ import annotations
 
 import os
-import time
 from typing import Any
 
 import numpy as np
@@ -22,6 +20,8 @@ from sb3_vds.common._validation import check_bool, check_float, check_int
 from sb3_vds.common.rewards import check_target_clip, info_success, reward_convention
 from sb3_vds.common.rollouts import cover_first_episodes
 from sb3_vds.curricula.callback import CurriculumCallback
+from sb3_vds.curricula.mega.achievability import CriticValue, CutoffSchedule, value_offset
+from sb3_vds.curricula.mega.curriculum import MEGACurriculum
 from sb3_vds.curricula.mega.density import GaussianKDE
 from sb3_vds.curricula.mega.replay_goals import (
     DesiredGoalRecord,
@@ -30,23 +30,13 @@ from sb3_vds.curricula.mega.replay_goals import (
     check_goal_settable,
     maze_is_free,
 )
-from sb3_vds.curricula.mega.selectors import (
-    CriticValue,
-    CutoffSchedule,
-    MinimumDensitySelector,
-    OmegaSelector,
-    omega_alpha,
-    value_offset,
-)
-from sb3_vds.curricula.selectors import UniformGoalSelector
 from sb3_vds.curricula.state import env_signature, read_state
 from sb3_vds.curricula.wrapper import VecGoalCurriculum
 
 #: The entry of MEGA's state in the model's zip, and the keys it holds.
 MEGA_STATE_ENTRY = "mega_curriculum.pt"
 MEGA_STATE_KEYS = ("config", "rng_state", "curriculum", "cutoff", "alpha", "fits", "desired_goals", "env")
-#: OMEGA's sample of desired goals for p_dg, and how many of the env's own goals are kept to draw it from.
-OMEGA_SAMPLES = 1_000
+#: How many of the env's own goals are kept to draw OMEGA's p_dg sample from.
 DESIRED_GOAL_RECORD = 10_000
 
 
@@ -62,9 +52,9 @@ class MEGACallback(CurriculumCallback):
     At every episode start, ``n_candidates`` achieved goals are drawn from the replay buffer (completed
     episodes only); those whose Q(s0, g, pi(s0, g)) under the model's critic is below the cutoff are excluded
     and the one of lowest achieved-goal density is the episode's goal. Until the buffer holds a completed
-    episode, goals come from the env's own goal distribution (the authors keep the env's goal itself: the same
-    distribution). Behavioural goals are achieved goals: see :mod:`sb3_vds.curricula.mega.replay_goals` for where they are
-    valid goals of the env, and ``goal_filter`` for where they are not.
+    episode, each episode keeps the goal its env drew (as the authors' code does). Behavioural goals are achieved
+    goals: see :mod:`sb3_vds.curricula.mega.replay_goals` for where they are valid goals of the env, and
+    ``goal_filter`` for where they are not.
 
     :param omega: OMEGA: keep the env's own desired goal with probability alpha (0 until the first fit)
     :param n_candidates: achieved goals drawn per episode start (MEGA: 100); OMEGA adds the env's own goal
@@ -120,26 +110,45 @@ class MEGACallback(CurriculumCallback):
         self.max_episode_steps = max_episode_steps
         self.density = GaussianKDE(self.bandwidth)
         self.cutoff: CutoffSchedule | None = None
-        self.alpha = 0.0
-        self.proposer: ReplayGoalProposer | None = None
-        self.selector: MinimumDensitySelector | None = None
         self.desired_goals: DesiredGoalRecord | None = None
-        #: Density refits and OMEGA fits so far, and the gradient step (``model._n_updates``) of the last ones.
-        self.n_refits = 0
-        self.n_omega_fits = 0
-        self._fitted_at = -1
-        self._omega_fitted_at = 0
+        self.curriculum: MEGACurriculum | None = None
         self._offset = 0.0
         self._reached = np.zeros(0, dtype=bool)
-        # The curriculum's reset count at the last training start: whether the next learn() reset the envs.
+        # The env's reset count at the last training start: whether the next learn() reset the envs.
         self._resets_seen = 0
-        # Whether an episode ended since the last choice: refits are due only right before a goal choice.
-        self._choice_pending = False
+        # Seconds of the density fits counted before this process (a resumed run's).
+        self._seconds_before = 0.0
+
+    @property
+    def update_seconds(self) -> float:  # type: ignore[override]
+        """Seconds spent fitting the density (and OMEGA's alpha), a resumed run's earlier ones included."""
+        curriculum = getattr(self, "curriculum", None)
+        return self._seconds_before + (curriculum.fit_seconds if curriculum is not None else 0.0)
+
+    @update_seconds.setter
+    def update_seconds(self, value: float) -> None:
+        curriculum = getattr(self, "curriculum", None)
+        self._seconds_before = float(value) - (curriculum.fit_seconds if curriculum is not None else 0.0)
+
+    @property
+    def alpha(self) -> float:
+        """OMEGA's probability of keeping the env's own goal (0 for MEGA)."""
+        return self.curriculum.alpha if self.curriculum is not None else 0.0
+
+    @property
+    def n_refits(self) -> int:
+        """Density refits so far."""
+        return self.curriculum.n_refits if self.curriculum is not None else 0
+
+    @property
+    def n_omega_fits(self) -> int:
+        """OMEGA's fits of alpha so far."""
+        return self.curriculum.n_omega_fits if self.curriculum is not None else 0
 
     # Set-up ------------------------------------------------------------------------------------------
 
-    def _setup(self, model: OffPolicyAlgorithm) -> None:
-        curriculum = self.curriculum
+    def _setup(self, model: OffPolicyAlgorithm) -> MEGACurriculum:
+        curriculum = self.goal_env
         assert curriculum is not None
         check_target_clip(getattr(model.policy, "target_q_clip", None), curriculum, model.gamma)
         cover_first_episodes(model)
@@ -156,92 +165,55 @@ class MEGACallback(CurriculumCallback):
         self.cutoff = CutoffSchedule(model.gamma, int(horizon))
         goal_space = curriculum.observation_space.spaces["desired_goal"]  # type: ignore[attr-defined]
         assert isinstance(goal_space, spaces.Box)
-        self.proposer = ReplayGoalProposer(
+        proposer = ReplayGoalProposer(
             lambda: model.replay_buffer,  # type: ignore[arg-type,return-value]
             goal_space,
             maze_is_free(curriculum),
             self.goal_filter,
         )
         # The proposer raises on anything but a dict-observation buffer: now, not at the first goal choice.
-        self.proposer.has_data()
-        values = CriticValue(model.policy)
-        if self.omega:
-            self.selector = OmegaSelector(self.density, values, self.cutoff, self._offset, self.alpha)
-        else:
-            self.selector = MinimumDensitySelector(self.density, values, self.cutoff, self._offset)
-        self.desired_goals = DesiredGoalRecord(self.proposer.goal_dim, DESIRED_GOAL_RECORD)
+        proposer.has_data()
+        self.desired_goals = DesiredGoalRecord(proposer.goal_dim, DESIRED_GOAL_RECORD)
         # Seeded from the model's seed, apart from SB3's own streams and the curriculum's: same seed, same run.
         self._rng = np.random.default_rng(None if model.seed is None else [model.seed, 0x4D454741])
+        return MEGACurriculum(
+            proposer,
+            self.density,
+            CriticValue(model.policy),
+            self.cutoff,
+            self._offset,
+            gradient_steps=lambda: int(model._n_updates),
+            fit_rng=self._rng,
+            n_candidates=self.n_candidates,
+            omega=self.omega,
+            desired_goals=self.desired_goals,
+            density_samples=self.density_samples,
+            refit_every=self.refit_every,
+            omega_refit_every=self.omega_refit_every,
+        )
 
-    def _install(self, curriculum: VecGoalCurriculum) -> None:
-        self._check_normalization()
-        curriculum.defer_choice = True
-        self._reached = np.zeros(curriculum.num_envs, dtype=bool)
+    def _install(self, goal_env: VecGoalCurriculum) -> None:
+        super()._install(goal_env)
+        self._reached = np.zeros(goal_env.num_envs, dtype=bool)
         self._resets_seen = 0
-        self._sync(curriculum)
 
-    def _reattach_summary(self, curriculum: VecGoalCurriculum) -> str:
+    def _reattach_summary(self, goal_env: VecGoalCurriculum) -> str:
         name = "OMEGA" if self.omega else "MEGA"
         return f"{name} now chooses the new VecGoalCurriculum's goals from the same replay buffer and density"
-
-    def _sync(self, curriculum: VecGoalCurriculum) -> None:
-        """Plug MEGA into the curriculum once the buffer holds data (refitting what is due), else the env's goals."""
-        assert self.proposer is not None and self.selector is not None
-        if not self.proposer.has_data():
-            # Nothing to choose from: one draw from the env's own goal distribution, i.e. the env's goal.
-            curriculum.proposer = None
-            curriculum.selector = UniformGoalSelector()
-            curriculum.n_candidates = 1
-            return
-        self._refit_if_due()
-        curriculum.proposer = self._propose
-        curriculum.selector = self.selector
-        curriculum.n_candidates = self.n_candidates + self.omega
-
-    def _refit_if_due(self) -> None:
-        assert self.proposer is not None
-        updates = int(self.model._n_updates)
-        start = time.perf_counter()
-        if not self.density.fitted or updates - self._fitted_at >= self.refit_every:
-            self.density.fit(self.proposer.sample(self.density_samples, self._rng))
-            self._fitted_at = updates
-            self.n_refits += 1
-        if self.omega and self.desired_goals and updates - self._omega_fitted_at >= self.omega_refit_every:
-            self.alpha = omega_alpha(self.density, self.desired_goals.sample(OMEGA_SAMPLES, self._rng))
-            assert isinstance(self.selector, OmegaSelector)
-            self.selector.alpha = self.alpha
-            self._omega_fitted_at = updates
-            self.n_omega_fits += 1
-        self.update_seconds += time.perf_counter() - start
-
-    def _propose(self, indices: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
-        assert self.proposer is not None
-        if not self.omega:
-            return self.proposer(indices, n, rng)
-        achieved = self.proposer(indices, n - 1, rng)
-        # OMEGA's last candidate: the env's own goal, as its start observation showed it before the choice.
-        assert self.curriculum is not None and self.curriculum.own_goals is not None
-        return np.concatenate([achieved, self.curriculum.own_goals[:, None].astype(achieved.dtype)], axis=1)
 
     # Training ----------------------------------------------------------------------------------------
 
     def _on_training_start(self) -> None:
-        assert self.curriculum is not None and self.desired_goals is not None
-        if not self.curriculum.just_reset or self.curriculum.resets == self._resets_seen:
+        goal_env = self.goal_env
+        assert goal_env is not None and self.desired_goals is not None
+        if not goal_env.just_reset or goal_env.resets == self._resets_seen:
             return  # learn(reset_num_timesteps=False) goes on with the episodes under way (or this reset is recorded)
         # learn() has just reset the envs: every episode starts anew, with the env's own goals to record
         # (OMEGA's p_dg counts every episode start, as the auto-resets' in _on_step).
-        self._resets_seen = self.curriculum.resets
-        self._reached = np.zeros(self.curriculum.num_envs, dtype=bool)
-        if self.omega and self.curriculum.own_goals is not None:
-            self.desired_goals.add(self.curriculum.own_goals)
-
-    def _choose_deferred(self, *copies: dict[str, np.ndarray] | None) -> None:
-        assert self.curriculum is not None
-        if self._choice_pending:
-            self._sync(self.curriculum)
-            self._choice_pending = False
-        self.curriculum.choose_deferred_goals(*copies)
+        self._resets_seen = goal_env.resets
+        self._reached = np.zeros(goal_env.num_envs, dtype=bool)
+        if self.omega and goal_env.reset_goals is not None:
+            self.desired_goals.add(goal_env.reset_goals.reshape(goal_env.num_envs, -1))
 
     def _on_step(self) -> bool:
         assert self.cutoff is not None and self.desired_goals is not None
@@ -250,7 +222,6 @@ class MEGACallback(CurriculumCallback):
         # An episode's goal counts as reached if it was reached at any of its steps (MEGA's cutoff schedule).
         self._reached |= successes
         if np.any(dones):
-            self._choice_pending = True
             self.cutoff.record(self._reached[dones])
             self._reached[dones] = False
             if self.omega:
@@ -287,42 +258,41 @@ class MEGACallback(CurriculumCallback):
         """Everything a resumed run needs: the configuration, the cutoff schedule, alpha, the fit schedule, the
         recorded desired goals and the generators of the callback and of the curriculum (the density is refitted
         from the restored replay buffer)."""
-        if self.cutoff is None or self.curriculum is None or self.desired_goals is None:
+        if self.cutoff is None or self.curriculum is None or self.goal_env is None or self.desired_goals is None:
             raise RuntimeError("MEGACallback has no state before training started (call model.learn first).")
         config = self._config()
         config["custom_goal_filter"] = self.goal_filter is not None
         return {
             "config": config,
             "rng_state": self._rng.bit_generator.state,
-            "curriculum": self.curriculum.get_curriculum_state(),
+            "curriculum": self.goal_env.get_curriculum_state(),
             "cutoff": self.cutoff.get_state(),
             "alpha": self.alpha,
             "fits": {
-                "fitted_at": self._fitted_at,
-                "omega_fitted_at": self._omega_fitted_at,
+                "fitted_at": self.curriculum.fitted_at,
+                "omega_fitted_at": self.curriculum.omega_fitted_at,
                 "n_refits": self.n_refits,
                 "n_omega_fits": self.n_omega_fits,
             },
             "desired_goals": self.desired_goals.get_state(),
-            "env": env_signature(self.curriculum),
+            "env": env_signature(self.goal_env),
         }
 
     def _restore(self, state: dict[str, Any]) -> None:
-        assert self.cutoff is not None and self.curriculum is not None and self.desired_goals is not None
+        curriculum = self.curriculum
+        assert self.cutoff is not None and curriculum is not None and self.goal_env is not None
+        assert self.desired_goals is not None
         self._check_env(state["env"], self._state_source())
         self._rng.bit_generator.state = state["rng_state"]
-        self.curriculum.set_curriculum_state(state["curriculum"])
+        self.goal_env.set_curriculum_state(state["curriculum"])
         self.cutoff.set_state(state["cutoff"])
-        self.alpha = float(state["alpha"])
-        if isinstance(self.selector, OmegaSelector):
-            self.selector.alpha = self.alpha
+        curriculum.alpha = float(state["alpha"])
         fits = state["fits"]
-        self._omega_fitted_at = int(fits["omega_fitted_at"])
-        self.n_refits, self.n_omega_fits = int(fits["n_refits"]), int(fits["n_omega_fits"])
+        curriculum.omega_fitted_at = int(fits["omega_fitted_at"])
+        curriculum.n_refits, curriculum.n_omega_fits = int(fits["n_refits"]), int(fits["n_omega_fits"])
         # The density itself is not saved: refitted from the restored buffer before the next choice.
-        self._fitted_at = -1
+        curriculum.fitted_at = -1
         self.desired_goals.set_state(state["desired_goals"])
-        self._sync(self.curriculum)
 
     @classmethod
     def _read_state(cls, path: str) -> dict[str, Any]:

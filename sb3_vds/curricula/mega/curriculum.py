@@ -14,9 +14,9 @@ from collections.abc import Callable
 import numpy as np
 
 from sb3_vds.curricula.base import Curriculum, GoalChoice, ObsDict, Selection
-from sb3_vds.curricula.mega.density import GaussianKDE
+from sb3_vds.curricula.mega.achievability import CutoffSchedule
+from sb3_vds.curricula.mega.density import GaussianKDE, omega_alpha
 from sb3_vds.curricula.mega.replay_goals import DesiredGoalRecord, ReplayGoalProposer
-from sb3_vds.curricula.mega.selectors import CutoffSchedule, omega_alpha
 
 #: OMEGA's sample of desired goals for p_dg.
 OMEGA_SAMPLES = 1_000

@@ -133,3 +133,24 @@ class GaussianKDE:
         values = th.cat(results).numpy() if results else np.zeros(0)
         values = values + scale * np.square(normalized).sum(axis=1)
         return values.reshape(batch_shape) + constant
+
+
+#: OMEGA's b in alpha = 1 / max(b + mean log p_dg(dg) - mean log p_ag(dg), 1).
+OMEGA_BIAS = -3.0
+
+
+def omega_alpha(achieved: GaussianKDE, desired_goals: np.ndarray, bias: float = OMEGA_BIAS) -> float:
+    """OMEGA's alpha = 1 / max(b + mean log p_dg(dg) - mean log p_ag(dg), 1) over the desired goals ``dg``.
+
+    p_dg is a KDE of ``desired_goals`` with the achieved-goal estimate's bandwidth and z-scoring statistics,
+    so that both log-densities are in the same coordinates.
+
+    :param achieved: the achieved goals' density estimate (fitted)
+    :param desired_goals: the env's own desired goals ``(m, goal_dim)`` (OMEGA: 1,000 of them)
+    :param bias: b (OMEGA: -3)
+    :return: alpha in (0, 1]
+    """
+    desired = GaussianKDE(achieved.bandwidth).fit(desired_goals, mean=achieved.mean, std=achieved.std)
+    goals = np.asarray(desired_goals, dtype=np.float64).reshape(len(desired_goals), -1)
+    gap = bias + float(np.mean(desired.log_density(goals))) - float(np.mean(achieved.log_density(goals)))
+    return 1.0 / max(gap, 1.0)

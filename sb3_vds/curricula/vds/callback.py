@@ -1,4 +1,4 @@
-"""``VDSCallback``: owns and trains the value ensemble and plugs its selector into ``VecGoalCurriculum``."""
+"""``VDSCallback``: builds the VDS curriculum around a value ensemble, and trains the ensemble on the replay buffer."""
 
 from __future__ import annotations
 
@@ -20,8 +20,8 @@ from sb3_vds.common.buffers import draw_ensemble_batches
 from sb3_vds.common.rewards import check_target_clip, env_target_clip
 from sb3_vds.common.rollouts import cover_first_episodes
 from sb3_vds.curricula.callback import CurriculumCallback
-from sb3_vds.curricula.selectors import ValueDisagreementSelector, resolve_disagreement
 from sb3_vds.curricula.state import ARCHITECTURE_KEYS, STATE_ENTRY, env_signature, read_state, short_error
+from sb3_vds.curricula.vds.curriculum import VDSCurriculum, resolve_disagreement
 from sb3_vds.curricula.vds.ensemble import ACTOR_PRECISIONS, MEMBER_INITS, NORMALIZERS, TARGET_UPDATES, QEnsemble, actor_dtype
 from sb3_vds.curricula.vds.worker import can_fork
 from sb3_vds.curricula.wrapper import VecGoalCurriculum
@@ -48,8 +48,8 @@ class VDSCallback(CurriculumCallback):
     ``"authors-maze"``, ``"authors-fetch"``), chosen on MazeB; ``benchmarks/RESULTS.md`` has the grids and the cost.
 
     :param ensemble_size: K, number of Q-functions (at least 2 unless ``disagreement="uniform"``)
-    :param n_candidates: N, candidate goals per episode start; replaces the ``VecGoalCurriculum``'s own
-        ``n_candidates`` when training starts (None keeps the curriculum's, 1000 by default)
+    :param n_candidates: N, candidate goals per episode start (None: the ``VecGoalCurriculum``'s ``n_candidates``,
+        1000 by default)
     :param disagreement: f, one of ``"std"``, ``"var"``, ``"tanh"``, ``"exp"``, ``"uniform"``, or a callable
         on the std tensor
     :param hidden_sizes: hidden layers of every member
@@ -165,10 +165,11 @@ class VDSCallback(CurriculumCallback):
 
     # Set-up ------------------------------------------------------------------------------------------
 
-    def _setup(self, model: OffPolicyAlgorithm) -> None:
-        assert self.curriculum is not None
+    def _setup(self, model: OffPolicyAlgorithm) -> VDSCurriculum:
+        goal_env = self.goal_env
+        assert goal_env is not None
         # The policy's own target clip must fit the env's rewards too (e.g. not (-T, 0) on 0/1 rewards).
-        check_target_clip(getattr(model.policy, "target_q_clip", None), self.curriculum, model.gamma)
+        check_target_clip(getattr(model.policy, "target_q_clip", None), goal_env, model.gamma)
         cover_first_episodes(model)
         self._check_normalization()
         self.ensemble = QEnsemble(
@@ -182,31 +183,25 @@ class VDSCallback(CurriculumCallback):
             init=self.init,
             normalizer=self.normalizer,
             clip_return=self.clip_return,
-            clip_range=env_target_clip(self.curriculum, model.gamma) if self.clip_return else None,
+            clip_range=env_target_clip(goal_env, model.gamma) if self.clip_return else None,
             actor_precision=self.actor_precision,
         )
         # Seeded from the model's seed, apart from SB3's own streams: same seed, same run.
         self._rng = np.random.default_rng(None if model.seed is None else [model.seed, 0x454E53])
+        n_candidates = goal_env.n_candidates if self.n_candidates is None else self.n_candidates
+        return VDSCurriculum(self.ensemble, n_candidates, self.disagreement)
 
-    def _install(self, curriculum: VecGoalCurriculum) -> None:
-        assert self.ensemble is not None
-        self._check_normalization()
-        curriculum.selector = ValueDisagreementSelector(self.ensemble, self.disagreement)
-        curriculum.defer_choice = True
-        if self.n_candidates is not None:
-            curriculum.n_candidates = self.n_candidates
-
-    def _reattach_summary(self, curriculum: VecGoalCurriculum) -> str:
+    def _reattach_summary(self, goal_env: VecGoalCurriculum) -> str:
         return (
-            "the value-disagreement selector now chooses the new VecGoalCurriculum's goals "
-            f"(n_candidates={curriculum.n_candidates}), the ensemble trains on"
+            "the VDS curriculum now chooses the new VecGoalCurriculum's goals "
+            f"(n_candidates={goal_env.n_candidates}), the ensemble trains on"
         )
 
     # Training ----------------------------------------------------------------------------------------
 
     def _on_rollout_end(self) -> None:
         model = self.model
-        assert isinstance(model, OffPolicyAlgorithm) and self.ensemble is not None and self.curriculum is not None
+        assert isinstance(model, OffPolicyAlgorithm) and self.ensemble is not None and self.goal_env is not None
         self._normalize_new_transitions(model)
         # Same condition and count as OffPolicyAlgorithm.learn uses for the policy's training right after.
         if model.num_timesteps > 0 and model.num_timesteps > model.learning_starts:
@@ -329,7 +324,7 @@ class VDSCallback(CurriculumCallback):
     def get_state(self) -> dict[str, Any]:
         """Everything a resumed run needs: the configuration, the ensemble (weights, targets, optimiser) and
         the generators of the callback and of the curriculum."""
-        if self.ensemble is None or self.curriculum is None:
+        if self.ensemble is None or self.goal_env is None:
             raise RuntimeError("VDSCallback has no state before training started (call model.learn first).")
         self._collect_updates()
         return {
@@ -337,16 +332,16 @@ class VDSCallback(CurriculumCallback):
             "ensemble": self.ensemble.state_dict(),
             "optimizer": self.ensemble.optimizer.state_dict(),
             "rng_state": self._rng.bit_generator.state,
-            "curriculum": self.curriculum.get_curriculum_state(),
+            "curriculum": self.goal_env.get_curriculum_state(),
             "n_ensemble_updates": self.n_ensemble_updates,
             "update_budget": self._update_budget,
             "normalized_steps": self._normalized_steps,
             "actor_dtype": str(self.ensemble.actor_dtype).removeprefix("torch."),
-            "env": env_signature(self.curriculum),
+            "env": env_signature(self.goal_env),
         }
 
     def _restore(self, state: dict[str, Any]) -> None:
-        assert self.ensemble is not None and self.curriculum is not None
+        assert self.ensemble is not None and self.goal_env is not None
         source = self._state_source()
         if "env" in state:
             self._check_env(state["env"], source)
@@ -360,9 +355,7 @@ class VDSCallback(CurriculumCallback):
                 "it was saved with, without overriding ensemble_size or hidden_sizes."
             ) from error
         self._rng.bit_generator.state = state["rng_state"]
-        self.curriculum.set_curriculum_state(state["curriculum"])
-        if self.n_candidates is not None:
-            self.curriculum.n_candidates = self.n_candidates  # the callback's setting (overridable at load) wins
+        self.goal_env.set_curriculum_state(state["curriculum"])
         if self.actor_precision == "auto":  # the run's own precision (float32 before sb3_vds 0.5.6), on any machine
             self.ensemble.actor_dtype = actor_dtype(state.get("actor_dtype", "float32"), self.ensemble.device)
         self.n_ensemble_updates = int(state["n_ensemble_updates"])
@@ -375,6 +368,9 @@ class VDSCallback(CurriculumCallback):
         # A state saved before these settings existed trained as they say: the run resumes as it trained.
         for key, value in LEGACY_SETTINGS.items():
             state["config"].setdefault(key, value)
+        if state["config"]["n_candidates"] is None:
+            # Saved by a callback given no N: the curriculum's N when it was saved.
+            state["config"]["n_candidates"] = int(state["curriculum"]["n_candidates"])
         return state
 
     @classmethod
