@@ -18,6 +18,8 @@ from stable_baselines3.common.type_aliases import DictReplayBufferSamples
 from stable_baselines3.common.vec_env import VecNormalize
 from stable_baselines3.her.her_replay_buffer import HerReplayBuffer
 
+from sb3_vds.common.sb3_internals import current_episode_starts, dict_samples, real_samples
+
 
 def _index_samples(samples: DictReplayBufferSamples, order: np.ndarray) -> DictReplayBufferSamples:
     index = th.as_tensor(order, device=samples.actions.device)
@@ -84,14 +86,9 @@ def draw_ensemble_batches(
         valid = np.flatnonzero(filled > 0)
         if len(valid) == 0:
             raise RuntimeError("The replay buffer holds no finished episode yet: raise learning_starts.")
-        if not hasattr(replay_buffer, "_get_real_samples"):
-            raise RuntimeError(
-                "This stable-baselines3 release has no HerReplayBuffer._get_real_samples (private API that sb3_vds uses "
-                "for real-only ensemble batches): install the versions of constraints.txt, or pass relabel=True."
-            )
         flat = np.concatenate([rng.choice(valid, size=total) for _ in range(n_batches)])
         batch_indices, env_indices = np.unravel_index(flat, replay_buffer.ep_length.shape)
-        return lambda: replay_buffer._get_real_samples(batch_indices, env_indices, env)
+        return real_samples(replay_buffer, batch_indices, env_indices, env)
     batches = []
     for _ in range(n_batches):
         if isinstance(replay_buffer, HerReplayBuffer):
@@ -106,7 +103,7 @@ def draw_ensemble_batches(
                 batch_indices = (rng.integers(1, upper, size=total) + replay_buffer.pos) % replay_buffer.buffer_size
             else:
                 batch_indices = rng.integers(0, upper, size=total)
-            batches.append(replay_buffer._get_samples(batch_indices, env=env))
+            batches.append(dict_samples(replay_buffer, batch_indices, env))
         else:
             raise TypeError(
                 "VDS needs a dict-observation replay buffer (HerReplayBuffer or DictReplayBuffer), "
@@ -202,7 +199,7 @@ def grow_replay_buffer(replay_buffer: ReplayBuffer, buffer_size: int, n_added: i
         # Filled exactly once: the next transition goes to the first new slot, as in the larger buffer, and
         # so does the next episode of every env whose episode ended with the last slot (HER's bookkeeping).
         replay_buffer.full, replay_buffer.pos = False, old
-        current_start = getattr(replay_buffer, "_current_ep_start", None)
-        if isinstance(current_start, np.ndarray):
+        current_start = current_episode_starts(replay_buffer)
+        if current_start is not None:
             current_start[current_start == 0] = old
     replay_buffer.buffer_size = slots

@@ -24,6 +24,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
 from sb3_vds.common.rollouts import rollout_ends
+from sb3_vds.common.sb3_internals import check_sb3_version, last_observations, vec_normalize_env
 from sb3_vds.curricula.base import Curriculum
 from sb3_vds.curricula.state import env_signature, read_state, zip_path
 from sb3_vds.curricula.wrapper import VecGoalCurriculum, find_curriculum
@@ -87,6 +88,7 @@ class CurriculumCallback(BaseCallback):
                 self._reattach(goal_env)
             return
         model = self.model
+        check_sb3_version()
         if not isinstance(model, OffPolicyAlgorithm) or not hasattr(model.policy, "actor"):
             raise TypeError(
                 f"{name} supports the off-policy actor-critics DDPG, TD3, SAC (SB3) and TQC (sb3-contrib), "
@@ -119,7 +121,7 @@ class CurriculumCallback(BaseCallback):
         raise NotImplementedError
 
     def _check_normalization(self) -> None:
-        normalize_env = self.model._vec_normalize_env
+        normalize_env = vec_normalize_env(self.model)  # type: ignore[arg-type]
         if normalize_env is not None and normalize_env.norm_obs:
             raise ValueError(
                 f"{type(self).__name__} scores candidates on raw observations, but VecNormalize(norm_obs=True) trains the "
@@ -162,7 +164,7 @@ class CurriculumCallback(BaseCallback):
         return True
 
     def _on_rollout_start(self) -> None:
-        self._choose_deferred(self.model._last_obs, self.model._last_original_obs)  # type: ignore[arg-type]
+        self._choose_deferred(*last_observations(self.model))  # type: ignore[arg-type]
 
     def _on_rollout_end(self) -> None:
         self._log_goal_stats()

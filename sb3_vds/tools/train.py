@@ -49,7 +49,7 @@ from sb3_vds.tools.options import (
 )
 from sb3_vds.tools.run_dir import HEATMAPS_DIR, RunDirectory
 
-#: The CLI's public names; those of its options live in :mod:`sb3_vds.tools.options` (here before sb3_vds 0.5.6).
+#: The CLI's public names; those of its options live in :mod:`sb3_vds.tools.options` (re-exported here).
 __all__ = [
     "RUN_DEFINING_OPTIONS",
     "UsageError",

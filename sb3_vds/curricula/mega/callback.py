@@ -19,6 +19,7 @@ from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from sb3_vds.common._validation import check_bool, check_float, check_int
 from sb3_vds.common.rewards import check_target_clip, info_success, reward_convention
 from sb3_vds.common.rollouts import cover_first_episodes
+from sb3_vds.common.sb3_internals import gradient_steps_done
 from sb3_vds.curricula.callback import CurriculumCallback
 from sb3_vds.curricula.mega.achievability import CriticValue, CutoffSchedule, value_offset
 from sb3_vds.curricula.mega.curriculum import MEGACurriculum
@@ -182,7 +183,7 @@ class MEGACallback(CurriculumCallback):
             CriticValue(model.policy),
             self.cutoff,
             self._offset,
-            gradient_steps=lambda: int(model._n_updates),
+            gradient_steps=lambda: gradient_steps_done(model),
             fit_rng=self._rng,
             n_candidates=self.n_candidates,
             omega=self.omega,

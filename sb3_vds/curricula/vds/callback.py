@@ -19,6 +19,7 @@ from sb3_vds.common._validation import check_bool, check_choice, check_float, ch
 from sb3_vds.common.buffers import draw_ensemble_batches
 from sb3_vds.common.rewards import check_target_clip, env_target_clip
 from sb3_vds.common.rollouts import cover_first_episodes
+from sb3_vds.common.sb3_internals import vec_normalize_env
 from sb3_vds.curricula.callback import CurriculumCallback
 from sb3_vds.curricula.state import ARCHITECTURE_KEYS, STATE_ENTRY, env_signature, read_state, short_error
 from sb3_vds.curricula.vds.curriculum import VDSCurriculum, resolve_disagreement
@@ -246,7 +247,7 @@ class VDSCallback(CurriculumCallback):
             self.batch_size,
             self._rng,
             relabel=self.relabel,
-            env=model._vec_normalize_env,
+            env=vec_normalize_env(model),
         )
         self.update_seconds += time.perf_counter() - start
         self.n_ensemble_updates += n_updates
@@ -261,8 +262,8 @@ class VDSCallback(CurriculumCallback):
     def _in_background(self, n_updates: int) -> bool:
         if self.background_updates is not None:
             return self.background_updates
-        # A single update is not worth the hand-over (SAC's one every second step: 1.05x HER's wall-clock alone on
-        # a worker thread, sb3_vds 0.5.2, against 1.03x in the loop, MazeB); DDPG's 20 a rollout are.
+        # A single update is not worth the hand-over (SAC's one every second step cost more in a worker than in the
+        # loop; the Performance page has the figures); DDPG's 20 a rollout are.
         return n_updates >= self.BACKGROUND_MIN_UPDATES and self.ensemble is not None and self.ensemble.spare_core()
 
     def _collect_updates(self) -> None:
@@ -356,7 +357,7 @@ class VDSCallback(CurriculumCallback):
             ) from error
         self._rng.bit_generator.state = state["rng_state"]
         self.goal_env.set_curriculum_state(state["curriculum"])
-        if self.actor_precision == "auto":  # the run's own precision (float32 before sb3_vds 0.5.6), on any machine
+        if self.actor_precision == "auto":  # the run's own precision (float32 in states without one)
             self.ensemble.actor_dtype = actor_dtype(state.get("actor_dtype", "float32"), self.ensemble.device)
         self.n_ensemble_updates = int(state["n_ensemble_updates"])
         self._update_budget = float(state["update_budget"])
