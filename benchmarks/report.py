@@ -487,6 +487,16 @@ PAIRS = {
 
 #: What a grid is for, where its tables alone would mislead: printed under its heading.
 PURPOSES = {
+    "ensemble-defaults-mazeb": "VDSCallback's defaults chosen again with the ensemble trained as the authors' code "
+    "trains it (series 0.6: targets by Polyak 0.95 once per cycle, Xavier members, the ensemble's own normaliser): "
+    "2 x 64 members at 256 per member trained every fourth, every second (no bracket) and every policy step, and the "
+    "authors' maze ensemble, against HER, on MazeB s0-2, 100k steps. Its verdicts choose the defaults; the comparisons "
+    "of authors-default-mazes judge them on seeds that took no part.",
+    "authors-regime-mazes": "The paper's comparison in the paper's regime (series 0.6): the original HER's exact "
+    "settings in every arm (`--config original-her`, its policy's targets too moving once per cycle), HER against VDS "
+    "with the authors' maze ensemble and against OMEGA, MazeA s0-4, MazeB s10-14, MazeC s0-4, 100k steps.",
+    "authors-default-mazes": "The same comparison in the default configuration (series 0.6): HER against VDS with "
+    "the authors' maze ensemble and with VDSCallback's defaults, on the same mazes and seeds.",
     "hand-short": "One seed per task at 50k steps with 20 evaluation episodes: it shows that every hand task trains "
     "with VDS and measures what VDS costs there. The paper trained these tasks for millions of steps (grid "
     "`hand-paper`, for a Ray cluster), so success near 0 here says nothing about either method.",
@@ -928,9 +938,10 @@ def main() -> int:
         "- Resumes: checkpoints before sb3_vds 0.3.0 kept only VDS's own generators, so a run resumed from one "
         "drew its starts, exploration noise, relabelling and (with uniform goals) its goals from its seed again, "
         "repeating its first episodes' draws on new weights and data; from 0.3.0 every stream continues.",
-        "- Defaults chosen on these runs: VDSCallback's ensemble defaults were chosen on MazeB seeds 0-2 "
-        "(ensemble-defaults-mazeb), and those same runs are MazeB's DDPG `ddpg+her+vds` s0-s2 in every other grid. "
-        "main-mazes' MazeB s3-s4 and the other envs took no part in the choice.",
+        "- Defaults chosen on these runs: VDSCallback's ensemble defaults of 0.5 were chosen on MazeB seeds 0-2 "
+        "(ensemble-defaults-mazeb-per-update), and those same runs are MazeB's DDPG `ddpg+her+vds` s0-s2 in every "
+        "other grid of 0.5; those of 0.6 are chosen on the same seeds by ensemble-defaults-mazeb (series 0.6). "
+        "main-mazes' MazeB s3-s4, MazeB s10-14 and the other envs took no part in either choice.",
         "",
     ]
     tables = {grid: env_tables(GRIDS[grid]) for grid in DEFAULT_ORDER}
