@@ -43,12 +43,18 @@ README_TINY = {
 }
 
 
-def test_readme_and_docs_commands_run(tmp_path):
-    pages = ["README.md", *DOC_PAGES]
-    commands = [
-        line for page in pages for block in _blocks("bash", page) for line in block.splitlines() if line.startswith("python ")
-    ]
-    assert len(commands) >= 10
+def _commands(page):
+    return [line for block in _blocks("bash", page) for line in block.splitlines() if line.startswith("python ")]
+
+
+def test_the_readme_and_the_docs_show_commands():
+    assert len([command for page in ["README.md", *DOC_PAGES] for command in _commands(page)]) >= 10
+
+
+@pytest.mark.parametrize("page", [page for page in ["README.md", *DOC_PAGES] if _commands(page)])
+def test_readme_and_docs_commands_run(page, tmp_path):
+    # Page by page (a page's commands may use what its earlier ones wrote), so that pages run in parallel.
+    commands = _commands(page)
     env = {**os.environ, "PYTHONPATH": ROOT, "OMP_NUM_THREADS": "1"}
     for command in commands:
         words = command.split("#")[0].split()[1:]
@@ -66,8 +72,9 @@ def test_readme_and_docs_commands_run(tmp_path):
             [sys.executable, *words, *tiny], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600
         )
         assert status.returncode == 0, (command, status.stdout[-1000:], status.stderr[-2000:])
-    assert (tmp_path / "plots" / "mazeb.png").exists()
-    assert list((tmp_path / "plots" / "mazec_heatmaps").glob("*.png"))
+    if page == os.path.join("docs", "guide", "cli.md"):
+        assert (tmp_path / "plots" / "mazeb.png").exists()
+        assert list((tmp_path / "plots" / "mazec_heatmaps").glob("*.png"))
 
 
 def test_readme_python_snippets_run(tmp_path, monkeypatch):
