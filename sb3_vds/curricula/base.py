@@ -30,6 +30,21 @@ from sb3_vds.common._validation import check_int
 ObsDict = dict[str, np.ndarray]
 
 
+def tile_candidates(observations: ObsDict, candidates: np.ndarray) -> ObsDict:
+    """The rows (s0, g) a curriculum scores: each starting env's first observation repeated once per candidate, its
+    ``desired_goal`` replaced by the candidate (in the observation's goal shape and dtype).
+
+    :param observations: each starting env's first observation, each key ``(n, ...)``
+    :param candidates: ``(n, N, *goal_shape)``
+    :return: each key ``(n * N, ...)``, env by env
+    """
+    n_envs, n_candidates = candidates.shape[:2]
+    goal = observations["desired_goal"]
+    tiled = {key: np.repeat(value, n_candidates, axis=0) for key, value in observations.items()}
+    tiled["desired_goal"] = candidates.reshape(n_envs * n_candidates, *goal.shape[1:]).astype(goal.dtype)
+    return tiled
+
+
 @dataclass(frozen=True)
 class GoalChoice:
     """What a curriculum sees when episodes start: one row per starting env.

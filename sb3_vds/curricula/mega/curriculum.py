@@ -13,7 +13,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from sb3_vds.curricula.base import Curriculum, GoalChoice, ObsDict, Selection
+from sb3_vds.curricula.base import Curriculum, GoalChoice, ObsDict, Selection, tile_candidates
 from sb3_vds.curricula.mega.achievability import CutoffSchedule
 from sb3_vds.curricula.mega.density import GaussianKDE, omega_alpha
 from sb3_vds.curricula.mega.replay_goals import DesiredGoalRecord, ReplayGoalProposer
@@ -126,10 +126,10 @@ class MEGACurriculum(Curriculum):
         :return: ``(n, N)``
         """
         n_envs, n_candidates = candidates.shape[:2]
-        # Each env's s0 tiled over its candidates, the goal replaced, as the policy would see the episode start.
-        tiled = {key: np.repeat(value, n_candidates, axis=0) for key, value in observations.items()}
-        tiled["desired_goal"] = candidates.reshape(n_envs * n_candidates, -1).astype(observations["desired_goal"].dtype)
-        return np.asarray(self.values(tiled), dtype=np.float64).reshape(n_envs, n_candidates)
+        # As the policy would see the episode start with each candidate as its goal.
+        return np.asarray(self.values(tile_candidates(observations, candidates)), dtype=np.float64).reshape(
+            n_envs, n_candidates
+        )
 
     def _minimum_density(self, log_density: np.ndarray, q: np.ndarray, stats: dict[str, float]) -> np.ndarray:
         """argmin density among the candidates at or above the cutoff, per env (argmax Q where none is)."""

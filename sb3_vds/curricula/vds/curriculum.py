@@ -7,12 +7,12 @@ proportional to f(std over the value ensemble of Q_k(s0, g, pi(s0, g))).
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch as th
 
-from sb3_vds.curricula.base import GoalChoice, WeightedCurriculum
+from sb3_vds.curricula.base import GoalChoice, WeightedCurriculum, tile_candidates
 
 if TYPE_CHECKING:
     from sb3_vds.curricula.vds.ensemble import QEnsemble
@@ -91,10 +91,8 @@ class VDSCurriculum(WeightedCurriculum):
         :return: ``(n, N)``
         """
         n_envs, n_candidates = candidates.shape[:2]
-        goal = observations["desired_goal"]
-        # Each env's s0 tiled over its candidates, the goal replaced: the ensemble scores (s0, g, pi(s0, g)).
-        tiled: dict[str, Any] = {key: np.repeat(value, n_candidates, axis=0) for key, value in observations.items()}
-        tiled["desired_goal"] = candidates.reshape(n_envs * n_candidates, *goal.shape[1:]).astype(goal.dtype)
+        # The ensemble scores (s0, g, pi(s0, g)).
+        tiled = tile_candidates(observations, candidates)
         deltas = []
         for start in range(0, n_envs * n_candidates, self.score_batch_size):
             chunk = {key: value[start : start + self.score_batch_size] for key, value in tiled.items()}
