@@ -9,6 +9,7 @@ import pytest
 from conftest import TINY_CLI, TINY_NETS, TINY_VARIANT, read_rows
 
 from sb3_vds import __version__, experiment, logger, plot, run_dir, train
+from sb3_vds.common.data_files import from_json_data, to_json_data
 from sb3_vds.common.evaluation import evaluate_success
 from sb3_vds.tools.eval_checkpoint import EvalCheckpointCallback
 from sb3_vds.tools.naming import format_method, parse_method
@@ -118,7 +119,8 @@ def test_random_state_survives_the_reseeding_of_load():
             **{f"eval {key}": value for key, value in eval_obs.items()},
         }
 
-    state = pickle.loads(pickle.dumps(get_random_state(model, eval_env)))
+    # Through the checkpoint's JSON, as a resume reads it.
+    state = from_json_data(json.loads(json.dumps(to_json_data(get_random_state(model, eval_env)))))
     expected = draws()
 
     def reseed():  # what Model.load and a fresh evaluation env do
@@ -169,8 +171,8 @@ def test_resumed_uniform_run_does_not_replay_its_goals(tmp_path):
     assert train.main([*args, *TINY_CLI]) == 0
     assert os.path.exists(os.path.join(log_dir, "checkpoint", run_dir.RANDOM_STATE_FILE))
     goals = np.load(os.path.join(log_dir, "checkpoint", run_dir.CHOSEN_GOALS_FILE))
-    with open(os.path.join(log_dir, "checkpoint", run_dir.RANDOM_STATE_FILE), "rb") as file:
-        state = pickle.load(file)
+    with open(os.path.join(log_dir, "checkpoint", run_dir.RANDOM_STATE_FILE)) as file:
+        state = from_json_data(json.load(file))
     args[args.index("--timesteps") + 1] = "300"
     assert train.main([*args, *TINY_CLI, "--resume"]) == 0
     resumed = np.load(os.path.join(log_dir, "checkpoint", run_dir.CHOSEN_GOALS_FILE))

@@ -66,6 +66,60 @@ def _unfinished_start(log_dir: str) -> None:
     _write("run.json", "{not json")(log_dir)
 
 
+def _edit_json(name: str, **changes: Any) -> Callable[[str], None]:
+    """Set keys of a JSON file (``config__n_envs`` sets ``config["n_envs"]``)."""
+
+    def damage(log_dir: str) -> None:
+        path = os.path.join(log_dir, name)
+        with open(path) as file:
+            data = json.load(file)
+        for key, value in changes.items():
+            target = data
+            *parents, last = key.split("__")
+            for parent in parents:
+                target = target[parent]
+            target[last] = value
+        with open(path, "w") as file:
+            json.dump(data, file)
+
+    return damage
+
+
+def _unfinished_with(**changes: Any) -> Callable[[str], None]:
+    # A run stopped before its first checkpoint, whose run.json was edited.
+    def damage(log_dir: str) -> None:
+        for name in ("checkpoint", "summary.json", "final_model.zip"):
+            _remove(name)(log_dir)
+        _edit_json("run.json", **changes)(log_dir)
+
+    return damage
+
+
+def _flip_byte(name: str) -> Callable[[str], None]:
+    # The same size, another content: only the digest can tell.
+    def damage(log_dir: str) -> None:
+        path = os.path.join(log_dir, "checkpoint", name)
+        with open(path, "r+b") as file:
+            file.seek(os.path.getsize(path) // 2)
+            byte = file.read(1)
+            file.seek(-1, os.SEEK_CUR)
+            file.write(bytes([byte[0] ^ 0xFF]))
+
+    return damage
+
+
+def _foreign_checkpoint_file(log_dir: str) -> None:
+    with open(os.path.join(log_dir, "checkpoint", "mydata.bin"), "wb") as file:
+        file.write(b"mine")
+
+
+def _overwrite(damage: Callable[[str], None]) -> Callable[[str, Any], list[str]]:
+    def build(base: str, root: Any) -> list[str]:
+        return [*BASE, "--log-dir", _copy(base, root, damage), "--overwrite"]
+
+    return build
+
+
 def _resume(damage: Callable[[str], None] | None, *extra: str) -> Callable[[str, Any], list[str]]:
     def build(base: str, root: Any) -> list[str]:
         return [*BASE, "--timesteps", "300", "--log-dir", _copy(base, root, damage), "--resume", *extra]
@@ -147,8 +201,40 @@ CLI_CASES: list[tuple[str, Callable[[str, Any], list[str]], str]] = [
     ),
     ("truncated-model", _resume(_truncate("model.zip")), r"model\.zip has \d+ bytes, not the \d+ it was written with"),
     ("truncated-buffer", _resume(_truncate("replay_buffer.pkl")), r"replay_buffer\.pkl has \d+ bytes, not the \d+"),
-    ("truncated-random-state", _resume(_truncate("random_state.pkl")), r"random_state\.pkl has \d+ bytes, not the \d+"),
-    ("missing-random-state", _resume(_remove("checkpoint", "random_state.pkl")), r"random_state\.pkl is missing; nothing"),
+    ("truncated-random-state", _resume(_truncate("random_state.json")), r"random_state\.json has \d+ bytes, not the \d+"),
+    ("missing-random-state", _resume(_remove("checkpoint", "random_state.json")), r"random_state\.json is missing; nothing"),
+    (
+        "tampered-buffer",
+        _resume(_flip_byte("replay_buffer.pkl")),
+        r"replay_buffer\.pkl does not match the SHA-256 digest its meta\.json records .* restore the checkpoint",
+    ),
+    ("resume-other-env", _resume(None, "--env", "MazeB-v0"), r"--env MazeB-v0 differs from the checkpoint .* --env MazeA-v0"),
+    (
+        "another-runs-checkpoint",
+        _resume(_edit_json("run.json", run_id="0123abcd")),
+        r"checkpoint was written by another run than the one .*run\.json records \(run [0-9a-f]+, not 0123abcd\)",
+    ),
+    (
+        "meta-json-wrong-type",
+        _resume(_edit_json("checkpoint/meta.json", config__n_envs="2")),
+        r"meta\.json: its 'n_envs' is '2', not an integer: the file was edited or damaged",
+    ),
+    (
+        "meta-json-text-timesteps",
+        _resume(_edit_json("checkpoint/meta.json", timesteps="200")),
+        r"meta\.json: its 'timesteps' is '200', not a int: the file was edited",
+    ),
+    (
+        "run-json-wrong-type",
+        _resume(_unfinished_with(seed="1")),
+        r"run\.json: its 'seed' is '1', not an integer: the file was edited or damaged; restore it, or pass --overwrite",
+    ),
+    ("run-json-wrong-envs", _resume(_unfinished_with(n_envs="two")), r"run\.json: its 'n_envs' is 'two', not an integer"),
+    (
+        "overwrite-foreign-checkpoint-file",
+        _overwrite(_foreign_checkpoint_file),
+        r"checkpoint/mydata\.bin: not written by sb3_vds, in the run's checkpoint directory, which --overwrite replaces",
+    ),
     (
         "missing-model",
         _resume(_remove("checkpoint", "model.zip")),

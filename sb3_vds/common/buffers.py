@@ -203,3 +203,16 @@ def grow_replay_buffer(replay_buffer: ReplayBuffer, buffer_size: int, n_added: i
         if current_start is not None:
             current_start[current_start == 0] = old
     replay_buffer.buffer_size = slots
+
+
+def replay_buffer_bytes(replay_buffer: ReplayBuffer) -> int:
+    """The bytes of a replay buffer's arrays (about the size of its ``save_replay_buffer`` file).
+
+    :param replay_buffer: SB3's buffer
+    :return: the sum of its numpy arrays' ``nbytes``
+    """
+    total = 0
+    for value in vars(replay_buffer).values():
+        arrays = value.values() if isinstance(value, dict) else (value,)
+        total += sum(array.nbytes for array in arrays if isinstance(array, np.ndarray))
+    return total

@@ -2,14 +2,14 @@
 
 from __future__ import annotations
 
-import io
 import os
 import pickle
 import zipfile
 from typing import Any
 
-import torch as th
 from stable_baselines3.common.vec_env import VecEnv
+
+from sb3_vds.common.data_files import load_tensors
 
 #: Name of the curriculum's entry in the model's zip (not ``.pth``: SB3's ``load`` matches those exactly).
 STATE_ENTRY = "vds_curriculum.pt"
@@ -79,8 +79,14 @@ def read_state(
             f"(model.save(path), then {handle}.save(path)) or use an earlier checkpoint."
         ) from error
     try:
-        state = th.load(io.BytesIO(data), weights_only=False)
-    except (RuntimeError, EOFError, pickle.UnpicklingError, ValueError, TypeError, AttributeError) as error:
+        # Data only (tensors, numbers, strings, containers; numpy arrays from sb3_vds < 0.6): never runs code.
+        state = load_tensors(data)
+    except pickle.UnpicklingError as error:
+        raise ValueError(
+            f"{path}: its {name} state {entry} holds more than data ({short_error(error)}): it was not written by "
+            f"{writer}.save, and is not loaded, because reading it could run code."
+        ) from error
+    except (RuntimeError, EOFError, ValueError, TypeError, AttributeError) as error:
         detail = short_error(error)
         raise ValueError(
             f"{path}: its {name} state {entry} is truncated or corrupt ({detail}): save it again with "

@@ -2,15 +2,18 @@
 
 from __future__ import annotations
 
+import json
 import os
-import pickle
 import time
-from typing import IO, Any
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecEnv
 
+from sb3_vds.common.buffers import replay_buffer_bytes
+from sb3_vds.common.data_files import to_json_data
 from sb3_vds.common.evaluation import evaluate_success
 from sb3_vds.common.random_state import get_random_state
 from sb3_vds.curricula.callback import CurriculumCallback
@@ -57,6 +60,9 @@ class EvalCheckpointCallback(BaseCallback):
     :param run_config: the run's arguments, stored with checkpoints
     :param wall_offset: wall-clock seconds of the run before this process (resume)
     :param eval_offset: evaluation seconds of the run before this process (resume)
+    :param stop_requested: asked at each rollout start: True writes a checkpoint (unless one was just written) and
+        stops training before the rollout's first step is taken (:mod:`sb3_vds.tools.stopping`); :attr:`stopped`
+        says it did
     :param verbose: 1 prints each evaluation's result
     """
 
@@ -72,6 +78,7 @@ class EvalCheckpointCallback(BaseCallback):
         run_config: dict[str, Any] | None = None,
         wall_offset: float = 0.0,
         eval_offset: float = 0.0,
+        stop_requested: Callable[[], bool] | None = None,
         verbose: int = 1,
     ) -> None:
         super().__init__(verbose)
@@ -88,6 +95,10 @@ class EvalCheckpointCallback(BaseCallback):
         self._start = time.perf_counter()
         self._next_eval = 0
         self._next_checkpoint = 0
+        self.stop_requested = stop_requested
+        self.stopped = False
+        #: The step of the last checkpoint this process wrote, or of the one it resumed from.
+        self.checkpointed_at: int | None = None
 
     def wall_seconds(self) -> float:
         """Training wall-clock so far, evaluation excluded, across resumes."""
@@ -100,12 +111,15 @@ class EvalCheckpointCallback(BaseCallback):
     def _on_training_start(self) -> None:
         self._start = time.perf_counter()
         steps = self.model.num_timesteps
+        if steps > 0 and self.checkpointed_at is None:
+            self.checkpointed_at = steps  # a resumed run: its checkpoint is at this step
         self._next_eval = (steps // self.eval_freq + 1) * self.eval_freq
         if self.checkpoint_freq > 0:
             self._next_checkpoint = (steps // self.checkpoint_freq + 1) * self.checkpoint_freq
 
     def _on_step(self) -> bool:
-        return True
+        # False stops SB3's loop before it stores the step (the checkpoint was written at the rollout start).
+        return not self.stopped
 
     def _evaluate_if_due(self) -> None:
         # At a rollout start (or the end of training), after the training SB3 does at the rollout's end: the
@@ -116,7 +130,8 @@ class EvalCheckpointCallback(BaseCallback):
             self._next_eval = (self.model.num_timesteps // self.eval_freq + 1) * self.eval_freq
 
     def _on_training_end(self) -> None:
-        self._evaluate_if_due()
+        if not self.stopped:
+            self._evaluate_if_due()
 
     def _on_rollout_start(self) -> None:
         self._evaluate_if_due()
@@ -127,6 +142,10 @@ class EvalCheckpointCallback(BaseCallback):
             self.checkpoint()
             steps = self.model.num_timesteps
             self._next_checkpoint = (steps // self.checkpoint_freq + 1) * self.checkpoint_freq
+        if self.stop_requested is not None and self.stop_requested():
+            if self.checkpointed_at != self.model.num_timesteps:
+                self.checkpoint()
+            self.stopped = True
 
     def evaluate(self) -> dict[str, float]:
         """Run an evaluation now, add it to ``evaluations.csv`` and log it under ``eval/``."""
@@ -161,8 +180,8 @@ class EvalCheckpointCallback(BaseCallback):
             # Chosen goals and time counters cover the whole run, so that a resumed run's summary does too.
             goals = np.array(curriculum.chosen_goals)
             atomic_write(os.path.join(directory, CHOSEN_GOALS_FILE), lambda file: np.save(file, goals), binary=True)
-            state = get_random_state(self.model, self.eval_env)
-            atomic_write(os.path.join(directory, RANDOM_STATE_FILE), lambda file: _pickle(state, file), binary=True)
+            state = to_json_data(get_random_state(self.model, self.eval_env))
+            atomic_write(os.path.join(directory, RANDOM_STATE_FILE), lambda file: json.dump(state, file))
             return [MODEL_FILE, REPLAY_BUFFER_FILE, CHOSEN_GOALS_FILE, RANDOM_STATE_FILE]
 
         meta = {
@@ -171,8 +190,7 @@ class EvalCheckpointCallback(BaseCallback):
             "counters": run_counters(self.total_eval_seconds(), self.curriculum_callback, curriculum),
             "config": self.run_config,
         }
-        self.run_dir.write_checkpoint(write_files, meta)
-
-
-def _pickle(state: Any, file: IO[Any]) -> None:
-    pickle.dump(state, file)
+        buffer = getattr(self.model, "replay_buffer", None)
+        size_hint = replay_buffer_bytes(buffer) if buffer is not None else None
+        self.run_dir.write_checkpoint(write_files, meta, size_hint=size_hint)
+        self.checkpointed_at = self.model.num_timesteps

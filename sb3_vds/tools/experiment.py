@@ -8,6 +8,7 @@ calls around ``model.learn``.
 
 from __future__ import annotations
 
+import json
 import os
 import pickle
 from dataclasses import dataclass
@@ -21,6 +22,7 @@ from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 
 from sb3_vds.common.buffers import grow_replay_buffer
+from sb3_vds.common.data_files import from_json_data, load_legacy_pickle
 from sb3_vds.common.random_state import set_random_state
 from sb3_vds.curricula.callback import CurriculumCallback
 from sb3_vds.curricula.registry import make_curriculum_callback, registered_curriculum
@@ -34,6 +36,7 @@ from sb3_vds.tools.run_dir import (
     CHOSEN_GOALS_FILE,
     FINAL_MODEL_FILE,
     FINAL_MODEL_TMP_FILE,
+    LEGACY_RANDOM_STATE_FILE,
     MODEL_FILE,
     RANDOM_STATE_FILE,
     REPLAY_BUFFER_FILE,
@@ -42,6 +45,7 @@ from sb3_vds.tools.run_dir import (
     fsync_file,
     rename_counters,
 )
+from sb3_vds.tools.stopping import ignore_stop_signals
 
 
 def make_train_env(env_id: str, n_envs: int, seed: int, vec_env: str = "dummy") -> VecGoalCurriculum:
@@ -62,7 +66,9 @@ def make_train_env(env_id: str, n_envs: int, seed: int, vec_env: str = "dummy") 
 
 
 def _goal_wrappers(env: gym.Env) -> gym.Env:
-    """A subprocess env's wrappers: seeded resets where needed, beneath the curriculum's goal wrapper."""
+    """A subprocess env's wrappers: seeded resets where needed, beneath the curriculum's goal wrapper (called in
+    the subprocess, which leaves SIGINT and SIGTERM to the run: sb3_vds.tools.stopping)."""
+    ignore_stop_signals()
     return CurriculumGoalWrapper(seed_resets_where_needed(env))
 
 
@@ -140,6 +146,11 @@ def _callback_class(method: Method) -> type[CurriculumCallback]:
 def _load(path: str, what: str, load: Any) -> Any:
     try:
         return load()
+    except pickle.UnpicklingError as error:
+        raise ValueError(
+            f"{path} ({what}) holds more than data ({error}): it was not written by sb3_vds, and is not loaded, "
+            "because reading it could run code; resume from a copy you trust, or start again with --overwrite."
+        ) from error
     except Exception as error:
         raise ValueError(
             f"{path} ({what}) cannot be read ({type(error).__name__}: {error}): the checkpoint is damaged; "
@@ -194,14 +205,20 @@ def restore_run(
         goals_path = run_dir.checkpoint_file(CHOSEN_GOALS_FILE)
         env.chosen_goals = list(_load(goals_path, "the checkpoint's chosen goals", lambda: np.load(goals_path)))
     state_path = run_dir.checkpoint_file(RANDOM_STATE_FILE)
-    state = _load(state_path, "the checkpoint's random streams", lambda: _unpickle(state_path))
+    if not os.path.exists(state_path):  # a checkpoint of sb3_vds < 0.6
+        state_path = run_dir.checkpoint_file(LEGACY_RANDOM_STATE_FILE)
+    state = _load(state_path, "the checkpoint's random streams", lambda: _read_random_state(state_path))
     set_random_state(model, eval_env, state)
     return parts
 
 
-def _unpickle(path: str) -> Any:
+def _read_random_state(path: str) -> Any:
+    """The random streams: JSON, or the pickle of sb3_vds < 0.6 read through an allow-list of data types."""
+    if path.endswith(".json"):
+        with open(path) as file:
+            return from_json_data(json.load(file))
     with open(path, "rb") as file:
-        return pickle.load(file)
+        return load_legacy_pickle(file)
 
 
 def summarize_run(
@@ -246,6 +263,8 @@ def save_final_model(run_dir: RunDirectory, model: BaseAlgorithm, curriculum: Cu
     """
     path = run_dir.file(FINAL_MODEL_FILE)
     tmp = run_dir.file(FINAL_MODEL_TMP_FILE)
+    if os.path.lexists(tmp):
+        os.unlink(tmp)  # SB3's save opens the path as it is: never through a link planted there
     model.save(tmp)
     if curriculum is not None:
         curriculum.save(tmp)

@@ -29,7 +29,9 @@ _OLD_CONFIG_NAMES = {"paper": "original-her"}
 def build_parser() -> argparse.ArgumentParser:
     """The CLI's arguments (``None`` defaults are filled in by :func:`complete_args`)."""
     parser = CommandLineParser(prog="python -m sb3_vds.train", description=DESCRIPTION)
-    parser.add_argument("--env", default="MazeA-v0", help="any registered goal env id (sb3_vds's mazes, Fetch, Hand, ...)")
+    parser.add_argument(
+        "--env", default=None, help="any registered goal env id (sb3_vds's mazes, Fetch, Hand, ...); default MazeA-v0"
+    )
     parser.add_argument("--gym-packages", nargs="+", default=[], metavar="MODULE", help="modules to import that register envs")
     parser.add_argument("--algo", default=None, choices=ALGORITHMS, help="default: ddpg")
     parser.add_argument(
@@ -48,7 +50,10 @@ def build_parser() -> argparse.ArgumentParser:
         "settings; sb3: plain SB3",
     )
     parser.add_argument(
-        "--timesteps", type=positive_int, default=None, help="env steps (default: per env, presets.ENV_DEFAULTS)"
+        "--timesteps",
+        type=positive_int,
+        default=None,
+        help="env steps (default: per env, presets.ENV_DEFAULTS; a resume: the run's, or a new budget to train to)",
     )
     parser.add_argument("--seed", type=non_negative_int, default=None, help="default: 0")
     parser.add_argument(
@@ -124,10 +129,12 @@ def build_parser() -> argparse.ArgumentParser:
 _ENSEMBLE_ARGS = tuple((option[2:].replace("-", "_"), name) for name, _, option in ENSEMBLE_OPTIONS)
 #: What a run trains, filled in from the checkpoint on ``--resume`` when left out, refused when it differs.
 RUN_DEFINING_OPTIONS = (
-    *("algo", "curriculum", "no_her", "config", "seed", "tau", "ensemble_preset", "n_envs", "eval_episodes", "eval_envs"),
+    *("env", "algo", "curriculum", "no_her", "config", "seed", "tau", "ensemble_preset", "n_envs"),
+    *("eval_episodes", "eval_envs"),
     *(arg for arg, _ in _ENSEMBLE_ARGS),
 )
 _NEW_RUN_DEFAULTS: dict[str, Any] = {
+    "env": "MazeA-v0",
     "algo": "ddpg",
     "curriculum": "vds",
     "no_her": False,
@@ -199,7 +206,8 @@ def complete_args(args: argparse.Namespace, saved: dict[str, Any] | None) -> Non
                 )
             if value is None and name in saved:
                 setattr(args, name, saved[name])
-        for name in ("eval_freq", "checkpoint_freq"):  # the run's schedule unless changed now
+        # The run's budget and schedules unless changed now (a larger budget trains a finished run on).
+        for name in ("timesteps", "eval_freq", "checkpoint_freq"):
             if getattr(args, name) is None and saved.get(name) is not None:
                 setattr(args, name, saved[name])
     for name, default in _NEW_RUN_DEFAULTS.items():
@@ -207,6 +215,51 @@ def complete_args(args: argparse.Namespace, saved: dict[str, Any] | None) -> Non
             setattr(args, name, default)
     if args.n_envs is None:
         args.n_envs = paper_n_envs(args.algo)
+
+
+def check_recorded_options(config: Any, path: str, parser: argparse.ArgumentParser | None = None) -> dict[str, Any]:
+    """Refuse a recorded configuration (``run.json``, a checkpoint's ``meta.json``) whose options do not have the
+    types the CLI gives them, naming the file and the key, before a resume acts on it.
+
+    :param config: the parsed configuration
+    :param path: its file, for the message
+    :param parser: the CLI's parser (default: :func:`build_parser`)
+    :return: the configuration
+    """
+    if not isinstance(config, dict):
+        raise UsageError(f"{path}: a run configuration is a JSON object, got {type(config).__name__}: {_REPAIR}")
+    for action in (parser or build_parser())._actions:
+        value = config.get(action.dest)
+        if value is None or action.dest == "help":
+            continue
+        kind = _option_type(action)
+        items = value if action.nargs in ("+", "*") and isinstance(value, list) else [value]
+        if action.nargs in ("+", "*") and not isinstance(value, list):
+            raise UsageError(f"{path}: its {action.dest!r} is {value!r}, not a list: {_REPAIR}")
+        for item in items:
+            wrong = not isinstance(item, kind) or (isinstance(item, bool) and kind is not bool)
+            if wrong or (action.choices is not None and item not in action.choices and action.dest != "config"):
+                expected = (
+                    f"one of {sorted(map(str, action.choices))}" if action.choices else _KIND_NAMES.get(kind, "a string")
+                )
+                raise UsageError(f"{path}: its {action.dest!r} is {value!r}, not {expected}: {_REPAIR}")
+    return config
+
+
+_REPAIR = "the file was edited or damaged; restore it, or pass --overwrite to start the run again"
+
+
+_KIND_NAMES: dict[Any, str] = {bool: "true or false", int: "an integer", (int, float): "a number"}
+
+
+def _option_type(action: argparse.Action) -> Any:
+    if action.nargs == 0 or isinstance(action.default, bool):
+        return bool
+    if action.type is float:
+        return (int, float)  # JSON writes 1.0 as 1.0, a user may write 1
+    if action.type is not None and action.type is not str:
+        return int
+    return str
 
 
 def method_from_args(args: argparse.Namespace) -> Method:

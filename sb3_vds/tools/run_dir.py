@@ -8,21 +8,27 @@ A run directory (``python -m sb3_vds.train --log-dir DIR``) holds::
     run.json          the run's configuration, written when it starts (before any result)
     final_model.zip   the final model, with the curriculum's state
     heatmaps/         the mazes' frontier heatmaps (--heatmap-freq)
-    checkpoint/       model.zip, replay_buffer.pkl, chosen_goals.npy, random_state.pkl, meta.json
+    checkpoint/       model.zip, replay_buffer.pkl, chosen_goals.npy, random_state.json, meta.json
     events.out.tfevents.*  TensorBoard's log (--tensorboard), one file per start or resume
+    run.lock          held (an OS file lock) by the process that trains the run, with its pid
 
 Every file but TensorBoard's (appended to; its reader skips a record cut short) is written to a temporary file,
-fsynced and renamed over the old one, so a process killed at any instant leaves the old or the new version. A
-checkpoint is written into ``checkpoint.tmp/`` and swapped in by two renames; it counts as complete only when
-its ``meta.json`` parses and every file that meta.json lists is there with the size it records.
+fsynced and renamed over the old one, so a process killed at any instant leaves the old or the new version; a
+temporary file is always created anew, so that a link planted under its name is never followed. A checkpoint
+is written into ``checkpoint.tmp/`` and swapped in by two renames; it counts as complete only when its
+``meta.json`` parses and every file that meta.json lists is there with the size it records, and a resume
+also checks each file's SHA-256 digest. ``--overwrite`` removes only the files named here.
 """
 
 from __future__ import annotations
 
 import csv
+import errno
+import hashlib
 import io
 import json
 import os
+import re
 import shutil
 from collections.abc import Callable, Iterable, Mapping
 from typing import IO, Any
@@ -42,13 +48,28 @@ RUN_FILE = "run.json"
 MODEL_FILE = "model.zip"
 REPLAY_BUFFER_FILE = "replay_buffer.pkl"
 CHOSEN_GOALS_FILE = "chosen_goals.npy"
-RANDOM_STATE_FILE = "random_state.pkl"
+RANDOM_STATE_FILE = "random_state.json"
+#: The random streams as sb3_vds < 0.6 wrote them (a pickle: read only through an allow-list of data types).
+LEGACY_RANDOM_STATE_FILE = "random_state.pkl"
 META_FILE = "meta.json"
+#: Every name a checkpoint directory may hold (the temporary files of its atomic writes included).
+CHECKPOINT_FILES = (MODEL_FILE, REPLAY_BUFFER_FILE, CHOSEN_GOALS_FILE, RANDOM_STATE_FILE, LEGACY_RANDOM_STATE_FILE, META_FILE)
+#: The lock file: held by the process that trains the run (see :class:`RunLock`).
+LOCK_FILE = "run.lock"
 
-#: How TensorBoard's event files are named; ``--overwrite`` removes them too (else TensorBoard shows both runs).
-TENSORBOARD_PREFIX = "events.out.tfevents."
-#: What a run writes into its directory (``--overwrite`` removes them first).
-RUN_OUTPUTS = (EVALUATIONS_FILE, PROGRESS_FILE, SUMMARY_FILE, FINAL_MODEL_FILE, HEATMAPS_DIR, CHECKPOINT_DIR, RUN_FILE)
+#: How TensorBoard's event files are named (``events.out.tfevents.<time>.<host>.<pid>.<n>``); ``--overwrite``
+#: removes those too (else TensorBoard shows both runs), and only those.
+TENSORBOARD_FILE = re.compile(r"events\.out\.tfevents\.\d+\..+\.\d+\.\d+")
+#: How the heatmaps' files are named (``step_<N>.npz`` and ``.png``).
+HEATMAP_FILE = re.compile(r"step_\d+\.(npz|png)(\.tmp)?")
+#: The files a run writes at the top of its directory (``--overwrite`` removes them, their temporary files too).
+RUN_FILES = (EVALUATIONS_FILE, PROGRESS_FILE, SUMMARY_FILE, FINAL_MODEL_FILE, RUN_FILE)
+#: What a run writes into its directory.
+RUN_OUTPUTS = (*RUN_FILES, HEATMAPS_DIR, CHECKPOINT_DIR)
+#: Write errors that a full disk, a quota or a read-only directory raise: reported in one line, not a traceback.
+WRITE_ERRNOS = frozenset(
+    code for code in (errno.ENOSPC, getattr(errno, "EDQUOT", None), errno.EROFS, errno.EACCES, errno.EFBIG) if code
+)
 
 #: Columns of ``evaluations.csv``.
 EVAL_FIELDS = ("timesteps", "success_rate", "success_rate_all", "mean_return", "wall_seconds")
@@ -97,12 +118,129 @@ def atomic_write(path: str, write: Callable[[IO[Any]], None], binary: bool = Fal
     :param binary: open the temporary file in binary mode
     """
     tmp = f"{path}.tmp"
-    with open(tmp, "wb" if binary else "w", newline=None if binary else "") as file:
-        write(file)
-        file.flush()
-        os.fsync(file.fileno())
-    os.replace(tmp, path)
+    try:
+        with open_new(tmp, binary) as file:
+            write(file)
+            file.flush()
+            os.fsync(file.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        _remove_quietly(tmp)  # a full disk, or a second Ctrl-C: the old version stays, nothing half-written
+        raise
     fsync_dir(os.path.dirname(path))
+
+
+def open_new(path: str, binary: bool = False) -> IO[Any]:
+    """Open a new file at ``path`` for writing; whatever was there (a stale file, a planted link) is removed first,
+    and the file is created exclusively, never through a link."""
+    if os.path.lexists(path):
+        os.unlink(path)  # removes a link itself, never its target
+    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_CLOEXEC", 0)
+    fd = os.open(path, flags, 0o644)
+    return os.fdopen(fd, "wb") if binary else os.fdopen(fd, "w", newline="")
+
+
+def make_fresh_dir(path: str) -> None:
+    """Create the empty directory ``path``, removing what was there (a link is removed, never followed)."""
+    if os.path.islink(path) or os.path.isfile(path):
+        os.unlink(path)
+    elif os.path.isdir(path):
+        shutil.rmtree(path)
+    os.mkdir(path)
+
+
+def _remove_quietly(path: str) -> None:
+    try:
+        if os.path.lexists(path):
+            os.unlink(path)
+    except OSError:
+        pass
+
+
+def file_digest(path: str) -> str:
+    """The SHA-256 digest of a file, in hex."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as file:
+        for block in iter(lambda: file.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def write_error_message(error: OSError, needed: int | None = None) -> str:
+    """One line for a write that a full disk, a quota or a read-only directory refused: the path, the bytes
+    needed where known, the space left, and what to do."""
+    path = error.filename or "?"
+    reason = error.strerror or type(error).__name__
+    text = f"cannot write {path}: {reason}"
+    directory = os.path.dirname(os.path.abspath(path))
+    while directory and not os.path.isdir(directory):
+        directory = os.path.dirname(directory)
+    try:
+        usage = shutil.disk_usage(directory)
+        free = f"{usage.free / 1e6:.1f} MB free on that disk"
+    except OSError:
+        free = ""
+    if needed is not None:
+        text += f" (it needs about {needed / 1e6:.1f} MB{', ' + free if free else ''})"
+    elif free:
+        text += f" ({free})"
+    if error.errno in (errno.EROFS, errno.EACCES):
+        return f"{text}: make the directory writable or pass another --log-dir; nothing partial was left behind."
+    return f"{text}: free space (or pass another --log-dir), then --resume; nothing partial was left behind."
+
+
+class RunLock:
+    """An OS file lock on a run directory (``run.lock``), held for a run's life: one process trains a run at a time.
+
+    ``flock`` on Linux and macOS: the lock goes with the process, so a killed run never leaves it held. The file
+    keeps the holder's pid for the message of a second process. Elsewhere (Windows) no lock is taken.
+
+    :param path: the run directory
+    """
+
+    def __init__(self, path: str) -> None:
+        self.path = os.path.join(path, LOCK_FILE)
+        self._fd: int | None = None
+
+    def acquire(self) -> None:
+        """Take the lock, or raise a ValueError naming the process that holds it."""
+        try:
+            import fcntl
+        except ImportError:  # pragma: no cover (Windows)
+            return
+        flags = os.O_RDWR | os.O_CREAT | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_CLOEXEC", 0)
+        try:
+            fd = os.open(self.path, flags, 0o644)
+        except OSError as error:
+            if error.errno == errno.ELOOP:
+                raise ValueError(f"{self.path} is a link: remove it (sb3_vds's lock file is a plain file).") from None
+            raise
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 64, 0).decode(errors="replace").strip() or "another process"
+            os.close(fd)
+            pid = f"process {holder}" if holder.isdigit() else holder
+            raise ValueError(
+                f"{os.path.dirname(self.path)} is in use by {pid} (it holds {LOCK_FILE}): wait for it to finish or stop "
+                f"it{f' (kill -TERM {holder})' if holder.isdigit() else ''}, or pass another --log-dir."
+            ) from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        self._fd = fd
+
+    def release(self) -> None:
+        """Release the lock (the file stays; the next run takes it again)."""
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
+
+    def __enter__(self) -> RunLock:
+        self.acquire()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.release()
 
 
 def atomic_write_json(path: str, data: Any) -> None:
@@ -124,6 +262,32 @@ def read_json(path: str, what: str) -> Any:
         raise ValueError(
             f"{path} ({what}) is not valid JSON ({error.msg} at line {error.lineno}): the file is damaged."
         ) from None
+
+
+#: A checkpoint's ``meta.json``: the keys a resume reads and their types (``counters`` is absent before 0.5.3).
+META_FIELDS: dict[str, type | tuple[type, ...]] = {"timesteps": int, "wall_seconds": (int, float), "config": dict}
+
+
+def check_checkpoint_meta(meta: Any, path: str) -> dict[str, Any]:
+    """Refuse a checkpoint's metadata whose keys lack or have the wrong types, naming the file and the key.
+
+    :param meta: the parsed ``meta.json``
+    :param path: its file, for the message
+    :return: the metadata
+    """
+    fix = "the file was edited or damaged; restore it, or pass --overwrite to start the run again"
+    if not isinstance(meta, dict):
+        raise ValueError(f"{path}: a checkpoint's metadata is a JSON object, got {type(meta).__name__}: {fix}.")
+    for key, kind in META_FIELDS.items():
+        if not isinstance(meta.get(key), kind) or isinstance(meta.get(key), bool):
+            raise ValueError(f"{path}: its {key!r} is {meta.get(key)!r}, not a {_type_name(kind)}: {fix}.")
+    counters = meta.get("counters")
+    if counters is not None and (
+        not isinstance(counters, dict)
+        or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in counters.values())
+    ):
+        raise ValueError(f"{path}: its 'counters' are {counters!r}, not numbers by name: {fix}.")
+    return meta
 
 
 def fsync_file(path: str) -> None:
@@ -229,23 +393,47 @@ class RunDirectory:
             raise ValueError(f"--log-dir {self.path} is a file, not a directory: pass a directory for the run.")
         os.makedirs(self.path, exist_ok=True)
 
+    def lock(self) -> RunLock:
+        """The directory's lock, to hold in a ``with`` block for the run's life (see :class:`RunLock`)."""
+        return RunLock(self.path)
+
     def holds_results(self) -> bool:
         """Whether the directory holds anything a run writes."""
         return any(os.path.exists(self.file(name)) for name in RUN_OUTPUTS) or self.complete_checkpoint() is not None
 
     def clear(self) -> None:
-        """Remove everything a run writes (``--overwrite``)."""
+        """Remove the files a run writes (``--overwrite``), and only those: a checkpoint directory that holds
+        other files is refused before anything is removed (its swap would delete them later); other files in
+        ``heatmaps/`` and the directory itself stay."""
         os.makedirs(self.path, exist_ok=True)
-        for name in os.listdir(self.path):
-            if name.startswith(TENSORBOARD_PREFIX) or name == FINAL_MODEL_TMP_FILE:
-                os.remove(self.file(name))
-        for name in RUN_OUTPUTS:
-            path = self.file(name)
-            for candidate in (path, f"{path}.tmp", f"{path}.old"):
-                if os.path.isdir(candidate):
-                    shutil.rmtree(candidate)
-                elif os.path.exists(candidate):
-                    os.remove(candidate)
+        checkpoints = [self.file(f"{CHECKPOINT_DIR}{suffix}") for suffix in ("", ".tmp", ".old")]
+        foreign = []
+        for directory in checkpoints:
+            if os.path.isdir(directory) and not os.path.islink(directory):
+                own = {*CHECKPOINT_FILES, *(f"{name}.tmp" for name in CHECKPOINT_FILES)}
+                foreign += [os.path.join(directory, name) for name in sorted(os.listdir(directory)) if name not in own]
+        if foreign:
+            raise ValueError(
+                f"{', '.join(foreign)}: not written by sb3_vds, in the run's checkpoint directory, which --overwrite "
+                "replaces: move it out of the run directory first."
+            )
+        names = [*RUN_FILES, FINAL_MODEL_TMP_FILE, *(f"{name}.tmp" for name in RUN_FILES)]
+        names += [name for name in os.listdir(self.path) if TENSORBOARD_FILE.fullmatch(name)]
+        for name in names:
+            if os.path.lexists(self.file(name)):
+                os.unlink(self.file(name))
+        for directory in checkpoints:
+            if os.path.islink(directory):
+                os.unlink(directory)
+            elif os.path.isdir(directory):
+                shutil.rmtree(directory)
+        heatmaps = self.file(HEATMAPS_DIR)
+        if os.path.isdir(heatmaps) and not os.path.islink(heatmaps):
+            for name in os.listdir(heatmaps):
+                if HEATMAP_FILE.fullmatch(name):
+                    os.unlink(os.path.join(heatmaps, name))
+            if not os.listdir(heatmaps):
+                os.rmdir(heatmaps)
 
     def write_run_config(self, config: dict[str, Any]) -> None:
         """Record a new run's configuration before it writes any result (``run.json``)."""
@@ -269,22 +457,42 @@ class RunDirectory:
 
     # Checkpoints -------------------------------------------------------------------------------------
 
-    def write_checkpoint(self, write_files: Callable[[str], Iterable[str]], meta: dict[str, Any]) -> None:
+    def write_checkpoint(
+        self, write_files: Callable[[str], Iterable[str]], meta: dict[str, Any], size_hint: int | None = None
+    ) -> None:
         """Write a checkpoint and swap it in for the previous one.
+
+        A write that a full disk or a read-only directory refuses removes ``checkpoint.tmp/`` (the previous
+        checkpoint stays) and raises a :class:`CheckpointWriteError` with one line naming the path and the bytes needed.
 
         :param write_files: writes the checkpoint's files into the directory it is given and returns their names
         :param meta: the checkpoint's metadata (``timesteps``, ``wall_seconds``, ``counters``, ``config``)
+        :param size_hint: about how many bytes the checkpoint takes (for the message of a full disk)
         """
         target = self.checkpoint
         tmp, old = f"{target}.tmp", f"{target}.old"
-        shutil.rmtree(tmp, ignore_errors=True)
-        os.makedirs(tmp)
-        names = list(write_files(tmp))
-        for name in names:
-            fsync_file(os.path.join(tmp, name))
-        sizes = {name: os.path.getsize(os.path.join(tmp, name)) for name in names}
-        # meta.json comes last and lists every file: its presence and the sizes make the checkpoint complete.
-        atomic_write_json(os.path.join(tmp, META_FILE), {**meta, "files": sizes})
+        try:
+            make_fresh_dir(tmp)
+            names = list(write_files(tmp))
+            for name in names:
+                fsync_file(os.path.join(tmp, name))
+            files = {
+                name: {"bytes": os.path.getsize(os.path.join(tmp, name)), "sha256": file_digest(os.path.join(tmp, name))}
+                for name in names
+            }
+            # meta.json comes last and lists every file: its presence and the sizes make the checkpoint complete.
+            atomic_write_json(os.path.join(tmp, META_FILE), {**meta, "files": files})
+        except OSError as error:
+            shutil.rmtree(tmp, ignore_errors=True)
+            if error.errno in WRITE_ERRNOS:
+                previous = self.checkpoint_bytes(target)
+                raise CheckpointWriteError(write_error_message(error, max(previous or 0, size_hint or 0) or None)) from error
+            raise
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+        if os.path.islink(old):
+            os.unlink(old)
         shutil.rmtree(old, ignore_errors=True)
         if os.path.exists(target):
             os.rename(target, old)
@@ -293,8 +501,25 @@ class RunDirectory:
         shutil.rmtree(old, ignore_errors=True)
 
     @staticmethod
-    def checkpoint_problem(directory: str) -> str | None:
-        """Why ``directory`` is not a complete checkpoint, or None when it is."""
+    def checkpoint_bytes(directory: str) -> int | None:
+        """The bytes of a complete checkpoint's files as its ``meta.json`` records them (None: none there)."""
+        try:
+            with open(os.path.join(directory, META_FILE)) as file:
+                files = json.load(file)["files"]
+            return sum(entry["bytes"] if isinstance(entry, dict) else int(entry) for entry in files.values())
+        except (OSError, ValueError, KeyError, TypeError, AttributeError):
+            return None
+
+    @staticmethod
+    def checkpoint_problem(directory: str, digests: bool = False) -> str | None:
+        """Why ``directory`` is not a complete checkpoint, or None when it is.
+
+        :param directory: a checkpoint directory
+        :param digests: also check each file's SHA-256 against the one recorded (a resume does; checkpoints of
+            sb3_vds < 0.6 record sizes only)
+        """
+        if os.path.islink(directory):
+            return "it is a link"
         meta_path = os.path.join(directory, META_FILE)
         if not os.path.exists(meta_path):
             return f"it has no {META_FILE}"
@@ -306,12 +531,19 @@ class RunDirectory:
         files = meta.get("files") if isinstance(meta, dict) else None
         if not isinstance(files, dict):
             return f"its {META_FILE} lists no files (written by sb3_vds < 0.5)"
-        for name, size in files.items():
+        for name, entry in files.items():
+            size, digest = (entry.get("bytes"), entry.get("sha256")) if isinstance(entry, dict) else (entry, None)
             path = os.path.join(directory, name)
-            if not os.path.exists(path):
-                return f"{name} is missing"
+            if not isinstance(name, str) or os.path.basename(name) != name or name not in CHECKPOINT_FILES:
+                return f"its {META_FILE} lists {name!r}, not a checkpoint file"
+            if not isinstance(size, int) or isinstance(size, bool):
+                return f"its {META_FILE} records {size!r} bytes for {name}"
+            if os.path.islink(path) or not os.path.isfile(path):
+                return f"{name} is missing" if not os.path.lexists(path) else f"{name} is not a plain file"
             if os.path.getsize(path) != size:
                 return f"{name} has {os.path.getsize(path)} bytes, not the {size} it was written with"
+            if digests and digest is not None and file_digest(path) != digest:
+                return f"{name} does not match the SHA-256 digest its {META_FILE} records (it changed after the write)"
         return None
 
     def complete_checkpoint(self) -> str | None:
@@ -393,6 +625,10 @@ class RunDirectory:
         """The run's ``summary.json``, checked against :data:`SUMMARY_FIELDS`."""
         path = self.file(SUMMARY_FILE)
         return check_summary(read_json(path, "a run summary"), path)
+
+
+class CheckpointWriteError(OSError):
+    """A checkpoint that a full disk, a quota or a read-only directory refused; its message is one line."""
 
 
 def _csv_value(key: str, value: Any) -> Any:

@@ -12,8 +12,11 @@ import argparse
 import importlib
 import json
 import os
+import shlex
+import signal
 import sys
 import traceback
+import uuid
 from collections.abc import Sequence
 from typing import Any
 
@@ -44,10 +47,24 @@ from sb3_vds.tools.options import (
     UsageError,
     build_parser,
     check_args,
+    check_recorded_options,
     complete_args,
     method_from_args,
 )
-from sb3_vds.tools.run_dir import HEATMAPS_DIR, RunDirectory
+from sb3_vds.tools.run_dir import (
+    FINAL_MODEL_FILE,
+    HEATMAPS_DIR,
+    META_FILE,
+    RUN_FILE,
+    SUMMARY_FILE,
+    WRITE_ERRNOS,
+    CheckpointWriteError,
+    RunDirectory,
+    check_checkpoint_meta,
+    read_json,
+    write_error_message,
+)
+from sb3_vds.tools.stopping import RunStopped, StopOnSignals
 
 #: The CLI's public names; those of its options live in :mod:`sb3_vds.tools.options` (re-exported here).
 __all__ = [
@@ -64,16 +81,26 @@ __all__ = [
 
 def _prepare(args: argparse.Namespace, run_dir: RunDirectory) -> tuple[dict[str, Any] | None, dict[str, Any] | None]:
     """The checkpoint's metadata to resume from (None: a new run) and the configuration the run was started
-    with (None: none recorded); never lets a new run delete an old one."""
-    run_dir.prepare()
+    with (None: none recorded); never lets a new run delete an old one, and checks every recorded file it acts
+    on before it removes anything."""
     if args.resume:
         run_dir.recover_checkpoint()
         meta = run_dir.read_checkpoint_meta()
         if meta is not None:
-            return meta, meta.get("config") or {}
+            problem = run_dir.checkpoint_problem(run_dir.checkpoint, digests=True)
+            if problem is not None:
+                raise UsageError(
+                    f"--resume: {run_dir.checkpoint} {problem}: restore the checkpoint, or pass --overwrite to start again."
+                )
+            meta_path = run_dir.checkpoint_file(META_FILE)
+            check_checkpoint_meta(meta, meta_path)
+            saved = check_recorded_options(meta.get("config") or {}, meta_path)
+            _check_same_run(run_dir, saved)
+            return meta, saved
         damaged = run_dir.damaged_checkpoint()
         started = None if damaged is not None else run_dir.unfinished_start()
         if started is not None:
+            started = check_recorded_options(started, run_dir.file(RUN_FILE))
             print(
                 f"--resume: {run_dir.path} stopped before its first checkpoint was complete: training it again from "
                 "step 0 (same seed, so the same evaluation rows).",
@@ -100,8 +127,32 @@ def _prepare(args: argparse.Namespace, run_dir: RunDirectory) -> tuple[dict[str,
     return None, None
 
 
+def _check_same_run(run_dir: RunDirectory, saved: dict[str, Any]) -> None:
+    """Refuse a checkpoint that another run wrote (a ``checkpoint/`` copied in): its record is not the directory's."""
+    path = run_dir.file(RUN_FILE)
+    if not os.path.exists(path):
+        return  # the checkpoint is the run's only record
+    started = check_recorded_options(read_json(path, "the run's configuration"), path)
+    if started.get("run_id") is not None or saved.get("run_id") is not None:
+        if started.get("run_id") == saved.get("run_id"):
+            return
+        differs = f"run {saved.get('run_id')}, not {started.get('run_id')}"
+    else:  # runs of sb3_vds < 0.6 have no id: their recorded options must agree
+        keys = [key for key in (*RUN_DEFINING_OPTIONS, "timesteps") if started.get(key) != saved.get(key)]
+        if not keys:
+            return
+        differs = ", ".join(f"{key} {saved.get(key)!r} (run.json: {started.get(key)!r})" for key in keys)
+    raise UsageError(
+        f"--resume: {run_dir.checkpoint} was written by another run than the one {path} records ({differs}): "
+        "put back the run's own checkpoint, or train that run in a directory of its own."
+    )
+
+
 def run(args: argparse.Namespace) -> dict[str, Any]:
     """Train (or resume) one run as described by ``args``; return its summary (also in ``summary.json``).
+
+    The run directory is locked for the run's life (:class:`~sb3_vds.tools.run_dir.RunLock`); SIGINT and SIGTERM
+    stop it with a checkpoint (:mod:`sb3_vds.tools.stopping`, raising :class:`~sb3_vds.tools.stopping.RunStopped`).
 
     :param args: the parsed arguments of :func:`build_parser`
     :return: the run's summary
@@ -115,6 +166,21 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             ) from None
     check_args(args)
     th.set_num_threads(args.torch_threads)
+    if args.log_dir is None:
+        # The default directory names the new-run defaults; on a copy, so that a resume there still fills the
+        # options left out from its checkpoint (not from these defaults, which may differ: --n-envs).
+        named = argparse.Namespace(**vars(args))
+        complete_args(named, None)
+        args.log_dir = os.path.join("runs", f"{named.env}_{format_method(method_from_args(named))}_s{named.seed}")
+    run_dir = RunDirectory(args.log_dir)
+    run_dir.prepare()
+    with run_dir.lock(), StopOnSignals() as signals:
+        return _train(args, run_dir, signals)
+
+
+def _train(args: argparse.Namespace, run_dir: RunDirectory, signals: StopOnSignals) -> dict[str, Any]:
+    meta, saved = _prepare(args, run_dir)
+    complete_args(args, saved)
     ensure_env_registered(args.env)
     if args.heatmap_freq > 0:
         probe = gym.make(args.env)
@@ -131,24 +197,44 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             f"{args.env}: T = {defaults.max_episode_steps} (its spec's time limit), {defaults.timesteps} steps by default",
             flush=True,
         )
-    if args.log_dir is None:
-        # The default directory names the new-run defaults; on a copy, so that a resume there still fills the
-        # options left out from its checkpoint (not from these defaults, which may differ: --n-envs).
-        named = argparse.Namespace(**vars(args))
-        complete_args(named, None)
-        args.log_dir = os.path.join("runs", f"{args.env}_{format_method(method_from_args(named))}_s{named.seed}")
-    run_dir = RunDirectory(args.log_dir)
-    meta, saved = _prepare(args, run_dir)
-    complete_args(args, saved)
     method = method_from_args(args)
-    total = args.timesteps if args.timesteps is not None else defaults.timesteps
-    eval_freq = args.eval_freq if args.eval_freq is not None else defaults.eval_freq
-    config = {**vars(args), "method": format_method(method)}
+    # The budget and the evaluation schedule are recorded as resolved: a resume that leaves them out keeps them.
+    args.timesteps = total = args.timesteps if args.timesteps is not None else defaults.timesteps
+    args.eval_freq = eval_freq = args.eval_freq if args.eval_freq is not None else defaults.eval_freq
+    run_id = (saved or {}).get("run_id") or uuid.uuid4().hex
+    config = {**vars(args), "method": format_method(method), "run_id": run_id}
     if meta is None:
         run_dir.write_run_config(config)
+    else:
+        done = int(meta["timesteps"])
+        finished = os.path.exists(run_dir.file(SUMMARY_FILE)) and os.path.exists(run_dir.file(FINAL_MODEL_FILE))
+        if total <= done and finished:  # (SB3 trains whole rollouts: a finished run may stand past its budget)
+            if args.verbose:
+                print(f"{run_dir.path} is finished at its budget, {done} steps: pass --timesteps to train it on.", flush=True)
+            return run_dir.read_summary()
 
     env = make_train_env(args.env, args.n_envs, args.seed, args.vec_env)
     eval_env = make_eval_env(args.env, min(args.eval_envs, args.eval_episodes), args.seed)
+    try:
+        return _learn(args, run_dir, signals, meta, method, config, env, eval_env, total, eval_freq, defaults)
+    finally:
+        env.close()
+        eval_env.close()
+
+
+def _learn(
+    args: argparse.Namespace,
+    run_dir: RunDirectory,
+    signals: StopOnSignals,
+    meta: dict[str, Any] | None,
+    method: Any,
+    config: dict[str, Any],
+    env: Any,
+    eval_env: Any,
+    total: int,
+    eval_freq: int,
+    defaults: Any,
+) -> dict[str, Any]:
     if meta is not None:
         parts: RunParts = restore_run(run_dir, meta, method, env, eval_env, args.buffer_size)
         if args.verbose:
@@ -156,6 +242,16 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     else:
         parts = build_run(method, env, args.env, args.seed, defaults.max_episode_steps, args.buffer_size)
     model = parts.model
+    summary_path = run_dir.file(SUMMARY_FILE)
+    if meta is not None and total > model.num_timesteps and os.path.exists(summary_path):
+        # A finished run trained further: its summary described the shorter run; the new one replaces it.
+        os.remove(summary_path)
+        print(
+            f"--timesteps {total}: training the finished run in {run_dir.path} on from {model.num_timesteps} steps; "
+            "its summary.json and final_model.zip are written again at the end.",
+            file=sys.stderr,
+            flush=True,
+        )
     formats = ["csv"] + (["tensorboard"] if args.tensorboard else [])
     model.set_logger(make_logger(run_dir.path, formats, None if meta is None else int(meta["timesteps"])))
     eval_cb = parts.eval_callback(
@@ -165,6 +261,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         n_eval_episodes=args.eval_episodes,
         checkpoint_freq=args.checkpoint_freq if args.checkpoint_freq is not None else eval_freq,
         run_config=config,
+        stop_requested=signals.requested,
         verbose=int(args.verbose > 0),
     )
     if isinstance(parts.curriculum, VDSCallback) and args.background_updates != "auto":
@@ -191,14 +288,18 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             progress_bar=args.progress_bar,
             log_interval=10,
         )
+        if eval_cb.stopped:
+            assert signals.received is not None
+            raise RunStopped(
+                signals.received,
+                f"{signal.Signals(signals.received).name}: stopped at {eval_cb.checkpointed_at} steps with a checkpoint; "
+                f"continue with: python -m sb3_vds.train --log-dir {shlex.quote(run_dir.path)} --resume",
+            )
         eval_cb.checkpoint()
     else:
         eval_cb.init_callback(model)  # nothing left to train: the checkpoint is already at the budget
     save_final_model(run_dir, model, parts.curriculum)
-    summary = summarize_run(run_dir, method, args.env, args.seed, model, parts, eval_cb, env, sb3_vds.__version__)
-    env.close()
-    eval_env.close()
-    return summary
+    return summarize_run(run_dir, method, args.env, args.seed, model, parts, eval_cb, env, sb3_vds.__version__)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -207,10 +308,23 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         summary = run(args)
+    except RunStopped as stopped:
+        print(stopped, file=sys.stderr, flush=True)
+        return stopped.exit_code
+    except KeyboardInterrupt:  # outside the run's handlers (imports, a library's own prompt)
+        print("interrupted before the run started: nothing was written.", file=sys.stderr, flush=True)
+        return 130
     except (ValueError, TypeError, ImportError, FileNotFoundError, NotADirectoryError, PermissionError) as error:
         if args.debug:
             traceback.print_exc()
         parser.exit(2, f"{parser.prog}: error: {error}\n")
+    except OSError as error:
+        if error.errno not in WRITE_ERRNOS and not isinstance(error, CheckpointWriteError):
+            raise
+        if args.debug:
+            traceback.print_exc()
+        message = str(error) if isinstance(error, CheckpointWriteError) else write_error_message(error)
+        parser.exit(1, f"{parser.prog}: error: {message}\n")
     if args.verbose:
         print(json.dumps(summary, indent=1))
     return 0

@@ -24,6 +24,7 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
+import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.buffers import DictReplayBuffer
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
@@ -261,7 +262,8 @@ class DesiredGoalRecord:
 
     def get_state(self) -> dict[str, Any]:
         """The recorded goals and their count, for a resumed run."""
-        return {"goals": self.goals[: len(self)].copy(), "count": self.count}
+        # A tensor: the saved state is read with torch.load(weights_only=True).
+        return {"goals": th.from_numpy(self.goals[: len(self)].copy()), "count": self.count}
 
     def set_state(self, state: dict[str, Any]) -> None:
         """Restore :meth:`get_state`'s output."""
