@@ -5,7 +5,7 @@ checkpoint every 100) in a fresh directory and kills it with SIGKILL at one inst
 
 ``fsync:<file>:<n>:half``
     at the ``n``-th time the process flushes ``<file>`` to disk (the basename of the file being written:
-    ``model.zip``, ``replay_buffer.pkl``, ``chosen_goals.npy.tmp``, ``random_state.pkl.tmp``, ``meta.json.tmp``
+    ``model.zip``, ``replay_buffer.pkl``, ``chosen_goals.npy.tmp``, ``random_state.json.tmp``, ``meta.json.tmp``
     inside ``checkpoint.tmp/``; ``evaluations.csv.tmp``, ``progress.csv.tmp``, ``summary.json.tmp``,
     ``run.json.tmp``, ``final_model.tmp.zip``), with only the first half of its bytes written: a kill in the
     middle of that write;
@@ -16,23 +16,38 @@ checkpoint every 100) in a fresh directory and kills it with SIGKILL at one inst
 ``time:<fraction>``
     from outside, at that fraction of the uninterrupted run's wall-clock after the process started (a late
     fraction may come after the run finished, under another load than the reference's: then the trial says
-    ``killed=False`` and proves nothing).
+    ``killed=False`` and proves nothing);
+``sigint:<instant>``, ``sigterm:<instant>``
+    SIGINT or SIGTERM instead of SIGKILL, at one of the instants above or ``eval:<n>`` (when the ``n``-th
+    evaluation starts); the run must stop by itself with 130 or 143 after writing a checkpoint
+    (``sigint2:<instant>``: two SIGINTs, the second aborting at once);
+``oserror:<errno name>:<file>:<n>``
+    the ``n``-th flush of ``<file>`` fails as a full disk (``ENOSPC``) or a read-only directory (``EROFS``)
+    makes it fail, half of it written: the run must exit 1 with one line and leave no partial checkpoint;
+``concurrent:<fraction>``
+    a ``--resume`` of the same directory started at that fraction of the run: it must be refused (the run's
+    lock) while the run finishes untouched.
 
 Then ``--resume`` runs (with no injected fault) until the command succeeds, and the trial checks that the
 evaluation rows are the uninterrupted run's set (every 100 steps, each exactly once), that the rows the
 checkpoint covered are kept byte for byte, that ``progress.csv`` logs the uninterrupted run's steps (each
 dump once), that ``summary.json`` covers the whole budget and that ``final_model.zip`` loads with its
 curriculum. (The values after a resume are not bit-identical to the uninterrupted run's: the resumed process
-resets its envs, which draws new episode starts.) ``make test`` runs a handful of instants
-(``tests/test_fault_injection.py``); the full set::
+resets its envs, which draws new episode starts.) A signal's trial also checks the run's last line (how to
+resume, at the step of the checkpoint it wrote) and that no traceback was printed; a failed write's, the one
+line and that no ``checkpoint.tmp/`` is left. ``make test`` runs a handful of instants of each set
+(``tests/test_fault_injection.py``); the full sets::
 
-    python -m benchmarks.fault_injection --output benchmarks/results/fault_injection.csv
+    python -m benchmarks.fault_injection --points kill --jobs 2      # benchmarks/results/fault_injection.csv
+    python -m benchmarks.fault_injection --points signals --jobs 2   # benchmarks/results/fault_injection_signals.csv
 """
 
 from __future__ import annotations
 
 import csv
+import errno
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -57,7 +72,7 @@ TRAIN_ARGS = (
     *("--no-progress-bar", "--no-tensorboard", "--verbose", "0"),
 )
 #: Files rewritten by every checkpoint, and the run's other files, as the process flushes them.
-CHECKPOINT_FILES = ("model.zip", "replay_buffer.pkl", "chosen_goals.npy.tmp", "random_state.pkl.tmp", "meta.json.tmp")
+CHECKPOINT_FILES = ("model.zip", "replay_buffer.pkl", "chosen_goals.npy.tmp", "random_state.json.tmp", "meta.json.tmp")
 RUN_FILES = ("evaluations.csv.tmp", "progress.csv.tmp", "summary.json.tmp", "final_model.tmp.zip", "run.json.tmp")
 #: The instants of ``make test``: inside each checkpoint file (the first checkpoint's meta.json included),
 #: inside each CSV write, between the swap's renames, and one kill from outside.
@@ -66,7 +81,7 @@ QUICK_POINTS = (
     "fsync:model.zip:2:half",
     "fsync:replay_buffer.pkl:3:half",
     "fsync:chosen_goals.npy.tmp:2:half",
-    "fsync:random_state.pkl.tmp:4:whole",
+    "fsync:random_state.json.tmp:4:whole",
     "fsync:evaluations.csv.tmp:3:half",
     "fsync:progress.csv.tmp:1:half",
     "fsync:summary.json.tmp:1:half",
@@ -86,13 +101,77 @@ def all_points() -> list[str]:
     return [*checkpoints, *evaluations, *progress, *ends, *swaps, *outside]
 
 
+#: Signals inside an evaluation, inside checkpoint writes (the first one's metadata included), inside a CSV write,
+#: between a swap's renames and from outside; second SIGINTs; full disks and a read-only directory at checkpoint
+#: files and at a CSV; a concurrent ``--resume``.
+SIGNAL_POINTS = (
+    "sigterm:eval:2",
+    "sigint:eval:3",
+    "sigint:fsync:meta.json.tmp:1:whole",
+    "sigterm:fsync:model.zip:2:whole",
+    "sigint:fsync:replay_buffer.pkl:3:whole",
+    "sigterm:fsync:evaluations.csv.tmp:2:whole",
+    "sigterm:rename:checkpoint.tmp:2",
+    "sigterm:time:0.50",
+    "sigint:time:0.70",
+    "sigint2:eval:2",
+    "sigint2:fsync:model.zip:2:whole",
+    "oserror:ENOSPC:replay_buffer.pkl:1",
+    "oserror:ENOSPC:model.zip:3",
+    "oserror:EROFS:meta.json.tmp:2",
+    "oserror:ENOSPC:evaluations.csv.tmp:2",
+    "concurrent:0.40",
+)
+#: The sets of instants ``--points`` names, and the file each writes.
+POINT_SETS = {
+    "kill": (all_points, "fault_injection.csv"),
+    "signals": (lambda: list(SIGNAL_POINTS), "fault_injection_signals.csv"),
+}
+
+
 # The child: a training process that kills itself at the chosen instant ----------------------------------------
 
 
+#: Exit status of a run stopped by each signal kind, and of one whose write failed.
+SIGNAL_KINDS = {"sigint": (signal.SIGINT, 1, 130), "sigint2": (signal.SIGINT, 2, 130), "sigterm": (signal.SIGTERM, 1, 143)}
+WRITE_FAILED_CODE = 1
+
+
 def _arm(point: str) -> None:
-    """Make this process SIGKILL itself at ``point`` (an ``fsync:...`` or ``rename:...`` instant)."""
+    """Make this process SIGKILL itself at ``point`` (an ``fsync:...`` or ``rename:...`` instant), send itself
+    a signal there (``sigint:...``, ``sigterm:...``) or fail that write (``oserror:...``)."""
+    head, _, instant = point.partition(":")
+    if head in SIGNAL_KINDS:
+        signum, times, _ = SIGNAL_KINDS[head]
+        _arm_instant(instant, lambda: [os.kill(os.getpid(), signum) for _ in range(times)])
+    elif head == "oserror":
+        code, _, instant = instant.partition(":")
+        _arm_instant(f"fsync:{instant}:half", lambda: None, error=getattr(errno, code))
+    else:
+        _arm_instant(point, lambda: os.kill(os.getpid(), signal.SIGKILL))
+
+
+def _arm_instant(point: str, act: Any, error: int | None = None) -> None:
+    """Run ``act()`` at ``point``: inside the ``n``-th flush of a file (``fsync:<file>:<n>[:half|whole]``: after
+    truncating it to half its bytes with ``half``), before the ``n``-th swap of a checkpoint
+    (``rename:checkpoint.tmp:<n>``), or when the ``n``-th evaluation starts (``eval:<n>``); with ``error``,
+    that flush then fails with that errno."""
     kind, name, *rest = point.split(":")
     count = {"n": 0}
+    if kind == "eval":
+        from sb3_vds.tools import eval_checkpoint
+
+        real_evaluate = eval_checkpoint.evaluate_success
+        target = int(name)
+
+        def evaluate(*args: Any, **kwargs: Any) -> Any:
+            count["n"] += 1
+            if count["n"] == target:
+                act()
+            return real_evaluate(*args, **kwargs)
+
+        eval_checkpoint.evaluate_success = evaluate  # type: ignore[assignment]
+        return
     target = int(rest[0])
 
     def reached(path: str) -> bool:
@@ -112,7 +191,9 @@ def _arm(point: str) -> None:
                 if phase == "half":
                     os.truncate(path, os.path.getsize(path) // 2)  # by path: the descriptor may be read-only
                 real_fsync(fd)
-                os.kill(os.getpid(), signal.SIGKILL)
+                if error is not None:
+                    raise OSError(error, os.strerror(error), path)
+                act()
             real_fsync(fd)
 
         os.fsync = fsync
@@ -121,12 +202,12 @@ def _arm(point: str) -> None:
 
         def rename(src: Any, dst: Any, *args: Any, **kwargs: Any) -> None:
             if reached(os.fspath(src)):
-                os.kill(os.getpid(), signal.SIGKILL)
+                act()
             real_rename(src, dst, *args, **kwargs)
 
         os.rename = rename  # type: ignore[assignment]
     else:
-        raise ValueError(f"unknown fault point {point!r}: fsync:FILE:N:half|whole, rename:checkpoint.tmp:N or time:SECONDS")
+        raise ValueError(f"unknown fault point {point!r}: fsync:FILE:N:half|whole, rename:checkpoint.tmp:N, eval:N or time:F")
 
 
 def _child(point: str, argv: Sequence[str]) -> int:
@@ -141,10 +222,12 @@ def _child(point: str, argv: Sequence[str]) -> int:
 
 @dataclass
 class Trial:
-    """One kill and its resumes.
+    """One fault and its resumes.
 
     :param point: the instant
-    :param killed: the process died of SIGKILL (False: it finished before reaching the instant)
+    :param interrupted: the fault took effect: the process died of SIGKILL, stopped on the signal with 130/143, or
+        exited 1 on the failed write (False: it finished before reaching the instant); a concurrent ``--resume``:
+        it was refused
     :param resumes: ``--resume`` commands until the run finished
     :param ok: every check passed
     :param problem: what failed, else ""
@@ -152,7 +235,7 @@ class Trial:
     """
 
     point: str
-    killed: bool
+    interrupted: bool
     resumes: int
     ok: bool
     problem: str
@@ -196,49 +279,114 @@ def reference_run(work: str) -> Reference:
     return Reference(steps, _progress_steps(log_dir), time.perf_counter() - start)
 
 
+def _expected_code(point: str) -> int:
+    head = point.split(":")[0]
+    if head in SIGNAL_KINDS:
+        return SIGNAL_KINDS[head][2]
+    return WRITE_FAILED_CODE if head == "oserror" else -signal.SIGKILL
+
+
+def _start_and_interrupt(point: str, log_dir: str, reference: Reference) -> tuple[int, str]:
+    """Run the command; at ``point``'s instant send the fault (from inside, or from outside for ``time:``)."""
+    head, _, rest = point.partition(":")
+    outside = point if head == "time" else rest if rest.startswith("time:") else None
+    if outside is None:
+        child = [sys.executable, "-m", "benchmarks.fault_injection", "--child", point, "--", *_command(log_dir)[3:]]
+        status = subprocess.run(child, env=_env(), cwd=ROOT, capture_output=True, text=True)
+        return status.returncode, status.stderr
+    signum, times, _ = SIGNAL_KINDS.get(head, (signal.SIGKILL, 1, 0))
+    process = subprocess.Popen(_command(log_dir), env=_env(), cwd=ROOT, stderr=subprocess.PIPE, text=True)
+    try:
+        _, err = process.communicate(timeout=float(outside.split(":")[1]) * reference.seconds)
+    except subprocess.TimeoutExpired:
+        for _ in range(times):
+            process.send_signal(signum)
+            time.sleep(0.2)
+        _, err = process.communicate()
+    return process.returncode, err
+
+
+def _stop_problem(point: str, code: int, err: str, log_dir: str) -> str:
+    """What is wrong with how an interrupted run stopped ('' if nothing): its one line, its checkpoint."""
+    from sb3_vds.tools.run_dir import RunDirectory
+
+    lines = [line for line in err.strip().splitlines() if line.strip()]
+    if "Traceback" in err:
+        return f"exit {code} with a traceback: {lines[-1:]}"
+    head = point.split(":")[0]
+    run_dir = RunDirectory(log_dir)
+    if head in ("sigint", "sigterm"):
+        meta = run_dir.read_checkpoint_meta()
+        name = signal.Signals(SIGNAL_KINDS[head][0]).name
+        expected = f"{name}: stopped at {None if meta is None else meta['timesteps']} steps with a checkpoint; continue with"
+        if not lines or not lines[-1].startswith(expected) or not lines[-1].endswith("--resume"):
+            return f"the last line is {lines[-1:]}, not {expected!r}..."
+    elif head == "sigint2":
+        if not lines or "again: aborting now" not in lines[-1]:
+            return f"the last line is {lines[-1:]}, not the abort's"
+    elif head == "oserror":
+        if len(lines) != 1 or not re.search(r": error: cannot write .*(No space left|Read-only)", lines[0]):
+            return f"stderr is {lines}, not one line naming the file"
+        if os.path.exists(run_dir.checkpoint + ".tmp"):
+            return "checkpoint.tmp/ was left behind"
+    return ""
+
+
 def run_trial(point: str, work: str, reference: Reference) -> Trial:
-    """Kill a run at ``point``, resume it until it finishes, and check it against ``reference``."""
+    """Interrupt a run at ``point``, resume it until it finishes, and check it against ``reference``."""
     from sb3_vds.tools.run_dir import RunDirectory
 
     start = time.perf_counter()
     log_dir = os.path.join(work, point.replace(":", "_"))
     shutil.rmtree(log_dir, ignore_errors=True)
-    if point.startswith("time:"):
-        process = subprocess.Popen(_command(log_dir), env=_env(), cwd=ROOT, stderr=subprocess.DEVNULL)
-        try:
-            process.wait(timeout=float(point.split(":")[1]) * reference.seconds)
-        except subprocess.TimeoutExpired:
-            process.send_signal(signal.SIGKILL)
-            process.wait()
-        code = process.returncode
-    else:
-        child = [sys.executable, "-m", "benchmarks.fault_injection", "--child", point, "--", *_command(log_dir)[3:]]
-        code = subprocess.run(child, env=_env(), cwd=ROOT, capture_output=True, text=True).returncode
-    killed = code == -signal.SIGKILL
+    if point.startswith("concurrent:"):
+        return _concurrent_trial(point, log_dir, reference, start)
+    code, err = _start_and_interrupt(point, log_dir, reference)
+    interrupted = code == _expected_code(point)
+    problem = _stop_problem(point, code, err, log_dir) if interrupted else ""
     before = _rows(os.path.join(log_dir, "evaluations.csv"))
-    meta = RunDirectory(log_dir).read_checkpoint_meta() if killed else None
+    meta = RunDirectory(log_dir).read_checkpoint_meta() if interrupted else None
     covered = [row for row in before if meta is not None and int(row["timesteps"]) <= int(meta["timesteps"])]
-    resumes, problem = 0, ""
-    while killed and resumes < 3:
+    resumes = 0
+    while interrupted and not problem and resumes < 3:
         resumes += 1
         status = subprocess.run(_command(log_dir, "--resume"), env=_env(), cwd=ROOT, capture_output=True, text=True)
         if status.returncode == 0:
             break
         problem = f"--resume exited {status.returncode}: {status.stderr.strip().splitlines()[-1:]}"
     else:
-        if killed:
-            problem = problem or "the run did not finish after 3 resumes"
+        if interrupted and not problem:
+            problem = "the run did not finish after 3 resumes"
+    problem = problem or _check_rows(log_dir, reference, covered)
+    return Trial(point, interrupted, resumes, interrupted and not problem, problem, time.perf_counter() - start)
+
+
+def _check_rows(log_dir: str, reference: Reference, covered: list[dict[str, str]]) -> str:
     after = _rows(os.path.join(log_dir, "evaluations.csv"))
     steps = [int(row["timesteps"]) for row in after]
-    if not problem and steps != reference.eval_steps:
-        problem = f"evaluation rows at {steps}, not {reference.eval_steps}"
-    if not problem and after[: len(covered)] != covered:
-        problem = "rows the checkpoint covered changed"
-    if not problem and _progress_steps(log_dir) != reference.progress_steps:
-        problem = f"progress.csv logs steps {_progress_steps(log_dir)}, not {reference.progress_steps}"
-    if not problem:
-        problem = _check_outputs(log_dir)
-    return Trial(point, killed, resumes, killed and not problem, problem, time.perf_counter() - start)
+    if steps != reference.eval_steps:
+        return f"evaluation rows at {steps}, not {reference.eval_steps}"
+    if after[: len(covered)] != covered:
+        return "rows the checkpoint covered changed"
+    if _progress_steps(log_dir) != reference.progress_steps:
+        return f"progress.csv logs steps {_progress_steps(log_dir)}, not {reference.progress_steps}"
+    return _check_outputs(log_dir)
+
+
+def _concurrent_trial(point: str, log_dir: str, reference: Reference, start: float) -> Trial:
+    """Start a ``--resume`` of the directory while the run trains in it: refused (rc 2, one line naming the
+    run's pid); the run finishes with every row once."""
+    process = subprocess.Popen(_command(log_dir), env=_env(), cwd=ROOT, stderr=subprocess.DEVNULL)
+    time.sleep(float(point.split(":")[1]) * reference.seconds)
+    second = subprocess.run(_command(log_dir, "--resume"), env=_env(), cwd=ROOT, capture_output=True, text=True)
+    code = process.wait()
+    lines = second.stderr.strip().splitlines()
+    refused = second.returncode == 2 and len(lines) == 1 and f"is in use by process {process.pid}" in lines[0]
+    problem = "" if refused else f"the second process exited {second.returncode}: {lines[-1:]}"
+    if not problem and code != 0:
+        problem = f"the run exited {code}"
+    problem = problem or _check_rows(log_dir, reference, [])
+    return Trial(point, refused, 0, refused and not problem, problem, time.perf_counter() - start)
 
 
 def _check_outputs(log_dir: str) -> str:
@@ -250,6 +398,8 @@ def _check_outputs(log_dir: str) -> str:
     from sb3_vds.tools.run_dir import RunDirectory
 
     run_dir = RunDirectory(log_dir)
+    if not os.path.exists(run_dir.file("summary.json")):
+        return "no summary.json"
     if run_dir.read_summary()["timesteps"] != TIMESTEPS:
         return "summary.json's timesteps"
     path = run_dir.file("final_model.zip")
@@ -275,24 +425,28 @@ def write_results(trials: Sequence[Trial], path: str) -> None:
 
     def write(file: Any) -> None:
         writer = csv.writer(file, lineterminator="\n")
-        writer.writerow(["point", "killed", "resumes", "ok", "problem", "seconds"])
+        writer.writerow(["point", "interrupted", "resumes", "ok", "problem", "seconds"])
         for trial in trials:
-            writer.writerow([trial.point, trial.killed, trial.resumes, trial.ok, trial.problem, f"{trial.seconds:.1f}"])
+            writer.writerow([trial.point, trial.interrupted, trial.resumes, trial.ok, trial.problem, f"{trial.seconds:.1f}"])
 
     atomic_write(path, write)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m benchmarks.fault_injection``: every instant of :func:`all_points`, or ``--child`` (internal)."""
+    """``python -m benchmarks.fault_injection [--points kill|signals]``: every instant of :func:`all_points` or
+    :data:`SIGNAL_POINTS`, or ``--child`` (internal)."""
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv[:1] == ["--child"]:
         return _child(argv[1], argv[3:])
     parser = CommandLineParser(prog="python -m benchmarks.fault_injection", description=__doc__.split("\n")[0])
-    parser.add_argument("--output", default=os.path.join(ROOT, "benchmarks", "results", "fault_injection.csv"))
+    parser.add_argument("--points", default="kill", choices=sorted(POINT_SETS), help="SIGKILLs, or signals/writes/locks")
+    parser.add_argument("--output", default=None, help="default: benchmarks/results/<the set's file>")
     parser.add_argument("--limit", type=positive_int, default=None, help="only the first N instants")
     parser.add_argument("--jobs", type=positive_int, default=1, help="trials at a time")
     args = parser.parse_args(argv)
-    points = all_points()[: args.limit]
+    make_points, name = POINT_SETS[args.points]
+    args.output = args.output or os.path.join(ROOT, "benchmarks", "results", name)
+    points = make_points()[: args.limit]
     start = time.perf_counter()
     with tempfile.TemporaryDirectory() as work:
         reference = reference_run(work)
@@ -301,12 +455,13 @@ def main(argv: Sequence[str] | None = None) -> int:
             for trial in pool.map(lambda point: run_trial(point, work, reference), points):
                 trials.append(trial)
                 print(
-                    f"{trial.point}: killed={trial.killed} resumes={trial.resumes} ok={trial.ok} {trial.problem}", flush=True
+                    f"{trial.point}: interrupted={trial.interrupted} resumes={trial.resumes} ok={trial.ok} {trial.problem}",
+                    flush=True,
                 )
                 write_results(trials, args.output)
     ok = sum(trial.ok for trial in trials)
     seconds = time.perf_counter() - start
-    print(f"{ok}/{len(trials)} trials resumed to the uninterrupted run's set of rows in {seconds:.0f} s: {args.output}")
+    print(f"{ok}/{len(trials)} trials ended with the uninterrupted run's set of rows in {seconds:.0f} s: {args.output}")
     return 0 if ok == len(trials) else 1
 
 

@@ -1,16 +1,28 @@
 """SIGKILL a real CLI run inside each checkpoint file's write, inside the CSV writes, between the checkpoint swap's
-renames and from outside; every trial resumes to the uninterrupted run's evaluation rows (benchmarks.fault_injection;
-the 60-instant version's results are committed in benchmarks/results/fault_injection.csv)."""
+renames and from outside; SIGINT and SIGTERM inside an evaluation and inside checkpoint writes, a second SIGINT, a
+full disk and a read-only directory, a concurrent ``--resume``: every trial ends with the uninterrupted run's
+evaluation rows (benchmarks.fault_injection; the full sets' results are committed in benchmarks/results/)."""
 
 from benchmarks.fault_injection import QUICK_POINTS, run_trials
 
+#: The signal set's instants that ``make test`` runs (the full set: SIGNAL_POINTS).
+QUICK_SIGNAL_POINTS = (
+    "sigint:eval:2",
+    "sigterm:fsync:model.zip:2:whole",
+    "sigint2:fsync:replay_buffer.pkl:2:whole",
+    "oserror:ENOSPC:replay_buffer.pkl:1",
+    "oserror:EROFS:meta.json.tmp:2",
+    "concurrent:0.40",
+)
 
-def test_sigkill_at_any_instant_resumes_to_every_row_once(tmp_path):
-    trials = run_trials([*QUICK_POINTS, "time:0.60"], str(tmp_path), jobs=2)
+
+def test_faults_at_any_instant_end_with_every_row_once(tmp_path):
+    # One reference run for both sets.
+    trials = run_trials([*QUICK_POINTS, "time:0.60", *QUICK_SIGNAL_POINTS], str(tmp_path), jobs=2)
     for trial in trials:
-        assert trial.killed, f"{trial.point}: the run ended before the instant"
+        assert trial.interrupted, f"{trial.point}: the run ended before the instant"
         assert trial.ok, f"{trial.point}: {trial.problem}"
-        assert trial.resumes == 1, trial
+        assert trial.resumes == (0 if trial.point.startswith("concurrent") else 1), trial
     # the instants cover every checkpoint file, both CSV files, the summary and the swap
     covered = {trial.point.split(":")[1] for trial in trials}
     assert {"model.zip", "replay_buffer.pkl", "chosen_goals.npy.tmp", "random_state.pkl.tmp", "meta.json.tmp"} <= covered
@@ -25,8 +37,21 @@ def test_the_committed_slow_run_killed_the_run_at_every_instant_and_lost_nothing
 
     rows = read_rows(f"{ROOT}/benchmarks/results/fault_injection.csv")
     assert [row["point"] for row in rows] == all_points()
-    killed = [row for row in rows if row["killed"] == "True"]
+    killed = [row for row in rows if row["interrupted"] == "True"]
     assert len(killed) >= 50 and all(row["ok"] == "True" and row["problem"] == "" for row in killed), rows
     # Only a kill from outside can miss: late in the run, under another load than the reference's, the run may
     # finish first. Every in-process instant was reached.
-    assert all(row["point"].startswith("time:") for row in rows if row["killed"] != "True")
+    assert all(row["point"].startswith("time:") for row in rows if row["interrupted"] != "True")
+
+
+def test_the_committed_signal_run_stopped_the_run_at_every_instant_and_lost_nothing():
+    from conftest import ROOT, read_rows
+
+    from benchmarks.fault_injection import SIGNAL_POINTS
+
+    rows = read_rows(f"{ROOT}/benchmarks/results/fault_injection_signals.csv")
+    assert [row["point"] for row in rows] == list(SIGNAL_POINTS)
+    stopped = [row for row in rows if row["interrupted"] == "True"]
+    assert all(row["ok"] == "True" and row["problem"] == "" for row in stopped), rows
+    assert all(":time:" in row["point"] for row in rows if row["interrupted"] != "True")
+    assert len(stopped) >= len(rows) - 2

@@ -7,13 +7,15 @@ exploration noise and relabelling again from where the run began.
 
 from __future__ import annotations
 
-from typing import Any
+import json
+from typing import IO, Any
 
 import numpy as np
 import torch as th
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.vec_env import VecEnv
 
+from sb3_vds.common.data_files import from_json_data, load_legacy_pickle, to_json_data
 from sb3_vds.curricula.wrapper import find_curriculum
 
 
@@ -77,3 +79,28 @@ def set_random_state(model: BaseAlgorithm, eval_env: VecEnv | None, state: dict[
             generator = np.random.Generator(getattr(np.random, env_state["bit_generator"])())
             generator.bit_generator.state = env_state
             venv.set_attr("np_random", generator, indices=[index])
+
+
+def dump_random_state(state: dict[str, Any], file: IO[str]) -> None:
+    """Write :func:`get_random_state`'s output to an open text file as JSON (data only, see
+    :mod:`sb3_vds.common.data_files`).
+
+    :param state: the streams
+    :param file: the file, opened for writing text
+    """
+    json.dump(to_json_data(state), file)
+
+
+def read_random_state(path: str) -> dict[str, Any]:
+    """The streams :func:`dump_random_state` wrote to ``path``; a ``.pkl`` of sb3_vds < 0.6 is read through an
+    allow-list of data types, so that a crafted file cannot run code.
+
+    :param path: the file
+    :return: the state for :func:`set_random_state`
+    """
+    if path.endswith(".pkl"):
+        with open(path, "rb") as binary:
+            state: dict[str, Any] = load_legacy_pickle(binary)
+            return state
+    with open(path) as file:
+        return dict(from_json_data(json.load(file)))

@@ -323,7 +323,14 @@ class VecGoalCurriculum(VecEnvWrapper):
             obs, rewards, dones, infos = self.venv.step_wait()
         except _WORKER_DIED as error:
             raise _worker_died("step()", self.venv) from error
+        except ValueError as error:
+            # DummyVecEnv stores each env's reward into a float array: a reward that is not one number fails there.
+            if "setting an array element with a sequence" not in str(error):
+                raise
+            raise ValueError(_bad_reward_message(self.venv, "a sequence")) from error
         raise_info_errors(infos, "step()")
+        if np.shape(rewards) != (self.num_envs,):
+            raise ValueError(_bad_reward_message(self.venv, f"shape {np.shape(rewards)[1:]} per env"))
         starting = np.flatnonzero(dones)
         if len(starting) > 0 and self._curriculum.deferred:
             self._deferred = (obs, starting)  # type: ignore[assignment]
@@ -400,6 +407,18 @@ class VecGoalCurriculum(VecEnvWrapper):
         :param state: the saved state
         """
         self._rng.bit_generator.state = state["rng_state"]
+
+
+def _bad_reward_message(venv: VecEnv, got: str) -> str:
+    try:
+        spec = venv.get_attr("spec", indices=[0])[0]
+    except AttributeError:
+        spec = None
+    name = getattr(spec, "id", None) or type(venv.unwrapped).__name__
+    return (
+        f"{name}: step() returned a reward that is not one number ({got}): a goal env's step returns the float "
+        "reward of its one goal (compute_reward's batched form is for HER's relabelling); return float(reward)."
+    )
 
 
 def find_curriculum(env: VecEnv | None, needed_by: str = "VDSCallback") -> VecGoalCurriculum:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import os
 import time
 from collections.abc import Callable
@@ -13,9 +12,8 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_vds.common.buffers import replay_buffer_bytes
-from sb3_vds.common.data_files import to_json_data
 from sb3_vds.common.evaluation import evaluate_success
-from sb3_vds.common.random_state import get_random_state
+from sb3_vds.common.random_state import dump_random_state, get_random_state
 from sb3_vds.curricula.callback import CurriculumCallback
 from sb3_vds.curricula.wrapper import VecGoalCurriculum, find_curriculum
 from sb3_vds.tools.run_dir import (
@@ -180,8 +178,8 @@ class EvalCheckpointCallback(BaseCallback):
             # Chosen goals and time counters cover the whole run, so that a resumed run's summary does too.
             goals = np.array(curriculum.chosen_goals)
             atomic_write(os.path.join(directory, CHOSEN_GOALS_FILE), lambda file: np.save(file, goals), binary=True)
-            state = to_json_data(get_random_state(self.model, self.eval_env))
-            atomic_write(os.path.join(directory, RANDOM_STATE_FILE), lambda file: json.dump(state, file))
+            state = get_random_state(self.model, self.eval_env)
+            atomic_write(os.path.join(directory, RANDOM_STATE_FILE), lambda file: dump_random_state(state, file))
             return [MODEL_FILE, REPLAY_BUFFER_FILE, CHOSEN_GOALS_FILE, RANDOM_STATE_FILE]
 
         meta = {

@@ -8,7 +8,6 @@ calls around ``model.learn``.
 
 from __future__ import annotations
 
-import json
 import os
 import pickle
 from dataclasses import dataclass
@@ -22,8 +21,7 @@ from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 
 from sb3_vds.common.buffers import grow_replay_buffer
-from sb3_vds.common.data_files import from_json_data, load_legacy_pickle
-from sb3_vds.common.random_state import set_random_state
+from sb3_vds.common.random_state import read_random_state, set_random_state
 from sb3_vds.curricula.callback import CurriculumCallback
 from sb3_vds.curricula.registry import make_curriculum_callback, registered_curriculum
 from sb3_vds.curricula.wrapper import VecGoalCurriculum
@@ -207,18 +205,9 @@ def restore_run(
     state_path = run_dir.checkpoint_file(RANDOM_STATE_FILE)
     if not os.path.exists(state_path):  # a checkpoint of sb3_vds < 0.6
         state_path = run_dir.checkpoint_file(LEGACY_RANDOM_STATE_FILE)
-    state = _load(state_path, "the checkpoint's random streams", lambda: _read_random_state(state_path))
+    state = _load(state_path, "the checkpoint's random streams", lambda: read_random_state(state_path))
     set_random_state(model, eval_env, state)
     return parts
-
-
-def _read_random_state(path: str) -> Any:
-    """The random streams: JSON, or the pickle of sb3_vds < 0.6 read through an allow-list of data types."""
-    if path.endswith(".json"):
-        with open(path) as file:
-            return from_json_data(json.load(file))
-    with open(path, "rb") as file:
-        return load_legacy_pickle(file)
 
 
 def summarize_run(

@@ -124,8 +124,10 @@ def atomic_write(path: str, write: Callable[[IO[Any]], None], binary: bool = Fal
             file.flush()
             os.fsync(file.fileno())
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as error:
         _remove_quietly(tmp)  # a full disk, or a second Ctrl-C: the old version stays, nothing half-written
+        if isinstance(error, OSError) and error.filename is None:  # raised by a write inside ``write``
+            raise OSError(error.errno, error.strerror, tmp) from error
         raise
     fsync_dir(os.path.dirname(path))
 
@@ -166,10 +168,15 @@ def file_digest(path: str) -> str:
     return digest.hexdigest()
 
 
-def write_error_message(error: OSError, needed: int | None = None) -> str:
+def write_error_message(error: OSError, needed: int | None = None, where: str | None = None) -> str:
     """One line for a write that a full disk, a quota or a read-only directory refused: the path, the bytes
-    needed where known, the space left, and what to do."""
-    path = error.filename or "?"
+    needed where known, the space left, and what to do.
+
+    :param error: the error
+    :param needed: about how many bytes the write needs
+    :param where: the file or directory being written, when the error does not name it
+    """
+    path = error.filename or where or "the run directory"
     reason = error.strerror or type(error).__name__
     text = f"cannot write {path}: {reason}"
     directory = os.path.dirname(os.path.abspath(path))
@@ -486,7 +493,8 @@ class RunDirectory:
             shutil.rmtree(tmp, ignore_errors=True)
             if error.errno in WRITE_ERRNOS:
                 previous = self.checkpoint_bytes(target)
-                raise CheckpointWriteError(write_error_message(error, max(previous or 0, size_hint or 0) or None)) from error
+                needed = max(previous or 0, size_hint or 0) or None
+                raise CheckpointWriteError(write_error_message(error, needed, where=tmp)) from error
             raise
         except BaseException:
             shutil.rmtree(tmp, ignore_errors=True)

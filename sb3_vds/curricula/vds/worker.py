@@ -17,6 +17,7 @@ import signal
 import sys
 import time
 import traceback
+import weakref
 from multiprocessing.connection import Connection
 from typing import TYPE_CHECKING, Any
 
@@ -73,6 +74,9 @@ class EnsembleWorker:
         )
         self._process.start()
         child_end.close()
+        # Ended by stop(), or at the latest when this object goes or the interpreter exits (before multiprocessing's
+        # own exit handler, whose SIGTERM the worker ignores): also after an exception left learn() early.
+        self._finalizer = weakref.finalize(self, _stop, self._connection, self._process)
 
     @property
     def pid(self) -> int | None:
@@ -103,16 +107,20 @@ class EnsembleWorker:
         return reply[1], reply[2]
 
     def stop(self) -> None:
-        """End the worker (at once if it is idle; terminated if it does not end within 10 s)."""
-        try:
-            self._connection.send(None)
-        except OSError:
-            pass  # it is gone already
-        self._connection.close()
-        self._process.join(timeout=10)
-        if self._process.is_alive():
-            self._process.terminate()
-            self._process.join()
+        """End the worker (at once if it is idle; killed if it does not end within 10 s)."""
+        self._finalizer()
+
+
+def _stop(connection: Connection, process: Any) -> None:
+    try:
+        connection.send(None)
+    except OSError:
+        pass  # it is gone already
+    connection.close()
+    process.join(timeout=10)
+    if process.is_alive():
+        process.kill()  # SIGKILL: the worker ignores SIGTERM (see _serve)
+        process.join()
 
 
 def _as_arrays(samples: DictReplayBufferSamples) -> tuple[Any, ...]:
