@@ -905,6 +905,50 @@ def candidates_section() -> list[str]:
     return [*lines, ""]
 
 
+def fault_injection_section() -> list[str]:
+    """The fault-injection benchmark's two sets (``benchmarks/results/fault_injection*.csv``)."""
+    kills, signals = read_result_rows("fault_injection.csv"), read_result_rows("fault_injection_signals.csv")
+    if not kills and not signals:
+        return []
+    lines = [
+        "## Fault injection",
+        "",
+        "A real `python -m sb3_vds.train` run (MazeA-v0, VDS with a tiny ensemble, 400 steps, an evaluation and a",
+        "checkpoint every 100) is interrupted at each instant, then resumed until it finishes; a trial is ok when the",
+        "run ends with the uninterrupted run's evaluation rows, each once, the rows its checkpoint covered unchanged,",
+        "progress.csv's steps, the summary and a final model that loads (`benchmarks/fault_injection.py` says more).",
+        "",
+        "| set | command | trials | interrupted | ok | seconds per trial (mean) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for name, points, rows in (
+        ("SIGKILL", "kill", kills),
+        ("signals, failed writes, a concurrent resume", "signals", signals),
+    ):
+        if not rows:
+            continue
+        hit = sum(row["interrupted"] == "True" for row in rows)
+        ok = sum(row["ok"] == "True" for row in rows)
+        seconds = np.mean([float(row["seconds"]) for row in rows])
+        lines.append(
+            f"| {name} | `python -m benchmarks.fault_injection --points {points} --jobs 2` | {len(rows)} | {hit} | {ok} | "
+            f"{seconds:.0f} |"
+        )
+    if signals:
+        lines += ["", "| instant | interrupted | resumes | ok | problem |", "|---|---|---|---|---|"]
+        lines += [
+            f"| `{row['point']}` | {row['interrupted']} | {row['resumes']} | {row['ok']} | {row['problem'] or '-'} |"
+            for row in signals
+        ]
+    lines += [
+        "",
+        "An instant not reached (interrupted False) is a signal or kill from outside that came after the run had",
+        "finished: under another load than the reference run's, the run took less time than the fraction assumed.",
+        "",
+    ]
+    return lines
+
+
 def main() -> int:
     """Write RESULTS.md."""
     lines = [
@@ -949,6 +993,7 @@ def main() -> int:
     lines += time_section()
     lines += cost_section()
     lines += candidates_section()
+    lines += fault_injection_section()
     for grid in DEFAULT_ORDER:
         lines += grid_section(grid, tables[grid])
     lines += other_runs_section()

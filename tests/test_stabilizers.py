@@ -103,6 +103,25 @@ def test_action_l2_changes_the_actor_gradient_as_computed_by_hand():
         assert any(not th.allclose(g, g0) for g, g0 in zip(grads, grads0, strict=True))
 
 
+def test_action_l2_keeps_no_actor_output_alive():
+    # 0.5.6 closed its gradient hook over the output it was registered on: a cycle through C++ that the collector
+    # cannot break, so every actor update's output and graph stayed in memory (RSS rose through a run).
+    import gc
+    import weakref
+
+    model = make_model(policy_kwargs=dict(net_arch=[8], normalize=False, action_l2=1.0))
+    actor = model.policy.actor
+    obs = {key: th.full((5, 2), 0.3) for key in ("observation", "achieved_goal", "desired_goal")}
+    outputs = []
+    for _ in range(3):
+        actions = actor(obs)
+        (-actions.sum()).backward()
+        outputs.append(weakref.ref(actions))
+        del actions
+    gc.collect()
+    assert [ref() for ref in outputs] == [None, None, None]
+
+
 def test_action_l2_for_sac_acts_on_the_squashed_mean():
     env = VecGoalCurriculum(make_vec_env("MazeB-v0", n_envs=1, seed=0))
     kwargs = dict(policy_kwargs=dict(net_arch=[8], normalize=False, action_l2=2.0), seed=0, learning_starts=50)

@@ -126,14 +126,18 @@ class HerStabilizersMixin:
     def _add_action_l2(self, module: nn.Module, args: tuple[Any, ...], output: th.Tensor) -> None:
         if not output.requires_grad:
             return
-        coef = self.action_l2
+        coef, squashed, count = self.action_l2, self.squashed_mu, output.numel()
+        # The hook holds a detached view, never ``output`` itself: a closure over the tensor it is registered on is a
+        # reference cycle through C++ that Python's collector cannot break, and it kept every actor update's output
+        # and graph alive (the run's memory grew by ~8 MB per 1000 MazeA steps).
+        values = output.detach()
 
         def add_penalty_gradient(grad: th.Tensor) -> th.Tensor:
             # d/d(out) of coef * mean(a^2): a = out for DDPG/TD3 (tanh inside mu), a = tanh(out) for SAC/TQC.
-            if self.squashed_mu:
-                action = th.tanh(output.detach())
-                return grad + coef * 2.0 * action * (1.0 - action**2) / output.numel()
-            return grad + coef * 2.0 * output.detach() / output.numel()
+            if squashed:
+                action = th.tanh(values)
+                return grad + coef * 2.0 * action * (1.0 - action**2) / count
+            return grad + coef * 2.0 * values / count
 
         output.register_hook(add_penalty_gradient)
 
