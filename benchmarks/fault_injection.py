@@ -20,7 +20,9 @@ checkpoint every 100) in a fresh directory and kills it with SIGKILL at one inst
 ``sigint:<instant>``, ``sigterm:<instant>``
     SIGINT or SIGTERM instead of SIGKILL, at one of the instants above or ``eval:<n>`` (when the ``n``-th
     evaluation starts); the run must stop by itself with 130 or 143 after writing a checkpoint
-    (``sigint2:<instant>``: two SIGINTs, the second aborting at once);
+    (``sigint2:<instant>``: two SIGINTs, the second aborting at once). A signal from outside may also come
+    while Python still imports the CLI, before its handlers exist: the process then dies of it, which is fine
+    only if it had written no results yet;
 ``oserror:<errno name>:<file>:<n>``
     the ``n``-th flush of ``<file>`` fails as a full disk (``ENOSPC``) or a read-only directory (``EROFS``)
     makes it fail, half of it written: the run must exit 1 with one line and leave no partial checkpoint;
@@ -342,8 +344,15 @@ def run_trial(point: str, work: str, reference: Reference) -> Trial:
     if point.startswith("concurrent:"):
         return _concurrent_trial(point, log_dir, reference, start)
     code, err = _start_and_interrupt(point, log_dir, reference)
-    interrupted = code == _expected_code(point)
-    problem = _stop_problem(point, code, err, log_dir) if interrupted else ""
+    head = point.split(":")[0]
+    # A signal from outside that comes while Python is still importing the CLI (before its handlers): the process
+    # dies of it (143 to a shell), having written nothing to lose; the resume must still give every row.
+    early = head in SIGNAL_KINDS and code == -SIGNAL_KINDS[head][0]
+    interrupted = code == _expected_code(point) or early
+    stopped_itself = head in SIGNAL_KINDS or head == "oserror"  # (a SIGKILL leaves no last words to check)
+    problem = _stop_problem(point, code, err, log_dir) if interrupted and stopped_itself and not early else ""
+    if early and (_rows(os.path.join(log_dir, "evaluations.csv")) or RunDirectory(log_dir).read_checkpoint_meta()):
+        problem = f"died of the signal (exit {code}) after it had written results"
     before = _rows(os.path.join(log_dir, "evaluations.csv"))
     meta = RunDirectory(log_dir).read_checkpoint_meta() if interrupted else None
     covered = [row for row in before if meta is not None and int(row["timesteps"]) <= int(meta["timesteps"])]

@@ -949,6 +949,36 @@ def fault_injection_section() -> list[str]:
     return lines
 
 
+def memory_section() -> list[str]:
+    """The memory trace (``benchmarks/results/memory_trace.csv``, ``python -m benchmarks.memory_trace``)."""
+    rows = read_result_rows("memory_trace.csv")
+    if len(rows) < 2:
+        return []
+    rss = [float(row["rss_mb"]) for row in rows]
+    half = len(rows) // 2
+    files = [int(row["open_files"]) for row in rows]
+    steps = [int(row["timesteps"]) for row in rows]
+    per_1000 = (rss[-1] - rss[half]) / max(steps[-1] - steps[half], 1) * 1000
+    return [
+        "## Memory over a long run",
+        "",
+        f"A MazeA-v0 VDS run at the CLI's defaults with a checkpoint every 200 steps, sampled every "
+        f"{float(rows[1]['seconds']) - float(rows[0]['seconds']):.0f} s for {float(rows[-1]['seconds']) / 60:.0f} "
+        f"minutes ({steps[-1]} steps; `python -m benchmarks.memory_trace --minutes 30 --interval 30`; "
+        "`benchmarks/plots/memory_trace.png`).",
+        "",
+        "| | first sample | middle | last | min | max |",
+        "|---|---|---|---|---|---|",
+        f"| RSS of the training process (MB) | {rss[1]:.0f} | {rss[half]:.0f} | {rss[-1]:.0f} | {min(rss[1:]):.0f} | "
+        f"{max(rss):.0f} |",
+        f"| open file descriptors | {files[1]} | {files[half]} | {files[-1]} | {min(files[1:])} | {max(files)} |",
+        "",
+        f"Second half of the run: {per_1000:+.2f} MB per 1000 steps. (sb3_vds 0.5.6's action-L2 hook kept every actor "
+        "update's output alive: about +7 MB per 1000 MazeA steps, fixed in 0.6.)",
+        "",
+    ]
+
+
 def main() -> int:
     """Write RESULTS.md."""
     lines = [
@@ -994,6 +1024,7 @@ def main() -> int:
     lines += cost_section()
     lines += candidates_section()
     lines += fault_injection_section()
+    lines += memory_section()
     for grid in DEFAULT_ORDER:
         lines += grid_section(grid, tables[grid])
     lines += other_runs_section()

@@ -167,7 +167,10 @@ def _serve(connection: Connection, parent_end: Connection, ensemble: QEnsemble, 
         start = time.perf_counter()
         try:
             losses, _ = ensemble.train_steps(_as_samples(arrays), n_steps, policy)
+            reply: tuple[Any, ...] = ("done", losses, time.perf_counter() - start)
         except Exception:
-            connection.send(("error", traceback.format_exc()))
-        else:
-            connection.send(("done", losses, time.perf_counter() - start))
+            reply = ("error", traceback.format_exc())
+        try:
+            connection.send(reply)
+        except OSError:  # the parent is gone (killed): nothing to report to
+            return
