@@ -26,9 +26,9 @@ checkpoint every 100) in a fresh directory and kills it with SIGKILL at one inst
 ``oserror:<errno name>:<file>:<n>``
     the ``n``-th flush of ``<file>`` fails as a full disk (``ENOSPC``) or a read-only directory (``EROFS``)
     makes it fail, half of it written: the run must exit 1 with one line and leave no partial checkpoint;
-``concurrent:<fraction>``
-    a ``--resume`` of the same directory started at that fraction of the run: it must be refused (the run's
-    lock) while the run finishes untouched.
+``concurrent:<n>``
+    a ``--resume`` of the same directory started once the run has written its ``n``-th evaluation row: it must
+    be refused (the run's lock) while the run finishes untouched.
 
 Then ``--resume`` runs (with no injected fault) until the command succeeds, and the trial checks that the
 evaluation rows are the uninterrupted run's set (every 100 steps, each exactly once), that the rows the
@@ -122,7 +122,7 @@ SIGNAL_POINTS = (
     "oserror:ENOSPC:model.zip:3",
     "oserror:EROFS:meta.json.tmp:2",
     "oserror:ENOSPC:evaluations.csv.tmp:2",
-    "concurrent:0.40",
+    "concurrent:2",
 )
 #: The sets of instants ``--points`` names, and the file each writes.
 POINT_SETS = {
@@ -383,14 +383,20 @@ def _check_rows(log_dir: str, reference: Reference, covered: list[dict[str, str]
 
 
 def _concurrent_trial(point: str, log_dir: str, reference: Reference, start: float) -> Trial:
-    """Start a ``--resume`` of the directory while the run trains in it: refused (rc 2, one line naming the
-    run's pid); the run finishes with every row once."""
+    """Once the run has written its ``n``-th evaluation row, start a ``--resume`` of its directory: refused (rc 2,
+    one line naming the run's pid); the run finishes with every row once."""
     process = subprocess.Popen(_command(log_dir), env=_env(), cwd=ROOT, stderr=subprocess.DEVNULL)
-    time.sleep(float(point.split(":")[1]) * reference.seconds)
+    rows = int(point.split(":")[1])
+    deadline = time.monotonic() + 20 * reference.seconds
+    while len(_rows(os.path.join(log_dir, "evaluations.csv"))) < rows and process.poll() is None:
+        if time.monotonic() > deadline:
+            break
+        time.sleep(0.05)
+    running = process.poll() is None
     second = subprocess.run(_command(log_dir, "--resume"), env=_env(), cwd=ROOT, capture_output=True, text=True)
     code = process.wait()
     lines = second.stderr.strip().splitlines()
-    refused = second.returncode == 2 and len(lines) == 1 and f"is in use by process {process.pid}" in lines[0]
+    refused = running and second.returncode == 2 and len(lines) == 1 and f"is in use by process {process.pid}" in lines[0]
     problem = "" if refused else f"the second process exited {second.returncode}: {lines[-1:]}"
     if not problem and code != 0:
         problem = f"the run exited {code}"

@@ -973,8 +973,22 @@ def memory_section() -> list[str]:
         f"{max(rss):.0f} |",
         f"| open file descriptors | {files[1]} | {files[half]} | {files[-1]} | {min(files[1:])} | {max(files)} |",
         "",
-        f"Second half of the run: {per_1000:+.2f} MB per 1000 steps. (sb3_vds 0.5.6's action-L2 hook kept every actor "
-        "update's output alive: about +7 MB per 1000 MazeA steps, fixed in 0.6.)",
+        f"Second half of the run: {per_1000:+.2f} MB per 1000 steps; the peaks are samples taken during a checkpoint write.",
+        "",
+        *_before_fix_line(),
+    ]
+
+
+def _before_fix_line() -> list[str]:
+    rows = read_result_rows("memory_trace_before_fix.csv")
+    if len(rows) < 3:
+        return []
+    first, last = rows[1], rows[-1]
+    return [
+        "Before 0.6 the action-L2 gradient hook kept every actor update's output alive: the same trace of that code "
+        f"(commit 260141e; `--minutes 5 --interval 15`, `benchmarks/results/memory_trace_before_fix.csv`) rose from "
+        f"{float(first['rss_mb']):.0f} MB at {first['timesteps']} steps to {float(last['rss_mb']):.0f} MB at "
+        f"{last['timesteps']}.",
         "",
     ]
 

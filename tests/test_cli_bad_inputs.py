@@ -95,6 +95,12 @@ def _unfinished_with(**changes: Any) -> Callable[[str], None]:
     return damage
 
 
+def _legacy_other_run(log_dir: str) -> None:
+    # Runs of sb3_vds < 0.6 have no id: a checkpoint whose options differ from run.json's is another run's.
+    _edit_json("run.json", run_id=None, seed=5)(log_dir)
+    _edit_json("checkpoint/meta.json", config__run_id=None)(log_dir)
+
+
 def _flip_byte(name: str) -> Callable[[str], None]:
     # The same size, another content: only the digest can tell.
     def damage(log_dir: str) -> None:
@@ -213,6 +219,11 @@ CLI_CASES: list[tuple[str, Callable[[str, Any], list[str]], str]] = [
         "another-runs-checkpoint",
         _resume(_edit_json("run.json", run_id="0123abcd")),
         r"checkpoint was written by another run than the one .*run\.json records \(run [0-9a-f]+, not 0123abcd\)",
+    ),
+    (
+        "another-legacy-runs-checkpoint",
+        _resume(_legacy_other_run),
+        r"was written by another run than the one .*run\.json records \(seed 0 \(run\.json: 5\)\)",
     ),
     (
         "meta-json-wrong-type",

@@ -11,8 +11,7 @@ QUICK_SIGNAL_POINTS = (
     "sigterm:fsync:model.zip:2:whole",
     "sigint2:fsync:replay_buffer.pkl:2:whole",
     "oserror:ENOSPC:replay_buffer.pkl:1",
-    "oserror:EROFS:meta.json.tmp:2",
-    "concurrent:0.40",
+    "concurrent:2",
 )
 
 
@@ -25,7 +24,7 @@ def test_faults_at_any_instant_end_with_every_row_once(tmp_path):
         assert trial.resumes == (0 if trial.point.startswith("concurrent") else 1), trial
     # the instants cover every checkpoint file, both CSV files, the summary and the swap
     covered = {trial.point.split(":")[1] for trial in trials}
-    assert {"model.zip", "replay_buffer.pkl", "chosen_goals.npy.tmp", "random_state.pkl.tmp", "meta.json.tmp"} <= covered
+    assert {"model.zip", "replay_buffer.pkl", "chosen_goals.npy.tmp", "random_state.json.tmp", "meta.json.tmp"} <= covered
     assert {"evaluations.csv.tmp", "progress.csv.tmp", "summary.json.tmp", "checkpoint.tmp"} <= covered
 
 

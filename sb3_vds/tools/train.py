@@ -138,7 +138,8 @@ def _check_same_run(run_dir: RunDirectory, saved: dict[str, Any]) -> None:
             return
         differs = f"run {saved.get('run_id')}, not {started.get('run_id')}"
     else:  # runs of sb3_vds < 0.6 have no id: their recorded options must agree
-        keys = [key for key in (*RUN_DEFINING_OPTIONS, "timesteps") if started.get(key) != saved.get(key)]
+        # (Not the budget: run.json keeps the first one, a resume may have raised it since.)
+        keys = [key for key in RUN_DEFINING_OPTIONS if started.get(key) != saved.get(key)]
         if not keys:
             return
         differs = ", ".join(f"{key} {saved.get(key)!r} (run.json: {started.get(key)!r})" for key in keys)
