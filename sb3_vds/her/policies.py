@@ -128,8 +128,8 @@ class HerStabilizersMixin:
             return
         coef, squashed, count = self.action_l2, self.squashed_mu, output.numel()
         # The hook holds a detached view, never ``output`` itself: a closure over the tensor it is registered on is a
-        # reference cycle through C++ that Python's collector cannot break, and it kept every actor update's output
-        # and graph alive (the run's memory grew by ~8 MB per 1000 MazeA steps).
+        # reference cycle through C++ that Python's collector cannot break, and it would keep every actor update's
+        # output alive, the run's memory growing with its steps.
         values = output.detach()
 
         def add_penalty_gradient(grad: th.Tensor) -> th.Tensor:
