@@ -479,7 +479,7 @@ def test_candidate_sampler_goals_go_through_the_envs_own_set_goal():
 @pytest.mark.parametrize(
     ("sampler", "message"),
     [
-        (lambda env, n, rng: np.zeros((n, 3)), r"bad_sampler.*shape \(n=4, goal_dim=2\)"),
+        (lambda env, n, rng: np.zeros((n, 3)), r"bad_sampler.*shape \(n=4, 2\)"),
         (lambda env, n, rng: np.full((n, 2), np.nan), r"bad_sampler.*NaN/inf"),
         (lambda env, n, rng: np.full((n, 2), 3.0), r"bad_sampler.*outside the env's desired_goal space"),
         (lambda env, n, rng: np.zeros((n, 2)), r"bad_sampler.*inside the maze's walls.*free cells"),

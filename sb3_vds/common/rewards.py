@@ -9,6 +9,7 @@ has one, else ``compute_reward`` probed at distances from 0 (reached) to far awa
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Callable
 from typing import Any
 
@@ -42,17 +43,38 @@ def _compute_reward_function(env: gym.Env | VecEnv) -> Callable[[np.ndarray, np.
     return env.get_wrapper_attr("compute_reward") if env.has_wrapper_attr("compute_reward") else None
 
 
-def _base_goal(space: spaces.Space | None, rng: np.random.Generator) -> np.ndarray:
-    if not isinstance(space, spaces.Box):
-        raise ValueError(
-            "sb3_vds cannot tell the env's reward convention: it needs a Box 'achieved_goal' observation space. "
-            "Give the env a reward_convention attribute ('-1/0' or '0/1')."
-        )
-    low = np.broadcast_to(space.low, space.shape).astype(np.float64)
-    high = np.broadcast_to(space.high, space.shape).astype(np.float64)
-    finite = np.isfinite(low) & np.isfinite(high)
-    inside = np.where(finite, low, 0.0) + np.where(finite, high - low, 0.0) * rng.uniform(size=space.shape)
-    return np.where(finite, inside, rng.standard_normal(space.shape))
+def _probe_goals(space: spaces.Space | None) -> tuple[np.ndarray, np.ndarray]:
+    """Pairs (achieved, desired) at which ``compute_reward`` is probed, the first reached (equal goals), the others
+    ever farther apart: offsets along one direction for a float Box; other goals of the space for integer goals
+    (a MultiBinary, Discrete or image goal).
+
+    :param space: the ``achieved_goal`` observation space
+    :return: ``achieved`` and ``desired``, each ``(n_probes, *goal_shape)`` in the space's dtype
+    """
+    rng = np.random.default_rng(0)
+    if isinstance(space, spaces.Box) and np.issubdtype(space.dtype, np.floating):
+        low = np.broadcast_to(space.low, space.shape).astype(np.float64)
+        high = np.broadcast_to(space.high, space.shape).astype(np.float64)
+        finite = np.isfinite(low) & np.isfinite(high)
+        inside = np.where(finite, low, 0.0) + np.where(finite, high - low, 0.0) * rng.uniform(size=space.shape)
+        base = np.where(finite, inside, rng.standard_normal(space.shape)).reshape(-1)
+        direction = rng.standard_normal(base.shape)
+        direction /= np.linalg.norm(direction)
+        achieved = np.repeat(base[None], len(_PROBE_SCALES), axis=0)
+        desired = achieved + _PROBE_SCALES[:, None] * direction
+        shape = (len(_PROBE_SCALES), *(space.shape or ()))
+        return achieved.reshape(shape), desired.reshape(shape)
+    if isinstance(space, (spaces.Box, spaces.MultiBinary, spaces.Discrete, spaces.MultiDiscrete)):
+        # A copy of the space draws them: the env's own space keeps its random stream.
+        probe_space = copy.deepcopy(space)
+        probe_space.seed(0)
+        goals = np.stack([np.asarray(probe_space.sample()) for _ in range(len(_PROBE_SCALES))])
+        achieved = np.repeat(goals[:1], len(goals), axis=0)
+        return achieved, goals
+    raise ValueError(
+        f"sb3_vds cannot tell the env's reward convention: it cannot draw goals from its achieved_goal space {space}. "
+        "Give the env a reward_convention attribute ('-1/0' or '0/1')."
+    )
 
 
 #: What a clipped TD target needs of the rewards, and what to do without it (:func:`reward_convention`'s default).
@@ -83,17 +105,13 @@ def reward_convention(env: gym.Env | VecEnv, needs: tuple[str, str] = CLIP_NEEDS
         )
     observation_space = getattr(env, "observation_space", None)
     goal_space = getattr(observation_space, "spaces", {}).get("achieved_goal")
-    rng = np.random.default_rng(0)
-    base = _base_goal(goal_space, rng).reshape(-1)
-    direction = rng.standard_normal(base.shape)
-    direction /= np.linalg.norm(direction)
-    achieved = np.repeat(base[None], len(_PROBE_SCALES), axis=0)
-    desired = achieved + _PROBE_SCALES[:, None] * direction
-    shape = (len(_PROBE_SCALES), *(goal_space.shape or ()))  # type: ignore[union-attr]
-    infos = np.array([{} for _ in _PROBE_SCALES])
-    rewards = np.asarray(compute_reward(achieved.reshape(shape), desired.reshape(shape), infos), dtype=np.float64)
+    achieved, desired = _probe_goals(goal_space)
+    infos = np.array([{} for _ in achieved])
+    rewards = np.asarray(compute_reward(achieved, desired, infos), dtype=np.float64)
     rewards = rewards.reshape(-1) + 0.0  # -0.0 (panda-gym) is 0
     values = set(np.unique(rewards).tolist())
+    # In the probes' order: from the goal outwards.
+    outwards = list(dict.fromkeys(rewards.tolist()))
     # The probe's goals need not be valid ones (a Hand task's random quaternions score -1 even when achieved ==
     # desired), so the values alone decide: -1 only appears in -1/0 rewards, 1 only in 0/1 rewards.
     if -1.0 in values and values <= {-1.0, 0.0}:
@@ -101,7 +119,7 @@ def reward_convention(env: gym.Env | VecEnv, needs: tuple[str, str] = CLIP_NEEDS
     if 1.0 in values and values <= {0.0, 1.0}:
         return ZERO_ONE
     raise ValueError(
-        f"The env's rewards are neither sparse -1/0 nor 0/1 (compute_reward gave {sorted(values)[:6]} from the goal "
+        f"The env's rewards are neither sparse -1/0 nor 0/1 (compute_reward gave {[round(v, 4) for v in outwards[:6]]} from the goal "
         f"outwards): {needs[0]}. {needs[1]}, or give the env a reward_convention attribute ('-1/0' or '0/1') if its "
         "rewards are sparse."
     )

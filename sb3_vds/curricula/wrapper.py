@@ -10,10 +10,10 @@ import numpy as np
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecEnvWrapper, VecNormalize
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepReturn
 
-from sb3_vds.common._validation import check_int
+from sb3_vds.common._validation import check_bool, check_int
 from sb3_vds.common.worker_errors import raise_info_errors, raise_worker_error
 from sb3_vds.curricula.base import Curriculum, GoalChoice, UniformCurriculum
-from sb3_vds.envs.goal_checks import check_candidates
+from sb3_vds.envs.goal_checks import check_candidates, describe_goal
 from sb3_vds.envs.goal_sources import CandidateSampler, GoalSource
 from sb3_vds.envs.seeded_resets import warn_unless_seeded
 
@@ -66,6 +66,30 @@ class _RemoteGoalSource:
     def set_goal(self, goal: np.ndarray) -> dict[str, np.ndarray] | None:
         return self._call("set_goal", goal)
 
+    @property
+    def goal_setter(self) -> str:
+        if self._captured:
+            return str(self._call("goal_setter"))
+        return f"set_goal of env {self.index}"
+
+    def compute_reward(self, achieved: np.ndarray, desired: np.ndarray, infos: np.ndarray) -> np.ndarray | None:
+        if not self.venv.has_attr("compute_reward"):
+            return None
+        return self.venv.env_method("compute_reward", achieved, desired, infos, indices=[self.index])[0]
+
+
+def _local_compute_reward(source: GoalSource, achieved: np.ndarray, desired: np.ndarray, infos: np.ndarray) -> Any:
+    env = source.env
+    if not env.has_wrapper_attr("compute_reward"):
+        return None
+    return env.get_wrapper_attr("compute_reward")(achieved, desired, infos)
+
+
+#: Goal checks (:class:`VecGoalCurriculum`'s ``check_goals``): every env's first episodes with a goal set, then one
+#: episode in :data:`GOAL_CHECK_EVERY`.
+GOAL_CHECK_FIRST = 3
+GOAL_CHECK_EVERY = 50
+
 
 def check_goal_observation_space(venv: VecEnv) -> None:
     """Raise a ValueError naming the missing keys unless ``venv`` has goal-conditioned dict observations."""
@@ -104,6 +128,11 @@ class VecGoalCurriculum(VecEnvWrapper):
         know (``DummyVecEnv``)
     :param seed: seed of the curriculum's generator (default: the wrapped env's pending seed, if any); the
         model's seed replaces it (SB3 calls ``env.seed``)
+    :param check_goals: check that a goal set took effect: after the first step of each env's first
+        :data:`GOAL_CHECK_FIRST` episodes, then of one episode in :data:`GOAL_CHECK_EVERY`, the env's observation must
+        show the goal set as its ``desired_goal`` and its reward must be ``compute_reward`` for that goal; a mismatch
+        raises a RuntimeError naming the env and how the goal was set. False for an env that changes its goal within
+        an episode on purpose.
     """
 
     def __init__(
@@ -114,6 +143,7 @@ class VecGoalCurriculum(VecEnvWrapper):
         candidate_sampler: CandidateSampler | None = None,
         seed: int | None = None,
         selector: Any = None,
+        check_goals: bool = True,
     ) -> None:
         if selector is not None:
             from sb3_vds.curricula.selectors import SelectorCurriculum
@@ -177,6 +207,12 @@ class VecGoalCurriculum(VecEnvWrapper):
         self._reset_goals: np.ndarray | None = None
         # The observation of the step whose auto-reset episodes wait for their goals, and their env indices.
         self._deferred: tuple[dict[str, np.ndarray], np.ndarray] | None = None
+        self.check_goals = check_bool("VecGoalCurriculum", "check_goals", check_goals)
+        # Goals set per env, and the goals to check at the next step (env index -> goal).
+        self._goals_set = np.zeros(self.num_envs, dtype=np.int64)
+        self._to_check: dict[int, np.ndarray] = {}
+        #: How many goals were checked (observation and reward after their episode's first step).
+        self.goals_checked = 0
 
     @property
     def curriculum(self) -> Curriculum:
@@ -266,6 +302,7 @@ class VecGoalCurriculum(VecEnvWrapper):
             raise _worker_died("reset()", self.venv) from error
         raise_info_errors(getattr(self.venv, "reset_infos", None), "reset()")
         self._deferred = None
+        self._to_check = {}
         self._resets += 1
         self._just_reset = True
         self._reset_goals = np.array(obs["desired_goal"], copy=True)  # type: ignore[call-overload,index]
@@ -331,6 +368,9 @@ class VecGoalCurriculum(VecEnvWrapper):
         raise_info_errors(infos, "step()")
         if np.shape(rewards) != (self.num_envs,):
             raise ValueError(_bad_reward_message(self.venv, f"shape {np.shape(rewards)[1:]} per env"))
+        if self._to_check:
+            checks, self._to_check = self._to_check, {}
+            self._check_goals_took_effect(checks, obs, rewards, dones, infos)  # type: ignore[arg-type]
         starting = np.flatnonzero(dones)
         if len(starting) > 0 and self._curriculum.deferred:
             self._deferred = (obs, starting)  # type: ignore[assignment]
@@ -360,6 +400,8 @@ class VecGoalCurriculum(VecEnvWrapper):
                     f"{type(curriculum).__name__}.propose must return candidates of shape (n_starting_envs={len(indices)}, "
                     f"n_candidates, *goal_shape={goal_shape}), got {candidates.shape}."
                 )
+            # Flat goals (MEGA's achieved goals as vectors) in the goal's own shape, as the envs' candidates are.
+            candidates = candidates.reshape(len(indices), candidates.shape[1], *goal_shape)
         sampled = time.perf_counter()
         selection = curriculum.select(choice, candidates, self._rng)
         chosen = np.asarray(selection.chosen)
@@ -379,6 +421,10 @@ class VecGoalCurriculum(VecEnvWrapper):
             obs["desired_goal"][i] = np.reshape(goal, goal_shape)
             # Replaces a goal chosen for env i whose episode never took a step (a reset before any action).
             self._unplayed[int(i)] = np.array(goal, copy=True)
+            count = self._goals_set[i]
+            self._goals_set[i] += 1
+            if self.check_goals and (count < GOAL_CHECK_FIRST or count % GOAL_CHECK_EVERY == 0):
+                self._to_check[int(i)] = np.array(goal, copy=True)
         self.timings["candidates"] += sampled - start
         self.timings["scoring"] += scored - sampled
         self.timings["set_goal"] += time.perf_counter() - scored
@@ -387,6 +433,57 @@ class VecGoalCurriculum(VecEnvWrapper):
         )
         for distance in distances:
             self._pending_stats.append({"goal_distance": float(distance), **selection.stats})
+
+    def _check_goals_took_effect(
+        self,
+        checks: dict[int, np.ndarray],
+        obs: dict[str, np.ndarray],
+        rewards: np.ndarray,
+        dones: np.ndarray,
+        infos: list[dict[str, Any]],
+    ) -> None:
+        """After the first step of episodes whose goal was set: the env must report that goal and reward it."""
+        for index, goal in checks.items():
+            info = infos[index]
+            if dones[index]:
+                # The step ended the episode: its own observation is the terminal one (the new one is the next episode's).
+                if "terminal_observation" not in info:
+                    continue
+                seen = {key: np.asarray(info["terminal_observation"][key]) for key in ("achieved_goal", "desired_goal")}
+            else:
+                seen = {key: np.asarray(obs[key][index]) for key in ("achieved_goal", "desired_goal")}
+            reported = seen["desired_goal"]
+            goal = np.reshape(goal, reported.shape)
+            if not _same_goal(reported, goal):
+                raise RuntimeError(
+                    self._not_taken(index, goal, f"its next observation's desired_goal is {describe_goal(reported)}")
+                )
+            batch = (seen["achieved_goal"][None], goal.astype(reported.dtype)[None], np.array([info]))
+            source = self._sources[index]
+            expected = (
+                _local_compute_reward(source, *batch) if isinstance(source, GoalSource) else source.compute_reward(*batch)
+            )
+            if expected is not None:
+                expected_reward = float(np.asarray(expected, dtype=np.float64).reshape(-1)[0])
+                if not np.isclose(float(rewards[index]), expected_reward, rtol=1e-5, atol=1e-6):
+                    raise RuntimeError(
+                        self._not_taken(
+                            index,
+                            goal,
+                            f"its observation shows the goal, but its reward was {float(rewards[index]):g} where "
+                            f"compute_reward for the goal gives {expected_reward:g}",
+                        )
+                    )
+            self.goals_checked += 1
+
+    def _not_taken(self, index: int, goal: np.ndarray, what: str) -> str:
+        return (
+            f"{_env_name(self.venv, index)} (env {index}) did not take the goal sb3_vds set through "
+            f"{self._sources[index].goal_setter}: after the episode's first step, {what}; the goal set was "
+            f"{describe_goal(goal)}. Its steps read another copy of the goal: give the env (or a gym wrapper around it) a "
+            "set_goal(goal) method that sets the goal its observations and rewards read (see the docs' 'Your own goal env'), "
+            "or pass check_goals=False to VecGoalCurriculum if the env changes its goal within an episode on purpose."
+        )
 
     def pop_goal_stats(self) -> list[dict[str, float]]:
         """Statistics of the goals chosen since the last call (distance from the start, selector statistics)."""
@@ -409,12 +506,29 @@ class VecGoalCurriculum(VecEnvWrapper):
         self._rng.bit_generator.state = state["rng_state"]
 
 
-def _bad_reward_message(venv: VecEnv, got: str) -> str:
+def _same_goal(reported: np.ndarray, goal: np.ndarray) -> bool:
+    """Whether the env reports the goal set, up to the observation's precision (float32 observations round it)."""
+    reported = reported.astype(np.float64)
+    goal = goal.astype(np.float64)
+    return bool(np.allclose(reported, goal, rtol=1e-5, atol=1e-6 * max(1.0, float(np.max(np.abs(goal), initial=0.0)))))
+
+
+def _env_name(venv: VecEnv, index: int = 0) -> str:
+    """The env's id (its spec), else its class name, for messages."""
     try:
-        spec = venv.get_attr("spec", indices=[0])[0]
+        spec = venv.get_attr("spec", indices=[index])[0]
     except AttributeError:
         spec = None
-    name = getattr(spec, "id", None) or type(venv.unwrapped).__name__
+    if getattr(spec, "id", None):
+        return str(spec.id)
+    base: Any = venv.unwrapped
+    if isinstance(base, DummyVecEnv):
+        return type(base.envs[index].unwrapped).__name__
+    return type(base).__name__
+
+
+def _bad_reward_message(venv: VecEnv, got: str) -> str:
+    name = _env_name(venv)
     return (
         f"{name}: step() returned a reward that is not one number ({got}): a goal env's step returns the float "
         "reward of its one goal (compute_reward's batched form is for HER's relabelling); return float(reward)."

@@ -145,7 +145,8 @@ def builtin_candidate_sampler(env: gym.Env) -> CandidateSampler | None:
         return robotics_maze_goals
     if is_panda_task_env(env):
         return panda_goals
-    if hasattr(unwrapped, "_sample_goal") and hasattr(unwrapped, "goal"):
+    if hasattr(unwrapped, "_sample_goal"):
+        # The Fetch idiom: reset() sets self.goal = self._sample_goal(), so `goal` may not exist before the first reset.
         return looped_goals
     return None
 
@@ -184,8 +185,23 @@ class GoalSource:
             self.origin = f"sb3_vds's built-in sampler for {type(unwrapped).__name__}"
         spaces = getattr(env.observation_space, "spaces", None)
         self._goal_space = spaces.get("desired_goal") if isinstance(spaces, dict) else None
+        #: How :meth:`set_goal` sets a goal, as a message about a goal that did not take effect names it.
+        self.goal_setter = self._describe_setter()
         # The sb3_vds mazes know their walls: candidates inside them are refused whoever drew them.
         self._is_free = getattr(unwrapped, "is_free", None) if hasattr(unwrapped, "free_mask") else None
+
+    def _describe_setter(self) -> str:
+        unwrapped: Any = self.env.unwrapped
+        if self._own_set_goal:
+            layer: Any = self.env
+            while not hasattr(type(layer), "set_goal") and isinstance(layer, gym.Wrapper):
+                layer = layer.env
+            return f"{type(layer).__name__}.set_goal"
+        if is_robotics_maze(self.env):
+            return f"{type(unwrapped).__name__}.goal (sb3_vds's adapter for gymnasium-robotics mazes)"
+        if is_panda_task_env(self.env):
+            return f"{type(unwrapped.task).__name__}.goal (sb3_vds's adapter for panda-gym)"
+        return f"the goal attribute of {type(unwrapped).__name__} (sb3_vds's fallback for envs with _sample_goal and goal)"
 
     def sample(self, n: int, seed: int | np.random.Generator) -> np.ndarray:
         """Draw ``n`` candidate goals with a generator seeded by ``seed``.
@@ -313,12 +329,15 @@ class CurriculumGoalWrapper(gym.Wrapper):
         An exception would kill a ``SubprocVecEnv`` worker and reach the main process as a bare ``EOFError``:
         it comes back as a :class:`~sb3_vds.common.worker_errors.WorkerError`, which the curriculum re-raises.
 
-        :param name: ``"sample_goals"``, ``"set_goal"``, or ``"check"`` (the error of building the wrapper, or None)
+        :param name: ``"sample_goals"``, ``"set_goal"``, ``"check"`` (the error of building the wrapper, or None) or
+            ``"goal_setter"`` (how goals are set, :attr:`GoalSource.goal_setter`)
         :param args: the call's arguments
         :return: the call's result, or the error it raised
         """
         if name == "check":
             return self._creation_error
+        if name == "goal_setter":
+            return run_captured(lambda: self._source().goal_setter)
         if name not in ("sample_goals", "set_goal"):
             return WorkerError("ValueError", f"curriculum_call: unknown call {name!r}.", "")
         return run_captured(getattr(self, name), *args)

@@ -165,7 +165,7 @@ class MEGACallback(CurriculumCallback):
         self._offset = value_offset(reward_convention(curriculum, needs), model.gamma)
         self.cutoff = CutoffSchedule(model.gamma, int(horizon))
         goal_space = curriculum.observation_space.spaces["desired_goal"]  # type: ignore[attr-defined]
-        assert isinstance(goal_space, spaces.Box)
+        assert isinstance(goal_space, (spaces.Box, spaces.MultiBinary))  # check_goal_settable refuses others
         proposer = ReplayGoalProposer(
             lambda: model.replay_buffer,  # type: ignore[arg-type,return-value]
             goal_space,

@@ -86,10 +86,12 @@ def check_goal_settable(venv: VecEnv, owner: str = "MEGACallback") -> None:
     """
     observation_spaces = getattr(venv.observation_space, "spaces", {})
     for key in ("achieved_goal", "desired_goal"):
-        if not isinstance(observation_spaces.get(key), spaces.Box):
+        # Its densities are fitted on goals as vectors of numbers: a Discrete goal (one index) has no neighbours.
+        if not isinstance(observation_spaces.get(key), (spaces.Box, spaces.MultiBinary)):
             raise ValueError(
-                f"{owner} makes achieved goals the envs' goals, which needs Box achieved_goal and desired_goal "
-                f"observation spaces; this env's {key} is {observation_spaces.get(key)}: use VDSCallback or uniform goals."
+                f"{owner} makes achieved goals the envs' goals and fits densities on them as vectors, which needs Box or "
+                f"MultiBinary achieved_goal and desired_goal observation spaces; this env's {key} is "
+                f"{observation_spaces.get(key)}: use VDSCallback or uniform goals."
             )
     layer: Any = venv.unwrapped
     if not isinstance(layer, DummyVecEnv):
@@ -122,14 +124,16 @@ class ReplayGoalProposer:
     def __init__(
         self,
         buffer: Callable[[], DictReplayBuffer],
-        goal_space: spaces.Box,
+        goal_space: spaces.Box | spaces.MultiBinary,
         is_free: Callable[[np.ndarray], np.ndarray] | None = None,
         goal_filter: GoalFilter | None = None,
     ) -> None:
         self._buffer = buffer
         self.goal_dim = int(np.prod(goal_space.shape or ()))
-        low = np.broadcast_to(goal_space.low, goal_space.shape).reshape(-1).astype(np.float64)
-        high = np.broadcast_to(goal_space.high, goal_space.shape).reshape(-1).astype(np.float64)
+        # A MultiBinary goal's bits lie in [0, 1]: an achieved goal of the buffer always does.
+        low_bound, high_bound = (goal_space.low, goal_space.high) if isinstance(goal_space, spaces.Box) else (0, 1)
+        low = np.broadcast_to(low_bound, goal_space.shape).reshape(-1).astype(np.float64)
+        high = np.broadcast_to(high_bound, goal_space.shape).reshape(-1).astype(np.float64)
         bounded = np.isfinite(low) | np.isfinite(high)
         self._bounds = (low, high) if np.any(bounded) else None
         self._is_free = is_free
