@@ -218,7 +218,9 @@ def test_a_goal_at_the_start_redraws_the_start_by_the_envs_rule():
 
 def test_continuing_task_keeps_the_envs_mid_episode_goals():
     kwargs = {"continuing_task": True, "reset_target": True, "max_episode_steps": 30}
-    env = VecGoalCurriculum(make_vec_env("PointMaze_UMaze-v3", n_envs=1, seed=0, env_kwargs=kwargs), n_candidates=8)
+    # The test moves the goal behind the curriculum's back (check_goals would stop it: the env does not show its goal).
+    venv = make_vec_env("PointMaze_UMaze-v3", n_envs=1, seed=0, env_kwargs=kwargs)
+    env = VecGoalCurriculum(venv, n_candidates=8, check_goals=False)
     obs = env.reset()
     chosen = env.pending_goals()[0].copy()  # chosen at the reset; counted in chosen_goals once played
     unwrapped = env.venv.envs[0].unwrapped

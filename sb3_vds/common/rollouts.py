@@ -3,7 +3,9 @@
 ``OffPolicyAlgorithm.learn`` alternates rollouts (``train_freq`` steps per env, or episodes) with training
 phases; it trains, and stops, only at a rollout's end. :func:`rollout_ends` tells a callback's ``on_step``
 whether training follows the step, :func:`training_cycle` how many env steps a rollout has, and
-:func:`cover_first_episodes` keeps ``HerReplayBuffer`` from being asked for samples before any episode ended.
+:func:`cover_first_episodes` keeps ``HerReplayBuffer`` from being asked for samples before any episode ended
+(from the env's time limit, before training), and :func:`wait_for_first_episode` does so from what the run sees
+(for envs without a time limit).
 """
 
 from __future__ import annotations
@@ -71,3 +73,32 @@ def cover_first_episodes(model: OffPolicyAlgorithm) -> int:
         )
         model.learning_starts = needed
     return model.learning_starts
+
+
+def wait_for_first_episode(model: OffPolicyAlgorithm, warn: bool = True) -> bool:
+    """At a rollout's end: postpone the training phase that follows while no episode has ended yet.
+
+    ``HerReplayBuffer`` samples finished episodes only. Where the env has no time limit, :func:`cover_first_episodes`
+    cannot know how long the first episodes last; this raises ``model.learning_starts`` to the steps done so far
+    (SB3 trains only past it) as long as no env has finished an episode, with one warning.
+
+    :param model: an off-policy model, between its rollout and its training phase
+    :param warn: whether to warn when it postpones training
+    :return: True once an episode has ended (the check is not needed again), False while training waits
+    """
+    buffer = model.replay_buffer
+    if not isinstance(buffer, HerReplayBuffer):
+        return True
+    if np.any(buffer.ep_length > 0):
+        return True
+    if model.num_timesteps > model.learning_starts:
+        if warn:
+            warnings.warn(
+                f"No episode has ended in the first {model.num_timesteps} steps, and SB3's HerReplayBuffer samples "
+                "finished episodes only: training waits for the first episode to end (learning_starts raised to the "
+                "steps done, step by step). Give the env a time limit (gymnasium.wrappers.TimeLimit; the CLI's and the "
+                "zoo's --max-episode-steps) or pass learning_starts of at least one episode per env.",
+                stacklevel=3,
+            )
+        model.learning_starts = model.num_timesteps
+    return False

@@ -23,7 +23,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
-from sb3_vds.common.rollouts import rollout_ends
+from sb3_vds.common.rollouts import rollout_ends, wait_for_first_episode
 from sb3_vds.common.sb3_internals import check_sb3_version, last_observations, vec_normalize_env
 from sb3_vds.curricula.base import Curriculum
 from sb3_vds.curricula.state import env_signature, read_state, zip_path
@@ -77,6 +77,9 @@ class CurriculumCallback(BaseCallback):
         #: Wall-clock seconds the callback spends on its own models (VDS: the ensemble's updates; MEGA: the
         #: density refits), apart from the curriculum's own timings.
         self.update_seconds = 0.0
+        # Whether an episode has ended (training may start), and whether the wait for one was warned about.
+        self._episode_ended = False
+        self._warned_wait = False
 
     # Set-up ------------------------------------------------------------------------------------------
 
@@ -165,6 +168,14 @@ class CurriculumCallback(BaseCallback):
 
     def _on_rollout_start(self) -> None:
         self._choose_deferred(*last_observations(self.model))  # type: ignore[arg-type]
+
+    def on_rollout_end(self) -> None:
+        """Before the curriculum's own rollout end (and the model's training): postpone training while no episode has
+        ended (:func:`~sb3_vds.common.rollouts.wait_for_first_episode`: envs without a time limit)."""
+        if not self._episode_ended and isinstance(self.model, OffPolicyAlgorithm):
+            self._episode_ended = wait_for_first_episode(self.model, warn=not self._warned_wait)
+            self._warned_wait = self._warned_wait or not self._episode_ended
+        super().on_rollout_end()
 
     def _on_rollout_end(self) -> None:
         self._log_goal_stats()

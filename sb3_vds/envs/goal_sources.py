@@ -7,14 +7,16 @@ environment and does two things: ``sample(n, seed)`` draws ``n`` i.i.d. goals, a
 Supported out of the box: the sb3_vds mazes (they have ``sample_goals``/``set_goal`` methods), the four
 gymnasium-robotics Fetch tasks and the nine Hand tasks (vectorised re-implementations of their
 ``_sample_goal``, checked against it by the tests), gymnasium-robotics' PointMaze/AntMaze
-(:mod:`sb3_vds.envs.robotics_mazes`), panda-gym's goal tasks (:mod:`sb3_vds.envs.panda`), and any env with
-``_sample_goal`` and ``goal`` (one call per candidate). Any other goal env follows one protocol: the env, or
+(:mod:`sb3_vds.envs.robotics_mazes`), panda-gym's goal tasks (:mod:`sb3_vds.envs.panda`), highway-env's
+``parking-v0`` (:mod:`sb3_vds.envs.parking`), and any env with ``_sample_goal`` that keeps its goal in ``goal``
+(one call per candidate; ``goal`` may first be set in ``reset()``). Any other goal env follows one protocol: the env, or
 a gym wrapper around it, has ``sample_goals(n, rng) -> (n, goal_dim)`` and ``set_goal(goal)``; for the
 simplest case a ``candidate_sampler`` callable replaces ``sample_goals``.
 """
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from typing import Any, SupportsFloat
 
@@ -24,11 +26,15 @@ import numpy as np
 from sb3_vds.common.worker_errors import INFO_KEY, WorkerError, run_captured
 from sb3_vds.envs.goal_checks import OWN_GOAL_ENV_ROUTE, check_candidates
 from sb3_vds.envs.panda import is_panda_task_env, panda_goals, set_panda_goal
+from sb3_vds.envs.parking import is_parking_env, parking_features, parking_goal_map, parking_goals, set_parking_goal
 from sb3_vds.envs.robotics_mazes import is_robotics_maze, robotics_maze_goals, set_robotics_maze_goal
 
 #: ``candidate_sampler(env, n, rng) -> goals (n, goal_dim)``: draws candidates for an unsupported env
 #: (``env`` is the unwrapped environment, already reset for the new episode).
 CandidateSampler = Callable[[gym.Env, int, np.random.Generator], np.ndarray]
+#: ``goal_map(goals (k, goal_dim)) -> goals (k, goal_dim)``: turns achieved goals into goals the env can take (a
+#: curriculum that proposes achieved goals, MEGA/OMEGA, applies it before a goal is set).
+GoalMap = Callable[[np.ndarray], np.ndarray]
 
 
 def _quat_from_angle_and_axis(angle: np.ndarray, axis: np.ndarray) -> np.ndarray:
@@ -145,9 +151,29 @@ def builtin_candidate_sampler(env: gym.Env) -> CandidateSampler | None:
         return robotics_maze_goals
     if is_panda_task_env(env):
         return panda_goals
+    if is_parking_env(env):
+        return parking_goals
     if hasattr(unwrapped, "_sample_goal"):
         # The Fetch idiom: reset() sets self.goal = self._sample_goal(), so `goal` may not exist before the first reset.
         return looped_goals
+    return None
+
+
+def builtin_goal_map(env: gym.Env) -> GoalMap | None:
+    """The map from achieved goals to valid goals of an env family sb3_vds ships an adapter for, or None where an
+    achieved goal already is one.
+
+    - highway-env ``parking-v0``: an achieved goal is the car's pose and velocity; a goal is a pose at rest, so the
+      velocity features become 0 and ``(cos_h, sin_h)`` a unit vector (:func:`~sb3_vds.envs.parking.parking_goal_map`).
+    - the sb3_vds mazes, gymnasium-robotics' PointMaze/AntMaze, Fetch, Hand and panda-gym: None; their achieved goals
+      (positions, fingertip positions, object poses with unit quaternions) are goals of the same kind. Whether one is
+      a goal the env itself would draw (on Fetch's table, say) is ``goal_filter``'s to decide.
+
+    :param env: an environment (wrapped or not)
+    :return: the map, or None
+    """
+    if is_parking_env(env):
+        return functools.partial(parking_goal_map, features=parking_features(env))
     return None
 
 
@@ -201,6 +227,8 @@ class GoalSource:
             return f"{type(unwrapped).__name__}.goal (sb3_vds's adapter for gymnasium-robotics mazes)"
         if is_panda_task_env(self.env):
             return f"{type(unwrapped.task).__name__}.goal (sb3_vds's adapter for panda-gym)"
+        if is_parking_env(self.env):
+            return f"{type(unwrapped).__name__}'s goal landmark (sb3_vds's adapter for highway-env parking)"
         return f"the goal attribute of {type(unwrapped).__name__} (sb3_vds's fallback for envs with _sample_goal and goal)"
 
     def sample(self, n: int, seed: int | np.random.Generator) -> np.ndarray:
@@ -240,6 +268,9 @@ class GoalSource:
             return set_robotics_maze_goal(unwrapped, goal)
         if is_panda_task_env(self.env):
             set_panda_goal(unwrapped, goal)
+            return None
+        if is_parking_env(self.env):
+            set_parking_goal(unwrapped, goal)
             return None
         if not hasattr(unwrapped, "goal"):
             raise ValueError(
@@ -330,7 +361,8 @@ class CurriculumGoalWrapper(gym.Wrapper):
         it comes back as a :class:`~sb3_vds.common.worker_errors.WorkerError`, which the curriculum re-raises.
 
         :param name: ``"sample_goals"``, ``"set_goal"``, ``"check"`` (the error of building the wrapper, or None) or
-            ``"goal_setter"`` (how goals are set, :attr:`GoalSource.goal_setter`)
+            ``"goal_setter"`` (how goals are set, :attr:`GoalSource.goal_setter`) or ``"goal_map"`` (the family's
+            :func:`builtin_goal_map`)
         :param args: the call's arguments
         :return: the call's result, or the error it raised
         """
@@ -338,6 +370,8 @@ class CurriculumGoalWrapper(gym.Wrapper):
             return self._creation_error
         if name == "goal_setter":
             return run_captured(lambda: self._source().goal_setter)
+        if name == "goal_map":
+            return run_captured(builtin_goal_map, self.env)
         if name not in ("sample_goals", "set_goal"):
             return WorkerError("ValueError", f"curriculum_call: unknown call {name!r}.", "")
         return run_captured(getattr(self, name), *args)

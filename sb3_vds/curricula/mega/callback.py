@@ -22,6 +22,7 @@ from sb3_vds.common.rollouts import cover_first_episodes
 from sb3_vds.common.sb3_internals import gradient_steps_done
 from sb3_vds.curricula.callback import CurriculumCallback
 from sb3_vds.curricula.mega.achievability import CriticValue, CutoffSchedule, value_offset
+from sb3_vds.envs.goal_sources import GoalMap
 from sb3_vds.curricula.mega.curriculum import MEGACurriculum
 from sb3_vds.curricula.mega.density import GaussianKDE
 from sb3_vds.curricula.mega.replay_goals import (
@@ -29,6 +30,7 @@ from sb3_vds.curricula.mega.replay_goals import (
     GoalFilter,
     ReplayGoalProposer,
     check_goal_settable,
+    env_goal_map,
     maze_is_free,
 )
 from sb3_vds.curricula.state import env_signature, read_state
@@ -70,7 +72,14 @@ class MEGACallback(CurriculumCallback):
         optimisation calls; on that MazeB run its fits cost 1.7% of the wall-clock, goal choice and fits 2.8%)
     :param goal_filter: ``goal_filter(goals (k, goal_dim)) -> bools (k,)``, True for achieved goals the env may
         take as its goal (e.g. Fetch's table extent); None: the goal space's finite bounds only
+    :param goal_map: ``goal_map(goals (k, goal_dim)) -> goals (k, goal_dim)``, turning achieved goals into goals the
+        env can take, applied before ``goal_filter``; None: the env family's map
+        (:func:`~sb3_vds.envs.goal_sources.builtin_goal_map`: parking's goals at rest; the other shipped families take
+        achieved goals as they are)
     :param max_episode_steps: T of the cutoff's floor; None: the env's time limit
+    :param step_reward: for dense rewards (highway-env parking), the reward of one step that misses the goal, in the
+        env's own scale (negative, e.g. -0.5): the cutoff, stated in steps of missing the goal (from -3, by one),
+        compares Q / -step_reward with it. None: sparse rewards, -1/0 or 0/1 (others are refused)
     :param verbose: verbosity
     """
 
@@ -91,6 +100,8 @@ class MEGACallback(CurriculumCallback):
         goal_filter: GoalFilter | None = None,
         max_episode_steps: int | None = None,
         verbose: int = 0,
+        goal_map: GoalMap | None = None,
+        step_reward: float | None = None,
     ) -> None:
         super().__init__(verbose)
         self.omega = check_bool("MEGACallback", "omega", omega)
@@ -106,6 +117,12 @@ class MEGACallback(CurriculumCallback):
                 f"MEGACallback: goal_filter must be a callable goal_filter(goals) -> bools, got {type(goal_filter).__name__}."
             )
         self.goal_filter = goal_filter
+        if goal_map is not None and not callable(goal_map):
+            raise TypeError(f"MEGACallback: goal_map must be a callable goal_map(goals) -> goals, got {type(goal_map).__name__}.")
+        self.goal_map = goal_map
+        if step_reward is not None:
+            step_reward = check_float("MEGACallback", "step_reward", step_reward, -0.5, high=0.0, high_open=True)
+        self.step_reward = step_reward
         if max_episode_steps is not None:
             max_episode_steps = check_int("MEGACallback", "max_episode_steps", max_episode_steps, 1, 50)
         self.max_episode_steps = max_episode_steps
@@ -114,6 +131,7 @@ class MEGACallback(CurriculumCallback):
         self.desired_goals: DesiredGoalRecord | None = None
         self.curriculum: MEGACurriculum | None = None
         self._offset = 0.0
+        self._scale = 1.0
         self._reached = np.zeros(0, dtype=bool)
         # The env's reset count at the last training start: whether the next learn() reset the envs.
         self._resets_seen = 0
@@ -161,8 +179,15 @@ class MEGACallback(CurriculumCallback):
             if horizon is None:
                 raise ValueError("MEGACallback: the env has no time limit (spec.max_episode_steps): pass max_episode_steps=T.")
         # The cutoff compares Q with returns of sparse rewards (its schedule's -T .. 0 scale).
-        needs = ("MEGACallback's achievability cutoff reads Q as a sparse return", "Use another curriculum (uniform, vds)")
-        self._offset = value_offset(reward_convention(curriculum, needs), model.gamma)
+        needs = (
+            "MEGACallback's achievability cutoff reads Q as a sparse return",
+            "Pass step_reward=r (the env's reward of a step that misses the goal; CLI --mega-step-reward) to state the "
+            "cutoff in the env's own scale, use another curriculum (uniform, vds)",
+        )
+        if self.step_reward is None:
+            self._offset, self._scale = value_offset(reward_convention(curriculum, needs), model.gamma), 1.0
+        else:
+            self._offset, self._scale = 0.0, -self.step_reward
         self.cutoff = CutoffSchedule(model.gamma, int(horizon))
         goal_space = curriculum.observation_space.spaces["desired_goal"]  # type: ignore[attr-defined]
         assert isinstance(goal_space, (spaces.Box, spaces.MultiBinary))  # check_goal_settable refuses others
@@ -171,6 +196,7 @@ class MEGACallback(CurriculumCallback):
             goal_space,
             maze_is_free(curriculum),
             self.goal_filter,
+            self.goal_map if self.goal_map is not None else env_goal_map(curriculum),
         )
         # The proposer raises on anything but a dict-observation buffer: now, not at the first goal choice.
         proposer.has_data()
@@ -191,6 +217,7 @@ class MEGACallback(CurriculumCallback):
             density_samples=self.density_samples,
             refit_every=self.refit_every,
             omega_refit_every=self.omega_refit_every,
+            value_scale=self._scale,
         )
 
     def _install(self, goal_env: VecGoalCurriculum) -> None:
@@ -235,8 +262,8 @@ class MEGACallback(CurriculumCallback):
         assert self.cutoff is not None
         # The chosen goals' statistics first: the schedule's current cutoff and alpha replace their averages.
         self._log_goal_stats()
-        self.logger.record("mega/cutoff", self.cutoff.cutoff + self._offset)
-        self.logger.record("mega/cutoff_floor", self.cutoff.floor + self._offset)
+        self.logger.record("mega/cutoff", self.cutoff.cutoff * self._scale + self._offset)
+        self.logger.record("mega/cutoff_floor", self.cutoff.floor * self._scale + self._offset)
         self.logger.record("mega/alpha", self.alpha)
         self.logger.record("mega/density_refits", self.n_refits, exclude="tensorboard")
 
@@ -252,7 +279,9 @@ class MEGACallback(CurriculumCallback):
             "omega_refit_every": self.omega_refit_every,
             # A callable cannot be saved: MEGACallback.load asks for it again (see _check_config).
             "goal_filter": None,
+            "goal_map": None,
             "max_episode_steps": self.max_episode_steps,
+            "step_reward": self.step_reward,
         }
 
     def get_state(self) -> dict[str, Any]:
@@ -263,6 +292,7 @@ class MEGACallback(CurriculumCallback):
             raise RuntimeError("MEGACallback has no state before training started (call model.learn first).")
         config = self._config()
         config["custom_goal_filter"] = self.goal_filter is not None
+        config["custom_goal_map"] = self.goal_map is not None
         return {
             "config": config,
             "rng_state": self._rng.bit_generator.state,
@@ -305,6 +335,9 @@ class MEGACallback(CurriculumCallback):
     def _check_config(cls, config: dict[str, Any]) -> None:
         if config.pop("custom_goal_filter", False) and config.get("goal_filter") is None:
             raise ValueError("The saved run had a goal_filter (a callable): pass goal_filter=... to MEGACallback.load.")
+        if config.pop("custom_goal_map", False) and config.get("goal_map") is None:
+            raise ValueError("The saved run had a goal_map (a callable): pass goal_map=... to MEGACallback.load.")
+        config.setdefault("goal_map", None)  # runs saved before goal_map existed
 
     @classmethod
     def load(cls, path: str | os.PathLike[str], model: BaseAlgorithm | None = None, **kwargs: Any) -> MEGACallback:
@@ -313,7 +346,7 @@ class MEGACallback(CurriculumCallback):
 
         :param path: the model's file
         :param model: the loaded model (``Model.load(path, env=VecGoalCurriculum(...))``) with its replay buffer
-        :param kwargs: settings to override (``goal_filter`` is required if the saved run had one)
+        :param kwargs: settings to override (``goal_filter`` and ``goal_map`` are required if the saved run had them)
         :return: the callback, to pass to ``model.learn(..., reset_num_timesteps=False)``
         """
         callback: MEGACallback = super().load(path, model, **kwargs)

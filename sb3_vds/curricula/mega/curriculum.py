@@ -30,6 +30,8 @@ class MEGACurriculum(Curriculum):
     :param values: ``values(observations) -> (B,)``, Q(s, g, pi(s, g)) of each row (the model's critic)
     :param cutoff: the achievability cutoff's schedule (-1/0 units)
     :param value_offset: subtracted from ``values`` to read them in -1/0 units
+    :param value_scale: what ``values - value_offset`` is divided by to read them in -1/0 units (dense rewards: minus
+        the per-step reward of missing the goal; sparse rewards: 1)
     :param gradient_steps: the model's gradient steps so far (the refit schedule counts them)
     :param fit_rng: the generator of the density's samples (the callback's)
     :param n_candidates: achieved goals per episode start (MEGA: 100); OMEGA adds the env's own goal
@@ -58,8 +60,12 @@ class MEGACurriculum(Curriculum):
         density_samples: int = 10_000,
         refit_every: int = 1,
         omega_refit_every: int = 100,
+        value_scale: float = 1.0,
     ) -> None:
         super().__init__(n_candidates)
+        if not value_scale > 0:
+            raise ValueError(f"MEGACurriculum: value_scale must be > 0, got {value_scale}.")
+        self.value_scale = float(value_scale)
         if omega and desired_goals is None:
             raise ValueError("MEGACurriculum(omega=True) needs desired_goals, OMEGA's record of the env's own goals.")
         self.name = "omega" if omega else "mega"
@@ -132,8 +138,9 @@ class MEGACurriculum(Curriculum):
         )
 
     def _minimum_density(self, log_density: np.ndarray, q: np.ndarray, stats: dict[str, float]) -> np.ndarray:
-        """argmin density among the candidates at or above the cutoff, per env (argmax Q where none is)."""
-        eligible = q - self.value_offset >= self.cutoff.cutoff
+        """argmin density among the candidates whose Q (``q``, in the cutoff's units) reaches the cutoff, per env
+        (argmax Q where none does)."""
+        eligible = q >= self.cutoff.cutoff
         chosen = np.where(eligible, log_density, np.inf).argmin(axis=1)
         nothing = ~eligible.any(axis=1)
         chosen[nothing] = q[nothing].argmax(axis=1)
@@ -154,21 +161,23 @@ class MEGACurriculum(Curriculum):
             return Selection(np.zeros(n_envs, dtype=np.int64), {})
         stats: dict[str, float] = {}
         q = self.q_values(choice.observations, candidates)
+        # The cutoff's units: -1/0 rewards' returns (a per-step reward of -1 while the goal is missed).
+        units = (q - self.value_offset) / self.value_scale
         # The cutoff's floor follows the lowest value seen among the candidates.
-        self.cutoff.observe(q - self.value_offset)
+        self.cutoff.observe(units)
         log_density = self.density.log_density(candidates.reshape(n_envs, n_columns, -1))
         if self.omega:
             uniforms = rng.random(n_envs)
-            chosen = self._minimum_density(log_density[:, :-1], q[:, :-1], stats)
-            reachable = q[:, -1] - self.value_offset >= self.cutoff.cutoff
+            chosen = self._minimum_density(log_density[:, :-1], units[:, :-1], stats)
+            reachable = units[:, -1] >= self.cutoff.cutoff
             keep = (uniforms < self.alpha) & reachable
             chosen = np.where(keep, n_columns - 1, chosen)
         else:
-            chosen = self._minimum_density(log_density, q, stats)
+            chosen = self._minimum_density(log_density, units, stats)
         rows = np.arange(n_envs)
         stats["chosen_log_density"] = float(np.mean(log_density[rows, chosen]))
         stats["chosen_q"] = float(np.mean(q[rows, chosen]))
-        stats["cutoff"] = self.cutoff.cutoff + self.value_offset
+        stats["cutoff"] = self.cutoff.cutoff * self.value_scale + self.value_offset
         stats["alpha"] = self.alpha
         if self.omega:
             stats["own_goal_share"] = float(keep.mean())

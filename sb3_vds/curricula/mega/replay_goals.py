@@ -14,7 +14,10 @@ Validity. An achieved goal becomes a behavioural goal, so it must be a goal the 
 - Where it does not hold: Fetch, Hand and gymnasium-robotics' PointMaze/AntMaze declare unbounded goal spaces,
   so nothing is filtered there: a block knocked off Fetch's table becomes a goal below the table, a dropped Hand
   object a goal beside the palm (goals the env itself never draws). Pass ``goal_filter`` (e.g. the table's
-  extent) to exclude them. On PointMaze/AntMaze an achieved goal within half a cell of the episode's start makes
+  extent) to exclude them.
+- Where an achieved goal is not a goal the env can represent (highway-env parking: the car's velocity; a goal is at
+  rest), the family's goal map (:func:`~sb3_vds.envs.goal_sources.builtin_goal_map`) or the user's ``goal_map``
+  turns it into one before the filters. On PointMaze/AntMaze an achieved goal within half a cell of the episode's start makes
   the env re-draw the start (its own start rule), after the goal was scored from the old start.
 """
 
@@ -31,7 +34,9 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 from stable_baselines3.her.her_replay_buffer import HerReplayBuffer
 
 from sb3_vds.envs.goal_checks import OWN_GOAL_ENV_ROUTE
+from sb3_vds.envs.goal_sources import GoalMap, builtin_goal_map
 from sb3_vds.envs.panda import is_panda_task_env
+from sb3_vds.envs.parking import is_parking_env
 from sb3_vds.envs.robotics_mazes import is_robotics_maze
 
 #: ``goal_filter(goals (k, goal_dim)) -> bools (k,)``: True for goals the env may take as its goal.
@@ -78,6 +83,24 @@ def maze_is_free(venv: VecEnv) -> Callable[[np.ndarray], np.ndarray] | None:
     return None
 
 
+def env_goal_map(venv: VecEnv) -> GoalMap | None:
+    """The goal map of env 0's family (:func:`~sb3_vds.envs.goal_sources.builtin_goal_map`), in this process or
+    from a ``CurriculumGoalWrapper`` in env 0's; None where achieved goals are goals as they are.
+
+    :param venv: the training vec env
+    :return: the map, or None
+    """
+    layer: Any = venv.unwrapped
+    if isinstance(layer, DummyVecEnv):
+        return builtin_goal_map(layer.envs[0])
+    if venv.has_attr("curriculum_call"):
+        from sb3_vds.common.worker_errors import raise_worker_error
+
+        result = venv.env_method("curriculum_call", "goal_map", indices=[0])[0]
+        return raise_worker_error(result, "goal_map of env 0")  # type: ignore[no-any-return]
+    return None
+
+
 def check_goal_settable(venv: VecEnv, owner: str = "MEGACallback") -> None:
     """Refuse, at attach time, envs that cannot take an achieved goal as their goal; name the env and the fix.
 
@@ -99,7 +122,11 @@ def check_goal_settable(venv: VecEnv, owner: str = "MEGACallback") -> None:
     for index, env in enumerate(layer.envs):
         unwrapped: Any = env.unwrapped
         settable = (
-            env.has_wrapper_attr("set_goal") or is_robotics_maze(env) or is_panda_task_env(env) or hasattr(unwrapped, "goal")
+            env.has_wrapper_attr("set_goal")
+            or is_robotics_maze(env)
+            or is_panda_task_env(env)
+            or is_parking_env(env)
+            or hasattr(unwrapped, "goal")
         )
         if not settable:
             raise ValueError(
@@ -119,6 +146,8 @@ class ReplayGoalProposer:
     :param goal_space: the env's ``desired_goal`` space (its finite bounds filter the candidates)
     :param is_free: a vectorised ``is_free(goals) -> bools`` (the sb3_vds mazes), or None
     :param goal_filter: the user's ``goal_filter(goals) -> bools``, or None
+    :param goal_map: ``goal_map(goals) -> goals``, applied to the drawn achieved goals before the filters (the env
+        family's map, :func:`~sb3_vds.envs.goal_sources.builtin_goal_map`, or the user's), or None
     """
 
     def __init__(
@@ -127,8 +156,10 @@ class ReplayGoalProposer:
         goal_space: spaces.Box | spaces.MultiBinary,
         is_free: Callable[[np.ndarray], np.ndarray] | None = None,
         goal_filter: GoalFilter | None = None,
+        goal_map: GoalMap | None = None,
     ) -> None:
         self._buffer = buffer
+        self._goal_map = goal_map
         self.goal_dim = int(np.prod(goal_space.shape or ()))
         # A MultiBinary goal's bits lie in [0, 1]: an achieved goal of the buffer always does.
         low_bound, high_bound = (goal_space.low, goal_space.high) if isinstance(goal_space, spaces.Box) else (0, 1)
@@ -197,6 +228,22 @@ class ReplayGoalProposer:
             ok &= np.asarray(self._goal_filter(goals), dtype=bool).reshape(-1)
         return ok
 
+    def candidates(self, rows: np.ndarray) -> np.ndarray:
+        """The achieved goals ``rows`` as candidates: through the goal map, if any.
+
+        :param rows: indices ``(k,)`` into the completed transitions
+        :return: goals ``(k, goal_dim)``
+        """
+        goals = self.achieved_goals(rows)
+        if self._goal_map is None:
+            return goals
+        mapped = np.asarray(self._goal_map(goals))
+        if mapped.shape != goals.shape:
+            raise ValueError(
+                f"goal_map must return goals of the shape it was given, {goals.shape} (one goal per row), got {mapped.shape}."
+            )
+        return mapped
+
     def __call__(self, indices: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
         """Candidates for the starting envs ``indices``: valid achieved goals, uniform with replacement.
 
@@ -210,23 +257,23 @@ class ReplayGoalProposer:
             raise RuntimeError("The replay buffer holds no completed episode yet: nothing to propose.")
         count = len(indices) * n
         rows = rng.integers(total, size=count)
-        goals = self.achieved_goals(rows)
+        goals = self.candidates(rows)
         invalid = np.flatnonzero(~self.valid(goals))
         # Drawing again where a draw was invalid keeps the draw uniform over the valid achieved goals.
         for _ in range(_REJECTION_ROUNDS):
             if len(invalid) == 0:
                 break
-            redraw = self.achieved_goals(rng.integers(total, size=len(invalid)))
+            redraw = self.candidates(rng.integers(total, size=len(invalid)))
             goals[invalid] = redraw
             invalid = invalid[~self.valid(redraw)]
         if len(invalid) > 0:
-            pool = np.flatnonzero(self.valid(self.achieved_goals(np.arange(total))))
+            pool = np.flatnonzero(self.valid(self.candidates(np.arange(total))))
             if len(pool) == 0:
                 raise RuntimeError(
                     "None of the replay buffer's achieved goals is a valid goal of the env (outside the desired_goal "
                     "space's bounds, in a wall, or refused by goal_filter): loosen goal_filter, or use VDSCallback."
                 )
-            goals[invalid] = self.achieved_goals(pool[rng.integers(len(pool), size=len(invalid))])
+            goals[invalid] = self.candidates(pool[rng.integers(len(pool), size=len(invalid))])
         return goals.reshape(len(indices), n, self.goal_dim)
 
 
