@@ -80,7 +80,8 @@ def _probe_goals(space: spaces.Space | None) -> tuple[np.ndarray, np.ndarray]:
 #: What a clipped TD target needs of the rewards, and what to do without it (:func:`reward_convention`'s default).
 CLIP_NEEDS = (
     "a clipped target range would be wrong",
-    "Turn target clipping off (VDSCallback(clip_return=False), target_q_clip=None)",
+    "Turn target clipping off (VDSCallback(clip_return=False), on the command line --clip-return false; a policy's "
+    "target_q_clip=None)",
 )
 
 

@@ -19,6 +19,8 @@ ensemble's targets by Polyak 0.95 once per training cycle, as the authors' code 
 
 from __future__ import annotations
 
+import dataclasses
+
 from dataclasses import dataclass
 from typing import Any
 
@@ -149,19 +151,26 @@ def ensure_env_registered(env_id: str) -> None:
         )
 
 
-def env_defaults(env_id: str) -> EnvDefaults:
+def env_defaults(env_id: str, max_episode_steps: int | None = None) -> EnvDefaults:
     """The defaults of ``env_id``: :data:`ENV_DEFAULTS`' entry, else 100k steps and the spec's time limit.
 
     :param env_id: a registered gymnasium id
+    :param max_episode_steps: T, the time limit the run gives the env (``gym.make(env_id, max_episode_steps=T)``)
+        in place of its own; None: the env's
     :return: the defaults
     """
+    if max_episode_steps is not None:
+        defaults = ENV_DEFAULTS.get(env_id) or EnvDefaults(100_000, max_episode_steps)
+        return dataclasses.replace(defaults, max_episode_steps=int(max_episode_steps))
     if env_id in ENV_DEFAULTS:
         return ENV_DEFAULTS[env_id]
     ensure_env_registered(env_id)
     steps = gym.spec(env_id).max_episode_steps
     if steps is None:
         raise ValueError(
-            f"{env_id} has no max_episode_steps: goal envs need a time limit (gym.register(..., max_episode_steps=T))."
+            f"{env_id} has no max_episode_steps: goal envs need a time limit. Give it one: --max-episode-steps T on the "
+            "command line (a gymnasium TimeLimit), gym.make(env_id, max_episode_steps=T), or "
+            "gym.register(..., max_episode_steps=T)."
         )
     return EnvDefaults(100_000, int(steps))
 
@@ -250,6 +259,7 @@ def her_kwargs(
     config: str = "default",
     n_actions: int | None = None,
     env: gym.Env | VecEnv | None = None,
+    clip_return: bool = True,
 ) -> dict[str, Any]:
     """Constructor arguments of configuration ``config`` for ``algo`` (see :data:`CONFIGS`).
 
@@ -262,6 +272,8 @@ def her_kwargs(
     :param config: ``"default"``, ``"original-her"`` or ``"sb3"``
     :param n_actions: the action dimension (``"sb3"`` only: DDPG/TD3's Gaussian action noise; default: ``env``'s)
     :param env: the training env: T, the target clip and ``learning_starts`` follow it (see :func:`her_original_kwargs`)
+    :param clip_return: clip the policy's TD targets to the sparse rewards' return range (the original HER's
+        stabiliser); False for dense rewards (``target_q_clip=None``; the ``"sb3"`` configuration never clips)
     :return: keyword arguments for ``Algo(env=env, **kwargs)``, including ``policy``
     """
     if config == "sb3":
@@ -272,7 +284,7 @@ def her_kwargs(
         return sb3_plain_kwargs(algo, max_episode_steps, her=her, n_actions=n_actions or 1, env=env)
     if config not in CONFIGS:
         raise ValueError(f"Unknown configuration {config!r}: use one of {list(CONFIGS)}.")
-    kwargs = her_original_kwargs(algo, max_episode_steps, her=her, env=env)
+    kwargs = her_original_kwargs(algo, max_episode_steps, her=her, env=env, clip_return=clip_return)
     if config == "default":
         kwargs["tau"] = DEFAULT_TAU
     return kwargs
@@ -283,6 +295,7 @@ def her_original_kwargs(
     max_episode_steps: int | None = None,
     her: bool = True,
     env: gym.Env | VecEnv | None = None,
+    clip_return: bool = True,
 ) -> dict[str, Any]:
     """Constructor arguments of the original HER's exact configuration for ``algo`` (``"original-her"``).
 
@@ -300,6 +313,7 @@ def her_original_kwargs(
         the env's time limit, or 50 without an env
     :param her: use ``HerReplayBuffer`` (else SB3's plain ``DictReplayBuffer``: the "no HER" ablation)
     :param env: the training env (a goal env or vec env); None: -1/0 rewards, ``learning_starts=T``
+    :param clip_return: clip TD targets (``target_q_clip``); False for dense rewards: no clip
     :return: keyword arguments for ``Algo(env=env, **kwargs)``, including ``policy``
     """
     algo = algo.lower()
@@ -307,7 +321,9 @@ def her_original_kwargs(
     max_episode_steps, n_envs = _env_episodes(env, max_episode_steps)
     _check_episode_steps(max_episode_steps)
     gamma = 1.0 - 1.0 / max_episode_steps
-    clip = (-1.0 / (1.0 - gamma), 0.0) if env is None else env_target_clip(env, gamma)
+    clip: tuple[float, float] | None = None
+    if clip_return:
+        clip = (-1.0 / (1.0 - gamma), 0.0) if env is None else env_target_clip(env, gamma)
     common: dict[str, Any] = {
         "learning_rate": 1e-3,
         "gamma": gamma,

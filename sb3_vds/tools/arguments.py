@@ -24,6 +24,13 @@ def positive_int(text: str) -> int:
     return _int_at_least(text, 1, "a positive integer")
 
 
+def true_or_false(text: str) -> bool:
+    """``true`` or ``false`` (as a method label spells a switch), or argparse's error naming the value."""
+    if text not in ("true", "false"):
+        raise argparse.ArgumentTypeError(f"{text!r} is neither true nor false")
+    return text == "true"
+
+
 def non_negative_int(text: str) -> int:
     """An integer of at least 0, or argparse's error naming the value."""
     return _int_at_least(text, 0, "0 or more")

@@ -46,20 +46,33 @@ from sb3_vds.tools.run_dir import (
 from sb3_vds.tools.stopping import ignore_stop_signals
 
 
-def make_train_env(env_id: str, n_envs: int, seed: int, vec_env: str = "dummy") -> VecGoalCurriculum:
+def _time_limit(max_episode_steps: int | None) -> dict[str, Any]:
+    # gym.make(env_id, max_episode_steps=T) adds a TimeLimit and records T in the env's spec (what HER's safeguard reads).
+    return {} if max_episode_steps is None else {"env_kwargs": {"max_episode_steps": int(max_episode_steps)}}
+
+
+def make_train_env(
+    env_id: str, n_envs: int, seed: int, vec_env: str = "dummy", max_episode_steps: int | None = None
+) -> VecGoalCurriculum:
     """The curriculum-wrapped training vec env (subprocesses get :class:`~sb3_vds.CurriculumGoalWrapper`).
 
     :param env_id: a registered goal env
     :param n_envs: parallel envs
     :param seed: the run's seed
     :param vec_env: ``"dummy"`` or ``"subproc"``
+    :param max_episode_steps: a time limit in place of the env's own (``--max-episode-steps``), or None
     :return: the training env
     """
     ensure_env_registered(env_id)
+    limit = _time_limit(max_episode_steps)
     if vec_env == "subproc":
-        venv = make_vec_env(env_id, n_envs=n_envs, seed=seed, vec_env_cls=SubprocVecEnv, wrapper_class=_goal_wrappers)
+        venv = make_vec_env(
+            env_id, n_envs=n_envs, seed=seed, vec_env_cls=SubprocVecEnv, wrapper_class=_goal_wrappers, **limit
+        )
     else:
-        venv = make_vec_env(env_id, n_envs=n_envs, seed=seed, vec_env_cls=DummyVecEnv, wrapper_class=seed_resets_where_needed)
+        venv = make_vec_env(
+            env_id, n_envs=n_envs, seed=seed, vec_env_cls=DummyVecEnv, wrapper_class=seed_resets_where_needed, **limit
+        )
     return VecGoalCurriculum(venv)
 
 
@@ -70,9 +83,12 @@ def _goal_wrappers(env: gym.Env) -> gym.Env:
     return CurriculumGoalWrapper(seed_resets_where_needed(env))
 
 
-def make_eval_env(env_id: str, n_envs: int, seed: int) -> VecEnv:
-    """The evaluation vec env: the env's own goal distribution, seeded apart from training (``seed + 10000``)."""
-    return make_vec_env(env_id, n_envs=n_envs, seed=seed + 10_000, wrapper_class=seed_resets_where_needed)
+def make_eval_env(env_id: str, n_envs: int, seed: int, max_episode_steps: int | None = None) -> VecEnv:
+    """The evaluation vec env: the env's own goal distribution, seeded apart from training (``seed + 10000``), with
+    the training env's time limit (``max_episode_steps``, None: the env's own)."""
+    return make_vec_env(
+        env_id, n_envs=n_envs, seed=seed + 10_000, wrapper_class=seed_resets_where_needed, **_time_limit(max_episode_steps)
+    )
 
 
 @dataclass
@@ -121,7 +137,15 @@ def build_run(
     # The envs sb3_vds ships keep the presets' fixed -1/0 settings (their benchmarks' runs); any other goal env's
     # target clip, episode length and learning_starts follow the env itself (its rewards may be 0/1).
     follow = None if env_id in ENV_DEFAULTS else env
-    kwargs = her_kwargs(method.algo, max_episode_steps, her=method.her, config=method.config, n_actions=n_actions, env=follow)
+    kwargs = her_kwargs(
+        method.algo,
+        max_episode_steps,
+        her=method.her,
+        config=method.config,
+        n_actions=n_actions,
+        env=follow,
+        clip_return=method.clip_return,
+    )
     if buffer_size is not None:
         kwargs["buffer_size"] = buffer_size
     if method.tau is not None:

@@ -57,6 +57,8 @@ class Method:
     :param tau: the Polyak coefficient when it differs from the configuration's, else None
     :param ensemble_preset: the ensemble's preset, a name of :data:`sb3_vds.her.presets.ENSEMBLE_PRESETS`
     :param ensemble: ensemble settings that differ from the preset, as sorted ``(VDSCallback argument, value)``
+    :param clip_return: TD targets clipped to the sparse rewards' return range, the policy's and the ensemble's
+        (``clip=false`` in a name, ``--clip-return false``: dense rewards)
     """
 
     algo: str = "ddpg"
@@ -66,6 +68,7 @@ class Method:
     tau: float | None = None
     ensemble_preset: str = "default"
     ensemble: tuple[tuple[str, Any], ...] = ()
+    clip_return: bool = True
 
     def __post_init__(self) -> None:
         if self.algo not in ALGORITHMS:
@@ -99,7 +102,11 @@ class Method:
 
     def ensemble_kwargs(self) -> dict[str, Any]:
         """``VDSCallback`` arguments of this method: the preset's, then the method's own settings."""
-        return {**ENSEMBLE_PRESETS[self.ensemble_preset], **dict(self.ensemble)}
+        return {**ENSEMBLE_PRESETS[self.ensemble_preset], **dict(self.ensemble), **self.clip_kwargs()}
+
+    def clip_kwargs(self) -> dict[str, Any]:
+        """``clip_return=False`` where this method does not clip (the callback's and ``her_kwargs``' argument)."""
+        return {} if self.clip_return else {"clip_return": False}
 
     def cli_args(self) -> list[str]:
         """The ``python -m sb3_vds.train`` options that train this method (the defaults left out)."""
@@ -113,10 +120,13 @@ class Method:
             if name in values:
                 value = values[name]
                 args += [option, *map(str, value)] if isinstance(value, tuple) else [option, _label_value(value)]
+        args += [] if self.clip_return else ["--clip-return", "false"]
         return args
 
 
 def _label_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
     if isinstance(value, (list, tuple)):
         return "x".join(str(item) for item in value)
     return f"{value:g}" if isinstance(value, float) else str(value)
@@ -134,12 +144,17 @@ def format_method(method: Method) -> str:
     variant += [] if method.ensemble_preset == "default" else [f"{method.ensemble_preset}-ensemble"]
     values = dict(method.ensemble)
     variant += [f"{label}={_label_value(values[name])}" for name, label, _ in ENSEMBLE_OPTIONS if name in values]
+    variant += [] if method.clip_return else ["clip=false"]
     name = "+".join(parts)
     return f"{name}[{','.join(variant)}]" if variant else name
 
 
 def _parse_value(name: str, text: str) -> Any:
     default = ENSEMBLE_DEFAULTS[name]
+    if isinstance(default, bool):
+        if text not in ("true", "false"):
+            raise ValueError(text)
+        return text == "true"
     if isinstance(default, tuple):
         return tuple(int(item) for item in text.split("x"))
     if isinstance(default, str):
@@ -174,6 +189,8 @@ def parse_method(name: str) -> Method:
                 fields["ensemble_preset"] = item[: -len("-ensemble")]
             elif label == "tau" and value:
                 fields["tau"] = float(value)
+            elif label == "clip" and value in ("true", "false"):
+                fields["clip_return"] = value == "true"
             elif label in _LABEL_TO_OPTION and value:
                 ensemble.append((_LABEL_TO_OPTION[label], _parse_value(_LABEL_TO_OPTION[label], value)))
             else:
@@ -181,7 +198,7 @@ def parse_method(name: str) -> Method:
         except ValueError:
             raise ValueError(
                 f"{name!r}: unknown setting {item!r} in brackets: use a configuration ({', '.join(CONFIGS[1:])}), "
-                f"tau=<value>, <preset>-ensemble or one of {[label for _, label, _ in ENSEMBLE_OPTIONS]}=<value>."
+                f"tau=<value>, clip=false, <preset>-ensemble or one of {[label for _, label, _ in ENSEMBLE_OPTIONS]}=<value>."
             ) from None
     return Method(ensemble=tuple(ensemble), **fields)
 

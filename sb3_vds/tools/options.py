@@ -11,7 +11,7 @@ from sb3_vds.curricula.registry import curriculum_names
 from sb3_vds.curricula.vds.curriculum import DISAGREEMENT_FUNCTIONS
 from sb3_vds.curricula.vds.ensemble import ACTOR_PRECISIONS, MEMBER_INITS, NORMALIZERS, TARGET_UPDATES
 from sb3_vds.her.presets import ALGORITHMS, CONFIGS, ENSEMBLE_PRESETS, paper_n_envs
-from sb3_vds.tools.arguments import CommandLineParser, feature_switch, non_negative_int, positive_int
+from sb3_vds.tools.arguments import CommandLineParser, feature_switch, non_negative_int, positive_int, true_or_false
 from sb3_vds.tools.naming import ENSEMBLE_OPTIONS, Method
 
 #: The CLI's one-line description (its ``--help``).
@@ -112,6 +112,20 @@ def build_parser() -> argparse.ArgumentParser:
         choices=("auto", "on", "off"),
         help="VDS: the ensemble's updates in a process beside the policy's training (same numbers); auto: on a spare core",
     )
+    parser.add_argument(
+        "--clip-return",
+        type=true_or_false,
+        default=None,
+        metavar="{true,false}",
+        help="clip TD targets (the policy's, VDS's ensemble's) to the sparse rewards' return range (default true); "
+        "false for dense rewards (target_q_clip=None, VDSCallback(clip_return=False))",
+    )
+    parser.add_argument(
+        "--max-episode-steps",
+        type=positive_int,
+        default=None,
+        help="T: a time limit for envs without one (a gymnasium TimeLimit; replaces the env's own)",
+    )
     parser.add_argument("--heatmap-freq", type=non_negative_int, default=0, help="mazes: env steps between goal heatmaps")
     parser.add_argument("--tau", type=float, default=None, help="override the configuration's Polyak tau (SB3 convention)")
     parser.add_argument(
@@ -130,7 +144,7 @@ _ENSEMBLE_ARGS = tuple((option[2:].replace("-", "_"), name) for name, _, option 
 #: What a run trains, filled in from the checkpoint on ``--resume`` when left out, refused when it differs.
 RUN_DEFINING_OPTIONS = (
     *("env", "algo", "curriculum", "no_her", "config", "seed", "tau", "ensemble_preset", "n_envs"),
-    *("eval_episodes", "eval_envs"),
+    *("eval_episodes", "eval_envs", "max_episode_steps", "clip_return"),
     *(arg for arg, _ in _ENSEMBLE_ARGS),
 )
 _NEW_RUN_DEFAULTS: dict[str, Any] = {
@@ -144,6 +158,7 @@ _NEW_RUN_DEFAULTS: dict[str, Any] = {
     # Every evaluation row of a run averages the same number of episodes, so a resume keeps the run's.
     "eval_episodes": 100,
     "eval_envs": 10,
+    "clip_return": True,
 }
 
 
@@ -286,6 +301,7 @@ def method_from_args(args: argparse.Namespace) -> Method:
         tau=args.tau,
         ensemble_preset=args.ensemble_preset,
         ensemble=ensemble,
+        clip_return=bool(args.clip_return),
     )
 
 

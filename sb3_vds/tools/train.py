@@ -192,12 +192,10 @@ def _train(args: argparse.Namespace, run_dir: RunDirectory, signals: StopOnSigna
                 f"--heatmap-freq {args.heatmap_freq}: heatmaps map the goals of sb3_vds's 2-D mazes (MazeA-v0, MazeB-v0, "
                 f"MazeC-v0), not {args.env}: drop --heatmap-freq."
             )
-    defaults = env_defaults(args.env)
+    defaults = env_defaults(args.env, args.max_episode_steps)
     if args.env not in ENV_DEFAULTS and args.verbose:
-        print(
-            f"{args.env}: T = {defaults.max_episode_steps} (its spec's time limit), {defaults.timesteps} steps by default",
-            flush=True,
-        )
+        where = "--max-episode-steps" if args.max_episode_steps is not None else "its spec's time limit"
+        print(f"{args.env}: T = {defaults.max_episode_steps} ({where}), {defaults.timesteps} steps by default", flush=True)
     method = method_from_args(args)
     # The budget and the evaluation schedule are recorded as resolved: a resume that leaves them out keeps them.
     args.timesteps = total = args.timesteps if args.timesteps is not None else defaults.timesteps
@@ -214,8 +212,8 @@ def _train(args: argparse.Namespace, run_dir: RunDirectory, signals: StopOnSigna
                 print(f"{run_dir.path} is finished at its budget, {done} steps: pass --timesteps to train it on.", flush=True)
             return run_dir.read_summary()
 
-    env = make_train_env(args.env, args.n_envs, args.seed, args.vec_env)
-    eval_env = make_eval_env(args.env, min(args.eval_envs, args.eval_episodes), args.seed)
+    env = make_train_env(args.env, args.n_envs, args.seed, args.vec_env, args.max_episode_steps)
+    eval_env = make_eval_env(args.env, min(args.eval_envs, args.eval_episodes), args.seed, args.max_episode_steps)
     try:
         return _learn(args, run_dir, signals, meta, method, config, env, eval_env, total, eval_freq, defaults)
     finally:
