@@ -119,8 +119,9 @@ def reward_convention(env: gym.Env | VecEnv, needs: tuple[str, str] = CLIP_NEEDS
         return MINUS_ONE_ZERO
     if 1.0 in values and values <= {0.0, 1.0}:
         return ZERO_ONE
+    shown = [round(value, 4) for value in outwards[:6]]
     raise ValueError(
-        f"The env's rewards are neither sparse -1/0 nor 0/1 (compute_reward gave {[round(v, 4) for v in outwards[:6]]} from the goal "
+        f"The env's rewards are neither sparse -1/0 nor 0/1 (compute_reward gave {shown} from the goal "
         f"outwards): {needs[0]}. {needs[1]}, or give the env a reward_convention attribute ('-1/0' or '0/1') if its "
         "rewards are sparse."
     )

@@ -173,8 +173,9 @@ class CurriculumCallback(BaseCallback):
         """Before the curriculum's own rollout end (and the model's training): postpone training while no episode has
         ended (:func:`~sb3_vds.common.rollouts.wait_for_first_episode`: envs without a time limit)."""
         if not self._episode_ended and isinstance(self.model, OffPolicyAlgorithm):
+            postponing = self.model.num_timesteps > self.model.learning_starts
             self._episode_ended = wait_for_first_episode(self.model, warn=not self._warned_wait)
-            self._warned_wait = self._warned_wait or not self._episode_ended
+            self._warned_wait = self._warned_wait or (postponing and not self._episode_ended)
         super().on_rollout_end()
 
     def _on_rollout_end(self) -> None:

@@ -470,7 +470,7 @@ class VecGoalCurriculum(VecEnvWrapper):
                         self._not_taken(
                             index,
                             goal,
-                            f"its observation shows the goal, but its reward was {float(rewards[index]):g} where "
+                            f"its observation shows the goal, but its reward was {float(rewards[index]) + 0.0:g} where "
                             f"compute_reward for the goal gives {expected_reward:g}",
                         )
                     )

@@ -20,8 +20,7 @@ import numpy as np
 def is_parking_env(env: gym.Env) -> bool:
     """Whether ``env`` (wrapped or not) is highway-env's ``ParkingEnv`` (or a subclass)."""
     return any(
-        klass.__name__ == "ParkingEnv" and klass.__module__.startswith("highway_env.")
-        for klass in type(env.unwrapped).__mro__
+        klass.__name__ == "ParkingEnv" and klass.__module__.startswith("highway_env.") for klass in type(env.unwrapped).__mro__
     )
 
 

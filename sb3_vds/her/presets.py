@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import dataclasses
 
-from dataclasses import dataclass
 from typing import Any
 
 import gymnasium as gym
@@ -101,7 +100,7 @@ ENSEMBLE_PRESETS: dict[str, dict[str, Any]] = {
 }
 
 
-@dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True)
 class EnvDefaults:
     """Per-env defaults of the CLI, the zoo conf and the examples (budgets sized for the paper's figures).
 

@@ -66,9 +66,7 @@ def make_train_env(
     ensure_env_registered(env_id)
     limit = _time_limit(max_episode_steps)
     if vec_env == "subproc":
-        venv = make_vec_env(
-            env_id, n_envs=n_envs, seed=seed, vec_env_cls=SubprocVecEnv, wrapper_class=_goal_wrappers, **limit
-        )
+        venv = make_vec_env(env_id, n_envs=n_envs, seed=seed, vec_env_cls=SubprocVecEnv, wrapper_class=_goal_wrappers, **limit)
     else:
         venv = make_vec_env(
             env_id, n_envs=n_envs, seed=seed, vec_env_cls=DummyVecEnv, wrapper_class=seed_resets_where_needed, **limit

@@ -268,7 +268,7 @@ _KIND_NAMES: dict[Any, str] = {bool: "true or false", int: "an integer", (int, f
 
 
 def _option_type(action: argparse.Action) -> Any:
-    if action.nargs == 0 or isinstance(action.default, bool):
+    if action.nargs == 0 or isinstance(action.default, bool) or action.type is true_or_false:
         return bool
     if action.type is float:
         return (int, float)  # JSON writes 1.0 as 1.0, a user may write 1

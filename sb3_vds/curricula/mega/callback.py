@@ -22,7 +22,6 @@ from sb3_vds.common.rollouts import cover_first_episodes
 from sb3_vds.common.sb3_internals import gradient_steps_done
 from sb3_vds.curricula.callback import CurriculumCallback
 from sb3_vds.curricula.mega.achievability import CriticValue, CutoffSchedule, value_offset
-from sb3_vds.envs.goal_sources import GoalMap
 from sb3_vds.curricula.mega.curriculum import MEGACurriculum
 from sb3_vds.curricula.mega.density import GaussianKDE
 from sb3_vds.curricula.mega.replay_goals import (
@@ -35,6 +34,7 @@ from sb3_vds.curricula.mega.replay_goals import (
 )
 from sb3_vds.curricula.state import env_signature, read_state
 from sb3_vds.curricula.wrapper import VecGoalCurriculum
+from sb3_vds.envs.goal_sources import GoalMap
 
 #: The entry of MEGA's state in the model's zip, and the keys it holds.
 MEGA_STATE_ENTRY = "mega_curriculum.pt"
@@ -118,7 +118,9 @@ class MEGACallback(CurriculumCallback):
             )
         self.goal_filter = goal_filter
         if goal_map is not None and not callable(goal_map):
-            raise TypeError(f"MEGACallback: goal_map must be a callable goal_map(goals) -> goals, got {type(goal_map).__name__}.")
+            raise TypeError(
+                f"MEGACallback: goal_map must be a callable goal_map(goals) -> goals, got {type(goal_map).__name__}."
+            )
         self.goal_map = goal_map
         if step_reward is not None:
             step_reward = check_float("MEGACallback", "step_reward", step_reward, -0.5, high=0.0, high_open=True)
@@ -181,7 +183,7 @@ class MEGACallback(CurriculumCallback):
         # The cutoff compares Q with returns of sparse rewards (its schedule's -T .. 0 scale).
         needs = (
             "MEGACallback's achievability cutoff reads Q as a sparse return",
-            "Pass step_reward=r (the env's reward of a step that misses the goal; CLI --mega-step-reward) to state the "
+            "Pass MEGACallback(step_reward=r) (r: the env's reward of a step that misses the goal) to state the "
             "cutoff in the env's own scale, use another curriculum (uniform, vds)",
         )
         if self.step_reward is None:

@@ -1,0 +1,348 @@
+"""SB3's own goal envs and a user's (#39): SB3's test_her.py scenarios on BitFlippingEnv with uniform goals, VDS and
+MEGA (MultiBinary and image goals, SubprocVecEnv, save/load); goals that must take effect; envs without a time limit
+or with dense rewards; highway-env's parking-v0 with its adapter and goal map."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium import spaces
+from stable_baselines3 import SAC, HerReplayBuffer
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.envs import BitFlippingEnv
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+from sb3_vds import CurriculumGoalWrapper, MEGACallback, VDSCallback, VecGoalCurriculum
+from sb3_vds.common.rewards import reward_convention
+from sb3_vds.envs.goal_sources import GoalSource, builtin_goal_map
+
+N_BITS = 4
+
+
+class BitGoals(gym.Wrapper):
+    """SB3's BitFlippingEnv has one goal (all ones): this wrapper gives it a distribution (any bit vector) and a
+    set_goal, in the goal's observed form (bits, or the image of them)."""
+
+    def sample_goals(self, n: int, rng: np.random.Generator) -> np.ndarray:
+        env = self.env.unwrapped
+        bits = rng.integers(0, 2, size=(n, len(env.desired_goal))).astype(env.desired_goal.dtype)
+        return np.stack([env.convert_if_needed(row) for row in bits])
+
+    def set_goal(self, goal: np.ndarray) -> None:
+        env = self.env.unwrapped
+        env.desired_goal = env.convert_to_bit_vector(np.asarray(goal), 1)[0].astype(env.desired_goal.dtype)
+
+
+def bit_flipping(image: bool = False, discrete: bool = False) -> gym.Env:
+    return BitGoals(BitFlippingEnv(n_bits=N_BITS, continuous=True, image_obs_space=image, discrete_obs_space=discrete))
+
+
+def curriculum_callback(name: str):
+    # BitFlippingEnv has no spec time limit: MEGA's cutoff needs T.
+    return {"uniform": None, "vds": VDSCallback(), "mega": MEGACallback(max_episode_steps=N_BITS)}[name]
+
+
+def sac(env, **kwargs) -> SAC:
+    return SAC(
+        "MultiInputPolicy",
+        env,
+        replay_buffer_class=HerReplayBuffer,
+        learning_starts=50,
+        buffer_size=2_000,
+        batch_size=32,
+        policy_kwargs=dict(net_arch=[32]),
+        seed=0,
+        **kwargs,
+    )
+
+
+# SB3's test_her.py scenarios -----------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("curriculum", ["uniform", "vds", "mega"])
+@pytest.mark.parametrize("image", [False, True], ids=["multibinary", "image"])
+def test_bit_flipping_goals_of_any_shape(curriculum, image):
+    env = VecGoalCurriculum(DummyVecEnv([lambda: bit_flipping(image)]), n_candidates=16)
+    model = sac(env)
+    model.learn(150, callback=curriculum_callback(curriculum))
+    chosen = np.asarray(env.chosen_goals)
+    shape = (1, 36, 36) if image else (N_BITS,)
+    assert chosen.shape[1:] == shape and len(chosen) >= 150 // N_BITS
+    assert env.goals_checked >= 3  # the env took every goal checked: observation and reward
+    if image:
+        assert set(np.unique(chosen)) <= {0, 255}
+    else:
+        assert set(np.unique(chosen)) <= {0, 1} and len({tuple(goal) for goal in chosen}) > 1
+    if curriculum == "mega":
+        # Past its warm-up, MEGA's goals are achieved goals of the buffer (bit vectors the agent reached).
+        assert callback_n_refits(model) > 0
+
+
+def callback_n_refits(model) -> int:
+    goal_env = model.get_env()
+    return goal_env.curriculum.n_refits
+
+
+@pytest.mark.parametrize("curriculum", ["uniform", "vds", "mega"])
+def test_bit_flipping_under_subproc(curriculum):
+    venv = make_vec_env(bit_flipping, n_envs=2, seed=0, vec_env_cls=SubprocVecEnv)
+    env = VecGoalCurriculum(venv, n_candidates=16)
+    try:
+        model = sac(env, train_freq=4)
+        model.learn(120, callback=curriculum_callback(curriculum))
+        assert len(env.chosen_goals) >= 2 * 120 // (2 * N_BITS) and env.goals_checked >= 6
+    finally:
+        env.close()
+
+
+@pytest.mark.parametrize("curriculum", ["vds", "mega"])
+def test_bit_flipping_save_load_and_learn_on(curriculum, tmp_path):
+    env = VecGoalCurriculum(DummyVecEnv([bit_flipping]), n_candidates=16)
+    model = sac(env)
+    callback = curriculum_callback(curriculum)
+    model.learn(100, callback=callback)
+    model.save(tmp_path / "model")
+    callback.save(tmp_path / "model")
+    model.save_replay_buffer(tmp_path / "buffer")
+    env2 = VecGoalCurriculum(DummyVecEnv([bit_flipping]), n_candidates=16)
+    loaded = SAC.load(tmp_path / "model", env=env2)
+    loaded.load_replay_buffer(tmp_path / "buffer")
+    restored = type(callback).load(tmp_path / "model", model=loaded)
+    loaded.learn(60, callback=restored, reset_num_timesteps=False)
+    assert loaded.num_timesteps >= 160 and len(env2.chosen_goals) > 0
+
+
+def test_discrete_goals_work_uniform_and_are_refused_by_mega():
+    env = VecGoalCurriculum(DummyVecEnv([lambda: bit_flipping(discrete=True)]), n_candidates=8)
+    obs = env.reset()
+    assert np.shape(obs["desired_goal"]) == (1,) and 0 <= int(obs["desired_goal"][0]) < 2**N_BITS
+    model = sac(env)
+    model.learn(60)
+    assert np.asarray(env.chosen_goals).shape[1:] == ()
+    with pytest.raises(ValueError, match=r"MEGACallback .*Box or MultiBinary .*Discrete\(16\): use VDSCallback"):
+        sac(VecGoalCurriculum(DummyVecEnv([lambda: bit_flipping(discrete=True)]))).learn(10, callback=MEGACallback())
+
+
+def test_candidates_in_the_wrong_shape_are_refused_with_the_shapes_that_work():
+    class WrongShape(BitGoals):
+        def sample_goals(self, n, rng):
+            return np.zeros((n, 36, 36), dtype=np.uint8)
+
+    with pytest.raises(ValueError, match=r"shape \(n=16, 1, 36, 36\) or \(n=16, 1296\).*got \(16, 36, 36\)"):
+        VecGoalCurriculum(
+            DummyVecEnv([lambda: WrongShape(BitFlippingEnv(4, continuous=True, image_obs_space=True))]), n_candidates=16
+        ).reset()
+
+
+# Goals that must take effect ----------------------------------------------------------------------------------
+
+
+class FetchIdiomEnv(gym.Env):
+    """A user's env in the Fetch idiom: ``reset()`` first sets ``self.goal = self._sample_goal()``. With
+    ``copy=True`` its steps read another copy of the goal (``_goal``), so a goal set in ``goal`` has no effect."""
+
+    def __init__(self, copy: bool = False, horizon: int = 20):
+        box = spaces.Box(-1.0, 1.0, (2,), np.float64)
+        self.observation_space = spaces.Dict(observation=box, achieved_goal=box, desired_goal=box)
+        self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
+        self.copy, self.horizon = copy, horizon
+
+    def _sample_goal(self) -> np.ndarray:
+        return self.np_random.uniform(-1.0, 1.0, 2)
+
+    def reset(self, seed=None, options=None):
+        super().reset(seed=seed)
+        self.position, self.t = np.zeros(2), 0
+        self.goal = self._sample_goal()
+        self._goal = self.goal.copy()
+        return self._obs(), {}
+
+    def _target(self) -> np.ndarray:
+        return self._goal if self.copy else self.goal
+
+    def _obs(self):
+        return dict(observation=self.position.copy(), achieved_goal=self.position.copy(), desired_goal=self._target().copy())
+
+    def compute_reward(self, achieved, desired, info):
+        return -(np.linalg.norm(np.asarray(achieved) - np.asarray(desired), axis=-1) > 0.1).astype(np.float64)
+
+    def step(self, action):
+        self.position = np.clip(self.position + 0.1 * np.asarray(action), -1.0, 1.0)
+        self.t += 1
+        reward = float(self.compute_reward(self.position, self._target(), {}))
+        return self._obs(), reward, reward == 0.0, self.t >= self.horizon, {"is_success": reward == 0.0}
+
+
+def test_a_fetch_idiom_env_is_taken_and_its_goals_checked():
+    env = VecGoalCurriculum(DummyVecEnv([FetchIdiomEnv] * 2), n_candidates=8)
+    sac(env).learn(200, callback=VDSCallback())
+    assert env.goals_checked >= 6
+    assert "goal attribute of FetchIdiomEnv" in env._sources[0].goal_setter
+
+
+def test_a_goal_that_does_not_take_effect_stops_training_naming_env_and_attribute():
+    env = VecGoalCurriculum(DummyVecEnv([lambda: FetchIdiomEnv(copy=True)] * 2), n_candidates=8)
+    with pytest.raises(
+        RuntimeError,
+        match=r"FetchIdiomEnv \(env 0\) did not take the goal .* goal attribute of "
+        r"FetchIdiomEnv.*desired_goal is \[.*\]; the goal set was \[.*check_goals=False",
+    ):
+        sac(env).learn(100)
+    # Switched off, the run goes on (for envs that change their goal within an episode on purpose).
+    quiet = VecGoalCurriculum(DummyVecEnv([lambda: FetchIdiomEnv(copy=True)]), n_candidates=8, check_goals=False)
+    sac(quiet).learn(60)
+    assert quiet.goals_checked == 0
+
+
+def test_a_reward_that_ignores_the_goal_set_is_caught():
+    class StaleReward(FetchIdiomEnv):
+        def step(self, action):
+            obs, _, terminated, truncated, info = super().step(action)
+            return obs, float(self.compute_reward(self.position, self._goal, {})), terminated, truncated, info
+
+    env = VecGoalCurriculum(DummyVecEnv([StaleReward]), n_candidates=8)
+    obs = env.reset()
+    goal = obs["desired_goal"][0].copy()
+    assert np.linalg.norm(goal) > 0.2
+    # Its reward reads a stale copy (reached where the ball is); its observation shows the goal.
+    env.venv.envs[0].unwrapped._goal = obs["achieved_goal"][0].copy()
+    with pytest.raises(
+        RuntimeError,
+        match=r"its observation shows the goal, but its reward was 0 where compute_reward "
+        r"for the goal gives -1",
+    ):
+        env.step(np.zeros((1, 2)))
+
+
+def test_training_waits_for_the_first_episode_of_an_env_without_a_time_limit():
+    # 150-step episodes, no spec time limit, learning_starts 50: HER alone would fail at its first sample.
+    env = VecGoalCurriculum(DummyVecEnv([lambda: FetchIdiomEnv(horizon=150)]), n_candidates=8)
+    model = sac(env)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        model.learn(260, callback=VDSCallback())
+    waits = [w for w in caught if "No episode has ended" in str(w.message)]
+    assert len(waits) == 1 and "--max-episode-steps" in str(waits[0].message)
+    assert model.learning_starts >= 149 and model._n_updates > 0
+
+
+def test_dense_reward_probe_lists_rewards_from_the_goal_outwards():
+    class Dense(FetchIdiomEnv):
+        def compute_reward(self, achieved, desired, info):
+            return -np.linalg.norm(np.asarray(achieved) - np.asarray(desired), axis=-1)
+
+    env = Dense()
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=r"gave \[0\.0, -0\.0001, -0\.001, -0\.01, -0\.03, -0\.1\] from the goal outwards"):
+        reward_convention(env)
+
+
+# highway-env's parking-v0 ----------------------------------------------------------------------------------
+
+highway_env = pytest.importorskip("highway_env")
+
+
+def parking(**kwargs) -> gym.Env:
+    return gym.make("parking-v0", max_episode_steps=kwargs.pop("max_episode_steps", 50), **kwargs)
+
+
+def test_parking_candidates_are_free_spots_and_goals_are_set_in_the_landmark():
+    env = parking()
+    env.reset(seed=0)
+    source = GoalSource(env)
+    goals = source.sample(200, np.random.default_rng(0))
+    unwrapped = env.unwrapped
+    spots = len(unwrapped.road.network.lanes_dict()) - len(unwrapped.road.vehicles)
+    assert len(np.unique(goals.round(6), axis=0)) == spots  # every free spot, none other
+    np.testing.assert_array_equal(goals[:, 2:4], 0.0)  # at rest
+    np.testing.assert_allclose(np.hypot(goals[:, 4], goals[:, 5]), 1.0)
+    own = unwrapped.observation_type.observe()["desired_goal"]
+    assert any(np.allclose(own, goal) for goal in goals)  # the env's own goal is one of its distribution's
+    source.set_goal(goals[0])
+    obs, reward, *_ = env.step(np.zeros(2))
+    np.testing.assert_allclose(obs["desired_goal"], goals[0], atol=1e-12)
+    assert reward == pytest.approx(float(unwrapped.compute_reward(obs["achieved_goal"], goals[0], {})))
+
+
+def test_parking_goal_map_makes_achieved_goals_goals_the_env_shows():
+    env = parking()
+    env.reset(seed=0)
+    achieved = np.array([[0.1, -0.05, 0.4, -0.2, 0.6, 0.6]])
+    mapped = builtin_goal_map(env)(achieved)
+    np.testing.assert_allclose(mapped, [[0.1, -0.05, 0.0, 0.0, np.sqrt(0.5), np.sqrt(0.5)]])
+    for goal, shown in ((mapped[0], True), (achieved[0], False)):
+        GoalSource(env).set_goal(goal)
+        obs, *_ = env.step(np.zeros(2))
+        assert np.allclose(obs["desired_goal"], goal) == shown  # an unmapped goal's velocity is not representable
+
+
+@pytest.mark.parametrize("vec_env_cls", [DummyVecEnv, SubprocVecEnv])
+def test_parking_trains_with_vds_and_omega_through_the_two_lines(vec_env_cls):
+    kwargs = dict(vec_env_cls=vec_env_cls, wrapper_class=CurriculumGoalWrapper if vec_env_cls is SubprocVecEnv else None)
+    for callback in (VDSCallback(clip_return=False), MEGACallback(omega=True, step_reward=-0.5)):
+        env = VecGoalCurriculum(make_vec_env(parking, n_envs=2, seed=0, **kwargs), n_candidates=16)
+        try:
+            model = SAC(
+                "MultiInputPolicy",
+                env,
+                replay_buffer_class=HerReplayBuffer,
+                learning_starts=100,
+                seed=0,
+                buffer_size=2_000,
+                batch_size=64,
+                policy_kwargs=dict(net_arch=[32]),
+            )
+            model.learn(300, callback=callback)
+            assert env.goals_checked >= 6 and len(env.chosen_goals) >= 2 * 300 // (2 * 50)
+        finally:
+            env.close()
+
+
+def test_parking_dense_rewards_need_step_reward_for_mega():
+    env = VecGoalCurriculum(DummyVecEnv([parking]))
+    with pytest.raises(ValueError, match=r"neither sparse .*Pass MEGACallback\(step_reward=r\)"):
+        SAC("MultiInputPolicy", env, replay_buffer_class=HerReplayBuffer, seed=0, buffer_size=1_000).learn(
+            10, callback=MEGACallback()
+        )
+
+
+def test_parking_by_command_alone(tmp_path):
+    command = [
+        sys.executable,
+        "-m",
+        "sb3_vds.train",
+        "--env",
+        "parking-v0",
+        "--gym-packages",
+        "highway_env",
+        "--algo",
+        "sac",
+        "--curriculum",
+        "vds",
+        "--timesteps",
+        "300",
+        "--eval-freq",
+        "300",
+        "--eval-episodes",
+        "2",
+        "--overwrite",
+        "--log-dir",
+        str(tmp_path / "run"),
+    ]
+    quiet = {**os.environ, "OMP_NUM_THREADS": "1"}
+    missing = subprocess.run(command, capture_output=True, text=True, env=quiet)
+    assert missing.returncode == 2 and "--max-episode-steps T" in missing.stderr
+    dense = subprocess.run([*command, "--max-episode-steps", "50"], capture_output=True, text=True, env=quiet)
+    assert dense.returncode == 2 and "--clip-return false" in dense.stderr
+    done = subprocess.run(
+        [*command, "--max-episode-steps", "50", "--clip-return", "false"], capture_output=True, text=True, env=quiet
+    )
+    assert done.returncode == 0, done.stderr
+    run = (tmp_path / "run" / "run.json").read_text()
+    assert '"method": "sac+her+vds[clip=false]"' in run and '"max_episode_steps": 50' in run
