@@ -20,7 +20,6 @@ ensemble's targets by Polyak 0.95 once per training cycle, as the authors' code 
 from __future__ import annotations
 
 import dataclasses
-
 from typing import Any
 
 import gymnasium as gym
