@@ -21,10 +21,12 @@ def example_name(env_id: str) -> str:
 
 
 EXAMPLES = {env_id: EXAMPLES_DIR / f"{example_name(env_id)}.py" for env_id in ENV_DEFAULTS}
+#: Examples of the env families sb3_vds supports but does not ship (their own settings: not of the shape above).
+OTHER_EXAMPLES = {"parking-v0": EXAMPLES_DIR / "parking.py"}
 
 
 def test_one_example_per_env_same_shape():
-    assert sorted(EXAMPLES_DIR.glob("*.py")) == sorted(EXAMPLES.values())
+    assert sorted(EXAMPLES_DIR.glob("*.py")) == sorted([*EXAMPLES.values(), *OTHER_EXAMPLES.values()])
     shapes = set()
     for env_id, path in EXAMPLES.items():
         source = path.read_text()
@@ -38,7 +40,16 @@ def test_one_example_per_env_same_shape():
 
 def _run_example(env_id: str) -> None:
     env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
-    command = [sys.executable, str(EXAMPLES[env_id]), "--timesteps", "300", "--seed", "0", "--eval-episodes", "5"]
+    command = [
+        sys.executable,
+        str({**EXAMPLES, **OTHER_EXAMPLES}[env_id]),
+        "--timesteps",
+        "300",
+        "--seed",
+        "0",
+        "--eval-episodes",
+        "5",
+    ]
     result = subprocess.run(command, cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stderr[-3000:]
     assert "success" in result.stdout
@@ -58,3 +69,13 @@ def test_example_runs(env_id):
 @pytest.mark.parametrize("env_id", HAND)
 def test_hand_example_runs(env_id):
     _run_example(env_id)
+
+
+@pytest.mark.parametrize("curriculum", ["vds", "omega"])
+def test_parking_example_runs(curriculum):
+    pytest.importorskip("highway_env")
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+    command = [sys.executable, str(OTHER_EXAMPLES["parking-v0"]), "--timesteps", "300", "--eval-episodes", "2"]
+    result = subprocess.run([*command, "--curriculum", curriculum], cwd=ROOT, env=env, capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert f"parking-v0 ({curriculum}) after 300 steps" in result.stdout and "success rate" in result.stdout

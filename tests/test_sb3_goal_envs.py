@@ -18,6 +18,7 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.envs import BitFlippingEnv
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
+import sb3_vds.zoo
 from sb3_vds import CurriculumGoalWrapper, MEGACallback, VDSCallback, VecGoalCurriculum
 from sb3_vds.common.rewards import reward_convention
 from sb3_vds.envs.goal_sources import GoalSource, builtin_goal_map
@@ -346,3 +347,39 @@ def test_parking_by_command_alone(tmp_path):
     assert done.returncode == 0, done.stderr
     run = (tmp_path / "run" / "run.json").read_text()
     assert '"method": "sac+her+vds[clip=false]"' in run and '"max_episode_steps": 50' in run
+
+
+def test_parking_in_the_zoo_by_command_alone(tmp_path):
+    command = [
+        sys.executable,
+        "-m",
+        "rl_zoo3.train",
+        "--algo",
+        "sac",
+        "--env",
+        "parking-v0",
+        "--gym-packages",
+        "highway_env",
+        "sb3_vds",
+        "--conf-file",
+        "sb3_vds.zoo",
+        "-n",
+        "200",
+        "--eval-freq",
+        "-1",
+        "--num-threads",
+        "1",
+        "-f",
+        str(tmp_path),
+        "--seed",
+        "0",
+    ]
+    quiet = {**os.environ, "OMP_NUM_THREADS": "1"}
+    missing = subprocess.run(command, capture_output=True, text=True, env=quiet)
+    assert missing.returncode == 1 and "sb3_vds.zoo: parking-v0 has no max_episode_steps" in missing.stderr
+    assert "--env-kwargs max_episode_steps:T for the zoo" in missing.stderr and "Traceback" not in missing.stderr
+    done = subprocess.run([*command, "--env-kwargs", "max_episode_steps:50"], capture_output=True, text=True, env=quiet)
+    assert done.returncode == 0, done.stderr[-3000:]
+    entry = sb3_vds.zoo.zoo_hyperparams("sac", ["parking-v0"], max_episode_steps=50)["parking-v0"]
+    assert entry["policy_kwargs"]["target_q_clip"] is None  # dense rewards: no clip, the policy's nor VDS's
+    assert entry["callback"][0]["sb3_vds.VDSCallback"]["clip_return"] is False

@@ -166,9 +166,9 @@ def env_defaults(env_id: str, max_episode_steps: int | None = None) -> EnvDefaul
     steps = gym.spec(env_id).max_episode_steps
     if steps is None:
         raise ValueError(
-            f"{env_id} has no max_episode_steps: goal envs need a time limit. Give it one: --max-episode-steps T on the "
-            "command line (a gymnasium TimeLimit), gym.make(env_id, max_episode_steps=T), or "
-            "gym.register(..., max_episode_steps=T)."
+            f"{env_id} has no max_episode_steps: goal envs need a time limit. Give it one: --max-episode-steps T for "
+            "python -m sb3_vds.train (a gymnasium TimeLimit), --env-kwargs max_episode_steps:T for the zoo, "
+            "gym.make(env_id, max_episode_steps=T) in Python, or gym.register(..., max_episode_steps=T)."
         )
     return EnvDefaults(100_000, int(steps))
 

@@ -27,6 +27,11 @@ which is the env's own goal distribution; only the curriculum's callback, which 
 (the training env), switches a curriculum to its selector and N candidates. So the zoo's ``eval/`` success is
 measured on uniform goals.
 
+An env without a time limit (highway-env ``parking-v0``) takes one from the zoo's ``--env-kwargs max_episode_steps:T``
+(the zoo passes it to ``gym.make``); an env with dense rewards gets no target clip (``target_q_clip=None``,
+``VDSCallback(clip_return=False)``). MEGA/OMEGA refuse dense rewards here (``MEGACallback(step_reward=r)`` is
+Python's and the CLI's way).
+
 Not covered: the zoo's ``model.save`` stores no curriculum state, so ``--trained-agent`` (``-i``) resumes
 with a fresh ensemble (and streams re-seeded); ``python -m sb3_vds.train --resume`` restores both.
 """
@@ -42,6 +47,7 @@ from typing import Any
 import gymnasium as gym
 from stable_baselines3.common.vec_env import VecEnv
 
+from sb3_vds.common.rewards import reward_convention
 from sb3_vds.curricula.wrapper import VecGoalCurriculum
 from sb3_vds.her.presets import ALGORITHMS, ENV_DEFAULTS, env_defaults, her_kwargs, paper_n_envs
 
@@ -75,7 +81,9 @@ def _class_path(cls: type) -> str:
     return f"{cls.__module__}.{cls.__qualname__}"
 
 
-def zoo_hyperparams(algo: str, env_ids: Sequence[str] = (), curriculum: str = "vds") -> dict[str, dict[str, Any]]:
+def zoo_hyperparams(
+    algo: str, env_ids: Sequence[str] = (), curriculum: str = "vds", max_episode_steps: int | None = None
+) -> dict[str, dict[str, Any]]:
     """The zoo's hyperparameters of ``algo`` for every env of :data:`~sb3_vds.her.presets.ENV_DEFAULTS` and ``env_ids``.
 
     Classes are given by name (as the zoo's YAML files do), so that the zoo's saved ``config.yml`` stays
@@ -84,6 +92,8 @@ def zoo_hyperparams(algo: str, env_ids: Sequence[str] = (), curriculum: str = "v
     :param algo: ``"ddpg"``, ``"td3"``, ``"sac"`` or ``"tqc"``
     :param env_ids: other registered goal envs (their episode length and budget: :func:`~sb3_vds.her.presets.env_defaults`)
     :param curriculum: ``"vds"``, ``"uniform"`` (plain HER), ``"mega"`` or ``"omega"`` (:data:`CURRICULUM_CALLBACKS`)
+    :param max_episode_steps: the time limit the zoo gives ``env_ids`` (its ``--env-kwargs max_episode_steps:T``, which
+        it passes to ``gym.make``), for envs without one of their own (highway-env ``parking-v0``)
     :return: ``{env_id: hyperparameters}``
     """
     algo = algo.lower()
@@ -93,7 +103,8 @@ def zoo_hyperparams(algo: str, env_ids: Sequence[str] = (), curriculum: str = "v
         raise ValueError(f"sb3_vds.zoo: unknown curriculum {curriculum!r}: use one of {list(CURRICULUM_CALLBACKS)}.")
     callbacks = copy.deepcopy(CURRICULUM_CALLBACKS[curriculum])
     entries: dict[str, dict[str, Any]] = {}
-    every = {**ENV_DEFAULTS, **{env_id: env_defaults(env_id) for env_id in env_ids if env_id not in ENV_DEFAULTS}}
+    others = {env_id: env_defaults(env_id, max_episode_steps) for env_id in env_ids if env_id not in ENV_DEFAULTS}
+    every = {**ENV_DEFAULTS, **others}
     for env_id, defaults in every.items():
         success_key = "is_success"
         if env_id in ENV_DEFAULTS:
@@ -101,8 +112,14 @@ def zoo_hyperparams(algo: str, env_ids: Sequence[str] = (), curriculum: str = "v
         else:
             # An env sb3_vds does not ship: its own reward convention sets the target clip (0/1 rewards of
             # PointMaze/AntMaze), and the monitor records the success key it reports (theirs is "success").
-            probe = gym.make(env_id)
-            kwargs = her_kwargs(algo, defaults.max_episode_steps, env=probe)
+            probe = gym.make(env_id, **({} if max_episode_steps is None else {"max_episode_steps": max_episode_steps}))
+            # Dense rewards (parking) have no return range to clip targets to: the policy's and VDS's clips go.
+            clip_return = _sparse_rewards(probe)
+            kwargs = her_kwargs(algo, defaults.max_episode_steps, env=probe, clip_return=clip_return)
+            if not clip_return:
+                for callback in callbacks:
+                    if "sb3_vds.VDSCallback" in callback:
+                        callback["sb3_vds.VDSCallback"] = {**callback["sb3_vds.VDSCallback"], "clip_return": False}
             probe.reset(seed=0)
             info = probe.step(probe.action_space.sample())[-1]
             success_key = "success" if "success" in info and "is_success" not in info else "is_success"
@@ -128,6 +145,14 @@ def zoo_hyperparams(algo: str, env_ids: Sequence[str] = (), curriculum: str = "v
     return entries
 
 
+def _sparse_rewards(env: gym.Env) -> bool:
+    try:
+        reward_convention(env)
+    except ValueError:
+        return False
+    return True
+
+
 def command_line_algo(argv: list[str] | None = None) -> str:
     """The ``--algo`` of the zoo's command line (the zoo's default, ``ppo``, when absent).
 
@@ -137,12 +162,21 @@ def command_line_algo(argv: list[str] | None = None) -> str:
     return _command_line(argv)[0]
 
 
-def _command_line(argv: list[str] | None = None) -> tuple[str, str | None]:
+def _command_line(argv: list[str] | None = None) -> tuple[str, str | None, int | None]:
     parser = argparse.ArgumentParser(add_help=False)
     parser.add_argument("--algo", default="ppo")
     parser.add_argument("--env", default=None)
+    parser.add_argument("--env-kwargs", nargs="+", default=[])
     known, _ = parser.parse_known_args(sys.argv[1:] if argv is None else argv)
-    return str(known.algo), known.env
+    # The zoo evaluates each value as Python (StoreDict): an integer here.
+    limits = [item.partition(":")[2] for item in known.env_kwargs if item.partition(":")[0] == "max_episode_steps"]
+    try:
+        limit = int(limits[-1]) if limits else None
+    except ValueError:
+        raise ValueError(
+            f"--env-kwargs max_episode_steps:{limits[-1]}: give the time limit as an integer, e.g. 100."
+        ) from None
+    return str(known.algo), known.env, limit
 
 
 def conf_hyperparams(module: str, name: str, curriculum: str) -> dict[str, dict[str, Any]]:
@@ -158,14 +192,18 @@ def conf_hyperparams(module: str, name: str, curriculum: str) -> dict[str, dict[
     """
     if name != "hyperparams":
         raise AttributeError(f"module {module!r} has no attribute {name!r}")
-    algo, env_id = _command_line()
+    algo, env_id, max_episode_steps = _command_line()
     if algo.lower() not in ALGORITHMS:
         raise ValueError(
             f"sb3_vds.zoo builds its hyperparameters for the zoo's --algo, which must be one of {list(ALGORITHMS)} "
             f"(got {algo!r}). Outside the zoo's command line, use sb3_vds.zoo.zoo_hyperparams(algo)."
         )
     # The zoo imported its --gym-packages before reading the conf: a goal env of theirs is registered now.
-    return zoo_hyperparams(algo, [env_id] if env_id is not None else [], curriculum)
+    try:
+        return zoo_hyperparams(algo, [env_id] if env_id is not None else [], curriculum, max_episode_steps)
+    except ValueError as error:
+        # The zoo would bury it in its own traceback: one line, and the zoo stops (exit status 1).
+        raise SystemExit(f"sb3_vds.zoo: {error}") from None
 
 
 def __getattr__(name: str) -> Any:
