@@ -12,8 +12,8 @@ from conftest import ROOT
 
 from benchmarks.grids import GRIDS
 from benchmarks.run_grid import result_dir, run_command
-from sb3_vds import VDSCallback
-from sb3_vds.her.presets import ENSEMBLE_DEFAULTS
+from sb3_vds import MEGACallback, VDSCallback
+from sb3_vds.her.presets import ENSEMBLE_DEFAULTS, MEGA_DEFAULTS
 from sb3_vds.tools.naming import Method, format_method, her_twin, parse_method
 
 NAMES = [
@@ -27,6 +27,10 @@ NAMES = [
     "sac+her+vds[tau=0.01,paper-ensemble,u=2]",
     "ddpg+her+vds[k=5,f=tanh]",
     "ddpg+her+vds[hidden=256x256x256,u=1]",
+    "ddpg+her+mega[n=50,bandwidth=0.2]",
+    "sac+her+omega[step-reward=-0.5,clip=false]",
+    "sac+her+vds[clip=false]",
+    "ddpg+her[clip=false]",
 ]
 
 
@@ -40,11 +44,21 @@ def test_defaults_are_left_out_and_bad_names_refused():
         "ddpg+her+vds"
     )
     assert her_twin("ddpg+her+vds[k=5]") == "ddpg+her" and her_twin("ddpg+her") is None
+    assert format_method(Method(curriculum="mega", mega=(("bandwidth", 0.1), ("n_candidates", 100)))) == "ddpg+her+mega"
+    # The HER twin keeps what is not the curriculum's: the target clip.
+    assert her_twin("sac+her+omega[step-reward=-0.5,clip=false]") == "sac+her[clip=false]"
+    assert parse_method("ddpg+her+mega[n=50]").curriculum_kwargs() == {"n_candidates": 50}
+    assert Method(curriculum="omega", mega=(("step_reward", -0.5),)).cli_args() == [
+        *("--algo", "ddpg", "--curriculum", "omega", "--step-reward", "-0.5")
+    ]
     for bad, message in [
         ("ppo+her", "Unknown algorithm"),
         ("ddpg+her[k=5]", "Only the vds curriculum"),
         ("ddpg+her+vds[q=5]", "unknown setting 'q=5'"),
         ("ddpg+her+vds+mega", "more than one curriculum"),
+        ("ddpg+her+vds[bandwidth=0.2]", "unknown setting 'bandwidth=0.2'"),
+        ("ddpg+her+mega[k=5]", "Only the vds curriculum"),
+        ("ddpg+her[clip=no]", "unknown setting 'clip=no'"),
         ("DDPG", "not a method name"),
     ]:
         with pytest.raises(ValueError, match=message):
@@ -55,6 +69,11 @@ def test_ensemble_defaults_are_vds_callbacks():
     signature = inspect.signature(VDSCallback)
     defaults = {name: signature.parameters[name].default for name in ENSEMBLE_DEFAULTS if name != "n_candidates"}
     assert defaults == {name: value for name, value in ENSEMBLE_DEFAULTS.items() if name != "n_candidates"}
+
+
+def test_mega_defaults_are_mega_callbacks():
+    signature = inspect.signature(MEGACallback)
+    assert {name: signature.parameters[name].default for name in MEGA_DEFAULTS} == MEGA_DEFAULTS
 
 
 def test_every_committed_result_is_named_and_commanded_as_the_cli_names_it():

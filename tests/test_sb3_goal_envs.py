@@ -347,6 +347,12 @@ def test_parking_by_command_alone(tmp_path):
     assert done.returncode == 0, done.stderr
     run = (tmp_path / "run" / "run.json").read_text()
     assert '"method": "sac+her+vds[clip=false]"' in run and '"max_episode_steps": 50' in run
+    omega = [*command, "--max-episode-steps", "50", "--clip-return", "false", "--curriculum", "omega"]
+    refused = subprocess.run(omega, capture_output=True, text=True, env=quiet)
+    assert refused.returncode == 2 and "Pass MEGACallback(step_reward=r)" in refused.stderr
+    done = subprocess.run([*omega, "--step-reward", "-0.5"], capture_output=True, text=True, env=quiet)
+    assert done.returncode == 0, done.stderr
+    assert '"method": "sac+her+omega[step-reward=-0.5,clip=false]"' in (tmp_path / "run" / "run.json").read_text()
 
 
 def test_parking_in_the_zoo_by_command_alone(tmp_path):

@@ -63,6 +63,17 @@ ENSEMBLE_DEFAULTS: dict[str, Any] = {
     "actor_precision": "auto",
 }
 
+#: MEGACallback's settings that a method name and the CLI spell (``MEGACallback``'s defaults; ``goal_filter`` and
+#: ``goal_map`` are callables, given in Python only).
+MEGA_DEFAULTS: dict[str, Any] = {
+    "n_candidates": 100,
+    "bandwidth": 0.1,
+    "density_samples": 10_000,
+    "refit_every": 1,
+    "omega_refit_every": 100,
+    "step_reward": None,
+}
+
 #: The authors' value ensemble for the mazes (their ``vds_config.py``): 3 members of the critic's 3 x 256, 256
 #: transitions per member, as many ensemble updates per cycle as policy updates (40 of 40), Adam 1e-3, Polyak 0.95
 #: once per cycle, Xavier initialisation, its own normaliser. ``VDSCallback(**AUTHORS_MAZE_ENSEMBLE_KWARGS)``.

@@ -154,7 +154,7 @@ def build_run(
 
 def curriculum_callback(method: Method) -> CurriculumCallback | None:
     """The callback that trains ``method``'s curriculum (:mod:`sb3_vds.curricula.registry`); None for uniform goals."""
-    return make_curriculum_callback(method.curriculum, **(method.ensemble_kwargs() if method.vds else {}))
+    return make_curriculum_callback(method.curriculum, **method.curriculum_kwargs())
 
 
 def _callback_class(method: Method) -> type[CurriculumCallback]:

@@ -8,6 +8,7 @@ for a curriculum other than uniform goals, and in brackets every setting that di
     ddpg+her[original-her]          the original HER's exact settings (its slow target schedule)
     ddpg+her+vds[k=5,f=tanh]        VDS with 5 members and f = tanh
     sac+her+vds[paper-ensemble,u=2] the paper's ensemble, updated twice per policy step
+    sac+her+omega[step-reward=-0.5,clip=false]  OMEGA on dense rewards (its cutoff in their scale), no target clip
 
 The CLI (``python -m sb3_vds.train``), the benchmark grids, their runner and their report all name runs
 through :func:`format_method` and read names through :func:`parse_method`, so that a name means one
@@ -26,6 +27,7 @@ from sb3_vds.her.presets import (
     CONFIGS,
     ENSEMBLE_DEFAULTS,
     ENSEMBLE_PRESETS,
+    MEGA_DEFAULTS,
     config_tau,
 )
 
@@ -43,6 +45,18 @@ ENSEMBLE_OPTIONS: tuple[tuple[str, str, str], ...] = (
     ("actor_precision", "actor", "--actor-precision"),
 )
 _LABEL_TO_OPTION = {label: name for name, label, _ in ENSEMBLE_OPTIONS}
+#: MEGA/OMEGA's settings as ``(MEGACallback argument, label in a method name, CLI option)``; N is spelled as VDS's.
+MEGA_OPTIONS: tuple[tuple[str, str, str], ...] = (
+    ("n_candidates", "n", "--n-candidates"),
+    ("bandwidth", "bandwidth", "--bandwidth"),
+    ("density_samples", "density", "--density-samples"),
+    ("refit_every", "refit", "--refit-every"),
+    ("omega_refit_every", "omega-refit", "--omega-refit-every"),
+    ("step_reward", "step-reward", "--step-reward"),
+)
+_MEGA_LABEL_TO_OPTION = {label: name for name, label, _ in MEGA_OPTIONS}
+#: The curricula whose settings :data:`MEGA_OPTIONS` are.
+MEGA_CURRICULA = ("mega", "omega")
 _NAME_PATTERN = re.compile(r"(?P<parts>[a-z0-9]+(?:\+[a-z0-9]+)*)(?:\[(?P<variant>[^\[\]]*)\])?")
 
 
@@ -57,6 +71,7 @@ class Method:
     :param tau: the Polyak coefficient when it differs from the configuration's, else None
     :param ensemble_preset: the ensemble's preset, a name of :data:`sb3_vds.her.presets.ENSEMBLE_PRESETS`
     :param ensemble: ensemble settings that differ from the preset, as sorted ``(VDSCallback argument, value)``
+    :param mega: MEGA/OMEGA's settings that differ from ``MEGACallback``'s defaults, as sorted ``(argument, value)``
     :param clip_return: TD targets clipped to the sparse rewards' return range, the policy's and the ensemble's
         (``clip=false`` in a name, ``--clip-return false``: dense rewards)
     """
@@ -69,6 +84,7 @@ class Method:
     ensemble_preset: str = "default"
     ensemble: tuple[tuple[str, Any], ...] = ()
     clip_return: bool = True
+    mega: tuple[tuple[str, Any], ...] = ()
 
     def __post_init__(self) -> None:
         if self.algo not in ALGORITHMS:
@@ -92,6 +108,14 @@ class Method:
             raise ValueError(f"Unknown ensemble settings {unknown}: use {sorted(ENSEMBLE_DEFAULTS)}.")
         kept = tuple(sorted((name, value) for name, value in ensemble.items() if value != defaults[name]))
         object.__setattr__(self, "ensemble", kept)
+        if self.mega and self.curriculum not in MEGA_CURRICULA:
+            raise ValueError(f"Only the mega and omega curricula have MEGA's settings, this method's is {self.curriculum}.")
+        mega = dict(self.mega)
+        unknown = sorted(set(mega) - set(MEGA_DEFAULTS))
+        if unknown:
+            raise ValueError(f"Unknown MEGA settings {unknown}: use {sorted(MEGA_DEFAULTS)}.")
+        mega_kept = tuple(sorted((name, value) for name, value in mega.items() if value != MEGA_DEFAULTS[name]))
+        object.__setattr__(self, "mega", mega_kept)
         if self.tau is not None and float(self.tau) == config_tau(self.config, self.algo):
             object.__setattr__(self, "tau", None)
 
@@ -103,6 +127,12 @@ class Method:
     def ensemble_kwargs(self) -> dict[str, Any]:
         """``VDSCallback`` arguments of this method: the preset's, then the method's own settings."""
         return {**ENSEMBLE_PRESETS[self.ensemble_preset], **dict(self.ensemble), **self.clip_kwargs()}
+
+    def curriculum_kwargs(self) -> dict[str, Any]:
+        """The arguments of this method's curriculum callback: VDS's ensemble settings, MEGA's settings, else none."""
+        if self.vds:
+            return self.ensemble_kwargs()
+        return dict(self.mega)
 
     def clip_kwargs(self) -> dict[str, Any]:
         """``clip_return=False`` where this method does not clip (the callback's and ``her_kwargs``' argument)."""
@@ -120,6 +150,8 @@ class Method:
             if name in values:
                 value = values[name]
                 args += [option, *map(str, value)] if isinstance(value, tuple) else [option, _label_value(value)]
+        mega = dict(self.mega)
+        args += [item for name, _, option in MEGA_OPTIONS if name in mega for item in (option, _label_value(mega[name]))]
         args += [] if self.clip_return else ["--clip-return", "false"]
         return args
 
@@ -144,13 +176,17 @@ def format_method(method: Method) -> str:
     variant += [] if method.ensemble_preset == "default" else [f"{method.ensemble_preset}-ensemble"]
     values = dict(method.ensemble)
     variant += [f"{label}={_label_value(values[name])}" for name, label, _ in ENSEMBLE_OPTIONS if name in values]
+    mega = dict(method.mega)
+    variant += [f"{label}={_label_value(mega[name])}" for name, label, _ in MEGA_OPTIONS if name in mega]
     variant += [] if method.clip_return else ["clip=false"]
     name = "+".join(parts)
     return f"{name}[{','.join(variant)}]" if variant else name
 
 
-def _parse_value(name: str, text: str) -> Any:
-    default = ENSEMBLE_DEFAULTS[name]
+def _parse_value(name: str, text: str, defaults: dict[str, Any] = ENSEMBLE_DEFAULTS) -> Any:
+    default = defaults[name]
+    if default is None:
+        return float(text)
     if isinstance(default, bool):
         if text not in ("true", "false"):
             raise ValueError(text)
@@ -180,6 +216,7 @@ def parse_method(name: str) -> Method:
         raise ValueError(f"{name!r} names more than one curriculum ({rest}): a run has one.")
     fields: dict[str, Any] = {"algo": algo, "her": her, "curriculum": rest[0] if rest else "uniform"}
     ensemble: list[tuple[str, Any]] = []
+    mega: list[tuple[str, Any]] = []
     for item in filter(None, (match.group("variant") or "").split(",")):
         label, _, value = item.partition("=")
         try:
@@ -191,6 +228,9 @@ def parse_method(name: str) -> Method:
                 fields["tau"] = float(value)
             elif label == "clip" and value in ("true", "false"):
                 fields["clip_return"] = value == "true"
+            elif fields["curriculum"] in MEGA_CURRICULA and label in _MEGA_LABEL_TO_OPTION and value:
+                setting = _MEGA_LABEL_TO_OPTION[label]
+                mega.append((setting, _parse_value(setting, value, MEGA_DEFAULTS)))
             elif label in _LABEL_TO_OPTION and value:
                 ensemble.append((_LABEL_TO_OPTION[label], _parse_value(_LABEL_TO_OPTION[label], value)))
             else:
@@ -198,9 +238,10 @@ def parse_method(name: str) -> Method:
         except ValueError:
             raise ValueError(
                 f"{name!r}: unknown setting {item!r} in brackets: use a configuration ({', '.join(CONFIGS[1:])}), "
-                f"tau=<value>, clip=false, <preset>-ensemble or one of {[label for _, label, _ in ENSEMBLE_OPTIONS]}=<value>."
+                f"tau=<value>, clip=false, <preset>-ensemble or one of {[label for _, label, _ in ENSEMBLE_OPTIONS]}=<value> "
+                f"(mega, omega: {[label for _, label, _ in MEGA_OPTIONS]}=<value>)."
             ) from None
-    return Method(ensemble=tuple(ensemble), **fields)
+    return Method(ensemble=tuple(ensemble), mega=tuple(mega), **fields)
 
 
 def method_algo(name: str) -> str:
@@ -221,4 +262,4 @@ def her_twin(name: str) -> str | None:
     method = parse_method(name)
     if method.curriculum == "uniform":
         return None
-    return format_method(dataclasses.replace(method, curriculum="uniform", ensemble_preset="default", ensemble=()))
+    return format_method(dataclasses.replace(method, curriculum="uniform", ensemble_preset="default", ensemble=(), mega=()))

@@ -12,7 +12,7 @@ from sb3_vds.curricula.vds.curriculum import DISAGREEMENT_FUNCTIONS
 from sb3_vds.curricula.vds.ensemble import ACTOR_PRECISIONS, MEMBER_INITS, NORMALIZERS, TARGET_UPDATES
 from sb3_vds.her.presets import ALGORITHMS, CONFIGS, ENSEMBLE_PRESETS, paper_n_envs
 from sb3_vds.tools.arguments import CommandLineParser, feature_switch, non_negative_int, positive_int, true_or_false
-from sb3_vds.tools.naming import ENSEMBLE_OPTIONS, Method
+from sb3_vds.tools.naming import ENSEMBLE_OPTIONS, MEGA_CURRICULA, MEGA_OPTIONS, Method
 
 #: The CLI's one-line description (its ``--help``).
 DESCRIPTION = "Train DDPG/TD3/SAC/TQC with HER and a goal curriculum (VDS, MEGA, OMEGA) on a goal env."
@@ -112,6 +112,17 @@ def build_parser() -> argparse.ArgumentParser:
         choices=("auto", "on", "off"),
         help="VDS: the ensemble's updates in a process beside the policy's training (same numbers); auto: on a spare core",
     )
+    mega = parser.add_argument_group("MEGA/OMEGA (Pitis et al. 2020; --n-candidates is their N too)")
+    mega.add_argument("--bandwidth", type=float, default=None, help="the density's kernel bandwidth, z-scored (0.1)")
+    mega.add_argument("--density-samples", type=positive_int, default=None, help="achieved goals per density fit (10000)")
+    mega.add_argument("--refit-every", type=positive_int, default=None, help="gradient steps between density refits (1)")
+    mega.add_argument("--omega-refit-every", type=positive_int, default=None, help="OMEGA: steps between fits of alpha (100)")
+    mega.add_argument(
+        "--step-reward",
+        type=float,
+        default=None,
+        help="dense rewards: the reward of a step that misses the goal (negative), the cutoff's unit",
+    )
     parser.add_argument(
         "--clip-return",
         type=true_or_false,
@@ -141,11 +152,15 @@ def build_parser() -> argparse.ArgumentParser:
 
 #: The ensemble's options as ``(argument, VDSCallback argument)``, in the order of the method name.
 _ENSEMBLE_ARGS = tuple((option[2:].replace("-", "_"), name) for name, _, option in ENSEMBLE_OPTIONS)
+_MEGA_ARGS = tuple((option[2:].replace("-", "_"), name) for name, _, option in MEGA_OPTIONS)
+#: The MEGA options VDS has no use for (N is both's).
+_MEGA_ONLY_ARGS = tuple(arg for arg, _ in _MEGA_ARGS if arg not in dict(_ENSEMBLE_ARGS))
 #: What a run trains, filled in from the checkpoint on ``--resume`` when left out, refused when it differs.
 RUN_DEFINING_OPTIONS = (
     *("env", "algo", "curriculum", "no_her", "config", "seed", "tau", "ensemble_preset", "n_envs"),
     *("eval_episodes", "eval_envs", "max_episode_steps", "clip_return"),
     *(arg for arg, _ in _ENSEMBLE_ARGS),
+    *_MEGA_ONLY_ARGS,
 )
 _NEW_RUN_DEFAULTS: dict[str, Any] = {
     "env": "MazeA-v0",
@@ -164,7 +179,7 @@ _NEW_RUN_DEFAULTS: dict[str, Any] = {
 
 #: Options that, left out, take the configuration's or the ensemble preset's value: spelled out at that value
 #: (``--tau 0.05``, ``--ensemble-size 3``) they train the same method, so a resume accepts them.
-_METHOD_SETTINGS = ("tau", *(arg for arg, _ in _ENSEMBLE_ARGS))
+_METHOD_SETTINGS = ("tau", *(arg for arg, _ in _ENSEMBLE_ARGS), *_MEGA_ONLY_ARGS)
 
 
 def _same_method(saved: dict[str, Any], name: str, value: Any) -> bool:
@@ -285,13 +300,25 @@ def method_from_args(args: argparse.Namespace) -> Method:
             f"--curriculum {args.curriculum}: unknown curriculum; use one of {', '.join(curriculum_names())}, or name the "
             "module that registers yours with --gym-packages (sb3_vds.curricula.registry.register_curriculum)."
         )
+    mega: tuple[tuple[str, Any], ...] = ()
+    if args.curriculum in MEGA_CURRICULA:
+        mega = tuple((name, getattr(args, arg)) for arg, name in _MEGA_ARGS if getattr(args, arg, None) is not None)
+        ensemble = ()
     if args.curriculum != "vds":
-        given = [arg for arg, _ in _ENSEMBLE_ARGS if getattr(args, arg) is not None]
+        shared = dict(_MEGA_ARGS) if args.curriculum in MEGA_CURRICULA else {}
+        given = [arg for arg, _ in _ENSEMBLE_ARGS if getattr(args, arg) is not None and arg not in shared]
         given += ["ensemble_preset"] if args.ensemble_preset != "default" else []
         if given:
             raise UsageError(
                 f"{', '.join(_flag(name) for name in given)}: only --curriculum vds has an ensemble to set, this run is "
                 f"--curriculum {args.curriculum}: drop it or use --curriculum vds."
+            )
+    if args.curriculum not in MEGA_CURRICULA:
+        given = [arg for arg in _MEGA_ONLY_ARGS if getattr(args, arg, None) is not None]
+        if given:
+            raise UsageError(
+                f"{', '.join(_flag(name) for name in given)}: only --curriculum mega or omega has these settings, this run "
+                f"is --curriculum {args.curriculum}: drop it or use --curriculum mega/omega."
             )
     return Method(
         algo=args.algo,
@@ -302,6 +329,7 @@ def method_from_args(args: argparse.Namespace) -> Method:
         ensemble_preset=args.ensemble_preset,
         ensemble=ensemble,
         clip_return=bool(args.clip_return),
+        mega=mega,
     )
 
 

@@ -112,7 +112,8 @@ def zoo_hyperparams(
         else:
             # An env sb3_vds does not ship: its own reward convention sets the target clip (0/1 rewards of
             # PointMaze/AntMaze), and the monitor records the success key it reports (theirs is "success").
-            probe = gym.make(env_id, **({} if max_episode_steps is None else {"max_episode_steps": max_episode_steps}))
+            limit: dict[str, Any] = {} if max_episode_steps is None else {"max_episode_steps": max_episode_steps}
+            probe = gym.make(env_id, **limit)
             # Dense rewards (parking) have no return range to clip targets to: the policy's and VDS's clips go.
             clip_return = _sparse_rewards(probe)
             kwargs = her_kwargs(algo, defaults.max_episode_steps, env=probe, clip_return=clip_return)

@@ -183,8 +183,8 @@ class MEGACallback(CurriculumCallback):
         # The cutoff compares Q with returns of sparse rewards (its schedule's -T .. 0 scale).
         needs = (
             "MEGACallback's achievability cutoff reads Q as a sparse return",
-            "Pass MEGACallback(step_reward=r) (r: the env's reward of a step that misses the goal) to state the "
-            "cutoff in the env's own scale, use another curriculum (uniform, vds)",
+            "Pass MEGACallback(step_reward=r) (--step-reward r; r: the env's reward of a step that misses the goal) "
+            "to state the cutoff in the env's own scale, use another curriculum (uniform, vds)",
         )
         if self.step_reward is None:
             self._offset, self._scale = value_offset(reward_convention(curriculum, needs), model.gamma), 1.0
