@@ -36,6 +36,8 @@ class Run:
     :param ensemble_preset: the ensemble's preset (``sb3_vds.her.presets.ENSEMBLE_PRESETS``)
     :param ensemble: ensemble settings, as ``(VDSCallback argument, value)`` pairs
     :param extra_args: further ``python -m sb3_vds.train`` options, appended to the command (the tests' tiny budgets)
+    :param mega: MEGA/OMEGA's settings, as ``(MEGACallback argument, value)`` pairs
+    :param clip_return: clipped TD targets (False: ``--clip-return false``, dense rewards)
     :param series: the code version a run's results belong to (``"0.6"``: the ensemble's targets once per cycle);
         runs of different series never share results, since a method name means what its version's defaults say
     """
@@ -53,6 +55,8 @@ class Run:
     ensemble: tuple[tuple[str, Any], ...] = field(default_factory=tuple)
     extra_args: tuple[str, ...] = field(default_factory=tuple)
     series: str = ""
+    mega: tuple[tuple[str, Any], ...] = field(default_factory=tuple)
+    clip_return: bool = True
 
     @property
     def spec(self) -> Method:
@@ -64,6 +68,8 @@ class Run:
             config=self.config,
             ensemble_preset=self.ensemble_preset,
             ensemble=self.ensemble,
+            mega=self.mega,
+            clip_return=self.clip_return,
         )
 
     @property
@@ -273,6 +279,29 @@ GRIDS.update(
     }
 )
 
+#: highway-env's parking-v0 as SB3's HER example trains it (SAC, its settings), with a 100-step time limit (the RL
+#: Zoo's) and no target clip (dense rewards); OMEGA's cutoff in parking's reward scale.
+PARKING_ARGS = ("--gym-packages", "highway_env", "--max-episode-steps", "100")
+PARKING_STEP_REWARD = -0.5
+
+GRIDS["parking-sac"] = [
+    Run(
+        "parking-v0",
+        algo="sac",
+        curriculum=curriculum,
+        seed=seed,
+        config="sb3-her-example",
+        clip_return=False,
+        # An evaluation episode is 100 steps of a slow env: 20 of them every 5k steps.
+        eval_episodes=20,
+        mega=mega,
+        extra_args=PARKING_ARGS,
+        series=SERIES,
+    )
+    for seed in range(3)
+    for curriculum, mega in (("uniform", ()), ("vds", ()), ("omega", (("step_reward", PARKING_STEP_REWARD),)))
+]
+
 #: Order in which ``--grid all`` runs them on these machines (the fair baseline first).
 DEFAULT_ORDER = (
     "baseline-mazeb",
@@ -296,4 +325,5 @@ DEFAULT_ORDER = (
     "ensemble-defaults-mazeb",
     "authors-regime-mazes",
     "authors-default-mazes",
+    "parking-sac",
 )

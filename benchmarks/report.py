@@ -497,6 +497,9 @@ PURPOSES = {
     "with the authors' maze ensemble and against OMEGA, MazeA s0-4, MazeB s10-14, MazeC s0-4, 100k steps.",
     "authors-default-mazes": "The same comparison in the default configuration (series 0.6): HER against VDS with "
     "the authors' maze ensemble and with VDSCallback's defaults, on the same mazes and seeds.",
+    "parking-sac": "highway-env's parking-v0 as SB3's HER example trains it (series 0.6): SAC with the example's "
+    "settings (`--config sb3-her-example`), a 100-step time limit, no target clip (dense rewards), HER against VDS "
+    "and against OMEGA (its cutoff in parking's reward scale, `--step-reward -0.5`), s0-2, 20 evaluation episodes.",
     "hand-short": "One seed per task at 50k steps with 20 evaluation episodes: it shows that every hand task trains "
     "with VDS and measures what VDS costs there. The paper trained these tasks for millions of steps (grid "
     "`hand-paper`, for a Ray cluster), so success near 0 here says nothing about either method.",

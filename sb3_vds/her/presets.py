@@ -10,6 +10,9 @@ Agent configurations (:data:`CONFIGS`), for ``Algo(env=env, **her_kwargs(algo, T
   one episode per env followed by 40 gradient steps, Polyak 0.95 once per cycle (SB3:
   ``tau = 1 - 0.95 ** (1 / 40)`` after every step).
 - ``"sb3"``: plain SB3 at the same sizes and schedule, none of the stabilisers.
+- ``"sb3-her-example"``: the settings of SB3's HER example (its documentation, on highway-env's ``parking-v0``):
+  3 x 256 networks, learning rate 1e-3, gamma 0.95, batch 256, buffer 1e6, HER 'future' with k = 4, and SB3's own
+  defaults for the rest (one gradient step per env step, tau 0.005, ``learning_starts`` 100).
 
 Ensemble presets (:data:`ENSEMBLE_PRESETS`), for ``VDSCallback(**ENSEMBLE_PRESETS[name])``: ``"default"``
 (``VDSCallback``'s own, cheaper, defaults), ``"authors-maze"`` and ``"authors-fetch"`` (the authors' value ensembles
@@ -44,7 +47,7 @@ DEFAULT_TAU = 0.05
 
 ALGORITHMS = ("ddpg", "td3", "sac", "tqc")
 #: The agent's configurations (see the module's docstring); the first is the default.
-CONFIGS = ("default", "original-her", "sb3")
+CONFIGS = ("default", "original-her", "sb3", "sb3-her-example")
 #: How training goals are chosen: ``"uniform"`` is the env's own goal distribution (plain HER), ``"vds"`` value
 #: disagreement (``VDSCallback``), ``"mega"`` and ``"omega"`` MEGA and OMEGA (``MEGACallback``, Pitis et al. 2020).
 CURRICULA = ("uniform", "vds", "mega", "omega")
@@ -194,6 +197,8 @@ def config_tau(config: str, algo: str) -> float:
     if config == "original-her":
         # SAC/TQC keep SB3's own tau in the original's preset: the original HER (DDPG) defined no SAC schedule.
         return CYCLE_EQUIVALENT_TAU if algo in ("ddpg", "td3") else 0.005
+    if config == "sb3-her-example":
+        return 0.005  # SB3's default for its off-policy algorithms
     return DEFAULT_TAU
 
 
@@ -278,13 +283,15 @@ def her_kwargs(
     :param algo: ``"ddpg"``, ``"td3"``, ``"sac"`` or ``"tqc"``
     :param max_episode_steps: T, the episode length (gamma = 1 - 1/T; one cycle is T steps per env)
     :param her: use ``HerReplayBuffer`` (else SB3's plain ``DictReplayBuffer``: the "no HER" ablation)
-    :param config: ``"default"``, ``"original-her"`` or ``"sb3"``
+    :param config: ``"default"``, ``"original-her"``, ``"sb3"`` or ``"sb3-her-example"``
     :param n_actions: the action dimension (``"sb3"`` only: DDPG/TD3's Gaussian action noise; default: ``env``'s)
     :param env: the training env: T, the target clip and ``learning_starts`` follow it (see :func:`her_original_kwargs`)
     :param clip_return: clip the policy's TD targets to the sparse rewards' return range (the original HER's
         stabiliser); False for dense rewards (``target_q_clip=None``; the ``"sb3"`` configuration never clips)
     :return: keyword arguments for ``Algo(env=env, **kwargs)``, including ``policy``
     """
+    if config == "sb3-her-example":
+        return sb3_her_example_kwargs(algo, her=her)
     if config == "sb3":
         if n_actions is None and env is not None:
             n_actions = int(np.prod(env.action_space.shape or ()))
@@ -375,6 +382,27 @@ def her_original_kwargs(
         "batch_size": 1000,
         **common,
     }
+
+
+def sb3_her_example_kwargs(algo: str = "sac", her: bool = True) -> dict[str, Any]:
+    """The settings of SB3's HER example (``"sb3-her-example"``): SB3's documentation trains SAC+HER on highway-env's
+    ``parking-v0`` with them; SB3's own defaults for everything they leave out.
+
+    :param algo: ``"ddpg"``, ``"td3"``, ``"sac"`` or ``"tqc"``
+    :param her: use ``HerReplayBuffer`` with k = 4 'future' goals
+    :return: keyword arguments for ``Algo(env=env, **kwargs)``, including ``policy``
+    """
+    algorithm_class(algo.lower())
+    kwargs: dict[str, Any] = {
+        "policy": "MultiInputPolicy",
+        "policy_kwargs": {"net_arch": [256, 256, 256]},
+        "learning_rate": 1e-3,
+        "gamma": 0.95,
+        "buffer_size": 1_000_000,
+        "batch_size": 256,
+        **_her_buffer(her),
+    }
+    return kwargs
 
 
 def sb3_plain_kwargs(

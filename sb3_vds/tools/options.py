@@ -47,7 +47,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         choices=CONFIGS,
         help="default: the benchmarks' baseline (the original HER's stabilisers, tau 0.05); original-her: its exact "
-        "settings; sb3: plain SB3",
+        "settings; sb3: plain SB3; sb3-her-example: SB3's HER example (parking-v0)",
     )
     parser.add_argument(
         "--timesteps",
