@@ -102,21 +102,22 @@ def test_bit_flipping_under_subproc(curriculum):
         env.close()
 
 
-@pytest.mark.parametrize("curriculum", ["vds", "mega"])
+@pytest.mark.parametrize("curriculum", ["uniform", "vds", "mega"])
 def test_bit_flipping_save_load_and_learn_on(curriculum, tmp_path):
     env = VecGoalCurriculum(DummyVecEnv([bit_flipping]), n_candidates=16)
     model = sac(env)
     callback = curriculum_callback(curriculum)
     model.learn(100, callback=callback)
     model.save(tmp_path / "model")
-    callback.save(tmp_path / "model")
+    if callback is not None:
+        callback.save(tmp_path / "model")
     model.save_replay_buffer(tmp_path / "buffer")
     env2 = VecGoalCurriculum(DummyVecEnv([bit_flipping]), n_candidates=16)
     loaded = SAC.load(tmp_path / "model", env=env2)
     loaded.load_replay_buffer(tmp_path / "buffer")
-    restored = type(callback).load(tmp_path / "model", model=loaded)
+    restored = None if callback is None else type(callback).load(tmp_path / "model", model=loaded)
     loaded.learn(60, callback=restored, reset_num_timesteps=False)
-    assert loaded.num_timesteps >= 160 and len(env2.chosen_goals) > 0
+    assert loaded.num_timesteps >= 160 and len(env2.chosen_goals) > 0 and env2.goals_checked > 0
 
 
 def test_discrete_goals_work_uniform_and_are_refused_by_mega():
