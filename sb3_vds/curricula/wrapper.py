@@ -72,13 +72,13 @@ class _RemoteGoalSource:
             return str(self._call("goal_setter"))
         return f"set_goal of env {self.index}"
 
-    def compute_reward(self, achieved: np.ndarray, desired: np.ndarray, infos: np.ndarray) -> np.ndarray | None:
+    def compute_reward(self, achieved: np.ndarray, desired: np.ndarray, infos: Any) -> np.ndarray | None:
         if not self.venv.has_attr("compute_reward"):
             return None
         return self.venv.env_method("compute_reward", achieved, desired, infos, indices=[self.index])[0]
 
 
-def _local_compute_reward(source: GoalSource, achieved: np.ndarray, desired: np.ndarray, infos: np.ndarray) -> Any:
+def _local_compute_reward(source: GoalSource, achieved: np.ndarray, desired: np.ndarray, infos: Any) -> Any:
     env = source.env
     if not env.has_wrapper_attr("compute_reward"):
         return None
@@ -458,7 +458,8 @@ class VecGoalCurriculum(VecEnvWrapper):
                 raise RuntimeError(
                     self._not_taken(index, goal, f"its next observation's desired_goal is {describe_goal(reported)}")
                 )
-            batch = (seen["achieved_goal"][None], goal.astype(reported.dtype)[None], np.array([info]))
+            # One goal, as the env's own step computes its reward (some envs' compute_reward, Hand Pen's, takes no batch).
+            batch = (seen["achieved_goal"], goal.astype(reported.dtype), info)
             source = self._sources[index]
             expected = (
                 _local_compute_reward(source, *batch) if isinstance(source, GoalSource) else source.compute_reward(*batch)
