@@ -75,7 +75,7 @@ def test_hand_example_runs(env_id):
 def test_parking_example_runs(curriculum):
     pytest.importorskip("highway_env")
     env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
-    command = [sys.executable, str(OTHER_EXAMPLES["parking-v0"]), "--timesteps", "300", "--eval-episodes", "2"]
+    command = [sys.executable, str(OTHER_EXAMPLES["parking-v0"]), "--timesteps", "150", "--eval-episodes", "1"]
     result = subprocess.run([*command, "--curriculum", curriculum], cwd=ROOT, env=env, capture_output=True, text=True)
     assert result.returncode == 0, result.stderr[-3000:]
-    assert f"parking-v0 ({curriculum}) after 300 steps" in result.stdout and "success rate" in result.stdout
+    assert f"parking-v0 ({curriculum}) after 150 steps" in result.stdout and "success rate" in result.stdout

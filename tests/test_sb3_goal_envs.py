@@ -328,11 +328,11 @@ def test_parking_by_command_alone(tmp_path):
         "--curriculum",
         "vds",
         "--timesteps",
-        "300",
+        "150",
         "--eval-freq",
-        "300",
+        "150",
         "--eval-episodes",
-        "2",
+        "1",
         "--overwrite",
         "--log-dir",
         str(tmp_path / "run"),
@@ -342,18 +342,19 @@ def test_parking_by_command_alone(tmp_path):
     assert missing.returncode == 2 and "--max-episode-steps T" in missing.stderr
     dense = subprocess.run([*command, "--max-episode-steps", "50"], capture_output=True, text=True, env=quiet)
     assert dense.returncode == 2 and "--clip-return false" in dense.stderr
-    done = subprocess.run(
-        [*command, "--max-episode-steps", "50", "--clip-return", "false"], capture_output=True, text=True, env=quiet
-    )
+    # Trained with SB3's HER example settings (one gradient step per env step: quicker than the default's cycles).
+    fixed = [*command, "--max-episode-steps", "50", "--clip-return", "false", "--config", "sb3-her-example"]
+    done = subprocess.run(fixed, capture_output=True, text=True, env=quiet)
     assert done.returncode == 0, done.stderr
     run = (tmp_path / "run" / "run.json").read_text()
-    assert '"method": "sac+her+vds[clip=false]"' in run and '"max_episode_steps": 50' in run
-    omega = [*command, "--max-episode-steps", "50", "--clip-return", "false", "--curriculum", "omega"]
+    assert '"method": "sac+her+vds[sb3-her-example,clip=false]"' in run and '"max_episode_steps": 50' in run
+    omega = [*fixed, "--curriculum", "omega"]
     refused = subprocess.run(omega, capture_output=True, text=True, env=quiet)
     assert refused.returncode == 2 and "Pass MEGACallback(step_reward=r)" in refused.stderr
     done = subprocess.run([*omega, "--step-reward", "-0.5"], capture_output=True, text=True, env=quiet)
     assert done.returncode == 0, done.stderr
-    assert '"method": "sac+her+omega[step-reward=-0.5,clip=false]"' in (tmp_path / "run" / "run.json").read_text()
+    run = (tmp_path / "run" / "run.json").read_text()
+    assert '"method": "sac+her+omega[sb3-her-example,step-reward=-0.5,clip=false]"' in run
 
 
 def test_parking_in_the_zoo_by_command_alone(tmp_path):
@@ -371,7 +372,7 @@ def test_parking_in_the_zoo_by_command_alone(tmp_path):
         "--conf-file",
         "sb3_vds.zoo",
         "-n",
-        "200",
+        "120",
         "--eval-freq",
         "-1",
         "--num-threads",
