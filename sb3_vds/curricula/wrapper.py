@@ -78,13 +78,6 @@ class _RemoteGoalSource:
         return self.venv.env_method("compute_reward", achieved, desired, infos, indices=[self.index])[0]
 
 
-def _local_compute_reward(source: GoalSource, achieved: np.ndarray, desired: np.ndarray, infos: Any) -> Any:
-    env = source.env
-    if not env.has_wrapper_attr("compute_reward"):
-        return None
-    return env.get_wrapper_attr("compute_reward")(achieved, desired, infos)
-
-
 #: Goal checks (:class:`VecGoalCurriculum`'s ``check_goals``): every env's first episodes with a goal set, then one
 #: episode in :data:`GOAL_CHECK_EVERY`.
 GOAL_CHECK_FIRST = 3
@@ -460,10 +453,7 @@ class VecGoalCurriculum(VecEnvWrapper):
                 )
             # One goal, as the env's own step computes its reward (some envs' compute_reward, Hand Pen's, takes no batch).
             batch = (seen["achieved_goal"], goal.astype(reported.dtype), info)
-            source = self._sources[index]
-            expected = (
-                _local_compute_reward(source, *batch) if isinstance(source, GoalSource) else source.compute_reward(*batch)
-            )
+            expected = self._sources[index].compute_reward(*batch)
             if expected is not None:
                 expected_reward = float(np.asarray(expected, dtype=np.float64).reshape(-1)[0])
                 if not np.isclose(float(rewards[index]), expected_reward, rtol=1e-5, atol=1e-6):

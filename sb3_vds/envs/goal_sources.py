@@ -248,6 +248,18 @@ class GoalSource:
             goals = self._sampler(unwrapped, n, rng)
         return check_candidates(goals, n, self._goal_space, self.origin, self._is_free)
 
+    def compute_reward(self, achieved: np.ndarray, desired: np.ndarray, info: Any) -> Any:
+        """The env's ``compute_reward`` for one goal, or None where the env has none (the goal check's reward).
+
+        :param achieved: an achieved goal
+        :param desired: a desired goal
+        :param info: the step's info
+        :return: the reward
+        """
+        if not self.env.has_wrapper_attr("compute_reward"):
+            return None
+        return self.env.get_wrapper_attr("compute_reward")(achieved, desired, info)
+
     def set_goal(self, goal: np.ndarray) -> dict[str, np.ndarray] | None:
         """Make ``goal`` the running episode's goal, in the env itself (rewards and success follow it).
 
