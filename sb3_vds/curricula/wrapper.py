@@ -452,8 +452,7 @@ class VecGoalCurriculum(VecEnvWrapper):
                     self._not_taken(index, goal, f"its next observation's desired_goal is {describe_goal(reported)}")
                 )
             # One goal, as the env's own step computes its reward (some envs' compute_reward, Hand Pen's, takes no batch).
-            batch = (seen["achieved_goal"], goal.astype(reported.dtype), info)
-            expected = self._sources[index].compute_reward(*batch)
+            expected = self._sources[index].compute_reward(seen["achieved_goal"], goal.astype(reported.dtype), info)
             if expected is not None:
                 expected_reward = float(np.asarray(expected, dtype=np.float64).reshape(-1)[0])
                 if not np.isclose(float(rewards[index]), expected_reward, rtol=1e-5, atol=1e-6):
