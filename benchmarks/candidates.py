@@ -21,7 +21,7 @@ import numpy as np
 
 import sb3_vds  # noqa: F401  (registers gymnasium-robotics)
 from benchmarks.grids import FETCH_TASKS, HAND_TASKS
-from sb3_vds.envs.goal_sources import builtin_candidate_sampler, looped_goals
+from sb3_vds.envs.goal_sources import builtin_proposer, looped_goals
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 
@@ -43,7 +43,7 @@ def measure(env_id: str, n: int, repeats: int = 5) -> dict[str, object]:
     env.reset(seed=0)
     env.action_space.seed(0)
     unwrapped = env.unwrapped
-    sampler = builtin_candidate_sampler(env)
+    sampler = builtin_proposer(env)
     assert sampler is not None
     rng = np.random.default_rng(0)
     vectorised = best_of(lambda: sampler(unwrapped, n, rng), repeats)

@@ -1,4 +1,5 @@
-"""Benchmark grids: which (env, method, seed) runs each comparison of the paper needs.
+"""Benchmark grids: which (env, method, seed) runs each comparison of the paper needs (what each is for:
+:mod:`benchmarks.descriptions`).
 
 A run is a set of ``python -m sb3_vds.train`` arguments; its method is a :class:`sb3_vds.tools.naming.Method`,
 named by :func:`sb3_vds.tools.naming.format_method` exactly as the CLI names it (``ddpg+her``, ``ddpg+her+vds``,
@@ -172,11 +173,6 @@ GRIDS: dict[str, list[Run]] = {
             Run("MazeB-v0", curriculum="vds", seed=seed, ensemble_preset="paper"),
         )
     ],
-    # How much ensemble the curriculum needs on MazeB, which chose VDSCallback's defaults (2 x 64 members, 256
-    # per member, one update every second policy update; no bracket, shared with main-mazes): the same
-    # members trained every fourth step (sb3_vds 0.1.0's defaults, [u=0.25]) and every step ([u=1]), and the
-    # authors' maze configuration ([hidden=256x256x256,u=1]: critic-sized 3 x 256 members, 256 per member,
-    # one update per policy update).
     "ensemble-defaults-mazeb-per-update": [
         Run("MazeB-v0", curriculum=curriculum, seed=seed, ensemble=ensemble)
         for seed in range(3)
@@ -201,34 +197,24 @@ GRIDS: dict[str, list[Run]] = {
     # AntMaze_UMaze seed of each to show it runs and what it costs.
     "navigation": _pair("PointMaze_Medium-v3", range(3), 1_000_000, eval_freq=20_000)
     + _pair("AntMaze_UMaze-v5", range(1), 100_000, eval_freq=20_000, eval_episodes=50),
-    # The four curricula of one flag (--curriculum) with the same DDPG+HER agent. MazeB on new seeds (10-14), all
-    # four at the current version: main-mazes' seeds 0-4 trained before the goals were chosen after each cycle's
-    # training (0.5.1), and seeds 0-2 chose VDSCallback's defaults. MazeC on main-mazes' seeds 0-4, whose HER
-    # and VDS runs (sb3_vds 0.4.1) are shared: MEGA and OMEGA are new. Seed by seed, so that an interrupted grid
-    # leaves whole seeds.
+    # Seed by seed, so that an interrupted grid leaves whole seeds.
     "curricula-mazes": [
         Run(maze, curriculum=curriculum, seed=seed)
         for maze, seeds in (("MazeB-v0", range(10, 15)), ("MazeC-v0", range(5)))
         for seed in seeds
         for curriculum in CURRICULA
     ],
-    # The navigation task with navigation's HER and VDS runs (sb3_vds 0.5.0) shared: MEGA and OMEGA are new.
     "curricula-navigation": [
         Run("PointMaze_Medium-v3", curriculum=curriculum, seed=seed, timesteps=1_000_000, eval_freq=20_000)
         for seed in range(3)
         for curriculum in CURRICULA
     ],
-    # FetchPush for the budget its DDPG+HER baseline needs to pass 0.9 (663k steps, mean of main-fetchpush's 3
-    # seeds; the first 700k of those runs and of their VDS twins, sb3_vds 0.4.1, are shared): MEGA and OMEGA are
-    # new, with the CLI's default goal filter (the goal space's bounds; FetchPush declares none).
+    # 700k: the budget DDPG+HER needs to pass 0.9 (663k, the mean of main-fetchpush's 3 seeds), rounded up.
     "curricula-fetchpush": [
         Run("FetchPush-v4", curriculum=curriculum, seed=seed, timesteps=700_000, eval_freq=10_000)
         for seed in range(3)
         for curriculum in CURRICULA
     ],
-    # The ensemble's actor passes in bfloat16 (actor_precision="auto" on CPUs with AMX, as here, from sb3_vds 0.5.6)
-    # against float32 on curricula-mazes' held-out MazeB seeds: its HER and VDS runs (sb3_vds 0.5.3, float32, the
-    # only precision then) are shared, the bfloat16 runs are new.
     "actor-precision-mazeb": [
         Run("MazeB-v0", curriculum=curriculum, seed=seed, ensemble=ensemble)
         for seed in range(10, 15)

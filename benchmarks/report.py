@@ -22,13 +22,14 @@ from typing import NamedTuple
 import numpy as np
 from packaging.version import Version
 
+from benchmarks.descriptions import DESCRIPTIONS, SERIES_NOTES, VERSION_NOTES
 from benchmarks.grids import DEFAULT_ORDER, GRIDS, Run
 from benchmarks.run_grid import RESULTS_DIR, command_threads, is_finished, read_evaluations, result_dir
 from sb3_vds import __version__
 from sb3_vds.her.presets import CURRICULA
 from sb3_vds.plot import bootstrap_interval, plot_runs
 from sb3_vds.tools.naming import format_method, her_twin, parse_method
-from sb3_vds.tools.run_dir import rename_counters
+from sb3_vds.tools.run_dir import RENAMED_SUMMARY_KEYS, rename_counters
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 
@@ -72,7 +73,7 @@ def load(run: Run, results_dir: str = RESULTS_DIR) -> tuple[np.ndarray, np.ndarr
     """
     directory = result_dir(run, results_dir)
     with open(os.path.join(directory, "summary.json")) as file:
-        summary = rename_counters(json.load(file))
+        summary = rename_counters(json.load(file), RENAMED_SUMMARY_KEYS)
     rows = read_evaluations(run, results_dir)
     if summary["timesteps"] > run.timesteps:
         share = run.timesteps / summary["timesteps"]
@@ -180,10 +181,10 @@ def method_table(env: str, runs: list[Run], results_dir: str = RESULTS_DIR) -> t
             "area": dict(zip([r.seed for r in method_runs], area, strict=True)),
             "wall": wall,
             "summaries": [summary for _, _, summary in curves],
-            "infeasible": {
-                run.seed: summary["infeasible_goal_share"]
+            "unreachable": {
+                run.seed: summary["unreachable_goal_share"]
                 for run, (_, _, summary) in zip(method_runs, curves, strict=True)
-                if "infeasible_goal_share" in summary
+                if "unreachable_goal_share" in summary
             },
         }  # fmt: skip
     return lines, data
@@ -349,8 +350,8 @@ def pending(data: dict[str, dict], pairs: Sequence[tuple[str, str]]) -> str | No
 
 def share_difference(data: dict[str, dict], base: str, treatment: str) -> str | None:
     """Paired difference of the share of chosen training goals that are unreachable (MazeC), or None."""
-    seeds, diff = paired_difference(data, base, treatment, "infeasible")
-    if not seeds or not any(data[base]["infeasible"][s] > 0 for s in seeds):
+    seeds, diff = paired_difference(data, base, treatment, "unreachable")
+    if not seeds or not any(data[base]["unreachable"][s] > 0 for s in seeds):
         return None  # no unreachable goal in this env
     low, high = bootstrap_interval(diff, np.random.default_rng(BOOTSTRAP_SEED))
     fewer = "fewer" if high < 0 else ("more" if low > 0 else "no clearly different share of")
@@ -485,59 +486,6 @@ PAIRS = {
 }
 
 
-#: What a grid is for, where its tables alone would mislead: printed under its heading.
-PURPOSES = {
-    "ensemble-defaults-mazeb": "VDSCallback's defaults chosen again with the ensemble trained as the authors' code "
-    "trains it (series 0.6: targets by Polyak 0.95 once per cycle, Xavier members, the ensemble's own normaliser): "
-    "2 x 64 members at 256 per member trained every fourth, every second (no bracket) and every policy step, and the "
-    "authors' maze ensemble, against HER, on MazeB s0-2, 100k steps. Its verdicts choose the defaults; the comparisons "
-    "of authors-default-mazes judge them on seeds that took no part.",
-    "authors-regime-mazes": "The paper's comparison in the paper's regime (series 0.6): the original HER's exact "
-    "settings in every arm (`--config original-her`, its policy's targets too moving once per cycle), HER against VDS "
-    "with the authors' maze ensemble and against OMEGA, MazeA s0-4, MazeB s10-14, MazeC s0-4, 100k steps.",
-    "authors-default-mazes": "The same comparison in the default configuration (series 0.6): HER against VDS with "
-    "the authors' maze ensemble and with VDSCallback's defaults, on the same mazes and seeds.",
-    "parking-sac": "highway-env's parking-v0 as SB3's HER example trains it (series 0.6): SAC with the example's "
-    "settings (`--config sb3-her-example`), a 100-step time limit, no target clip (dense rewards), HER against VDS "
-    "and against OMEGA (its cutoff in parking's reward scale, `--step-reward -0.5`), s0-2, 20 evaluation episodes.",
-    "hand-short": "One seed per task at 50k steps with 20 evaluation episodes: it shows that every hand task trains "
-    "with VDS and measures what VDS costs there. The paper trained these tasks for millions of steps (grid "
-    "`hand-paper`, for a Ray cluster), so success near 0 here says nothing about either method.",
-    "navigation-sizes": "gymnasium-robotics' PointMaze, DDPG+HER alone (seed 0, 1M steps), to find the largest maze it "
-    "brings to 0.5 success: the navigation task of grid `navigation`. The registered ids are continuing tasks whose "
-    "goal stays for the whole episode (`continuing_task=True, reset_target=False`): an evaluation episode succeeds "
-    "when the ball is within 0.45 of the goal at its last step (`info['success']`), i.e. it reached the goal and "
-    "stayed there. Evaluation goals and starts are the env's own.",
-    "navigation": "DDPG+HER against DDPG+HER+VDS on PointMaze_Medium (the largest maze that DDPG+HER brought to 0.5 "
-    "success in `navigation-sizes`; its seed-0 HER run is shared), 3 seeds x 1M steps, success as defined there, "
-    "on the env's own goals; and one AntMaze_UMaze seed of each at 100k steps (50 evaluation episodes), to show that "
-    "it runs and what it costs there, not to compare. These runs trained with sb3_vds 0.5.0 as of commit a621e42 "
-    "(goals chosen at SB3's auto-reset, evaluations before their cycle's training, single-tensor Adam), not with "
-    "0.5.1's goal timing; the wall-clock ratios are from runs that shared the machine unevenly (two to four "
-    "processes on two cores).",
-    "curricula-mazes": "The four curricula of `--curriculum` (uniform goals, i.e. plain HER; VDS; MEGA; OMEGA) with "
-    "the same DDPG+HER agent and its default configuration, 5 seeds x 100k steps, success on the env's own goals. "
-    "MazeB on new seeds (10-14), all four trained for this grid: main-mazes' seeds 0-4 trained with sb3_vds 0.4.1, "
-    "whose goals came one cycle late, and seeds 0-2 chose VDSCallback's defaults, so every MazeB seed here is held "
-    "out. MazeC on main-mazes' seeds 0-4: its HER and VDS runs (sb3_vds 0.4.1, VDS's goals one cycle late) are "
-    "shared, MEGA and OMEGA are new. The new runs trained from worktrees pinned at commits 22fb732 (sb3_vds 0.5.1 "
-    "plus this grid; their summaries say 0.5.1) and later at 0.5.2, which trains the same runs bit for bit (its "
-    "background ensemble updates give the sequential numbers: tests/test_background_updates.py, and the same "
-    "1500-step MazeB run compared across the two versions).",
-    "curricula-navigation": "The four curricula on the navigation task (PointMaze_Medium, 3 seeds x 1M steps, "
-    "success as in `navigation`): its HER and VDS runs (sb3_vds 0.5.0, commit a621e42) are shared, MEGA and OMEGA "
-    "are new.",
-    "curricula-fetchpush": "The four curricula on FetchPush for the budget DDPG+HER needs to pass 0.9 success "
-    "(663k steps, mean over main-fetchpush's 3 seeds): the first 700k steps of main-fetchpush's HER and VDS runs "
-    "(sb3_vds 0.4.1) are shared, MEGA and OMEGA are new. FetchPush declares an unbounded goal space, so MEGA's "
-    "achieved goals are not filtered (a block pushed off the table would be a goal below it; README).",
-    "actor-precision-mazeb": "The ensemble's actor passes (its TD targets' next actions, the candidates' actions) in "
-    'bfloat16, `[actor=bfloat16]`, what `actor_precision="auto"` (the default from sb3_vds 0.5.6) chooses on CPUs '
-    "with AMX such as these, against float32 on curricula-mazes' held-out MazeB seeds 10-14, 100k steps: its HER "
-    "and VDS runs (sb3_vds 0.5.3, float32, the only precision then) are shared, the bfloat16 runs are new.",
-}
-
-
 #: The baseline grids decide the configuration of the others' HER runs: (incumbent, challenger, who uses it).
 BASELINE_CHOICES = {
     "baseline-mazeb": ("ddpg+her", "ddpg+her[original-her]", "main-mazes and the MazeB grids"),
@@ -590,6 +538,87 @@ def finished_versions(summaries: Sequence[dict]) -> str:
     return ", ".join(f"{version} for {count}" for version, count in sorted(counts.items()))
 
 
+def seed_range(seeds: Iterable[int]) -> str:
+    """Seeds as ranges: ``s0-4``, ``s10-14``, ``s0, s2``."""
+    ordered = sorted(set(seeds))
+    spans: list[list[int]] = []
+    for seed in ordered:
+        if spans and seed == spans[-1][-1] + 1:
+            spans[-1].append(seed)
+        else:
+            spans.append([seed])
+    return ", ".join(f"s{span[0]}-{span[-1]}" if len(span) > 2 else ", ".join(f"s{x}" for x in span) for span in spans)
+
+
+def steps_name(steps: int) -> str:
+    """A budget as the report writes it: ``500``, ``20k``, ``1M``."""
+    if steps >= 1_000_000 and steps % 100_000 == 0:
+        return f"{steps / 1_000_000:g}M"
+    return f"{steps / 1000:g}k" if steps >= 1000 and steps % 100 == 0 else str(steps)
+
+
+def setup_sentence(runs: Sequence[Run]) -> str:
+    """The grid's envs and seeds, methods, budgets and evaluations, from its runs."""
+    methods = list(dict.fromkeys(run.method for run in runs))
+    by_env = runs_by_env(runs)
+    budgets = {
+        env: "; ".join(
+            f"{steps_name(steps)} steps, {episodes} evaluation episodes every {steps_name(freq)}"
+            for steps, episodes, freq in sorted({(run.timesteps, run.eval_episodes, run.eval_freq) for run in env_runs})
+        )
+        for env, env_runs in by_env.items()
+    }
+    seeds = {env: seed_range(run.seed for run in env_runs) for env, env_runs in by_env.items()}
+    if len(set(budgets.values())) == 1:
+        where = f"{', '.join(f'{env} {seeds[env]}' for env in by_env)} ({next(iter(budgets.values()))})"
+    else:
+        where = "; ".join(f"{env} {seeds[env]} ({budgets[env]})" for env in by_env)
+    return f"Runs: {where}. Methods: {', '.join(f'`{m}`' for m in methods)}."
+
+
+def shared_sentences(grid: str, grids: dict[str, list[Run]] = GRIDS, order: Sequence[str] = DEFAULT_ORDER) -> list[str]:
+    """Which of the grid's runs belong to a grid before it in ``order`` (each run named once, by the first)."""
+    before = order[: order.index(grid)] if grid in order else [g for g in grids if g != grid]
+    owner: dict[str, str] = {}
+    for other in before:
+        for run in grids.get(other, []):
+            owner.setdefault(run.key, other)
+    shared: dict[str, list[Run]] = defaultdict(list)
+    for run in grids[grid]:
+        if run.key in owner:
+            shared[owner[run.key]].append(run)
+    sentences = []
+    for other, runs in shared.items():
+        what = "; ".join(
+            f"{', '.join(f'`{m}`' for m in dict.fromkeys(r.method for r in env_runs))} on {env} "
+            f"{seed_range(r.seed for r in env_runs)}"
+            for env, env_runs in runs_by_env(runs).items()
+        )
+        sentences.append(f"Shared with {other} ({len(runs)} {'run' if len(runs) == 1 else 'runs'}): {what}.")
+    return sentences
+
+
+def description_lines(grid: str, summaries: Sequence[dict], grids: dict[str, list[Run]] = GRIDS) -> list[str]:
+    """The grid's paragraph: what it asks (:data:`~benchmarks.descriptions.DESCRIPTIONS`), its runs, the runs it
+    shares, how its series trained VDS's ensemble, what the versions that trained its runs lacked, its caveats."""
+    runs = grids[grid]
+    description = DESCRIPTIONS[grid]
+    sentences = [description.question, setup_sentence(runs), *description.conditions]
+    sentences += shared_sentences(grid, grids)
+    series = sorted({run.series for run in runs})
+    sentences += [f"Series {name or 'before 0.6'}: {SERIES_NOTES[name]}." for name in series]
+    counts: dict[str, int] = defaultdict(int)
+    for summary in summaries:
+        counts[summary.get("sb3_vds_version", "")] += 1
+    sentences += [
+        f"{counts[version]} of its finished runs ended with sb3_vds {version}, whose training differed: {note}."
+        for version, note in VERSION_NOTES.items()
+        if counts.get(version)
+    ]
+    sentences += list(description.caveats)
+    return [" ".join(sentences), ""]
+
+
 def grid_section(grid: str, tables: Tables | None = None) -> list[str]:
     """The grid's section: a table, a plot and the verdicts per env.
 
@@ -597,9 +626,10 @@ def grid_section(grid: str, tables: Tables | None = None) -> list[str]:
     """
     runs = GRIDS[grid]
     finished = [run for run in runs if is_finished(run)]
-    lines = [f"## {grid}", ""]
-    if grid in PURPOSES:
-        lines += [PURPOSES[grid], ""]
+    tables = tables if tables is not None else (env_tables(runs) if finished else {})
+    # method_table read every finished run's summary already (env_tables): no second read of the files.
+    summaries = [summary for _, data in tables.values() for d in data.values() for summary in d["summaries"]]
+    lines = [f"## {grid}", "", *description_lines(grid, summaries)]
     if not finished:
         return [*lines, f"No finished run yet ({len(runs)} defined): `python -m benchmarks.run_grid --grid {grid}`.", ""]
     lines.append(f"{len(finished)} of {len(runs)} runs finished. Command: `python -m benchmarks.run_grid --grid {grid}`; "
@@ -608,7 +638,6 @@ def grid_section(grid: str, tables: Tables | None = None) -> list[str]:
     if example:
         lines += ["", f"For example: `{example}`"]
     lines.append("")
-    tables = tables if tables is not None else env_tables(runs)
     for env, env_runs in runs_by_env(runs).items():
         table, data = tables[env]
         if not data:
@@ -634,7 +663,7 @@ def grid_section(grid: str, tables: Tables | None = None) -> list[str]:
         if grid in BASELINE_CHOICES:
             incumbent, challenger, users = BASELINE_CHOICES[grid]
             lines.append(f"- {baseline_choice(incumbent, challenger, users, verdicts.get((challenger, incumbent)))}")
-        shares = {method: list(d["infeasible"].values()) for method, d in data.items()}
+        shares = {method: list(d["unreachable"].values()) for method, d in data.items()}
         # Every method's, where any chose an unreachable goal (MEGA's 0.000 included); none on envs without them.
         shares = {m: v for m, v in shares.items() if v} if any(max(v, default=0) > 0 for v in shares.values()) else {}
         for method, values in sorted(shares.items()):
@@ -661,8 +690,6 @@ def grid_section(grid: str, tables: Tables | None = None) -> list[str]:
         waiting = unfinished(env_runs)
         lines += [waiting] if waiting else []
         lines.append("")
-    # method_table read every finished run's summary already (env_tables): no second read of the files.
-    summaries = [summary for _, data in tables.values() for d in data.values() for summary in d["summaries"]]
     hours = sum(core_seconds(summary)[0] for summary in summaries) / 3600
     eval_hours = sum(core_seconds(summary)[1] for summary in summaries) / 3600
     lines += [

@@ -42,7 +42,7 @@ if __name__ == "__main__":
             net_arch=[256, 256, 256],
             normalize=True,
             action_l2=1.0,
-            target_q_clip=(-1 / (1 - gamma), 0),
+            return_range=(-1 / (1 - gamma), 0),
             exploration_eps=0.3,
             exploration_sigma=0.2,
         ),

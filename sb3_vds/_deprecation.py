@@ -78,3 +78,41 @@ def moved_module(old: str, new: str) -> ModuleType:
         stacklevel=3,
     )
     return importlib.import_module(new)
+
+
+def renamed_argument(owner: str, old: str, new: str, old_value: Any, new_value: Any) -> Any:
+    """The value of an argument renamed in 0.6, given under its new name or, with a warning, its old one.
+
+    :param owner: the callable, as the message names it (e.g. ``"VecGoalCurriculum"``)
+    :param old: the argument's old name
+    :param new: its new name
+    :param old_value: what was passed under the old name (None: nothing)
+    :param new_value: what was passed under the new name (None: nothing)
+    :return: the value to use
+    """
+    if old_value is None:
+        return new_value
+    if new_value is not None:
+        raise TypeError(f"{owner}: pass {new}= alone ({old}= is its deprecated name).")
+    warnings.warn(f"{owner}({old}=...) is deprecated (removed in 0.7): pass {new}=...", DeprecationWarning, stacklevel=3)
+    return old_value
+
+
+def renamed_names(module_name: str, renamed: dict[str, str], namespace: dict[str, Any]) -> Callable[[str], Any]:
+    """A module ``__getattr__`` for names renamed in 0.6: the old name gives the new object, with a warning.
+
+    :param module_name: the module (its ``__name__``)
+    :param renamed: old name -> new name
+    :param namespace: the module's ``globals()``
+    :return: the ``__getattr__`` function
+    """
+
+    def __getattr__(name: str) -> Any:
+        if name in renamed:
+            warnings.warn(
+                f"{module_name}.{name} is deprecated (removed in 0.7): use {renamed[name]}.", DeprecationWarning, stacklevel=2
+            )
+            return namespace[renamed[name]]
+        raise AttributeError(f"module {module_name!r} has no attribute {name!r}")
+
+    return __getattr__

@@ -188,7 +188,7 @@ API_CASES = [
     Case("curriculum-box-observations", lambda s: VecGoalCurriculum(make_vec_env("Pendulum-v1")), ValueError, r"Dict obs"),
     Case(
         "curriculum-goal-sizes-differ",
-        lambda s: VecGoalCurriculum(DummyVecEnv([_GoalShapesDiffer]), candidate_sampler=lambda env, n, rng: np.zeros((n, 2))),
+        lambda s: VecGoalCurriculum(DummyVecEnv([_GoalShapesDiffer]), proposer=lambda env, n, rng: np.zeros((n, 2))),
         ValueError,
         r"achieved_goal and desired_goal of one shape.*got \(3,\) and \(2,\)",
     ),
@@ -218,10 +218,10 @@ API_CASES = [
         r"curriculum must be a sb3_vds.curricula.base.Curriculum .*pass callback=VDSCallback\(\) to model.learn",
     ),
     Case(
-        "curriculum-candidate_sampler-not-callable",
-        lambda s: curriculum(candidate_sampler=[0.0, 0.0]),
+        "curriculum-proposer-not-callable",
+        lambda s: curriculum(proposer=[0.0, 0.0]),
         TypeError,
-        r"candidate_sampler must be a callable fn\(env, n, rng\)",
+        r"proposer must be a callable fn\(env, n, rng\)",
     ),
     Case("curriculum-seed-string", lambda s: curriculum(seed="0"), TypeError, r"VecGoalCurriculum: seed must be an integer"),
     Case(

@@ -349,8 +349,8 @@ def test_report_names_waiting_comparisons_and_pairs_unreachable_shares():
     from benchmarks.report import pending, share_difference
 
     data = {
-        "ddpg+her": {"area": {0: 0.5}, "infeasible": {0: 0.25, 1: 0.24, 2: 0.26}},
-        "ddpg+her+vds": {"area": {0: 0.6}, "infeasible": {0: 0.20, 1: 0.21, 2: 0.19}},
+        "ddpg+her": {"area": {0: 0.5}, "unreachable": {0: 0.25, 1: 0.24, 2: 0.26}},
+        "ddpg+her+vds": {"area": {0: 0.6}, "unreachable": {0: 0.20, 1: 0.21, 2: 0.19}},
     }
     pairs = [("ddpg+her", "ddpg+her+vds"), ("ddpg+her", "ddpg+her+vds[k=5]"), ("ddpg+her+vds", "ddpg+her+vds[k=5]")]
     assert (
@@ -360,7 +360,7 @@ def test_report_names_waiting_comparisons_and_pairs_unreachable_shares():
     text = share_difference(data, "ddpg+her", "ddpg+her+vds")
     assert text.startswith("Unreachable share, ddpg+her+vds minus ddpg+her: -0.050 (95% bootstrap [-0.070, -0.030]")
     assert text.endswith("3 paired seeds): ddpg+her+vds chose fewer unreachable goals.")
-    data["ddpg+her"]["infeasible"] = {0: 0.0, 1: 0.0, 2: 0.0}
+    data["ddpg+her"]["unreachable"] = {0: 0.0, 1: 0.0, 2: 0.0}
     assert share_difference(data, "ddpg+her", "ddpg+her+vds") is None  # no unreachable goal in this env
 
 
@@ -549,3 +549,36 @@ def test_report_leaves_runs_with_more_cores_out_of_wall_clock_comparisons(tmp_pa
         _fake_result(str(tmp_path / "alone"), run, [(100, 300.0), (200, 600.0)], **(alone if run.curriculum == "vds" else {}))
     rows = [line for line in verdicts_section({"g": runs}, ("g",), str(tmp_path / "alone")) if line.startswith("| MazeA")]
     assert rows[0].endswith("| n/a |")
+
+
+def test_report_describes_every_grid_from_data_without_versions_or_commits():
+    import re
+
+    from benchmarks.descriptions import DESCRIPTIONS
+
+    assert set(DESCRIPTIONS) == set(GRIDS)
+    for grid, description in DESCRIPTIONS.items():
+        text = " ".join([description.question, *description.conditions, *description.caveats])
+        assert not re.search(r"\b[0-9a-f]{7,40}\b", text), grid  # no commit
+        assert not re.search(r"\b0\.\d+\.\d+\b|sb3_vds \d", text), grid  # no version: the summaries have them
+    assert report.seed_range([3, 0, 1, 2, 4, 10, 12]) == "s0-4, s10, s12" and report.seed_range([5, 6]) == "s5, s6"
+    assert [report.steps_name(n) for n in (500, 20_000, 663_000, 1_000_000, 2_500_000)] == ["500", "20k", "663k", "1M", "2.5M"]
+    # The runs it shares, each named by the first grid (in report order) that has it.
+    grids = {
+        "first": [Run("MazeB-v0", seed=0), Run("MazeB-v0", curriculum="vds", seed=0)],
+        "second": [Run("MazeB-v0", seed=0), Run("MazeB-v0", seed=1), Run("MazeC-v0", seed=0, timesteps=50_000)],
+    }
+    assert report.shared_sentences("second", grids, ("first", "second")) == [
+        "Shared with first (1 run): `ddpg+her` on MazeB-v0 s0."
+    ]
+    assert report.setup_sentence(grids["second"]) == (
+        "Runs: MazeB-v0 s0, s1 (100k steps, 100 evaluation episodes every 5k); MazeC-v0 s0 (50k steps, 100 evaluation "
+        "episodes every 5k). Methods: `ddpg+her`."
+    )
+    # What a version's training lacked is said where a grid has runs that finished with it.
+    paragraph = report.description_lines("curricula-mazes", [{"sb3_vds_version": "0.4.1"}, {"sb3_vds_version": "0.5.2"}])[0]
+    assert (
+        "1 of its finished runs ended with sb3_vds 0.4.1, whose training differed: VDS's goals came one cycle late"
+        in paragraph
+    )
+    assert "0.5.2" not in paragraph and "Shared with main-mazes (10 runs)" in paragraph

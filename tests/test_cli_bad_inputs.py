@@ -160,6 +160,16 @@ CLI_CASES: list[tuple[str, Callable[[str, Any], list[str]], str]] = [
     ("zero-hidden", _new("--ensemble-hidden", "0"), r"argument --ensemble-hidden: must be a positive integer"),
     ("zero-envs", _new("--n-envs", "0"), r"argument --n-envs: must be a positive integer, got 0"),
     (
+        "goal-filter-for-vds",
+        _new("--goal-filter", "goal-box"),
+        r"--goal-filter: only --curriculum mega or omega has these settings, this run is --curriculum vds",
+    ),
+    (
+        "unknown-goal-filter",
+        _new("--curriculum", "mega", "--goal-filter", "table"),
+        r"argument --goal-filter: invalid choice: 'table' \(choose from '?none'?, '?goal-box'?\)",
+    ),
+    (
         "unknown-curriculum",
         _new("--curriculum", "bogus"),
         r"--curriculum bogus: unknown curriculum; use one of uniform, vds, mega, omega",

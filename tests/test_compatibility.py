@@ -74,3 +74,56 @@ def test_objects_pickled_under_the_module_paths_of_0_5_load():
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=120)
     assert "warned: sb3_vds: the module sb3_vds.presets moved to sb3_vds.her.presets" in result.stdout, result.stderr
     assert her_kwargs("ddpg", max_episode_steps=50)["policy"] is HerTD3Policy
+
+
+def test_arguments_and_names_renamed_in_0_6_still_work_with_a_warning(tmp_path):
+    import pytest
+
+    from sb3_vds.common import rewards
+    from sb3_vds.curricula.vds.ensemble import QEnsemble
+    from sb3_vds.envs import goal_sources
+    from sb3_vds.tools.run_dir import SUMMARY_FIELDS, check_summary
+
+    def maze_goals(env, n, rng):
+        return env.sample_goals(n, rng)
+
+    with pytest.warns(DeprecationWarning, match=r"VecGoalCurriculum\(candidate_sampler=\.\.\.\) is deprecated .*proposer="):
+        env = VecGoalCurriculum(make_vec_env("MazeA-v0", n_envs=1, seed=0), candidate_sampler=maze_goals)
+    assert (
+        env._sources[0].origin
+        == "proposer test_arguments_and_names_renamed_in_0_6_still_work_with_a_warning.<locals>.maze_goals"
+    )
+    with pytest.raises(TypeError, match=r"pass proposer= alone \(candidate_sampler= is its deprecated name\)"):
+        VecGoalCurriculum(make_vec_env("MazeA-v0", n_envs=1, seed=0), proposer=maze_goals, candidate_sampler=maze_goals)
+    with pytest.warns(DeprecationWarning, match="use builtin_proposer"):
+        assert goal_sources.builtin_candidate_sampler is goal_sources.builtin_proposer
+    with pytest.warns(DeprecationWarning, match="use return_range"):
+        assert rewards.target_clip is rewards.return_range
+    with pytest.raises(AttributeError, match="no attribute 'sampler'"):
+        rewards.sampler  # noqa: B018
+
+    # A model whose policy_kwargs name the clip as 0.5 did (target_q_clip) builds, saves and loads with it.
+    kwargs = her_kwargs("ddpg", max_episode_steps=50)
+    kwargs["policy_kwargs"]["target_q_clip"] = kwargs["policy_kwargs"].pop("return_range")
+    with pytest.warns(DeprecationWarning, match=r"HerTD3Policy\(target_q_clip=\.\.\.\) is deprecated"):
+        model = DDPG(env=env, seed=0, **{**kwargs, "buffer_size": 1_000})
+    assert model.policy.return_range == pytest.approx((-50.0, 0.0))
+    model.save(tmp_path / "model.zip")
+    with pytest.warns(DeprecationWarning, match="target_q_clip"):
+        assert DDPG.load(tmp_path / "model.zip", env=env).policy.return_range == pytest.approx((-50.0, 0.0))
+
+    with pytest.warns(DeprecationWarning) as caught:
+        ensemble = QEnsemble(model.policy, gamma=0.98, n_members=2, clip_range=(-10.0, 0.0), hidden_sizes=(8,))
+    assert [str(w.message) for w in caught] == [
+        "QEnsemble(n_members=...) is deprecated (removed in 0.7): pass ensemble_size=...",
+        "QEnsemble(clip_range=...) is deprecated (removed in 0.7): pass return_range=...",
+    ]
+    assert ensemble.ensemble_size == 2 and ensemble.return_range == (-10.0, 0.0)
+
+    # A summary written before 0.6 is read under the new key.
+    summary = {key: ("x" if kind is str else 1) for key, kind in SUMMARY_FIELDS.items()}
+    read = check_summary({**summary, "infeasible_goal_share": 0.25}, "summary.json")
+    assert read["unreachable_goal_share"] == 0.25 and "infeasible_goal_share" not in read
+    with pytest.raises(ValueError, match="both 'infeasible_goal_share' and 'unreachable_goal_share'"):
+        check_summary({**summary, "infeasible_goal_share": 0.25, "unreachable_goal_share": 0.25}, "summary.json")
+    env.close()

@@ -50,7 +50,7 @@ def _params(module):
 
 def test_targets_move_once_per_cycle_after_its_updates():
     model = _model()
-    ensemble = QEnsemble(model.policy, gamma=0.98, n_members=3, hidden_sizes=(16, 16), tau=0.05)
+    ensemble = QEnsemble(model.policy, gamma=0.98, ensemble_size=3, hidden_sizes=(16, 16), tau=0.05)
     assert ensemble.target_update == "cycle"
     batches = _batches(5, 3 * 8)
     # The reference: the same ensemble whose targets never move within the cycle (tau 0, after every update),
@@ -73,7 +73,7 @@ def test_targets_move_once_per_cycle_after_its_updates():
 
 def test_targets_after_every_update_only_when_asked():
     model = _model()
-    ensemble = QEnsemble(model.policy, gamma=0.98, n_members=2, hidden_sizes=(8,), tau=0.05, target_update="update")
+    ensemble = QEnsemble(model.policy, gamma=0.98, ensemble_size=2, hidden_sizes=(8,), tau=0.05, target_update="update")
     stepwise = copy.deepcopy(ensemble)
     stepwise.policy = ensemble.policy
     batches = _batches(4, 2 * 6)

@@ -15,8 +15,8 @@ from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 import sb3_vds  # noqa: F401  (registers the mazes and gymnasium_robotics)
 from sb3_vds import CurriculumGoalWrapper, MEGACallback, VDSCallback, VecGoalCurriculum
 from sb3_vds.common.evaluation import evaluate_success
-from sb3_vds.common.rewards import MINUS_ONE_ZERO, ZERO_ONE, check_target_clip, info_success, reward_convention
-from sb3_vds.envs.goal_sources import GoalSource, builtin_candidate_sampler
+from sb3_vds.common.rewards import MINUS_ONE_ZERO, ZERO_ONE, check_return_range, info_success, reward_convention
+from sb3_vds.envs.goal_sources import GoalSource, builtin_proposer
 from sb3_vds.envs.robotics_mazes import robotics_maze_goals, start_radius
 from sb3_vds.her.presets import her_original_kwargs
 
@@ -125,7 +125,7 @@ def test_every_robotics_maze_id_is_built_in():
     for env_id in ROBOTICS_MAZES:
         env = gym.make(env_id)
         env.reset(seed=0)
-        assert builtin_candidate_sampler(env) is robotics_maze_goals, env_id
+        assert builtin_proposer(env) is robotics_maze_goals, env_id
         goals = GoalSource(env).sample(64, 0)
         cells = np.asarray(env.unwrapped.maze.unique_goal_locations)
         scale = env.unwrapped.maze.maze_size_scaling
@@ -203,7 +203,7 @@ def test_a_goal_at_the_start_redraws_the_start_by_the_envs_rule():
         return np.repeat(env.reset_pos[None], n, axis=0)
 
     for env_id in ("PointMaze_UMaze-v3", "AntMaze_UMaze-v5"):
-        env = VecGoalCurriculum(make_vec_env(env_id, n_envs=2, seed=0, env_kwargs=SHORT), candidate_sampler=at_the_start)
+        env = VecGoalCurriculum(make_vec_env(env_id, n_envs=2, seed=0, env_kwargs=SHORT), proposer=at_the_start)
         for _ in range(3):
             obs = env.reset()
             for i, e in enumerate(env.venv.envs):
@@ -461,7 +461,7 @@ def test_readme_own_goal_env_snippet_runs():
     np.testing.assert_array_equal(np.array(env.get_attr("goal")), obs["desired_goal"])
 
 
-def test_candidate_sampler_goals_go_through_the_envs_own_set_goal():
+def test_proposer_goals_go_through_the_envs_own_set_goal():
     calls = []
 
     class Recorded(gym.Wrapper):
@@ -472,7 +472,7 @@ def test_candidate_sampler_goals_go_through_the_envs_own_set_goal():
     def sampler(env, n, rng):
         return env.initial_gripper_xpos + rng.uniform(-0.01, 0.01, size=(n, 3))
 
-    env = VecGoalCurriculum(make_vec_env("FetchReach-v4", n_envs=1, wrapper_class=Recorded), candidate_sampler=sampler)
+    env = VecGoalCurriculum(make_vec_env("FetchReach-v4", n_envs=1, wrapper_class=Recorded), proposer=sampler)
     obs = env.reset()
     assert len(calls) == 1
     np.testing.assert_array_equal(calls[0], obs["desired_goal"][0])
@@ -495,7 +495,7 @@ def test_wrong_candidates_name_the_sampler_and_the_fix(sampler, message):
 
 
 def test_unknown_env_names_the_protocol():
-    with pytest.raises(ValueError, match=r"sample_goals\(n, rng\).*set_goal\(goal\).*candidate_sampler.*Your own goal env"):
+    with pytest.raises(ValueError, match=r"sample_goals\(n, rng\).*set_goal\(goal\).*proposer=.*Your own goal env"):
         GoalSource(NoGoalDistribution(gym.make("FetchReach-v4")))
 
 
@@ -509,7 +509,7 @@ def test_worker_errors_reach_the_main_process():
         n_envs=2,
         vec_env_cls=SubprocVecEnv,
         wrapper_class=CurriculumGoalWrapper,
-        wrapper_kwargs={"candidate_sampler": failing_sampler},
+        wrapper_kwargs={"proposer": failing_sampler},
     )
     try:
         env = VecGoalCurriculum(venv)
@@ -585,7 +585,7 @@ def test_env_errors_inside_a_worker_reach_the_main_process_with_their_message(br
 # Reward and success conventions; long episodes ----------------------------------------------------------
 
 
-def test_reward_conventions_and_target_clips():
+def test_reward_conventions_and_return_ranges():
     assert reward_convention(gym.make("MazeA-v0")) == MINUS_ONE_ZERO
     assert reward_convention(gym.make("FetchPush-v4")) == MINUS_ONE_ZERO
     maze = make_vec_env("PointMaze_UMaze-v3", n_envs=2)
@@ -599,14 +599,12 @@ def test_reward_conventions_and_target_clips():
         dense.learn(1, callback=MEGACallback())
     assert "clip_return" not in str(raised.value)
     kwargs = her_original_kwargs("ddpg", env=maze)
-    assert kwargs["policy_kwargs"]["target_q_clip"] == pytest.approx((0.0, 300.0))
+    assert kwargs["policy_kwargs"]["return_range"] == pytest.approx((0.0, 300.0))
     assert kwargs["learning_starts"] == 600 and kwargs["gamma"] == pytest.approx(1 - 1 / 300)
-    assert her_original_kwargs("sac", env=make_vec_env("MazeA-v0"))["policy_kwargs"]["target_q_clip"] == pytest.approx(
-        (-50, 0)
-    )
-    with pytest.raises(ValueError, match=r"rewards give returns in \(0, 300\).*target_q_clip=\(0, 300\)"):
-        check_target_clip((-300.0, 0.0), maze, 1 - 1 / 300)
-    check_target_clip((0.0, 300.0), maze, 1 - 1 / 300)
+    assert her_original_kwargs("sac", env=make_vec_env("MazeA-v0"))["policy_kwargs"]["return_range"] == pytest.approx((-50, 0))
+    with pytest.raises(ValueError, match=r"rewards give returns in \(0, 300\).*return_range=\(0, 300\)"):
+        check_return_range((-300.0, 0.0), maze, 1 - 1 / 300)
+    check_return_range((0.0, 300.0), maze, 1 - 1 / 300)
 
 
 def test_vds_callback_refuses_a_clip_of_the_wrong_convention():
@@ -619,7 +617,7 @@ def test_vds_callback_refuses_a_clip_of_the_wrong_convention():
     model = DDPG(env=env, **{**right, "buffer_size": 1000})
     vds = VDSCallback(hidden_sizes=(8,), batch_size=8)
     model.learn(30, callback=vds)
-    assert vds.ensemble.clip_range == pytest.approx((0.0, 12.0))
+    assert vds.ensemble.return_range == pytest.approx((0.0, 12.0))
 
 
 class GoalAtStart(gym.Wrapper):

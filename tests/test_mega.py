@@ -228,8 +228,8 @@ def test_cutoff_excludes_low_value_candidates():
 
 def test_cutoff_schedule_adapts_every_ten_episodes_within_its_bounds():
     schedule = CutoffSchedule(0.98, 50)
-    assert schedule.horizon_floor == pytest.approx(-(1 - 0.98**40) / 0.02) and -27.8 < schedule.horizon_floor < -27.6
-    assert schedule.cutoff == -3.0 and schedule.floor == schedule.horizon_floor
+    assert schedule.episode_floor == pytest.approx(-(1 - 0.98**40) / 0.02) and -27.8 < schedule.episode_floor < -27.6
+    assert schedule.cutoff == -3.0 and schedule.floor == schedule.episode_floor
     schedule.record([True] * 6)
     assert schedule.cutoff == -3.0  # 6 episodes: no decision yet
     schedule.record([True, False, False, True])  # 8 of 10 reached
@@ -244,7 +244,7 @@ def test_cutoff_schedule_adapts_every_ten_episodes_within_its_bounds():
     assert schedule.cutoff == -3.0  # never above -3
     for _ in range(40):
         schedule.record([True] * 10)
-    assert schedule.cutoff == pytest.approx(schedule.horizon_floor)  # never below the horizon's floor
+    assert schedule.cutoff == pytest.approx(schedule.episode_floor)  # never below the episode's floor
     # The lowest candidate Q seen floors it too; a step down never raises the cutoff.
     low = CutoffSchedule(0.98, 50)
     low.observe(np.array([-1.0, -4.5]))
@@ -479,6 +479,11 @@ def test_save_load_round_trip(tmp_path):
     with pytest.raises(ValueError, match="pass goal_filter"):
         MEGACallback.load(path)
     assert MEGACallback.load(path, goal_filter=lambda goals: goals[:, 0] < 1, refit_every=3).refit_every == 3
+    # A filter by name is saved by name: the loaded callback builds it again.
+    named = MEGACallback(goal_filter="goal-box")
+    named.init_callback(model)
+    named.save(path)
+    assert MEGACallback.load(path).goal_filter == "goal-box"
     with pytest.raises(ValueError, match="holds no MEGA state"):
         model.save(tmp_path / "plain")
         MEGACallback.load(tmp_path / "plain")
@@ -500,13 +505,14 @@ def test_subproc_vec_env_and_bad_settings():
         ({"bandwidth": -1.0}, ValueError, "bandwidth"),
         ({"refit_every": 1.5}, TypeError, "refit_every must be an integer"),
         ({"goal_filter": 3}, TypeError, "goal_filter must be a callable"),
+        ({"goal_filter": "table"}, ValueError, r"goal_filter='table' is not a built-in filter: use one of \['none', 'goal-box'\]"),
     ]:
         with pytest.raises(error, match=message):
             MEGACallback(**kwargs)
 
 
 class _NoGoalSetting(gym.Env):
-    """A goal env whose goal sb3_vds cannot set (candidates come from a candidate_sampler)."""
+    """A goal env whose goal sb3_vds cannot set (candidates come from a proposer)."""
 
     observation_space = GOAL_SPACES
     action_space = BOX
@@ -523,7 +529,7 @@ class _NoGoalSetting(gym.Env):
 
 def test_an_env_that_cannot_take_an_achieved_goal_is_refused_at_attach_time():
     venv = DummyVecEnv([lambda: gym.wrappers.TimeLimit(_NoGoalSetting(), 10)])
-    env = VecGoalCurriculum(venv, candidate_sampler=lambda env, n, rng: rng.uniform(-1, 1, size=(n, 2)))
+    env = VecGoalCurriculum(venv, proposer=lambda env, n, rng: rng.uniform(-1, 1, size=(n, 2)))
     model = DDPG(env=env, **tiny(learning_starts=10, train_freq=(10, "step")))
     with pytest.raises(ValueError, match=r"env 0 \(_NoGoalSetting\) has no set_goal\(goal\) method.*To fix it"):
         MEGACallback().init_callback(model)
@@ -532,7 +538,30 @@ def test_an_env_that_cannot_take_an_achieved_goal_is_refused_at_attach_time():
 # Names and the CLI -------------------------------------------------------------------------------------
 
 
+def test_the_goal_box_keeps_achieved_goals_where_the_env_draws_its_goals():
+    from sb3_vds.curricula.mega.replay_goals import GOAL_FILTERS
+
+    env = VecGoalCurriculum(make_vec_env("FetchPush-v4", n_envs=1, seed=0), n_candidates=8)
+    inside = GOAL_FILTERS["goal-box"](env, np.random.default_rng(0))
+    goals = env.draw_env_goals(200, seed=1)
+    assert inside(goals).all()  # the env's own goals, another draw
+    table = goals[0]
+    knocked_off, lifted, far = table - [0, 0, 0.3], table + [0, 0, 0.2], table + [0.5, 0, 0]
+    settled = table + [0, 0, 0.002]  # a block resting on the table, a little above the goals' height
+    assert inside(np.stack([knocked_off, lifted, far, settled])).tolist() == [False, False, False, True]
+    env.close()
+    # Trained with it on the maze (whose box is the maze): the chosen goals pass it.
+    maze = maze_curriculum()
+    callback = MEGACallback(n_candidates=8, density_samples=100, goal_filter="goal-box")
+    DDPG(env=maze, **tiny()).learn(300, callback=callback)
+    chosen = np.array(maze.chosen_goals)
+    assert len(chosen) > 2 and GOAL_FILTERS["goal-box"](maze, np.random.default_rng(1))(chosen).all()
+
+
 def test_method_names_spell_mega_and_omega():
+    assert format_method(parse_method("ddpg+her+omega[filter=goal-box]")) == "ddpg+her+omega[filter=goal-box]"
+    assert parse_method("ddpg+her+mega[filter=goal-box]").curriculum_kwargs() == {"goal_filter": "goal-box"}
+    assert format_method(Method(curriculum="mega", mega=(("goal_filter", "none"),))) == "ddpg+her+mega"
     for name in ("ddpg+her+mega", "ddpg+her+omega", "sac+her+omega[sb3]", "ddpg+mega"):
         assert format_method(parse_method(name)) == name
     assert format_method(Method(curriculum="mega")) == "ddpg+her+mega"
@@ -552,7 +581,7 @@ def test_cli_trains_and_resumes(curriculum, tmp_path, capsys):
     with open(os.path.join(log_dir, "summary.json")) as file:
         summary = json.load(file)
     assert summary["method"] == f"ddpg+her+{curriculum}" and summary["timesteps"] == 300
-    assert summary["infeasible_goal_share"] == 0.0 and summary["curriculum_update_seconds"] > 0
+    assert summary["unreachable_goal_share"] == 0.0 and summary["curriculum_update_seconds"] > 0
     progress = read_rows(os.path.join(log_dir, "progress.csv"))
     assert any(row.get("mega/cutoff") for row in progress)
     # The ensemble's options stay VDS's.

@@ -29,6 +29,7 @@ NAMES = [
     "ddpg+her+vds[hidden=256x256x256,u=1]",
     "ddpg+her+mega[n=50,bandwidth=0.2]",
     "sac+her+omega[step-reward=-0.5,clip=false]",
+    "ddpg+her+omega[filter=goal-box]",
     "sac+her+vds[clip=false]",
     "ddpg+her[clip=false]",
 ]
@@ -50,6 +51,9 @@ def test_defaults_are_left_out_and_bad_names_refused():
     assert parse_method("ddpg+her+mega[n=50]").curriculum_kwargs() == {"n_candidates": 50}
     assert Method(curriculum="omega", mega=(("step_reward", -0.5),)).cli_args() == [
         *("--algo", "ddpg", "--curriculum", "omega", "--step-reward", "-0.5")
+    ]
+    assert parse_method("ddpg+her+mega[filter=goal-box]").cli_args() == [
+        *("--algo", "ddpg", "--curriculum", "mega", "--goal-filter", "goal-box")
     ]
     for bad, message in [
         ("ppo+her", "Unknown algorithm"),

@@ -8,7 +8,7 @@ from stable_baselines3.common.vec_env import SubprocVecEnv
 
 import sb3_vds  # noqa: F401  (also registers gymnasium_robotics)
 from sb3_vds import CurriculumGoalWrapper, VecGoalCurriculum
-from sb3_vds.envs.goal_sources import GoalSource, builtin_candidate_sampler, looped_goals
+from sb3_vds.envs.goal_sources import GoalSource, builtin_proposer, looped_goals
 from sb3_vds.her.presets import ENV_DEFAULTS
 
 FETCH = [env_id for env_id in ENV_DEFAULTS if env_id.startswith("Fetch")]
@@ -28,7 +28,7 @@ def test_vectorised_candidates_follow_the_envs_own_sample_goal(env_id):
     env = gym.make(env_id)
     env.reset(seed=0)
     unwrapped = env.unwrapped
-    sampler = builtin_candidate_sampler(env)
+    sampler = builtin_proposer(env)
     assert sampler is not looped_goals, "every paper task has a vectorised sampler"
     n = 2000
     state_before = unwrapped.np_random.bit_generator.state
@@ -98,14 +98,14 @@ def test_subproc_robotics_needs_the_gym_wrapper():
         subproc.close()
 
 
-def test_user_candidate_sampler_for_other_goal_envs():
+def test_user_proposer_for_other_goal_envs():
     calls = []
 
     def sampler(env, n, rng):
         calls.append(n)
         return np.repeat(env.initial_gripper_xpos[None, :3], n, axis=0) + rng.uniform(-0.01, 0.01, size=(n, 3))
 
-    env = VecGoalCurriculum(make_vec_env("FetchReach-v4", n_envs=1, seed=0), n_candidates=8, candidate_sampler=sampler)
+    env = VecGoalCurriculum(make_vec_env("FetchReach-v4", n_envs=1, seed=0), n_candidates=8, proposer=sampler)
     obs = env.reset()
     assert calls == [8]
     start = env.venv.envs[0].unwrapped.initial_gripper_xpos[:3]

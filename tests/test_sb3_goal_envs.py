@@ -149,11 +149,11 @@ class FetchIdiomEnv(gym.Env):
     """A user's env in the Fetch idiom: ``reset()`` first sets ``self.goal = self._sample_goal()``. With
     ``copy=True`` its steps read another copy of the goal (``_goal``), so a goal set in ``goal`` has no effect."""
 
-    def __init__(self, copy: bool = False, horizon: int = 20):
+    def __init__(self, copy: bool = False, max_episode_steps: int = 20):
         box = spaces.Box(-1.0, 1.0, (2,), np.float64)
         self.observation_space = spaces.Dict(observation=box, achieved_goal=box, desired_goal=box)
         self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
-        self.copy, self.horizon = copy, horizon
+        self.copy, self.max_episode_steps = copy, max_episode_steps
 
     def _sample_goal(self) -> np.ndarray:
         return self.np_random.uniform(-1.0, 1.0, 2)
@@ -178,7 +178,7 @@ class FetchIdiomEnv(gym.Env):
         self.position = np.clip(self.position + 0.1 * np.asarray(action), -1.0, 1.0)
         self.t += 1
         reward = float(self.compute_reward(self.position, self._target(), {}))
-        return self._obs(), reward, reward == 0.0, self.t >= self.horizon, {"is_success": reward == 0.0}
+        return self._obs(), reward, reward == 0.0, self.t >= self.max_episode_steps, {"is_success": reward == 0.0}
 
 
 def test_a_fetch_idiom_env_is_taken_and_its_goals_checked():
@@ -224,7 +224,7 @@ def test_a_reward_that_ignores_the_goal_set_is_caught():
 
 def test_training_waits_for_the_first_episode_of_an_env_without_a_time_limit():
     # 150-step episodes, no spec time limit, learning_starts 50: HER alone would fail at its first sample.
-    env = VecGoalCurriculum(DummyVecEnv([lambda: FetchIdiomEnv(horizon=150)]), n_candidates=8)
+    env = VecGoalCurriculum(DummyVecEnv([lambda: FetchIdiomEnv(max_episode_steps=150)]), n_candidates=8)
     model = sac(env)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
@@ -389,5 +389,5 @@ def test_parking_in_the_zoo_by_command_alone(tmp_path):
     done = subprocess.run([*command, "--env-kwargs", "max_episode_steps:50"], capture_output=True, text=True, env=quiet)
     assert done.returncode == 0, done.stderr[-3000:]
     entry = sb3_vds.zoo.zoo_hyperparams("sac", ["parking-v0"], max_episode_steps=50)["parking-v0"]
-    assert entry["policy_kwargs"]["target_q_clip"] is None  # dense rewards: no clip, the policy's nor VDS's
+    assert entry["policy_kwargs"]["return_range"] is None  # dense rewards: no clip, the policy's nor VDS's
     assert entry["callback"][0]["sb3_vds.VDSCallback"]["clip_return"] is False

@@ -163,9 +163,9 @@ def test_random_action_share_is_eps_within_binomial_bound():
     assert float(noise.std()) == pytest.approx(0.2, rel=0.05)
 
 
-def test_target_clip_and_cycle_equivalent_polyak():
+def test_return_range_clip_and_cycle_equivalent_polyak():
     model = make_model()
-    low, high = model.policy.target_q_clip
+    low, high = model.policy.return_range
     assert low == pytest.approx(-50.0) and high == 0.0
     obs = {key: th.zeros(3, 2) for key in ("observation", "achieved_goal", "desired_goal")}
     with th.no_grad():

@@ -240,9 +240,9 @@ def _ensemble_model(algo=DDPG, env_id="MazeA-v0"):
 
 def test_ensemble_td_targets_clipping_and_target_update():
     model = _ensemble_model()
-    ensemble = QEnsemble(model.policy, gamma=0.98, n_members=2, hidden_sizes=(8,), tau=0.25)
+    ensemble = QEnsemble(model.policy, gamma=0.98, ensemble_size=2, hidden_sizes=(8,), tau=0.25)
     lo = -1 / (1 - 0.98)
-    assert ensemble.clip_range == (lo, 0.0)
+    assert ensemble.return_range == (lo, 0.0)
     # Hand-made batch: 2 members x 3 transitions.
     obs = {key: th.zeros(6, 2) for key in ("observation", "achieved_goal", "desired_goal")}
     batch_kwargs = dict(
@@ -284,7 +284,7 @@ def test_ensemble_td_targets_clipping_and_target_update():
 
 def test_disagreement_is_std_of_clipped_member_values():
     model = _ensemble_model()
-    ensemble = QEnsemble(model.policy, gamma=0.98, n_members=3, hidden_sizes=(8,))
+    ensemble = QEnsemble(model.policy, gamma=0.98, ensemble_size=3, hidden_sizes=(8,))
     with th.no_grad():
         last = ensemble.q_net.net[-1]
         last.weight.zero_()
@@ -343,7 +343,7 @@ def test_a_resumed_ensemble_keeps_the_precision_it_trained_with(tmp_path, monkey
 @pytest.mark.parametrize("disagreement", [*DISAGREEMENT_FUNCTIONS, "callable"])
 def test_vds_score_is_f_of_each_candidates_disagreement(disagreement):
     model = _ensemble_model()
-    ensemble = QEnsemble(model.policy, gamma=0.98, n_members=3, hidden_sizes=(8,))
+    ensemble = QEnsemble(model.policy, gamma=0.98, ensemble_size=3, hidden_sizes=(8,))
     with th.no_grad():
         # Values around -5 (inside the clip range), different per member and per goal.
         ensemble.q_net.net[-1].bias.copy_(th.tensor([[[-4.0]], [[-5.0]], [[-6.0]]]))
@@ -377,7 +377,7 @@ def test_heatmaps_are_the_samplers_disagreement_over_the_maze():
     from sb3_vds.tools.heatmaps import goal_grid_maps
 
     model = _ensemble_model(env_id="MazeB-v0")
-    ensemble = QEnsemble(model.policy, gamma=0.98, n_members=3, hidden_sizes=(8,))
+    ensemble = QEnsemble(model.policy, gamma=0.98, ensemble_size=3, hidden_sizes=(8,))
     with th.no_grad():
         ensemble.q_net.net[-1].bias.copy_(th.tensor([[[-4.0]], [[-5.0]], [[-6.0]]]))
     maze = gym.make("MazeB-v0").unwrapped
@@ -541,7 +541,7 @@ def test_relabelled_batches_unclipped_targets_and_curriculum_timings(monkeypatch
     model.learn(300, callback=callback)
     assert relabel_flags and all(relabel for relabel, _ in relabel_flags)
     assert sum(n for _, n in relabel_flags) == callback.n_ensemble_updates
-    assert callback.ensemble.clip_range == (-np.inf, np.inf)
+    assert callback.ensemble.return_range == (-np.inf, np.inf)
     # Every part of choosing a goal is timed (the cost section's breakdown).
     assert all(seconds > 0 for seconds in env.timings.values()), env.timings
 
@@ -643,15 +643,15 @@ class _NoGoalSampling(gym.Env):
         return self.observation_space.sample(), 0.0, False, False, {}
 
 
-def test_unknown_goal_env_needs_candidate_sampler():
-    with pytest.raises(ValueError, match="candidate_sampler"):
+def test_unknown_goal_env_needs_a_proposer():
+    with pytest.raises(ValueError, match="proposer"):
         VecGoalCurriculum(DummyVecEnv([_NoGoalSampling]))
     subproc = SubprocVecEnv([_NoGoalSampling])
     try:
         with pytest.raises(ValueError, match="CurriculumGoalWrapper"):
             VecGoalCurriculum(subproc)
         with pytest.raises(ValueError, match="wrapper_kwargs"):
-            VecGoalCurriculum(subproc, candidate_sampler=lambda env, n, rng: np.zeros((n, 2)))
+            VecGoalCurriculum(subproc, proposer=lambda env, n, rng: np.zeros((n, 2)))
     finally:
         subproc.close()
 
@@ -670,7 +670,7 @@ def _corner_sampler(env, n, rng):
 
 
 @pytest.mark.parametrize("vec_env_cls", [DummyVecEnv, SubprocVecEnv])
-def test_candidate_sampler_through_the_gym_wrapper(vec_env_cls):
+def test_proposer_through_the_gym_wrapper(vec_env_cls):
     from sb3_vds import CurriculumGoalWrapper
 
     venv = make_vec_env(
@@ -679,7 +679,7 @@ def test_candidate_sampler_through_the_gym_wrapper(vec_env_cls):
         seed=0,
         vec_env_cls=vec_env_cls,
         wrapper_class=CurriculumGoalWrapper,
-        wrapper_kwargs=dict(candidate_sampler=_corner_sampler),
+        wrapper_kwargs=dict(proposer=_corner_sampler),
     )
     env = VecGoalCurriculum(venv, n_candidates=8)
     try:

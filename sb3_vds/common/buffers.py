@@ -35,16 +35,16 @@ def _index_samples(samples: DictReplayBufferSamples, order: np.ndarray) -> DictR
 
 def sample_ensemble_batch(
     replay_buffer: DictReplayBuffer,
-    n_members: int,
+    ensemble_size: int,
     batch_size: int,
     rng: np.random.Generator,
     relabel: bool = False,
     env: VecNormalize | None = None,
 ) -> DictReplayBufferSamples:
-    """Draw ``n_members * batch_size`` transitions in random order for :meth:`QEnsemble.train_step`.
+    """Draw ``ensemble_size * batch_size`` transitions in random order for :meth:`QEnsemble.train_step`.
 
     :param replay_buffer: the model's replay buffer
-    :param n_members: K
+    :param ensemble_size: K
     :param batch_size: transitions per member
     :param rng: generator for the indices and the shuffle (seeded from the model's seed); SB3's own draws
         (``HerReplayBuffer.sample``'s relabelling, ``DictReplayBuffer``'s env index) still come from numpy's
@@ -54,13 +54,13 @@ def sample_ensemble_batch(
     :param env: the model's ``VecNormalize`` env, if any (as SB3 passes it to ``sample``)
     :return: the batch
     """
-    return draw_ensemble_batches(replay_buffer, 1, n_members, batch_size, rng, relabel, env)()
+    return draw_ensemble_batches(replay_buffer, 1, ensemble_size, batch_size, rng, relabel, env)()
 
 
 def draw_ensemble_batches(
     replay_buffer: DictReplayBuffer,
     n_batches: int,
-    n_members: int,
+    ensemble_size: int,
     batch_size: int,
     rng: np.random.Generator,
     relabel: bool = False,
@@ -79,7 +79,7 @@ def draw_ensemble_batches(
     """
     if n_batches < 1:
         raise ValueError(f"n_batches={n_batches}: draw at least one batch.")
-    total = n_members * batch_size
+    total = ensemble_size * batch_size
     if isinstance(replay_buffer, HerReplayBuffer) and not relabel:
         # Only the filled slots can hold finished episodes (ep_length > 0): the same indices as the whole buffer's.
         filled = replay_buffer.ep_length if replay_buffer.full else replay_buffer.ep_length[: replay_buffer.pos]

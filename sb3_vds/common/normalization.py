@@ -60,7 +60,7 @@ class ObsNormalizer(nn.Module):
 
     :param observation_space: the Dict observation space
     :param clip_obs: clip raw values to +-clip_obs before updating and normalising
-    :param clip_range: clip normalised values to +-clip_range
+    :param norm_clip: clip normalised values to +-norm_clip
     :param eps: lower bound of the standard deviations
     """
 
@@ -68,12 +68,12 @@ class ObsNormalizer(nn.Module):
         self,
         observation_space: spaces.Dict,
         clip_obs: float = CLIP_OBS,
-        clip_range: float = CLIP_NORMALIZED,
+        norm_clip: float = CLIP_NORMALIZED,
         eps: float = NORM_EPS,
     ) -> None:
         super().__init__()
         self.clip_obs = clip_obs
-        self.clip_range = clip_range
+        self.norm_clip = norm_clip
         self.stats = nn.ModuleDict(
             {key: RunningMeanStd(get_flattened_obs_dim(space), eps) for key, space in observation_space.spaces.items()}
         )
@@ -90,7 +90,7 @@ class ObsNormalizer(nn.Module):
     def normalize(self, key: str, value: th.Tensor) -> th.Tensor:
         """``clip((clip(x, +-200) - mean) / std, +-5)``, flattened to ``(B, size)``."""
         stats: RunningMeanStd = self.stats[key]  # type: ignore[assignment]
-        return ((self._flat(key, value) - stats.mean) / stats.std).clamp(-self.clip_range, self.clip_range)
+        return ((self._flat(key, value) - stats.mean) / stats.std).clamp(-self.norm_clip, self.norm_clip)
 
 
 class NormalizedCombinedExtractor(BaseFeaturesExtractor):

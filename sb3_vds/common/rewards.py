@@ -18,6 +18,8 @@ import numpy as np
 from gymnasium import spaces
 from stable_baselines3.common.vec_env import VecEnv
 
+from sb3_vds._deprecation import renamed_names
+
 #: Sparse rewards -1 until the goal is reached, 0 there (Fetch, Hand, panda-gym, the sb3_vds mazes).
 MINUS_ONE_ZERO = "-1/0"
 #: Sparse rewards 0 until the goal is reached, 1 there (gymnasium-robotics' PointMaze/AntMaze).
@@ -81,7 +83,7 @@ def _probe_goals(space: spaces.Space | None) -> tuple[np.ndarray, np.ndarray]:
 CLIP_NEEDS = (
     "a clipped target range would be wrong",
     "Turn target clipping off (VDSCallback(clip_return=False), on the command line --clip-return false; a policy's "
-    "target_q_clip=None)",
+    "return_range=None)",
 )
 
 
@@ -127,8 +129,8 @@ def reward_convention(env: gym.Env | VecEnv, needs: tuple[str, str] = CLIP_NEEDS
     )
 
 
-def target_clip(convention: str, gamma: float) -> tuple[float, float]:
-    """The range of discounted returns under ``convention``, to clip TD targets to.
+def return_range(convention: str, gamma: float) -> tuple[float, float]:
+    """The range of discounted returns under ``convention``, which TD targets are clipped to.
 
     :param convention: :data:`MINUS_ONE_ZERO` or :data:`ZERO_ONE`
     :param gamma: the discount
@@ -141,14 +143,14 @@ def target_clip(convention: str, gamma: float) -> tuple[float, float]:
     raise ValueError(f"Unknown reward convention {convention!r}; choose one of {list(CONVENTIONS)}.")
 
 
-def env_target_clip(env: gym.Env | VecEnv, gamma: float) -> tuple[float, float]:
-    """:func:`target_clip` for ``env``'s own convention (see :func:`reward_convention`).
+def env_return_range(env: gym.Env | VecEnv, gamma: float) -> tuple[float, float]:
+    """:func:`return_range` for ``env``'s own convention (see :func:`reward_convention`).
 
     :param env: a goal env or vec env
     :param gamma: the discount
-    :return: the clip range
+    :return: the return range
     """
-    return target_clip(reward_convention(env), gamma)
+    return return_range(reward_convention(env), gamma)
 
 
 def info_success(info: dict[str, Any]) -> float:
@@ -164,22 +166,30 @@ def info_success(info: dict[str, Any]) -> float:
     return 0.0
 
 
-def check_target_clip(target_q_clip: tuple[float, float] | None, env: gym.Env | VecEnv, gamma: float) -> None:
-    """Refuse a target clip that cuts off returns the env's rewards can give (e.g. ``(-T, 0)`` on 0/1 rewards).
+def check_return_range(clip: tuple[float, float] | None, env: gym.Env | VecEnv, gamma: float) -> None:
+    """Refuse a policy's ``return_range`` that cuts off returns the env's rewards can give (e.g. ``(-T, 0)`` on 0/1 rewards).
 
-    :param target_q_clip: the policy's ``(low, high)`` clip, or None (no clipping: nothing to check)
+    :param clip: the policy's ``return_range``, or None (no clipping: nothing to check)
     :param env: the training env
     :param gamma: the discount
     :raises ValueError: naming the clip that fits the env
     """
-    if target_q_clip is None:
+    if clip is None:
         return
     convention = reward_convention(env)
-    low, high = target_clip(convention, gamma)
+    low, high = return_range(convention, gamma)
     tolerance = 1e-6 * max(1.0, abs(low), abs(high))
-    if target_q_clip[0] > low + tolerance or target_q_clip[1] < high - tolerance:
+    if clip[0] > low + tolerance or clip[1] < high - tolerance:
         raise ValueError(
-            f"The policy clips target Q-values to {tuple(target_q_clip)}, but the env's {convention} rewards give returns "
-            f"in ({low:g}, {high:g}): build the policy with target_q_clip=({low:g}, {high:g}) "
-            "(sb3_vds.her.presets.her_kwargs(algo, env=env) does), or target_q_clip=None."
+            f"The policy clips target Q-values to {tuple(clip)}, but the env's {convention} rewards give returns "
+            f"in ({low:g}, {high:g}): build the policy with return_range=({low:g}, {high:g}) "
+            "(sb3_vds.her.presets.her_kwargs(algo, env=env) does), or return_range=None."
         )
+
+
+#: 0.5's names of the return-range functions, with a warning until 0.7.
+__getattr__ = renamed_names(
+    __name__,
+    {"target_clip": "return_range", "env_target_clip": "env_return_range", "check_target_clip": "check_return_range"},
+    globals(),
+)

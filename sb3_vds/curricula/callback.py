@@ -138,7 +138,7 @@ class CurriculumCallback(BaseCallback):
         already = len(goal_env.chosen_goals) + len(goal_env.pending_goals())
         earlier = (
             f"; the {already} goals it chose before (learn() resets the env before callbacks start) were its "
-            f"own sampler's: call {self.HANDLE}.init_callback(model) right after set_env to score those too"
+            f"own curriculum's: call {self.HANDLE}.init_callback(model) right after set_env to score those too"
             if already
             else ""
         )

@@ -10,11 +10,12 @@ import numpy as np
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecEnvWrapper, VecNormalize
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepReturn
 
+from sb3_vds._deprecation import renamed_argument
 from sb3_vds.common._validation import check_bool, check_int
 from sb3_vds.common.worker_errors import raise_info_errors, raise_worker_error
 from sb3_vds.curricula.base import Curriculum, GoalChoice, UniformCurriculum
 from sb3_vds.envs.goal_checks import check_candidates, describe_goal
-from sb3_vds.envs.goal_sources import CandidateSampler, GoalSource
+from sb3_vds.envs.goal_sources import GoalProposer, GoalSource
 from sb3_vds.envs.seeded_resets import warn_unless_seeded
 
 #: What a SubprocVecEnv worker's death looks like in the main process.
@@ -117,8 +118,8 @@ class VecGoalCurriculum(VecEnvWrapper):
         ``set_goal``: the mazes do, other envs get them from :class:`~sb3_vds.CurriculumGoalWrapper`)
     :param curriculum: the curriculum, for one that needs no model; default: uniform goals among ``n_candidates``
     :param n_candidates: N of the default uniform curriculum (and of a ``VDSCallback`` given none)
-    :param candidate_sampler: ``fn(env, n, rng) -> goals`` proposing candidates for goal envs sb3_vds does not
-        know (``DummyVecEnv``)
+    :param proposer: ``fn(env, n, rng) -> goals`` proposing candidates for goal envs sb3_vds does not know
+        (``DummyVecEnv``; under ``SubprocVecEnv`` give it to :class:`~sb3_vds.CurriculumGoalWrapper`)
     :param seed: seed of the curriculum's generator (default: the wrapped env's pending seed, if any); the
         model's seed replaces it (SB3 calls ``env.seed``)
     :param check_goals: check that a goal set took effect: after the first step of each env's first
@@ -126,6 +127,8 @@ class VecGoalCurriculum(VecEnvWrapper):
         show the goal set as its ``desired_goal`` and its reward must be ``compute_reward`` for that goal; a mismatch
         raises a RuntimeError naming the env and how the goal was set. False for an env that changes its goal within
         an episode on purpose.
+    :param selector: deprecated: pass ``curriculum``
+    :param candidate_sampler: the deprecated name of ``proposer``
     """
 
     def __init__(
@@ -133,11 +136,13 @@ class VecGoalCurriculum(VecEnvWrapper):
         venv: VecEnv,
         curriculum: Curriculum | None = None,
         n_candidates: int = 1000,
-        candidate_sampler: CandidateSampler | None = None,
+        proposer: GoalProposer | None = None,
         seed: int | None = None,
         selector: Any = None,
         check_goals: bool = True,
+        candidate_sampler: GoalProposer | None = None,
     ) -> None:
+        proposer = renamed_argument("VecGoalCurriculum", "candidate_sampler", "proposer", candidate_sampler, proposer)
         if selector is not None:
             from sb3_vds.curricula.selectors import SelectorCurriculum
 
@@ -160,10 +165,10 @@ class VecGoalCurriculum(VecEnvWrapper):
                 f"got {type(curriculum).__name__}: VDS and MEGA build theirs from the model, pass callback=VDSCallback() "
                 "to model.learn instead."
             )
-        if candidate_sampler is not None and not callable(candidate_sampler):
+        if proposer is not None and not callable(proposer):
             raise TypeError(
-                f"VecGoalCurriculum: candidate_sampler must be a callable fn(env, n, rng) -> goals (n, goal_dim), "
-                f"got {type(candidate_sampler).__name__}."
+                f"VecGoalCurriculum: proposer must be a callable fn(env, n, rng) -> goals (n, *goal_shape), "
+                f"got {type(proposer).__name__}."
             )
         if seed is not None:
             seed = check_int("VecGoalCurriculum", "seed", seed, 0, 0)
@@ -185,7 +190,7 @@ class VecGoalCurriculum(VecEnvWrapper):
             pending = getattr(layer, "_seeds", None)
             seed = pending[0] if pending and pending[0] is not None else None
         self._rng = np.random.default_rng(None if seed is None else [seed, 0x5653])
-        self._sources = self._make_sources(layer, candidate_sampler)
+        self._sources = self._make_sources(layer, proposer)
         warn_unless_seeded(layer, stacklevel=2)
         #: The goal of every episode that took at least one step, in order (for analysis; not saved). A goal enters
         #: it at its episode's first action, so a goal chosen at the end of ``learn`` is not counted (:meth:`pending_goals`).
@@ -247,6 +252,16 @@ class VecGoalCurriculum(VecEnvWrapper):
             raise TypeError(f"VecGoalCurriculum.use needs a Curriculum, got {type(curriculum).__name__}.")
         self._curriculum = curriculum
 
+    def draw_env_goals(self, n: int, seed: int, index: int = 0) -> np.ndarray:
+        """``n`` goals from env ``index``'s own goal distribution, the one uniform goals draw from (its proposer).
+
+        :param n: number of goals
+        :param seed: seed of the draw's generator
+        :param index: the env
+        :return: goals ``(n, *goal_shape)``
+        """
+        return np.asarray(self._sources[index].sample(n, int(seed)))
+
     def pending_goals(self) -> np.ndarray:
         """Goals chosen for episodes that have not taken an action yet (not in :attr:`chosen_goals`).
 
@@ -261,13 +276,13 @@ class VecGoalCurriculum(VecEnvWrapper):
             return np.zeros((0, *(shape or ())))
         return np.stack([self._unplayed[i] for i in sorted(self._unplayed)])
 
-    def _make_sources(self, base: VecEnv, candidate_sampler: CandidateSampler | None) -> list[Any]:
+    def _make_sources(self, base: VecEnv, proposer: GoalProposer | None) -> list[Any]:
         if isinstance(base, DummyVecEnv):
-            return [GoalSource(env, candidate_sampler) for env in base.envs]
-        if candidate_sampler is not None:
+            return [GoalSource(env, proposer) for env in base.envs]
+        if proposer is not None:
             raise ValueError(
-                f"candidate_sampler= only works with DummyVecEnv; with {type(base).__name__}, pass it to the env wrapper: "
-                "make_vec_env(..., wrapper_class=CurriculumGoalWrapper, wrapper_kwargs=dict(candidate_sampler=fn))."
+                f"proposer= only works with DummyVecEnv; with {type(base).__name__}, pass it to the env wrapper: "
+                "make_vec_env(..., wrapper_class=CurriculumGoalWrapper, wrapper_kwargs=dict(proposer=fn))."
             )
         if not (base.has_attr("sample_goals") and base.has_attr("set_goal")):
             raise ValueError(

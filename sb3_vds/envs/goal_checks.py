@@ -10,9 +10,9 @@ from gymnasium import spaces
 #: How to give an env of one's own a goal distribution (named by every error about it).
 OWN_GOAL_ENV_ROUTE = (
     "give the env (or a gym wrapper around it) sample_goals(n, rng) -> goals (n, *goal_shape) and set_goal(goal) methods, "
-    "or pass candidate_sampler=fn(env, n, rng) -> goals (n, *goal_shape) to VecGoalCurriculum "
+    "or pass proposer=fn(env, n, rng) -> goals (n, *goal_shape) to VecGoalCurriculum "
     "(with SubprocVecEnv: make_vec_env(..., wrapper_class=sb3_vds.CurriculumGoalWrapper, "
-    "wrapper_kwargs=dict(candidate_sampler=fn))); see the README's section 'Your own goal env'"
+    "wrapper_kwargs=dict(proposer=fn))); see the README's section 'Your own goal env'"
 )
 
 
@@ -25,10 +25,10 @@ def check_candidates(
 ) -> np.ndarray:
     """Return ``goals`` as an array ``(n, goal_dim)``, or raise a ValueError naming ``origin`` and the fix.
 
-    :param goals: what the sampler returned
+    :param goals: what the proposer returned
     :param n: the number of candidates asked for
     :param goal_space: the env's ``desired_goal`` observation space (its shape and bounds are checked)
-    :param origin: the sampler, as the message names it (e.g. ``"candidate_sampler my_sampler"``)
+    :param origin: the proposer, as the message names it (e.g. ``"proposer my_proposer"``)
     :param is_free: a vectorised ``is_free(positions) -> bools`` (the sb3_vds mazes), or None
     :return: the candidates ``(n, *goal_shape)``
     """
@@ -40,7 +40,7 @@ def check_candidates(
     if shape is None:
         if goals.ndim < 2 or goals.shape[0] != n:
             raise ValueError(
-                f"The candidate sampler ({origin}) must return an array of shape (n={n}, *goal_shape), got {goals.shape}: "
+                f"The proposer ({origin}) must return an array of shape (n={n}, *goal_shape), got {goals.shape}: "
                 "return one goal per row."
             )
     elif goals.shape == (n, *shape) or (len(shape) != 1 and goals.shape == (n, goal_dim)):
@@ -50,20 +50,20 @@ def check_candidates(
         expected = f"(n={n}, {', '.join(map(str, shape))})" if shape else f"(n={n},)"
         flat = f" or (n={n}, {goal_dim})" if len(shape) != 1 else ""
         raise ValueError(
-            f"The candidate sampler ({origin}) must return an array of shape {expected}{flat}, one goal per row like the "
+            f"The proposer ({origin}) must return an array of shape {expected}{flat}, one goal per row like the "
             f"env's desired_goal {goal_space}, got {goals.shape}: return one goal per row."
         )
     if not np.issubdtype(goals.dtype, np.number) or not np.all(np.isfinite(goals)):
         bad = int(np.sum(~np.isfinite(goals.astype(np.float64)))) if np.issubdtype(goals.dtype, np.number) else goals.size
         raise ValueError(
-            f"The candidate sampler ({origin}) returned {bad} NaN/inf (or non-numeric) values: "
+            f"The proposer ({origin}) returned {bad} NaN/inf (or non-numeric) values: "
             "every candidate must be a finite goal from the env's goal distribution."
         )
     outside = _outside(goals.reshape(n, -1), goal_space)
     if outside is not None and np.any(outside):
         row = int(np.flatnonzero(outside)[0])
         raise ValueError(
-            f"The candidate sampler ({origin}) returned {int(outside.sum())} goals outside the env's desired_goal "
+            f"The proposer ({origin}) returned {int(outside.sum())} goals outside the env's desired_goal "
             f"space {describe_space(goal_space)} (first: {describe_goal(goals[row])}): draw goals inside it."
         )
     if is_free is not None:
@@ -71,9 +71,9 @@ def check_candidates(
         if np.any(blocked):
             row = int(np.flatnonzero(blocked)[0])
             raise ValueError(
-                f"The candidate sampler ({origin}) returned {int(blocked.sum())} goals inside the maze's walls "
+                f"The proposer ({origin}) returned {int(blocked.sum())} goals inside the maze's walls "
                 f"(first: {goals[row].tolist()}): draw positions in free cells (env.is_free, env.free_mask), "
-                "or leave candidate_sampler out to use the maze's own sample_goals."
+                "or leave proposer out to use the maze's own sample_goals."
             )
     return goals
 

@@ -11,7 +11,7 @@ gymnasium-robotics Fetch tasks and the nine Hand tasks (vectorised re-implementa
 ``parking-v0`` (:mod:`sb3_vds.envs.parking`), and any env with ``_sample_goal`` that keeps its goal in ``goal``
 (one call per candidate; ``goal`` may first be set in ``reset()``). Any other goal env follows one protocol: the env, or
 a gym wrapper around it, has ``sample_goals(n, rng) -> (n, goal_dim)`` and ``set_goal(goal)``; for the
-simplest case a ``candidate_sampler`` callable replaces ``sample_goals``.
+simplest case a *proposer* callable (``proposer=``) replaces ``sample_goals``.
 """
 
 from __future__ import annotations
@@ -23,15 +23,16 @@ from typing import Any, SupportsFloat
 import gymnasium as gym
 import numpy as np
 
+from sb3_vds._deprecation import renamed_argument, renamed_names
 from sb3_vds.common.worker_errors import INFO_KEY, WorkerError, run_captured
 from sb3_vds.envs.goal_checks import OWN_GOAL_ENV_ROUTE, check_candidates
 from sb3_vds.envs.panda import is_panda_task_env, panda_goals, set_panda_goal
 from sb3_vds.envs.parking import is_parking_env, parking_features, parking_goal_map, parking_goals, set_parking_goal
 from sb3_vds.envs.robotics_mazes import is_robotics_maze, robotics_maze_goals, set_robotics_maze_goal
 
-#: ``candidate_sampler(env, n, rng) -> goals (n, goal_dim)``: draws candidates for an unsupported env
+#: ``proposer(env, n, rng) -> goals (n, *goal_shape)``: proposes candidates for an env sb3_vds does not know
 #: (``env`` is the unwrapped environment, already reset for the new episode).
-CandidateSampler = Callable[[gym.Env, int, np.random.Generator], np.ndarray]
+GoalProposer = Callable[[gym.Env, int, np.random.Generator], np.ndarray]
 #: ``goal_map(goals (k, goal_dim)) -> goals (k, goal_dim)``: turns achieved goals into goals the env can take (a
 #: curriculum that proposes achieved goals, MEGA/OMEGA, applies it before a goal is set).
 GoalMap = Callable[[np.ndarray], np.ndarray]
@@ -132,11 +133,12 @@ def looped_goals(env: Any, n: int, rng: np.random.Generator) -> np.ndarray:
         env._np_random = saved
 
 
-def builtin_candidate_sampler(env: gym.Env) -> CandidateSampler | None:
-    """The vectorised sampler for a gymnasium-robotics task, or the per-call fallback, or None.
+def builtin_proposer(env: gym.Env) -> GoalProposer | None:
+    """The proposer sb3_vds has built in for ``env``'s family (vectorised for gymnasium-robotics' tasks), the per-call
+    fallback for the Fetch idiom, or None.
 
     :param env: an environment (wrapped or not)
-    :return: a :data:`CandidateSampler`, or None when ``env`` has no known goal distribution
+    :return: a :data:`GoalProposer`, or None when ``env`` has no known goal distribution
     """
     unwrapped: Any = env.unwrapped
     if all(hasattr(unwrapped, name) for name in ("initial_gripper_xpos", "target_range", "has_object", "_sample_goal")):
@@ -181,34 +183,38 @@ class GoalSource:
     """Candidate drawing and goal setting for one environment living in this process.
 
     Candidates come from the env's own ``sample_goals(n, rng)`` (the env's, or a gym wrapper's, together with
-    ``set_goal``), else from ``candidate_sampler``, else from sb3_vds's built-in sampler for the env
-    (:func:`builtin_candidate_sampler`); they are checked (shape, finite, inside the ``desired_goal`` space,
+    ``set_goal``), else from ``proposer``, else from sb3_vds's built-in proposer for the env
+    (:func:`builtin_proposer`); they are checked (shape, finite, inside the ``desired_goal`` space,
     outside the walls of the sb3_vds mazes) before the curriculum scores them. Goals are set through the env's
-    own ``set_goal`` when it has one (also with a ``candidate_sampler``), else as the built-in env needs.
+    own ``set_goal`` when it has one (also with a ``proposer``), else as the built-in env needs.
 
     :param env: the environment (any gymnasium wrappers around it are fine)
-    :param candidate_sampler: how to draw candidates, for envs sb3_vds does not know; it is called with the
+    :param proposer: how to propose candidates, for envs sb3_vds does not know; it is called with the
         unwrapped env, the number of candidates and a ``np.random.Generator``
+    :param candidate_sampler: the deprecated name of ``proposer``
     """
 
-    def __init__(self, env: gym.Env, candidate_sampler: CandidateSampler | None = None) -> None:
+    def __init__(
+        self, env: gym.Env, proposer: GoalProposer | None = None, candidate_sampler: GoalProposer | None = None
+    ) -> None:
+        proposer = renamed_argument(type(self).__name__, "candidate_sampler", "proposer", candidate_sampler, proposer)
         self.env = env
         unwrapped: Any = env.unwrapped
         self._own_set_goal = env.has_wrapper_attr("set_goal")
-        # The env's own methods, or those of a wrapper such as CurriculumGoalWrapper (then with its sampler).
-        self._native = candidate_sampler is None and env.has_wrapper_attr("sample_goals") and self._own_set_goal
-        self._sampler = candidate_sampler if candidate_sampler is not None else builtin_candidate_sampler(env)
-        if not self._native and self._sampler is None:
+        # The env's own methods, or those of a wrapper such as CurriculumGoalWrapper (then with its proposer).
+        self._native = proposer is None and env.has_wrapper_attr("sample_goals") and self._own_set_goal
+        self._proposer = proposer if proposer is not None else builtin_proposer(env)
+        if not self._native and self._proposer is None:
             raise ValueError(
                 f"sb3_vds cannot draw candidate goals for {type(unwrapped).__name__}: it has neither "
                 f"sample_goals()/set_goal() nor a goal distribution sb3_vds knows. To fix it, {OWN_GOAL_ENV_ROUTE}."
             )
         if self._native:
             self.origin = f"{type(env).__name__}.sample_goals"
-        elif candidate_sampler is not None:
-            self.origin = f"candidate_sampler {getattr(candidate_sampler, '__qualname__', repr(candidate_sampler))}"
+        elif proposer is not None:
+            self.origin = f"proposer {getattr(proposer, '__qualname__', repr(proposer))}"
         else:
-            self.origin = f"sb3_vds's built-in sampler for {type(unwrapped).__name__}"
+            self.origin = f"sb3_vds's built-in proposer for {type(unwrapped).__name__}"
         spaces = getattr(env.observation_space, "spaces", None)
         self._goal_space = spaces.get("desired_goal") if isinstance(spaces, dict) else None
         #: How :meth:`set_goal` sets a goal, as a message about a goal that did not take effect names it.
@@ -244,8 +250,8 @@ class GoalSource:
         if self._native:
             goals = self.env.get_wrapper_attr("sample_goals")(n, rng)
         else:
-            assert self._sampler is not None
-            goals = self._sampler(unwrapped, n, rng)
+            assert self._proposer is not None
+            goals = self._proposer(unwrapped, n, rng)
         return check_candidates(goals, n, self._goal_space, self.origin, self._is_free)
 
     def compute_reward(self, achieved: np.ndarray, desired: np.ndarray, info: Any) -> Any:
@@ -272,7 +278,7 @@ class GoalSource:
         if goal_shape is not None and np.size(goal) != int(np.prod(goal_shape)):
             raise ValueError(
                 f"set_goal got a goal of shape {np.shape(goal)}, but {type(unwrapped).__name__}'s desired_goal has shape "
-                f"{goal_shape}: pass one goal of the env's goal shape (as sample_goals/the candidate sampler return them)."
+                f"{goal_shape}: pass one goal of the env's goal shape (as sample_goals/the proposer return them)."
             )
         if self._own_set_goal:
             return self.env.get_wrapper_attr("set_goal")(goal)
@@ -302,20 +308,24 @@ class CurriculumGoalWrapper(gym.Wrapper):
 
         make_vec_env("FetchPush-v4", n_envs=2, vec_env_cls=SubprocVecEnv, wrapper_class=CurriculumGoalWrapper)
 
-    Inside a worker process, its errors (an env it cannot serve, a sampler that fails) reach the main process
+    Inside a worker process, its errors (an env it cannot serve, a proposer that fails) reach the main process
     with their own message through :meth:`curriculum_call`, and so do the env's own ``step``/``reset`` errors
     (in the info dict), instead of killing the worker.
 
     :param env: the environment
-    :param candidate_sampler: see :class:`GoalSource`
+    :param proposer: see :class:`GoalSource`
+    :param candidate_sampler: the deprecated name of ``proposer``
     """
 
-    def __init__(self, env: gym.Env, candidate_sampler: CandidateSampler | None = None) -> None:
+    def __init__(
+        self, env: gym.Env, proposer: GoalProposer | None = None, candidate_sampler: GoalProposer | None = None
+    ) -> None:
+        proposer = renamed_argument(type(self).__name__, "candidate_sampler", "proposer", candidate_sampler, proposer)
         super().__init__(env)
         # Once, not per step: where this wrapper runs decides how its errors travel.
         self._in_worker = _in_worker_process()
         # In the main process the error is raised here; in a worker it would be lost with the process.
-        created = run_captured(GoalSource, env, candidate_sampler) if self._in_worker else GoalSource(env, candidate_sampler)
+        created = run_captured(GoalSource, env, proposer) if self._in_worker else GoalSource(env, proposer)
         #: The error of building the goal source in a worker, re-raised by the curriculum in the main process.
         self._creation_error = created if isinstance(created, WorkerError) else None
         self._goal_source = created if isinstance(created, GoalSource) else None
@@ -394,3 +404,9 @@ def _in_worker_process() -> bool:
     import multiprocessing
 
     return multiprocessing.parent_process() is not None
+
+
+#: 0.5's names of the proposer type and of the built-in proposers, with a warning until 0.7.
+__getattr__ = renamed_names(
+    __name__, {"CandidateSampler": "GoalProposer", "builtin_candidate_sampler": "builtin_proposer"}, globals()
+)

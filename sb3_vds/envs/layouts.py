@@ -2,7 +2,7 @@
 
 Each layout is a 13 x 13 character grid: ``+``, ``-`` and ``|`` are walls, a space is free and ``S`` is
 the fixed start (also free). Maze A was generated with a public maze generator (N=4, W=H=3); B and C were
-hand-picked. In Maze C the enclosed central area is free but unreachable from ``S`` (infeasible goals).
+hand-picked. In Maze C the enclosed central area is free but unreachable from ``S`` (unreachable goals).
 """
 
 MAZE_A: tuple[str, ...] = (

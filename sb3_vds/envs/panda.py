@@ -66,7 +66,7 @@ PANDA_GOAL_SAMPLERS: dict[str, Callable[[Any, int, np.random.Generator], np.ndar
 
 
 def is_panda_task_env(env: gym.Env) -> bool:
-    """Whether ``env`` is one of panda-gym's goal tasks with a vectorised sampler here.
+    """Whether ``env`` is one of panda-gym's goal tasks with a vectorised proposer here.
 
     :param env: an environment, wrapped or not
     :return: True for panda-gym's Reach, Push, Slide, PickAndPlace, Stack and Flip

@@ -13,7 +13,7 @@ VDS scores candidates from the episode's start observation (paper, Section 4), s
 ``p(g | start) ∝ p(g) 1[|c(start) - g| > s/2] / |A(g)|``, where ``A(g)`` is the set of reset cells the env
 would accept for ``g``. Goal and start then follow the env's own joint distribution exactly (rejection
 sampling, vectorised over candidates). A goal that breaks the start rule anyway (from a user's
-``candidate_sampler``) makes :func:`set_robotics_maze_goal` re-draw the start by the env's own rule and
+``proposer``) makes :func:`set_robotics_maze_goal` re-draw the start by the env's own rule and
 return the new start observation, which :class:`~sb3_vds.VecGoalCurriculum` writes into the observation.
 
 Continuing tasks: with ``continuing_task=True, reset_target=True`` the env draws a new goal from its own

@@ -14,7 +14,7 @@ class HerTQCPolicy(HerStabilizersMixin, TQCPolicy):
     :param observation_space: observation space (Dict)
     :param action_space: action space
     :param lr_schedule: learning-rate schedule
-    :param kwargs: ``normalize``, ``action_l2``, ``target_q_clip`` (:class:`~sb3_vds.her.policies.HerStabilizersMixin`)
+    :param kwargs: ``normalize``, ``action_l2``, ``return_range`` (:class:`~sb3_vds.her.policies.HerStabilizersMixin`)
         and the rest of ``TQCPolicy``'s arguments
     """
 

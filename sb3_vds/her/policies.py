@@ -9,7 +9,8 @@ These policies add them without touching SB3's training loops:
   their targets (and so by the VDS ensemble, which sees what the actor sees);
 - an action L2 penalty ``action_l2 * mean(a^2)`` on the actor's output before scaling to the action range,
   added to the actor's gradient at that output (the logged ``train/actor_loss`` does not include it);
-- target Q-values clipped to ``target_q_clip`` (``[-1/(1-gamma), 0]`` for sparse -1/0 rewards); for
+- target Q-values clipped to ``return_range`` (``[-1/(1-gamma), 0]`` for sparse -1/0 rewards; the original's
+  ``clip_return``); for
   DDPG/TD3 this equals clipping the TD target, SAC/TQC add their entropy term after the clip;
 - for DDPG/TD3, the original exploration: with probability ``exploration_eps`` a uniformly random action,
   else the policy's action plus Gaussian noise of ``exploration_sigma`` times the action range, clipped.
@@ -30,6 +31,7 @@ from stable_baselines3.sac.policies import SACPolicy
 from stable_baselines3.td3.policies import TD3Policy
 from torch import nn
 
+from sb3_vds._deprecation import renamed_argument
 from sb3_vds.common.normalization import NormalizedCombinedExtractor, ObsNormalizer
 
 
@@ -44,11 +46,13 @@ class HerStabilizersMixin:
     :param lr_schedule: learning-rate schedule
     :param normalize: normalise observations and goals inside the networks
     :param action_l2: coefficient of the action L2 penalty (original: 1.0)
-    :param target_q_clip: ``(low, high)`` clip of target Q-values, e.g. ``(-1 / (1 - gamma), 0)``; None: off
+    :param return_range: ``(low, high)`` range of discounted returns that target Q-values are clipped to, e.g.
+        ``(-1 / (1 - gamma), 0)`` (:func:`~sb3_vds.common.rewards.env_return_range`); None: no clip
     :param features_extractor_class: the features extractor with ``normalize=False`` (default: SB3's); with
         ``normalize=True`` the policy uses its own ``NormalizedCombinedExtractor`` and refuses another class
     :param features_extractor_kwargs: keyword arguments of the features extractor
-    :param kwargs: the rest of the SB3 policy's arguments (``net_arch``, ``activation_fn``, ...)
+    :param kwargs: the rest of the SB3 policy's arguments (``net_arch``, ``activation_fn``, ...); ``target_q_clip``,
+        ``return_range``'s deprecated name, too
     """
 
     #: Whether the actor's ``mu`` outputs the pre-tanh mean (SAC, TQC) rather than the action (DDPG, TD3).
@@ -66,16 +70,20 @@ class HerStabilizersMixin:
         lr_schedule: Any,
         normalize: bool = True,
         action_l2: float = 0.0,
-        target_q_clip: tuple[float, float] | None = None,
+        return_range: tuple[float, float] | None = None,
         features_extractor_class: Any = None,
         features_extractor_kwargs: dict[str, Any] | None = None,
         **kwargs: Any,
     ) -> None:
+        if "target_q_clip" in kwargs:  # 0.5's name; a model saved by 0.5 has it in its policy_kwargs
+            return_range = renamed_argument(
+                type(self).__name__, "target_q_clip", "return_range", kwargs.pop("target_q_clip"), return_range
+            )
         if action_l2 < 0:
             raise ValueError(f"action_l2 must be >= 0, got {action_l2}.")
         self.normalize = normalize
         self.action_l2 = action_l2
-        self.target_q_clip = None if target_q_clip is None else (float(target_q_clip[0]), float(target_q_clip[1]))
+        self.return_range = None if return_range is None else (float(return_range[0]), float(return_range[1]))
         if normalize:
             if not isinstance(observation_space, spaces.Dict):
                 raise TypeError("normalize=True needs Dict observations (a goal-conditioned env).")
@@ -107,7 +115,7 @@ class HerStabilizersMixin:
             extractor.register_forward_pre_hook(self._update_normalizer)
         if self.action_l2 > 0:
             self.actor.mu.register_forward_hook(self._add_action_l2)
-        if self.target_q_clip is not None:
+        if self.return_range is not None:
             self.critic_target.register_forward_hook(self._clip_target_q)
 
     @property
@@ -142,7 +150,7 @@ class HerStabilizersMixin:
         output.register_hook(add_penalty_gradient)
 
     def _clip_target_q(self, module: nn.Module, args: tuple[Any, ...], output: Any) -> Any:
-        low, high = self.target_q_clip  # type: ignore[misc]
+        low, high = self.return_range  # type: ignore[misc]
         if isinstance(output, tuple):
             return tuple(q.clamp(low, high) for q in output)
         return output.clamp(low, high)
@@ -155,7 +163,7 @@ class HerStabilizersMixin:
             data["features_extractor_kwargs"] = {
                 k: v for k, v in (data.get("features_extractor_kwargs") or {}).items() if k != "normalizer"
             }
-        data.update(normalize=self.normalize, action_l2=self.action_l2, target_q_clip=self.target_q_clip)
+        data.update(normalize=self.normalize, action_l2=self.action_l2, return_range=self.return_range)
         return data
 
 
@@ -167,7 +175,7 @@ class HerTD3Policy(HerStabilizersMixin, TD3Policy):
     :param lr_schedule: learning-rate schedule
     :param exploration_eps: probability of a uniformly random exploration action (original: 0.3)
     :param exploration_sigma: std of the Gaussian exploration noise, fraction of the action range (original: 0.2)
-    :param kwargs: ``normalize``, ``action_l2``, ``target_q_clip`` (:class:`HerStabilizersMixin`) and the rest
+    :param kwargs: ``normalize``, ``action_l2``, ``return_range`` (:class:`HerStabilizersMixin`) and the rest
         of ``TD3Policy``'s arguments
     """
 
@@ -209,7 +217,7 @@ class HerSACPolicy(HerStabilizersMixin, SACPolicy):
     :param observation_space: observation space (Dict)
     :param action_space: action space
     :param lr_schedule: learning-rate schedule
-    :param kwargs: ``normalize``, ``action_l2``, ``target_q_clip`` (:class:`HerStabilizersMixin`) and the rest
+    :param kwargs: ``normalize``, ``action_l2``, ``return_range`` (:class:`HerStabilizersMixin`) and the rest
         of ``SACPolicy``'s arguments
     """
 

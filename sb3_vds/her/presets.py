@@ -32,7 +32,7 @@ from stable_baselines3.common.noise import NormalActionNoise
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.vec_env import VecEnv
 
-from sb3_vds.common.rewards import env_target_clip
+from sb3_vds.common.rewards import env_return_range
 from sb3_vds.her.policies import HerSACPolicy, HerTD3Policy
 
 #: Gradient steps per cycle of the original (n_batches) and its per-cycle Polyak coefficient.
@@ -66,8 +66,8 @@ ENSEMBLE_DEFAULTS: dict[str, Any] = {
     "actor_precision": "auto",
 }
 
-#: MEGACallback's settings that a method name and the CLI spell (``MEGACallback``'s defaults; ``goal_filter`` and
-#: ``goal_map`` are callables, given in Python only).
+#: MEGACallback's settings that a method name and the CLI spell (``MEGACallback``'s defaults; a ``goal_filter`` by
+#: name only, a callable one and ``goal_map`` are given in Python).
 MEGA_DEFAULTS: dict[str, Any] = {
     "n_candidates": 100,
     "bandwidth": 0.1,
@@ -75,6 +75,7 @@ MEGA_DEFAULTS: dict[str, Any] = {
     "refit_every": 1,
     "omega_refit_every": 100,
     "step_reward": None,
+    "goal_filter": "none",
 }
 
 #: The authors' value ensemble for the mazes (their ``vds_config.py``): 3 members of the critic's 3 x 256, 256
@@ -287,7 +288,7 @@ def her_kwargs(
     :param n_actions: the action dimension (``"sb3"`` only: DDPG/TD3's Gaussian action noise; default: ``env``'s)
     :param env: the training env: T, the target clip and ``learning_starts`` follow it (see :func:`her_original_kwargs`)
     :param clip_return: clip the policy's TD targets to the sparse rewards' return range (the original HER's
-        stabiliser); False for dense rewards (``target_q_clip=None``; the ``"sb3"`` configuration never clips)
+        stabiliser); False for dense rewards (``return_range=None``; the ``"sb3"`` configuration never clips)
     :return: keyword arguments for ``Algo(env=env, **kwargs)``, including ``policy``
     """
     if config == "sb3-her-example":
@@ -329,7 +330,7 @@ def her_original_kwargs(
         the env's time limit, or 50 without an env
     :param her: use ``HerReplayBuffer`` (else SB3's plain ``DictReplayBuffer``: the "no HER" ablation)
     :param env: the training env (a goal env or vec env); None: -1/0 rewards, ``learning_starts=T``
-    :param clip_return: clip TD targets (``target_q_clip``); False for dense rewards: no clip
+    :param clip_return: clip TD targets (``return_range``); False for dense rewards: no clip
     :return: keyword arguments for ``Algo(env=env, **kwargs)``, including ``policy``
     """
     algo = algo.lower()
@@ -339,7 +340,7 @@ def her_original_kwargs(
     gamma = 1.0 - 1.0 / max_episode_steps
     clip: tuple[float, float] | None = None
     if clip_return:
-        clip = (-1.0 / (1.0 - gamma), 0.0) if env is None else env_target_clip(env, gamma)
+        clip = (-1.0 / (1.0 - gamma), 0.0) if env is None else env_return_range(env, gamma)
     common: dict[str, Any] = {
         "learning_rate": 1e-3,
         "gamma": gamma,
@@ -358,7 +359,7 @@ def her_original_kwargs(
             "net_arch": [256, 256, 256],
             "normalize": True,
             "action_l2": 1.0,
-            "target_q_clip": clip,
+            "return_range": clip,
             "exploration_eps": 0.3,
             "exploration_sigma": 0.2,
         }
@@ -377,7 +378,7 @@ def her_original_kwargs(
         policy = HerTQCPolicy
     return {
         "policy": policy,
-        "policy_kwargs": {"net_arch": [256, 256, 256], "normalize": True, "target_q_clip": clip},
+        "policy_kwargs": {"net_arch": [256, 256, 256], "normalize": True, "return_range": clip},
         "buffer_size": 2_000_000,
         "batch_size": 1000,
         **common,

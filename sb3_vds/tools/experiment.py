@@ -94,14 +94,14 @@ class RunParts:
     """A run's model and callbacks, new or restored.
 
     :param model: the model
-    :param curriculum: the curriculum's callback, VDS or MEGA (None for uniform goals)
+    :param curriculum_callback: the curriculum's callback, VDS or MEGA (None for uniform goals)
     :param wall_offset: training seconds of the run before this process
     :param eval_offset: evaluation seconds of the run before this process
     :param counters_since: the step the time counters start at (0 unless an old checkpoint lacked them)
     """
 
     model: OffPolicyAlgorithm
-    curriculum: CurriculumCallback | None
+    curriculum_callback: CurriculumCallback | None
     wall_offset: float = 0.0
     eval_offset: float = 0.0
     counters_since: int = 0
@@ -111,7 +111,7 @@ class RunParts:
         return EvalCheckpointCallback(
             run_dir=run_dir,
             eval_env=eval_env,
-            curriculum_callback=self.curriculum,
+            curriculum_callback=self.curriculum_callback,
             wall_offset=self.wall_offset,
             eval_offset=self.eval_offset,
             **kwargs,
@@ -250,7 +250,7 @@ def summarize_run(
         "seed": seed,
         "timesteps": model.num_timesteps,
         "wall_seconds": eval_callback.wall_seconds(),
-        **run_counters(eval_callback.total_eval_seconds(), parts.curriculum, env),
+        **run_counters(eval_callback.total_eval_seconds(), parts.curriculum_callback, env),
         # 0 unless the run resumed a checkpoint that lacked the counters: they cover the steps after this one.
         "counters_since_timesteps": parts.counters_since,
         # The version that finished the run; a resumed run's earlier parts may have used others.
@@ -259,7 +259,7 @@ def summarize_run(
     if env.has_attr("is_reachable") and env.chosen_goals:
         # Mazes: the share of training goals the curriculum chose that cannot be reached (MazeC's centre).
         reachable = env.env_method("is_reachable", np.array(env.chosen_goals), indices=[0])[0]
-        summary["infeasible_goal_share"] = float(1.0 - np.mean(reachable))
+        summary["unreachable_goal_share"] = float(1.0 - np.mean(reachable))
     run_dir.write_summary(summary)
     return summary
 

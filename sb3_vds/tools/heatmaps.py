@@ -168,26 +168,26 @@ class HeatmapCallback(BaseCallback):
     ``<curriculum>/frontier`` (``vds``, ``mega`` or ``uniform``; needs matplotlib: ``pip install 'sb3_vds[extra]'``).
     The first snapshot waits for the curriculum's parts: VDS's ensemble, MEGA's first density fit.
 
-    :param curriculum: the run's :class:`~sb3_vds.VDSCallback` or :class:`~sb3_vds.MEGACallback` (OMEGA too);
-        None for uniform goals (the model's critic is mapped)
+    :param curriculum_callback: the run's :class:`~sb3_vds.VDSCallback` or :class:`~sb3_vds.MEGACallback` (OMEGA
+        too); None for uniform goals (the model's critic is mapped)
     :param maze: the unwrapped maze (its start is s0)
     :param out_dir: output directory
     :param freq: env steps between snapshots
     """
 
-    def __init__(self, curriculum: CurriculumCallback | None, maze: Any, out_dir: str, freq: int) -> None:
+    def __init__(self, curriculum_callback: CurriculumCallback | None, maze: Any, out_dir: str, freq: int) -> None:
         super().__init__()
-        if curriculum is not None and not isinstance(curriculum, (VDSCallback, MEGACallback)):
+        if curriculum_callback is not None and not isinstance(curriculum_callback, (VDSCallback, MEGACallback)):
             raise TypeError(
                 f"HeatmapCallback maps a VDSCallback's or a MEGACallback's goals (None: uniform goals), got "
-                f"{type(curriculum).__name__}."
+                f"{type(curriculum_callback).__name__}."
             )
-        self.curriculum = curriculum
+        self.curriculum_callback = curriculum_callback
         self.maze = maze
         self.out_dir = out_dir
         self.freq = freq
         self._next = freq
-        self.tag = f"{curriculum.LOG_PREFIX if curriculum is not None else 'uniform'}/frontier"
+        self.tag = f"{curriculum_callback.LOG_PREFIX if curriculum_callback is not None else 'uniform'}/frontier"
 
     def _on_training_start(self) -> None:
         self._next = (self.model.num_timesteps // self.freq + 1) * self.freq
@@ -198,7 +198,7 @@ class HeatmapCallback(BaseCallback):
         :return: the maps (:func:`goal_grid_maps`, :func:`density_maps` or :func:`critic_maps`), or None while
             the curriculum's parts are not ready
         """
-        curriculum = self.curriculum
+        curriculum = self.curriculum_callback
         if isinstance(curriculum, VDSCallback):
             ensemble = curriculum.ensemble
             return None if ensemble is None else goal_grid_maps(ensemble, self.maze, curriculum.disagreement)

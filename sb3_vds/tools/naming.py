@@ -53,6 +53,7 @@ MEGA_OPTIONS: tuple[tuple[str, str, str], ...] = (
     ("refit_every", "refit", "--refit-every"),
     ("omega_refit_every", "omega-refit", "--omega-refit-every"),
     ("step_reward", "step-reward", "--step-reward"),
+    ("goal_filter", "filter", "--goal-filter"),
 )
 _MEGA_LABEL_TO_OPTION = {label: name for name, label, _ in MEGA_OPTIONS}
 #: The curricula whose settings :data:`MEGA_OPTIONS` are.

@@ -7,6 +7,7 @@ import argparse
 import warnings
 from typing import Any
 
+from sb3_vds.curricula.mega.replay_goals import GOAL_FILTERS
 from sb3_vds.curricula.registry import curriculum_names
 from sb3_vds.curricula.vds.curriculum import DISAGREEMENT_FUNCTIONS
 from sb3_vds.curricula.vds.ensemble import ACTOR_PRECISIONS, MEMBER_INITS, NORMALIZERS, TARGET_UPDATES
@@ -123,13 +124,20 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="dense rewards: the reward of a step that misses the goal (negative), the cutoff's unit",
     )
+    mega.add_argument(
+        "--goal-filter",
+        choices=list(GOAL_FILTERS),
+        default=None,
+        help="which achieved goals may be goals: none (the goal space's bounds, default) or goal-box (inside the box "
+        "of the env's own goals: Fetch's block on the table)",
+    )
     parser.add_argument(
         "--clip-return",
         type=true_or_false,
         default=None,
         metavar="{true,false}",
         help="clip TD targets (the policy's, VDS's ensemble's) to the sparse rewards' return range (default true); "
-        "false for dense rewards (target_q_clip=None, VDSCallback(clip_return=False))",
+        "false for dense rewards (return_range=None, VDSCallback(clip_return=False))",
     )
     parser.add_argument(
         "--max-episode-steps",

@@ -44,7 +44,7 @@ CHECKPOINT_DIR = "checkpoint"
 RUN_FILE = "run.json"
 
 #: The checkpoint's files: the model (with the curriculum's state), the replay buffer, every goal the
-#: curriculum chose so far (MazeC's infeasible share), the random streams and, written last, the metadata.
+#: curriculum chose so far (MazeC's unreachable goal share), the random streams and, written last, the metadata.
 MODEL_FILE = "model.zip"
 REPLAY_BUFFER_FILE = "replay_buffer.pkl"
 CHOSEN_GOALS_FILE = "chosen_goals.npy"
@@ -74,7 +74,7 @@ WRITE_ERRNOS = frozenset(
 #: Columns of ``evaluations.csv``.
 EVAL_FIELDS = ("timesteps", "success_rate", "success_rate_all", "mean_return", "wall_seconds")
 
-#: ``summary.json``'s keys and types: the ones every run writes, then the optional ones (``infeasible_goal_share``
+#: ``summary.json``'s keys and types: the ones every run writes, then the optional ones (``unreachable_goal_share``
 #: on the mazes; ``command``, ``note`` and ``earlier_commands`` added by the benchmark runner).
 SUMMARY_FIELDS: dict[str, type | tuple[type, ...]] = {
     "method": str,
@@ -91,10 +91,12 @@ SUMMARY_FIELDS: dict[str, type | tuple[type, ...]] = {
 #: Counters that sb3_vds < 0.5.3 wrote under another name, in summaries and checkpoints: the seconds of the
 #: curriculum's own training (VDS's ensemble updates, MEGA's and OMEGA's density fits) were "vds_update_seconds".
 RENAMED_COUNTERS = {"vds_update_seconds": "curriculum_update_seconds"}
+#: Summary keys that sb3_vds < 0.6 wrote under another name (read under the new one).
+RENAMED_SUMMARY_KEYS = {**RENAMED_COUNTERS, "infeasible_goal_share": "unreachable_goal_share"}
 OPTIONAL_SUMMARY_FIELDS: dict[str, type | tuple[type, ...]] = {
     "counters_since_timesteps": int,
     "sb3_vds_version": str,
-    "infeasible_goal_share": (int, float),
+    "unreachable_goal_share": (int, float),
     "command": str,
     "note": str,
     "earlier_commands": list,
@@ -312,7 +314,7 @@ def check_summary(summary: Any, path: str) -> dict[str, Any]:
     """
     if not isinstance(summary, dict):
         raise ValueError(f"{path}: a run summary is a JSON object, got {type(summary).__name__}.")
-    summary = rename_counters(summary)
+    summary = rename_counters(summary, RENAMED_SUMMARY_KEYS, f"{path}'s keys")
     missing = [key for key in SUMMARY_FIELDS if key not in summary]
     if missing:
         raise ValueError(f"{path}: the run summary lacks {missing}: it was not written by sb3_vds, or is damaged.")

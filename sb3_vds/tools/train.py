@@ -263,12 +263,12 @@ def _learn(
         stop_requested=signals.requested,
         verbose=int(args.verbose > 0),
     )
-    if isinstance(parts.curriculum, VDSCallback) and args.background_updates != "auto":
-        parts.curriculum.background_updates = args.background_updates == "on"
-    callbacks: list[BaseCallback] = [eval_cb] if parts.curriculum is None else [parts.curriculum, eval_cb]
+    if isinstance(parts.curriculum_callback, VDSCallback) and args.background_updates != "auto":
+        parts.curriculum_callback.background_updates = args.background_updates == "on"
+    callbacks: list[BaseCallback] = [eval_cb] if parts.curriculum_callback is None else [parts.curriculum_callback, eval_cb]
     maze = eval_env.envs[0].unwrapped if isinstance(eval_env, DummyVecEnv) else None
     if args.heatmap_freq > 0 and isinstance(maze, MazeEnv):
-        callbacks.append(HeatmapCallback(parts.curriculum, maze, run_dir.file(HEATMAPS_DIR), args.heatmap_freq))
+        callbacks.append(HeatmapCallback(parts.curriculum_callback, maze, run_dir.file(HEATMAPS_DIR), args.heatmap_freq))
     remaining = total - model.num_timesteps
     cycle = training_cycle(model)
     if remaining > 0 and cycle is not None and remaining % cycle:
@@ -297,7 +297,7 @@ def _learn(
         eval_cb.checkpoint()
     else:
         eval_cb.init_callback(model)  # nothing left to train: the checkpoint is already at the budget
-    save_final_model(run_dir, model, parts.curriculum)
+    save_final_model(run_dir, model, parts.curriculum_callback)
     return summarize_run(run_dir, method, args.env, args.seed, model, parts, eval_cb, env, sb3_vds.__version__)
 
 

@@ -22,13 +22,13 @@ yet the paper's settings depend on it (policy class, DDPG/TD3 exploration, buffe
 holding ``hyperparams = sb3_vds.zoo.zoo_hyperparams("tqc")``.
 
 The evaluation env: the zoo wraps its ``EvalCallback`` env in the same ``vec_env_wrapper``.
-:func:`goal_curriculum` starts every curriculum with the uniform sampler and one candidate per episode,
+:func:`goal_curriculum` starts every env with the uniform curriculum and one candidate per episode,
 which is the env's own goal distribution; only the curriculum's callback, which attaches to the model's env
-(the training env), switches a curriculum to its selector and N candidates. So the zoo's ``eval/`` success is
+(the training env), hands it its own curriculum and N candidates. So the zoo's ``eval/`` success is
 measured on uniform goals.
 
 An env without a time limit (highway-env ``parking-v0``) takes one from the zoo's ``--env-kwargs max_episode_steps:T``
-(the zoo passes it to ``gym.make``); an env with dense rewards gets no target clip (``target_q_clip=None``,
+(the zoo passes it to ``gym.make``); an env with dense rewards gets no target clip (``return_range=None``,
 ``VDSCallback(clip_return=False)``). MEGA/OMEGA refuse dense rewards here (``MEGACallback(step_reward=r)`` is
 Python's and the CLI's way).
 

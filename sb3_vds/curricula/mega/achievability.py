@@ -98,12 +98,13 @@ class CutoffSchedule:
     where no candidate was ever valued that low. A step down never raises the cutoff (a floor above it leaves it).
 
     :param gamma: the model's discount
-    :param horizon: T, the episode length
+    :param max_episode_steps: T, the episode length
     """
 
-    def __init__(self, gamma: float, horizon: int) -> None:
+    def __init__(self, gamma: float, max_episode_steps: int) -> None:
         r = min(gamma, 0.99)
-        self.horizon_floor = -(1.0 - r ** (0.8 * horizon)) / (1.0 - r)
+        #: The floor's bound from T alone: the return of missing the goal for 80% of the episode.
+        self.episode_floor = -(1.0 - r ** (0.8 * max_episode_steps)) / (1.0 - r)
         self.cutoff = INITIAL_CUTOFF
         self.min_q_seen = math.inf
         self.episodes = 0
@@ -112,8 +113,8 @@ class CutoffSchedule:
 
     @property
     def floor(self) -> float:
-        """The lowest the cutoff may go now (the horizon's bound alone before any candidate was valued)."""
-        return self.horizon_floor if math.isinf(self.min_q_seen) else max(self.horizon_floor, self.min_q_seen)
+        """The lowest the cutoff may go now (:attr:`episode_floor` alone before any candidate was valued)."""
+        return self.episode_floor if math.isinf(self.min_q_seen) else max(self.episode_floor, self.min_q_seen)
 
     def observe(self, values: np.ndarray) -> None:
         """Note the candidates' Q-values (-1/0 units), for the floor."""

@@ -17,7 +17,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
 from sb3_vds.common._validation import check_bool, check_float, check_int
-from sb3_vds.common.rewards import check_target_clip, info_success, reward_convention
+from sb3_vds.common.rewards import check_return_range, info_success, reward_convention
 from sb3_vds.common.rollouts import cover_first_episodes
 from sb3_vds.common.sb3_internals import gradient_steps_done
 from sb3_vds.curricula.callback import CurriculumCallback
@@ -25,6 +25,7 @@ from sb3_vds.curricula.mega.achievability import CriticValue, CutoffSchedule, va
 from sb3_vds.curricula.mega.curriculum import MEGACurriculum
 from sb3_vds.curricula.mega.density import GaussianKDE
 from sb3_vds.curricula.mega.replay_goals import (
+    GOAL_FILTERS,
     DesiredGoalRecord,
     GoalFilter,
     ReplayGoalProposer,
@@ -71,7 +72,9 @@ class MEGACallback(CurriculumCallback):
     :param omega_refit_every: gradient steps between OMEGA's fits of p_dg and alpha (OMEGA: every 100
         optimisation calls; on that MazeB run its fits cost 1.7% of the wall-clock, goal choice and fits 2.8%)
     :param goal_filter: ``goal_filter(goals (k, goal_dim)) -> bools (k,)``, True for achieved goals the env may
-        take as its goal (e.g. Fetch's table extent); None: the goal space's finite bounds only
+        take as its goal, or the name of a built-in filter (:data:`~sb3_vds.curricula.mega.replay_goals.GOAL_FILTERS`:
+        ``"goal-box"`` keeps those inside the box of the env's own goals, e.g. Fetch's block on the table); None or
+        ``"none"``: the goal space's finite bounds only
     :param goal_map: ``goal_map(goals (k, goal_dim)) -> goals (k, goal_dim)``, turning achieved goals into goals the
         env can take, applied before ``goal_filter``; None: the env family's map
         (:func:`~sb3_vds.envs.goal_sources.builtin_goal_map`: parking's goals at rest; the other shipped families take
@@ -97,7 +100,7 @@ class MEGACallback(CurriculumCallback):
         density_samples: int = 10_000,
         refit_every: int = 1,
         omega_refit_every: int = 100,
-        goal_filter: GoalFilter | None = None,
+        goal_filter: GoalFilter | str | None = "none",
         max_episode_steps: int | None = None,
         verbose: int = 0,
         goal_map: GoalMap | None = None,
@@ -112,10 +115,19 @@ class MEGACallback(CurriculumCallback):
         self.density_samples = check_int("MEGACallback", "density_samples", density_samples, 1, 10_000)
         self.refit_every = check_int("MEGACallback", "refit_every", refit_every, 1, 1)
         self.omega_refit_every = check_int("MEGACallback", "omega_refit_every", omega_refit_every, 1, 100)
-        if goal_filter is not None and not callable(goal_filter):
+        if isinstance(goal_filter, str):
+            if goal_filter not in GOAL_FILTERS:
+                raise ValueError(
+                    f"MEGACallback: goal_filter={goal_filter!r} is not a built-in filter: use one of {list(GOAL_FILTERS)} "
+                    "or a callable goal_filter(goals) -> bools."
+                )
+            goal_filter = None if goal_filter == "none" else goal_filter
+        elif goal_filter is not None and not callable(goal_filter):
             raise TypeError(
-                f"MEGACallback: goal_filter must be a callable goal_filter(goals) -> bools, got {type(goal_filter).__name__}."
+                f"MEGACallback: goal_filter must be a callable goal_filter(goals) -> bools or a name of {list(GOAL_FILTERS)}, "
+                f"got {type(goal_filter).__name__}."
             )
+        #: The filter as given: a callable, a name of GOAL_FILTERS (built from the env when training starts), or None.
         self.goal_filter = goal_filter
         if goal_map is not None and not callable(goal_map):
             raise TypeError(
@@ -171,14 +183,14 @@ class MEGACallback(CurriculumCallback):
     def _setup(self, model: OffPolicyAlgorithm) -> MEGACurriculum:
         curriculum = self.goal_env
         assert curriculum is not None
-        check_target_clip(getattr(model.policy, "target_q_clip", None), curriculum, model.gamma)
+        check_return_range(getattr(model.policy, "return_range", None), curriculum, model.gamma)
         cover_first_episodes(model)
         self._check_normalization()
         check_goal_settable(curriculum)
-        horizon = self.max_episode_steps
-        if horizon is None:
-            horizon = getattr(curriculum.get_attr("spec", indices=[0])[0], "max_episode_steps", None)
-            if horizon is None:
+        max_episode_steps = self.max_episode_steps
+        if max_episode_steps is None:
+            max_episode_steps = getattr(curriculum.get_attr("spec", indices=[0])[0], "max_episode_steps", None)
+            if max_episode_steps is None:
                 raise ValueError("MEGACallback: the env has no time limit (spec.max_episode_steps): pass max_episode_steps=T.")
         # The cutoff compares Q with returns of sparse rewards (its schedule's -T .. 0 scale).
         needs = (
@@ -190,14 +202,14 @@ class MEGACallback(CurriculumCallback):
             self._offset, self._scale = value_offset(reward_convention(curriculum, needs), model.gamma), 1.0
         else:
             self._offset, self._scale = 0.0, -self.step_reward
-        self.cutoff = CutoffSchedule(model.gamma, int(horizon))
+        self.cutoff = CutoffSchedule(model.gamma, int(max_episode_steps))
         goal_space = curriculum.observation_space.spaces["desired_goal"]  # type: ignore[attr-defined]
         assert isinstance(goal_space, (spaces.Box, spaces.MultiBinary))  # check_goal_settable refuses others
         proposer = ReplayGoalProposer(
             lambda: model.replay_buffer,  # type: ignore[arg-type,return-value]
             goal_space,
             maze_is_free(curriculum),
-            self.goal_filter,
+            self._build_goal_filter(curriculum, model.seed),
             self.goal_map if self.goal_map is not None else env_goal_map(curriculum),
         )
         # The proposer raises on anything but a dict-observation buffer: now, not at the first goal choice.
@@ -269,6 +281,12 @@ class MEGACallback(CurriculumCallback):
         self.logger.record("mega/alpha", self.alpha)
         self.logger.record("mega/density_refits", self.n_refits, exclude="tensorboard")
 
+    def _build_goal_filter(self, goal_env: VecGoalCurriculum, seed: int | None) -> GoalFilter | None:
+        if not isinstance(self.goal_filter, str):
+            return self.goal_filter
+        # Its own stream (from the model's seed): a named filter leaves the callback's and the curriculum's as they are.
+        return GOAL_FILTERS[self.goal_filter](goal_env, np.random.default_rng(None if seed is None else [seed, 0x46494C54]))
+
     # Save / load -------------------------------------------------------------------------------------
 
     def _config(self) -> dict[str, Any]:
@@ -279,8 +297,8 @@ class MEGACallback(CurriculumCallback):
             "density_samples": self.density_samples,
             "refit_every": self.refit_every,
             "omega_refit_every": self.omega_refit_every,
-            # A callable cannot be saved: MEGACallback.load asks for it again (see _check_config).
-            "goal_filter": None,
+            # A callable cannot be saved: MEGACallback.load asks for it again (see _check_config); a name can.
+            "goal_filter": self.goal_filter if isinstance(self.goal_filter, str) else None,
             "goal_map": None,
             "max_episode_steps": self.max_episode_steps,
             "step_reward": self.step_reward,
@@ -293,7 +311,7 @@ class MEGACallback(CurriculumCallback):
         if self.cutoff is None or self.curriculum is None or self.goal_env is None or self.desired_goals is None:
             raise RuntimeError("MEGACallback has no state before training started (call model.learn first).")
         config = self._config()
-        config["custom_goal_filter"] = self.goal_filter is not None
+        config["custom_goal_filter"] = callable(self.goal_filter)
         config["custom_goal_map"] = self.goal_map is not None
         return {
             "config": config,

@@ -13,8 +13,8 @@ Validity. An achieved goal becomes a behavioural goal, so it must be a goal the 
   filtered out.
 - Where it does not hold: Fetch, Hand and gymnasium-robotics' PointMaze/AntMaze declare unbounded goal spaces,
   so nothing is filtered there: a block knocked off Fetch's table becomes a goal below the table, a dropped Hand
-  object a goal beside the palm (goals the env itself never draws). Pass ``goal_filter`` (e.g. the table's
-  extent) to exclude them.
+  object a goal beside the palm (goals the env itself never draws). Pass ``goal_filter`` to exclude them: a
+  callable, or a name of :data:`GOAL_FILTERS` (``"goal-box"``: inside the box of the env's own goals).
 - Where an achieved goal is not a goal the env can represent (highway-env parking: the car's velocity; a goal is at
   rest), the family's goal map (:func:`~sb3_vds.envs.goal_sources.builtin_goal_map`) or the user's ``goal_map``
   turns it into one before the filters. On PointMaze/AntMaze an achieved goal within half a cell of the episode's start makes
@@ -41,6 +41,43 @@ from sb3_vds.envs.robotics_mazes import is_robotics_maze
 
 #: ``goal_filter(goals (k, goal_dim)) -> bools (k,)``: True for goals the env may take as its goal.
 GoalFilter = Callable[[np.ndarray], np.ndarray]
+#: Margin of :func:`goal_box_filter`'s box on every side, as a share of its widest side.
+GOAL_BOX_MARGIN = 0.05
+#: Goals drawn from the env's own distribution to find :func:`goal_box_filter`'s box.
+GOAL_BOX_DRAWS = 1000
+
+
+def goal_box_filter(goal_env: Any, rng: np.random.Generator) -> GoalFilter:
+    """A filter keeping the achieved goals that lie inside the box of the env's own goals.
+
+    The box spans :data:`GOAL_BOX_DRAWS` goals of env 0's own goal distribution (``goal_env.draw_env_goals``, the goals
+    uniform HER trains on), per dimension, widened by :data:`GOAL_BOX_MARGIN` of its widest side on every side (a goal
+    the env draws at a fixed height, Fetch Push's table, keeps a margin there too). On Fetch it keeps the block on the
+    table and in the goal region, and drops a block knocked off the table or lifted in Push; on Hand, a dropped object.
+
+    :param goal_env: the :class:`~sb3_vds.VecGoalCurriculum`
+    :param rng: the generator of the draw's seed
+    :return: ``goal_filter(goals (k, goal_dim)) -> bools (k,)``
+    """
+    goals = np.asarray(goal_env.draw_env_goals(GOAL_BOX_DRAWS, int(rng.integers(2**63))), dtype=np.float64)
+    goals = goals.reshape(GOAL_BOX_DRAWS, -1)
+    low, high = goals.min(axis=0), goals.max(axis=0)
+    pad = GOAL_BOX_MARGIN * float(np.max(high - low)) + 1e-6
+    low, high = low - pad, high + pad
+
+    def inside_goal_box(candidates: np.ndarray) -> np.ndarray:
+        flat = np.asarray(candidates, dtype=np.float64).reshape(len(candidates), -1)
+        return np.all((flat >= low) & (flat <= high), axis=1)
+
+    return inside_goal_box
+
+
+#: Goal filters by name (``MEGACallback(goal_filter="goal-box")``, ``--goal-filter goal-box``, ``[filter=goal-box]``):
+#: each builds a filter from the goal env and a generator when training starts; ``"none"`` keeps every valid goal.
+GOAL_FILTERS: dict[str, Callable[[Any, np.random.Generator], GoalFilter | None]] = {
+    "none": lambda goal_env, rng: None,
+    "goal-box": goal_box_filter,
+}
 #: Rejection rounds before the proposer falls back to filtering the whole buffer.
 _REJECTION_ROUNDS = 8
 

@@ -17,7 +17,7 @@ from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
 from sb3_vds.common._validation import check_bool, check_choice, check_float, check_int
 from sb3_vds.common.buffers import draw_ensemble_batches
-from sb3_vds.common.rewards import check_target_clip, env_target_clip
+from sb3_vds.common.rewards import check_return_range, env_return_range
 from sb3_vds.common.rollouts import cover_first_episodes
 from sb3_vds.common.sb3_internals import vec_normalize_env
 from sb3_vds.curricula.callback import CurriculumCallback
@@ -79,9 +79,9 @@ class VDSCallback(CurriculumCallback):
     :param verbose: verbosity
 
     The callback follows the model's env: after ``model.set_env(VecGoalCurriculum(...))``, the next ``learn``
-    with this callback plugs its sampler (and ``n_candidates``) into the new curriculum and warns; the ensemble
+    with this callback hands its curriculum (and ``n_candidates``) to the new env and warns; the ensemble
     trains on. ``learn`` resets the new env before callbacks start, so call ``vds_callback.init_callback(model)``
-    right after ``set_env`` to have the value-disagreement sampler choose those first goals too.
+    right after ``set_env`` to have VDS select those first goals too.
     """
 
     STATE_ENTRY = STATE_ENTRY
@@ -170,13 +170,13 @@ class VDSCallback(CurriculumCallback):
         goal_env = self.goal_env
         assert goal_env is not None
         # The policy's own target clip must fit the env's rewards too (e.g. not (-T, 0) on 0/1 rewards).
-        check_target_clip(getattr(model.policy, "target_q_clip", None), goal_env, model.gamma)
+        check_return_range(getattr(model.policy, "return_range", None), goal_env, model.gamma)
         cover_first_episodes(model)
         self._check_normalization()
         self.ensemble = QEnsemble(
             model.policy,
             gamma=model.gamma,
-            n_members=self.ensemble_size,
+            ensemble_size=self.ensemble_size,
             hidden_sizes=self.hidden_sizes,
             learning_rate=self.learning_rate,
             tau=self.tau,
@@ -184,7 +184,7 @@ class VDSCallback(CurriculumCallback):
             init=self.init,
             normalizer=self.normalizer,
             clip_return=self.clip_return,
-            clip_range=env_target_clip(goal_env, model.gamma) if self.clip_return else None,
+            return_range=env_return_range(goal_env, model.gamma) if self.clip_return else None,
             actor_precision=self.actor_precision,
         )
         # Seeded from the model's seed, apart from SB3's own streams: same seed, same run.

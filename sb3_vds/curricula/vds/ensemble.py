@@ -28,6 +28,7 @@ from stable_baselines3.common.type_aliases import DictReplayBufferSamples
 from stable_baselines3.common.utils import obs_as_tensor
 from torch import nn
 
+from sb3_vds._deprecation import renamed_argument
 from sb3_vds.common.normalization import ObsNormalizer
 from sb3_vds.curricula.vds.worker import EnsembleWorker, can_fork
 
@@ -85,18 +86,18 @@ NORMALIZERS = ("own", "policy")
 class BatchedLinear(nn.Module):
     """K independent linear layers applied with one batched matrix product.
 
-    :param n_members: K
+    :param ensemble_size: K
     :param in_features: input size
     :param out_features: output size
     :param init: how the weights start, one of :data:`MEMBER_INITS`
     """
 
-    def __init__(self, n_members: int, in_features: int, out_features: int, init: str = "xavier") -> None:
+    def __init__(self, ensemble_size: int, in_features: int, out_features: int, init: str = "xavier") -> None:
         super().__init__()
         if init not in MEMBER_INITS:
             raise ValueError(f"init={init!r}: use one of {list(MEMBER_INITS)}.")
-        self.weight = nn.Parameter(th.empty(n_members, in_features, out_features))
-        self.bias = nn.Parameter(th.empty(n_members, 1, out_features))
+        self.weight = nn.Parameter(th.empty(ensemble_size, in_features, out_features))
+        self.bias = nn.Parameter(th.empty(ensemble_size, 1, out_features))
         if init == "xavier":
             # Glorot uniform, +-sqrt(6 / (in + out)), per member; zero biases.
             bound = math.sqrt(6.0 / (in_features + out_features))
@@ -116,7 +117,7 @@ class BatchedLinear(nn.Module):
 class BatchedMLP(nn.Module):
     """K independent ReLU MLPs ``in -> hidden... -> out`` evaluated together.
 
-    :param n_members: K
+    :param ensemble_size: K
     :param in_features: input size
     :param hidden_sizes: hidden layer sizes (the critic's 3 x 256 in the paper)
     :param out_features: output size
@@ -124,22 +125,22 @@ class BatchedMLP(nn.Module):
     """
 
     def __init__(
-        self, n_members: int, in_features: int, hidden_sizes: Sequence[int], out_features: int = 1, init: str = "xavier"
+        self, ensemble_size: int, in_features: int, hidden_sizes: Sequence[int], out_features: int = 1, init: str = "xavier"
     ) -> None:
         super().__init__()
         sizes = [in_features, *hidden_sizes, out_features]
         layers: list[nn.Module] = []
         for i, (n_in, n_out) in enumerate(itertools.pairwise(sizes)):
-            layers.append(BatchedLinear(n_members, n_in, n_out, init))
+            layers.append(BatchedLinear(ensemble_size, n_in, n_out, init))
             if i < len(sizes) - 2:
                 layers.append(nn.ReLU())
         self.net = nn.Sequential(*layers)
-        self.n_members = n_members
+        self.ensemble_size = ensemble_size
 
     def forward(self, x: th.Tensor) -> th.Tensor:
         """``(K, B, in)`` (or ``(B, in)``, shared by all members) ``-> (K, B, out)``."""
         if x.dim() == 2:
-            x = x.unsqueeze(0).expand(self.n_members, -1, -1)
+            x = x.unsqueeze(0).expand(self.ensemble_size, -1, -1)
         return self.net(x)
 
 
@@ -155,7 +156,7 @@ class QEnsemble(nn.Module):
     :param policy: the SB3 policy (DDPG/TD3/SAC/TQC) whose actor gives the actions (and, with ``normalizer="policy"``,
         the features)
     :param gamma: discount factor of the model
-    :param n_members: K (the paper uses 3)
+    :param ensemble_size: K (the paper uses 3)
     :param hidden_sizes: hidden sizes of every member (the authors: the critic's 3 x 256)
     :param learning_rate: Adam learning rate (the authors: 1e-3)
     :param tau: Polyak coefficient of the targets, SB3 convention (target <- (1 - tau) target + tau online): 0.05 is
@@ -164,18 +165,20 @@ class QEnsemble(nn.Module):
         :meth:`train_steps` call, after its updates (a call is one training cycle), ``"update"`` after every update
     :param init: how the members' weights start, one of :data:`MEMBER_INITS`
     :param normalizer: ``"own"`` or ``"policy"`` (see above)
-    :param clip_return: clip targets and scores to ``clip_range``
-    :param clip_range: the discounted return's range under the env's rewards (:func:`sb3_vds.common.rewards.target_clip`);
-        default ``(-1/(1-gamma), 0)``, sparse -1/0 rewards
+    :param clip_return: clip targets and scores to ``return_range``
+    :param return_range: the discounted return's range under the env's rewards
+        (:func:`sb3_vds.common.rewards.env_return_range`); default ``(-1/(1-gamma), 0)``, sparse -1/0 rewards
     :param actor_precision: precision of the actor's passes for the ensemble (:func:`actor_dtype`); the resolved
         dtype is :attr:`actor_dtype`
+    :param n_members: the deprecated name of ``ensemble_size``
+    :param clip_range: the deprecated name of ``return_range``
     """
 
     def __init__(
         self,
         policy: BasePolicy,
         gamma: float,
-        n_members: int = 3,
+        ensemble_size: int = 3,
         hidden_sizes: Sequence[int] = (256, 256, 256),
         learning_rate: float = 1e-3,
         tau: float = 0.05,
@@ -183,10 +186,15 @@ class QEnsemble(nn.Module):
         init: str = "xavier",
         normalizer: str = "own",
         clip_return: bool = True,
-        clip_range: tuple[float, float] | None = None,
+        return_range: tuple[float, float] | None = None,
         actor_precision: str = "auto",
+        n_members: int | None = None,
+        clip_range: tuple[float, float] | None = None,
     ) -> None:
         super().__init__()
+        if n_members is not None:  # ensemble_size has a default: the old name replaces it
+            ensemble_size = renamed_argument("QEnsemble", "n_members", "ensemble_size", n_members, None)
+        return_range = renamed_argument("QEnsemble", "clip_range", "return_range", clip_range, return_range)
         if target_update not in TARGET_UPDATES:
             raise ValueError(f"target_update={target_update!r}: use one of {list(TARGET_UPDATES)}.")
         if normalizer not in NORMALIZERS:
@@ -206,14 +214,15 @@ class QEnsemble(nn.Module):
             in_features = int(actor.features_extractor.features_dim) + action_dim
         self.policy = [policy]  # a list, so that the policy is not a submodule (not saved, not optimised here)
         self.gamma = gamma
-        self.n_members = n_members
+        self.ensemble_size = ensemble_size
         self.hidden_sizes = tuple(hidden_sizes)
         self.tau = tau
         self.target_update = target_update
-        default_range = (-1.0 / (1.0 - gamma), 0.0) if clip_range is None else (float(clip_range[0]), float(clip_range[1]))
-        self.clip_range = default_range if clip_return else (-math.inf, math.inf)
-        self.q_net = BatchedMLP(n_members, in_features, self.hidden_sizes, init=init)
-        self.q_target = BatchedMLP(n_members, in_features, self.hidden_sizes, init=init)
+        low, high = (-1.0 / (1.0 - gamma), 0.0) if return_range is None else return_range
+        #: What targets and scores are clipped to: ``return_range``, or ``(-inf, inf)`` without ``clip_return``.
+        self.return_range = (float(low), float(high)) if clip_return else (-math.inf, math.inf)
+        self.q_net = BatchedMLP(ensemble_size, in_features, self.hidden_sizes, init=init)
+        self.q_target = BatchedMLP(ensemble_size, in_features, self.hidden_sizes, init=init)
         self.q_target.load_state_dict(self.q_net.state_dict())
         self.q_target.requires_grad_(False)
         self._online_params: list[th.Tensor] = list(self.q_net.parameters())
@@ -308,12 +317,12 @@ class QEnsemble(nn.Module):
         """clip(Q_k(s0, g, pi(s0, g))) of every member, per row of ``observations``.
 
         :param observations: dict of numpy arrays, one row per (start state, candidate goal)
-        :return: ``(K, B)`` member values clipped to :attr:`clip_range`
+        :return: ``(K, B)`` member values clipped to :attr:`return_range`
         """
         self.wait()
         obs = obs_as_tensor(observations, self.device)  # type: ignore[arg-type]
         features, actions = self.policy_inputs(obs)  # type: ignore[arg-type]
-        return self.q_values(features, actions).clamp(*self.clip_range)
+        return self.q_values(features, actions).clamp(*self.return_range)
 
     def disagreement(self, observations: dict[str, np.ndarray]) -> th.Tensor:
         """delta(s0, g): std over members of clip(Q_k(s0, g, pi(s0, g))), per row of ``observations``.
@@ -350,9 +359,9 @@ class QEnsemble(nn.Module):
         """
         start = time.perf_counter()
         rows = batches.actions.shape[0] // n_steps
-        n = rows // self.n_members
+        n = rows // self.ensemble_size
         if n == 0:
-            raise ValueError(f"A batch of {rows} transitions cannot be split among {self.n_members} members.")
+            raise ValueError(f"A batch of {rows} transitions cannot be split among {self.ensemble_size} members.")
         # The stored actions are the ones taken; only the next observations need the policy's action.
         features = self._in_chunks(lambda obs: self.features(obs, policy), batches.observations)
         next_features, next_actions = self._in_chunks(lambda obs: self.policy_inputs(obs, policy), batches.next_observations)
@@ -363,7 +372,7 @@ class QEnsemble(nn.Module):
         discounts = None if batches.discounts is None else batches.discounts.reshape(-1)
 
         def per_member(x: th.Tensor, step: int) -> th.Tensor:
-            return x[step * rows : step * rows + n * self.n_members].reshape(self.n_members, n, *x.shape[1:])
+            return x[step * rows : step * rows + n * self.ensemble_size].reshape(self.ensemble_size, n, *x.shape[1:])
 
         losses = []
         for step in range(n_steps):
@@ -371,7 +380,7 @@ class QEnsemble(nn.Module):
                 next_q = self.q_target(per_member(next_inputs, step)).squeeze(-1)
                 gamma = self.gamma if discounts is None else per_member(discounts, step)
                 # Clipped TD target, as the original HER's critic's: clip(r + gamma Q'(o', g, pi(o', g)), -1/(1-gamma), 0)
-                targets = (per_member(rewards, step) + per_member(not_done, step) * gamma * next_q).clamp(*self.clip_range)
+                targets = (per_member(rewards, step) + per_member(not_done, step) * gamma * next_q).clamp(*self.return_range)
             q = self.q_net(per_member(inputs, step)).squeeze(-1)
             # Sum over members of each member's mean squared error: each member's gradient is its own loss's.
             loss = ((q - targets) ** 2).mean(dim=1).sum()
@@ -380,7 +389,7 @@ class QEnsemble(nn.Module):
             self.optimizer.step()
             if self.target_update == "update":
                 self.update_targets()
-            losses.append(float(loss.item()) / self.n_members)
+            losses.append(float(loss.item()) / self.ensemble_size)
         if self.target_update == "cycle":
             # The authors' schedule: all of a cycle's updates against the same targets, then one Polyak step.
             self.update_targets()
