@@ -605,7 +605,8 @@ def description_lines(grid: str, summaries: Sequence[dict], grids: dict[str, lis
     description = DESCRIPTIONS[grid]
     sentences = [description.question, setup_sentence(runs), *description.conditions]
     sentences += shared_sentences(grid, grids)
-    series = sorted({run.series for run in runs})
+    # How its series trained VDS's ensemble, where it has VDS runs.
+    series = sorted({run.series for run in runs if run.curriculum == "vds"})
     sentences += [f"Series {name or 'before 0.6'}: {SERIES_NOTES[name]}." for name in series]
     counts: dict[str, int] = defaultdict(int)
     for summary in summaries:
