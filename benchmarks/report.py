@@ -644,7 +644,9 @@ def grid_section(grid: str, tables: Tables | None = None) -> list[str]:
         if not data:
             continue
         lines += [f"### {env}", "", *table, ""]
-        done = [run for run in env_runs if is_finished(run)]
+        # The runs the tables read (a run that a grid finishes meanwhile waits for the next report).
+        read = {run.key for d in data.values() for run in d["runs"]}
+        done = [run for run in env_runs if run.key in read]
         plot_name = f"{grid}_{env}.png"
         plot_runs(
             [result_dir(run) for run in done],
