@@ -182,7 +182,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     # sb3_vds < 0.5's name, which the older rows of cost.csv record.
     parser.add_argument("--vds-preset", dest="ensemble_preset", choices=("default", "paper"), help=argparse.SUPPRESS)
     parser.add_argument("--vec-env", default="dummy", choices=("dummy", "subproc"))
-    parser.add_argument("--vds-args", default="", help='CLI arguments of the VDS run only, e.g. "--ensemble-batch 512"')
+    parser.add_argument("--vds-args", default="", help='CLI arguments of the VDS run only, e.g. "--ensemble-batch-size 512"')
     parser.add_argument("--repeats", type=positive_int, default=1, help="pairs per env; the row gives the median pair")
     parser.add_argument("--output", default=os.path.join(HERE, "results", "cost.csv"))
     args = parser.parse_args(argv)

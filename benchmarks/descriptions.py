@@ -51,8 +51,8 @@ DESCRIPTIONS: dict[str, GridDescription] = {
     ),
     "ensemble-defaults-mazeb-per-update": GridDescription(
         "How much ensemble VDS needs on MazeB, under the per-update target schedule: 2 x 64 members at 256 per "
-        "member trained every fourth (`[u=0.25]`), every second (no bracket) and every policy step (`[u=1]`), and "
-        "critic-sized 3 x 256 members at one update per policy step.",
+        "member trained every fourth (`[updates-per-step=0.25]`), every second (no bracket) and every policy step "
+        "(`[updates-per-step=1]`), and critic-sized 3 x 256 members at one update per policy step.",
         caveats=("Its seeds chose VDSCallback's defaults of that series: comparisons of those defaults on them favour them.",),
     ),
     "main-mazes": GridDescription("HER against HER+VDS on the three mazes of the paper (Figure 3)."),
@@ -122,7 +122,7 @@ DESCRIPTIONS: dict[str, GridDescription] = {
     ),
     "actor-precision-mazeb": GridDescription(
         "The ensemble's actor passes (its TD targets' next actions, the candidates' actions) in bfloat16 "
-        '(`[actor=bfloat16]`, what `actor_precision="auto"` chooses on CPUs with AMX) against float32, on '
+        '(`[actor-precision=bfloat16]`, what `actor_precision="auto"` chooses on CPUs with AMX) against float32, on '
         "curricula-mazes' held-out MazeB seeds.",
     ),
     "ensemble-defaults-mazeb": GridDescription(

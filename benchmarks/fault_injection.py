@@ -70,7 +70,7 @@ EVAL_FREQ = 100
 TRAIN_ARGS = (
     *("--env", "MazeA-v0", "--curriculum", "vds", "--seed", "3", "--timesteps", str(TIMESTEPS)),
     *("--eval-freq", str(EVAL_FREQ), "--buffer-size", str(TIMESTEPS), "--eval-episodes", "4", "--eval-envs", "2"),
-    *("--ensemble-hidden", "8", "--ensemble-batch", "16", "--n-candidates", "32"),
+    *("--ensemble-hidden-sizes", "8", "--ensemble-batch-size", "16", "--n-candidates", "32"),
     *("--no-progress-bar", "--no-tensorboard", "--verbose", "0"),
 )
 #: Files rewritten by every checkpoint, and the run's other files, as the process flushes them.

@@ -4,7 +4,7 @@
 A run is a set of ``python -m sb3_vds.train`` arguments; its method is a :class:`sb3_vds.tools.naming.Method`,
 named by :func:`sb3_vds.tools.naming.format_method` exactly as the CLI names it (``ddpg+her``, ``ddpg+her+vds``,
 ``sac+her+vds``, ``ddpg+vds``, ``ddpg``, with the settings that differ from the defaults in brackets:
-``ddpg+her+vds[f=tanh]``, ``ddpg+her+vds[k=5]``, ``ddpg+her[original-her]``, ``ddpg+her[sb3]``).
+``ddpg+her+vds[disagreement=tanh]``, ``ddpg+her+vds[ensemble-size=5]``, ``ddpg+her[original-her]``, ``ddpg+her[sb3]``).
 
 The runs without a bracket use the default configuration, the fair baseline chosen by ``baseline-mazeb``:
 the original HER's stabilisers with SB3's per-step Polyak ``tau = 0.05`` instead of the original's
@@ -75,7 +75,7 @@ class Run:
 
     @property
     def method(self) -> str:
-        """The method's name, as the CLI names it, e.g. ``ddpg+her+vds[k=5]``."""
+        """The method's name, as the CLI names it, e.g. ``ddpg+her+vds[ensemble-size=5]``."""
         return format_method(self.spec)
 
     @property

@@ -494,7 +494,7 @@ BASELINE_CHOICES = {
 
 
 def default_pairs(methods: Sequence[str]) -> list[tuple[str, str]]:
-    """Each VDS method against its HER twin (``ddpg+her+vds[k=5]`` against ``ddpg+her``) and each VDS
+    """Each VDS method against its HER twin (``ddpg+her+vds[ensemble-size=5]`` against ``ddpg+her``) and each VDS
     variant against the default VDS (``ddpg+her+vds``)."""
     pairs = []
     for method in sorted(methods):

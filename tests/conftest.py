@@ -8,9 +8,9 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 #: A CLI run's smallest evaluation and quietest output.
 TINY_CLI = ["--eval-episodes", "4", "--eval-envs", "2", "--no-progress-bar", "--no-tensorboard", "--verbose", "0"]
 #: A tiny ensemble, on the command line.
-TINY_NETS = ["--ensemble-hidden", "8", "--ensemble-batch", "16", "--n-candidates", "32"]
+TINY_NETS = ["--ensemble-hidden-sizes", "8", "--ensemble-batch-size", "16", "--n-candidates", "32"]
 #: How TINY_NETS reads in a method's name.
-TINY_VARIANT = "n=32,hidden=8,batch=16"
+TINY_VARIANT = "n-candidates=32,hidden-sizes=8,batch-size=16"
 
 
 def read_rows(path):

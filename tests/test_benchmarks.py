@@ -25,8 +25,8 @@ def test_grid_methods_are_spelled_as_combinations():
         "sac+her+vds",
         "ddpg+vds",
         "ddpg",
-        "ddpg+her+vds[f=tanh]",
-        "ddpg+her+vds[k=5]",
+        "ddpg+her+vds[disagreement=tanh]",
+        "ddpg+her+vds[ensemble-size=5]",
     } <= methods
     main = GRIDS["main-mazes"]
     assert len(main) == 30 and {run.timesteps for run in main} == {100_000}
@@ -281,11 +281,11 @@ def test_cost_benchmark_names_the_algorithm_it_measured(tmp_path, monkeypatch):
 def test_report_pairs_every_vds_variant_with_its_twins():
     from benchmarks.report import default_pairs
 
-    methods = ["ddpg", "ddpg+vds", "ddpg+her", "ddpg+her+vds", "ddpg+her+vds[k=5]", "ddpg+her[sb3]", "sac+her+vds"]
+    methods = ["ddpg", "ddpg+vds", "ddpg+her", "ddpg+her+vds", "ddpg+her+vds[ensemble-size=5]", "ddpg+her[sb3]", "sac+her+vds"]
     assert default_pairs(methods) == [
         ("ddpg+her", "ddpg+her+vds"),
-        ("ddpg+her", "ddpg+her+vds[k=5]"),
-        ("ddpg+her+vds", "ddpg+her+vds[k=5]"),
+        ("ddpg+her", "ddpg+her+vds[ensemble-size=5]"),
+        ("ddpg+her+vds", "ddpg+her+vds[ensemble-size=5]"),
         ("ddpg", "ddpg+vds"),
         ("sac+her", "sac+her+vds"),
     ]
@@ -352,9 +352,14 @@ def test_report_names_waiting_comparisons_and_pairs_unreachable_shares():
         "ddpg+her": {"area": {0: 0.5}, "unreachable": {0: 0.25, 1: 0.24, 2: 0.26}},
         "ddpg+her+vds": {"area": {0: 0.6}, "unreachable": {0: 0.20, 1: 0.21, 2: 0.19}},
     }
-    pairs = [("ddpg+her", "ddpg+her+vds"), ("ddpg+her", "ddpg+her+vds[k=5]"), ("ddpg+her+vds", "ddpg+her+vds[k=5]")]
+    pairs = [
+        ("ddpg+her", "ddpg+her+vds"),
+        ("ddpg+her", "ddpg+her+vds[ensemble-size=5]"),
+        ("ddpg+her+vds", "ddpg+her+vds[ensemble-size=5]"),
+    ]
     assert (
-        pending(data, pairs) == "**no verdict yet** for the comparisons of ddpg+her+vds[k=5]: none of its runs has finished."
+        pending(data, pairs)
+        == "**no verdict yet** for the comparisons of ddpg+her+vds[ensemble-size=5]: none of its runs has finished."
     )
     assert pending(data, pairs[:1]) is None
     text = share_difference(data, "ddpg+her", "ddpg+her+vds")

@@ -236,11 +236,26 @@ def test_method_names_spell_the_variant():
     assert name() == "ddpg+her+vds"
     assert name("--curriculum", "uniform", "--config", "sb3") == "ddpg+her[sb3]"
     assert name("--curriculum", "uniform", "--config", "original-her") == "ddpg+her[original-her]"
-    assert name("--disagreement", "tanh", "--ensemble-size", "5") == "ddpg+her+vds[k=5,f=tanh]"
+    assert name("--disagreement", "tanh", "--ensemble-size", "5") == "ddpg+her+vds[ensemble-size=5,disagreement=tanh]"
     assert name("--algo", "sac", "--tau", "0.01", "--ensemble-preset", "paper") == "sac+her+vds[tau=0.01,paper-ensemble]"
     # A setting equal to its default names the same configuration, so the same method.
-    assert name("--tau", "0.05", "--ensemble-hidden", "64", "64", "--ensemble-updates-per-step", "0.5") == "ddpg+her+vds"
-    assert name("--ensemble-hidden", "32", "--ensemble-updates-per-step", "1") == "ddpg+her+vds[hidden=32,u=1]"
+    assert name("--tau", "0.05", "--ensemble-hidden-sizes", "64", "64", "--ensemble-updates-per-step", "0.5") == "ddpg+her+vds"
+    assert (
+        name("--ensemble-hidden-sizes", "32", "--ensemble-updates-per-step", "1")
+        == "ddpg+her+vds[hidden-sizes=32,updates-per-step=1]"
+    )
+    # The options of 0.5 that 0.6 renamed still work, with a warning, and name the same method.
+    with pytest.warns(DeprecationWarning) as caught:
+        old = name("--ensemble-hidden", "32", "--ensemble-batch", "64", "--actor-precision", "float32")
+    assert old == name("--ensemble-hidden-sizes", "32", "--ensemble-batch-size", "64", "--ensemble-actor-precision", "float32")
+    assert [str(w.message) for w in caught] == [
+        "--ensemble-hidden is deprecated (removed in 0.7): use --ensemble-hidden-sizes",
+        "--ensemble-batch is deprecated (removed in 0.7): use --ensemble-batch-size",
+        "--actor-precision is deprecated (removed in 0.7): use --ensemble-actor-precision",
+    ]
+    # The run.json of a 0.5 run names them as 0.5 did: read under the new names.
+    recorded = train.check_recorded_options({"ensemble_hidden": [32], "actor_precision": "float32"}, "run.json")
+    assert recorded == {"ensemble_hidden_sizes": [32], "ensemble_actor_precision": "float32"}
     # The spellings of 0.4, deprecated in 0.5, are gone in 0.6.
     for old in (["--sampler", "uniform"], ["--vds-preset", "paper"], ["--config", "paper"]):
         with pytest.raises(SystemExit):
@@ -424,3 +439,16 @@ def test_cli_trains_goal_envs_sb3_vds_does_not_ship(env_id, steps, packages, tmp
     assert [int(row["timesteps"]) for row in read_rows(os.path.join(log_dir, "evaluations.csv"))] == [steps]
     # panda-gym's envs are wrapped in SeededResets (training and evaluation), so nothing warns of its reseeding.
     assert not [w for w in recwarn if "reseed from OS entropy" in str(w.message)]
+
+
+def test_resume_finds_a_default_directory_that_0_5_named(tmp_path, monkeypatch, capsys):
+    # Without --log-dir a run lives in runs/<env>_<method>_s<seed>; 0.5 spelled the method with its short labels.
+    monkeypatch.chdir(tmp_path)
+    args = ["--env", "MazeA-v0", "--timesteps", "200", "--eval-freq", "100", "--ensemble-updates-per-step", "1"]
+    args += [*TINY_CLI, *TINY_NETS]
+    old = os.path.join("runs", "MazeA-v0_ddpg+her+vds[n=32,hidden=8,batch=16,u=1]_s0")
+    assert train.main([*args, "--log-dir", old]) == 0
+    assert train.main([*args[:3], "300", *args[4:], "--resume"]) == 0
+    assert "resuming runs/MazeA-v0_ddpg+her+vds[n=32,hidden=8,batch=16,u=1]_s0, named by sb3_vds 0.5" in capsys.readouterr().err
+    assert [int(row["timesteps"]) for row in read_rows(os.path.join(old, "evaluations.csv"))] == [100, 200, 300]
+    assert os.listdir("runs") == [os.path.basename(old)]

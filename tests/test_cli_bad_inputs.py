@@ -157,7 +157,7 @@ CLI_CASES: list[tuple[str, Callable[[str, Any], list[str]], str]] = [
     ("negative-seed", _new("--seed", "-1"), r"argument --seed: must be 0 or more, got -1"),
     ("text-timesteps", _new("--timesteps", "abc"), r"argument --timesteps: must be a positive integer, got 'abc'"),
     ("zero-candidates", _new("--n-candidates", "0"), r"argument --n-candidates: must be a positive integer, got 0"),
-    ("zero-hidden", _new("--ensemble-hidden", "0"), r"argument --ensemble-hidden: must be a positive integer"),
+    ("zero-hidden", _new("--ensemble-hidden-sizes", "0"), r"argument --ensemble-hidden-sizes: must be a positive integer"),
     ("zero-envs", _new("--n-envs", "0"), r"argument --n-envs: must be a positive integer, got 0"),
     (
         "goal-filter-for-vds",
@@ -366,17 +366,19 @@ def test_a_resume_compares_the_method_not_the_spelling() -> None:
         return train.method_from_args(args)
 
     paper = recorded("--ensemble-preset", "paper")
-    assert format_method(resumed(paper, "--ensemble-hidden", "256", "256", "256", "--ensemble-batch", "1000")) == (
+    assert format_method(resumed(paper, "--ensemble-hidden-sizes", "256", "256", "256", "--ensemble-batch-size", "1000")) == (
         "ddpg+her+vds[paper-ensemble]"
     )
     # The default preset's sizes are not the paper preset's: another method.
-    with pytest.raises(train.UsageError, match=r"--ensemble-hidden 64 64 differs from the checkpoint .* trained with no"):
-        resumed(paper, "--ensemble-hidden", "64", "64")
+    with pytest.raises(
+        train.UsageError, match=r"--ensemble-hidden-sizes 64 64 differs from the checkpoint .* trained with no"
+    ):
+        resumed(paper, "--ensemble-hidden-sizes", "64", "64")
     with pytest.raises(train.UsageError, match=r"--tau 0\.01 differs from the checkpoint"):
         resumed(recorded(), "--tau", "0.01")
     # A run that chose a value keeps it: its own value spelled out is the same, the default is not.
     five = recorded("--ensemble-size", "5")
-    assert format_method(resumed(five, "--ensemble-size", "5")) == "ddpg+her+vds[k=5]"
+    assert format_method(resumed(five, "--ensemble-size", "5")) == "ddpg+her+vds[ensemble-size=5]"
     with pytest.raises(train.UsageError, match=r"--ensemble-size 3 differs from the checkpoint .* --ensemble-size 5"):
         resumed(five, "--ensemble-size", "3")
     # Settings a uniform run has no place for are refused, whatever their value.

@@ -200,7 +200,7 @@ def test_presets_are_the_authors_configurations():
         method = parse_method(f"ddpg+her+vds[{name}-ensemble]")
         assert method.ensemble_preset == name and format_method(method) == f"ddpg+her+vds[{name}-ensemble]"
         assert VDSCallback(**method.ensemble_kwargs()).target_update == "cycle"
-    schedule = parse_method("ddpg+her+vds[targets=update,init=torch,norm=policy]")
+    schedule = parse_method("ddpg+her+vds[target-update=update,init=torch,normalizer=policy]")
     assert dict(schedule.ensemble) == {"target_update": "update", "init": "torch", "normalizer": "policy"}
     assert schedule.cli_args()[-6:] == [
         "--ensemble-target-update", "update", "--ensemble-init", "torch", "--ensemble-normalizer", "policy",

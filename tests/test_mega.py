@@ -505,7 +505,11 @@ def test_subproc_vec_env_and_bad_settings():
         ({"bandwidth": -1.0}, ValueError, "bandwidth"),
         ({"refit_every": 1.5}, TypeError, "refit_every must be an integer"),
         ({"goal_filter": 3}, TypeError, "goal_filter must be a callable"),
-        ({"goal_filter": "table"}, ValueError, r"goal_filter='table' is not a built-in filter: use one of \['none', 'goal-box'\]"),
+        (
+            {"goal_filter": "table"},
+            ValueError,
+            r"goal_filter='table' is not a built-in filter: use one of \['none', 'goal-box'\]",
+        ),
     ]:
         with pytest.raises(error, match=message):
             MEGACallback(**kwargs)
@@ -546,9 +550,9 @@ def test_the_goal_box_keeps_achieved_goals_where_the_env_draws_its_goals():
     goals = env.draw_env_goals(200, seed=1)
     assert inside(goals).all()  # the env's own goals, another draw
     table = goals[0]
-    knocked_off, lifted, far = table - [0, 0, 0.3], table + [0, 0, 0.2], table + [0.5, 0, 0]
-    settled = table + [0, 0, 0.002]  # a block resting on the table, a little above the goals' height
-    assert inside(np.stack([knocked_off, lifted, far, settled])).tolist() == [False, False, False, True]
+    offsets = np.array([[0, 0, -0.3], [0, 0, 0.2], [0.5, 0, 0], [0, 0, 0.002]])
+    # Knocked off the table, lifted, far off, and resting on the table a little above the goals' height.
+    assert inside(table + offsets).tolist() == [False, False, False, True]
     env.close()
     # Trained with it on the maze (whose box is the maze): the chosen goals pass it.
     maze = maze_curriculum()
@@ -559,14 +563,14 @@ def test_the_goal_box_keeps_achieved_goals_where_the_env_draws_its_goals():
 
 
 def test_method_names_spell_mega_and_omega():
-    assert format_method(parse_method("ddpg+her+omega[filter=goal-box]")) == "ddpg+her+omega[filter=goal-box]"
-    assert parse_method("ddpg+her+mega[filter=goal-box]").curriculum_kwargs() == {"goal_filter": "goal-box"}
+    assert format_method(parse_method("ddpg+her+omega[goal-filter=goal-box]")) == "ddpg+her+omega[goal-filter=goal-box]"
+    assert parse_method("ddpg+her+mega[goal-filter=goal-box]").curriculum_kwargs() == {"goal_filter": "goal-box"}
     assert format_method(Method(curriculum="mega", mega=(("goal_filter", "none"),))) == "ddpg+her+mega"
     for name in ("ddpg+her+mega", "ddpg+her+omega", "sac+her+omega[sb3]", "ddpg+mega"):
         assert format_method(parse_method(name)) == name
     assert format_method(Method(curriculum="mega")) == "ddpg+her+mega"
     with pytest.raises(ValueError, match="Only the vds curriculum has an ensemble"):
-        parse_method("ddpg+her+mega[k=5]")
+        parse_method("ddpg+her+mega[ensemble-size=5]")
 
 
 @pytest.mark.parametrize("curriculum", ["mega", "omega"])

@@ -14,7 +14,15 @@ from benchmarks.grids import GRIDS
 from benchmarks.run_grid import result_dir, run_command
 from sb3_vds import MEGACallback, VDSCallback
 from sb3_vds.her.presets import ENSEMBLE_DEFAULTS, MEGA_DEFAULTS
-from sb3_vds.tools.naming import Method, format_method, her_twin, parse_method
+from sb3_vds.tools.naming import (
+    ENSEMBLE_OPTIONS,
+    MEGA_OPTIONS,
+    Method,
+    format_method,
+    her_twin,
+    old_method_name,
+    parse_method,
+)
 
 NAMES = [
     "ddpg",
@@ -23,15 +31,15 @@ NAMES = [
     "ddpg+her+vds",
     "ddpg+her[original-her]",
     "ddpg+her[sb3]",
-    "td3+her+vds[sb3,n=32,hidden=8,batch=16]",
-    "sac+her+vds[tau=0.01,paper-ensemble,u=2]",
-    "ddpg+her+vds[k=5,f=tanh]",
-    "ddpg+her+vds[hidden=256x256x256,u=1]",
-    "ddpg+her+mega[n=50,bandwidth=0.2]",
-    "sac+her+omega[step-reward=-0.5,clip=false]",
-    "ddpg+her+omega[filter=goal-box]",
-    "sac+her+vds[clip=false]",
-    "ddpg+her[clip=false]",
+    "td3+her+vds[sb3,n-candidates=32,hidden-sizes=8,batch-size=16]",
+    "sac+her+vds[tau=0.01,paper-ensemble,updates-per-step=2]",
+    "ddpg+her+vds[ensemble-size=5,disagreement=tanh]",
+    "ddpg+her+vds[hidden-sizes=256x256x256,updates-per-step=1]",
+    "ddpg+her+mega[n-candidates=50,bandwidth=0.2]",
+    "sac+her+omega[step-reward=-0.5,clip-return=false]",
+    "ddpg+her+omega[goal-filter=goal-box]",
+    "sac+her+vds[clip-return=false]",
+    "ddpg+her[clip-return=false]",
 ]
 
 
@@ -44,29 +52,47 @@ def test_defaults_are_left_out_and_bad_names_refused():
     assert format_method(Method(tau=0.05, ensemble=(("ensemble_size", 3), ("hidden_sizes", [64, 64])), curriculum="vds")) == (
         "ddpg+her+vds"
     )
-    assert her_twin("ddpg+her+vds[k=5]") == "ddpg+her" and her_twin("ddpg+her") is None
+    assert her_twin("ddpg+her+vds[ensemble-size=5]") == "ddpg+her" and her_twin("ddpg+her") is None
     assert format_method(Method(curriculum="mega", mega=(("bandwidth", 0.1), ("n_candidates", 100)))) == "ddpg+her+mega"
     # The HER twin keeps what is not the curriculum's: the target clip.
-    assert her_twin("sac+her+omega[step-reward=-0.5,clip=false]") == "sac+her[clip=false]"
-    assert parse_method("ddpg+her+mega[n=50]").curriculum_kwargs() == {"n_candidates": 50}
+    assert her_twin("sac+her+omega[step-reward=-0.5,clip-return=false]") == "sac+her[clip-return=false]"
+    assert parse_method("ddpg+her+mega[n-candidates=50]").curriculum_kwargs() == {"n_candidates": 50}
     assert Method(curriculum="omega", mega=(("step_reward", -0.5),)).cli_args() == [
         *("--algo", "ddpg", "--curriculum", "omega", "--step-reward", "-0.5")
     ]
-    assert parse_method("ddpg+her+mega[filter=goal-box]").cli_args() == [
+    assert parse_method("ddpg+her+mega[goal-filter=goal-box]").cli_args() == [
         *("--algo", "ddpg", "--curriculum", "mega", "--goal-filter", "goal-box")
     ]
     for bad, message in [
         ("ppo+her", "Unknown algorithm"),
-        ("ddpg+her[k=5]", "Only the vds curriculum"),
+        ("ddpg+her[ensemble-size=5]", "Only the vds curriculum"),
         ("ddpg+her+vds[q=5]", "unknown setting 'q=5'"),
         ("ddpg+her+vds+mega", "more than one curriculum"),
         ("ddpg+her+vds[bandwidth=0.2]", "unknown setting 'bandwidth=0.2'"),
-        ("ddpg+her+mega[k=5]", "Only the vds curriculum"),
-        ("ddpg+her[clip=no]", "unknown setting 'clip=no'"),
+        ("ddpg+her+mega[ensemble-size=5]", "Only the vds curriculum"),
+        ("ddpg+her[clip-return=no]", "unknown setting 'clip-return=no'"),
         ("DDPG", "not a method name"),
     ]:
         with pytest.raises(ValueError, match=message):
             parse_method(bad)
+
+
+def test_labels_of_0_5_still_parse_with_a_warning():
+    with pytest.warns(DeprecationWarning, match=r"the labels \['hidden', 'u'\] of sb3_vds 0.5 are deprecated"):
+        method = parse_method("ddpg+her+vds[hidden=256x256x256,u=1]")
+    assert format_method(method) == "ddpg+her+vds[hidden-sizes=256x256x256,updates-per-step=1]"
+    with pytest.warns(DeprecationWarning, match="clip"):
+        assert (
+            format_method(parse_method("sac+her+omega[n=50,clip=false]")) == "sac+her+omega[n-candidates=50,clip-return=false]"
+        )
+    assert old_method_name("sac+her+omega[sb3,n-candidates=50,clip-return=false]") == "sac+her+omega[sb3,n=50,clip=false]"
+    assert old_method_name("ddpg+her+vds[authors-maze-ensemble]") == "ddpg+her+vds[authors-maze-ensemble]"
+
+
+def test_every_setting_is_spelled_as_its_argument():
+    # The label is the callback's argument with dashes; the option too, VDS's ensemble's own with --ensemble-.
+    for name, label, option in ENSEMBLE_OPTIONS + MEGA_OPTIONS:
+        assert label == name.replace("_", "-") and option in (f"--{label}", f"--ensemble-{label}"), name
 
 
 def test_ensemble_defaults_are_vds_callbacks():
@@ -100,7 +126,15 @@ def test_every_committed_result_is_named_and_commanded_as_the_cli_names_it():
             # the run was trained by the grid that defines its whole budget.
             longer = [other for other in all_runs if other.key == run.key and other.timesteps == summary["timesteps"]]
             command = " ".join(["python", *run_command(longer[0])[1:]]).replace(ROOT + os.sep, "") if longer else command
-        assert command in commands, run.key
+        # A run trained before 0.6 was commanded in 0.5's spelling: its directory and options as 0.5 named them.
+        spelled_0_5 = command.replace(run.method, old_method_name(run.method))
+        for new, old in (
+            ("--ensemble-hidden-sizes ", "--ensemble-hidden "),
+            ("--ensemble-batch-size ", "--ensemble-batch "),
+            ("--ensemble-actor-precision ", "--actor-precision "),
+        ):
+            spelled_0_5 = spelled_0_5.replace(new, old)
+        assert command in commands or spelled_0_5 in commands, run.key
         checked += 1
     assert checked >= 130  # runs shared by several grids count once per grid
 

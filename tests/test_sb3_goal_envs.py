@@ -347,14 +347,14 @@ def test_parking_by_command_alone(tmp_path):
     done = subprocess.run(fixed, capture_output=True, text=True, env=quiet)
     assert done.returncode == 0, done.stderr
     run = (tmp_path / "run" / "run.json").read_text()
-    assert '"method": "sac+her+vds[sb3-her-example,clip=false]"' in run and '"max_episode_steps": 50' in run
+    assert '"method": "sac+her+vds[sb3-her-example,clip-return=false]"' in run and '"max_episode_steps": 50' in run
     omega = [*fixed, "--curriculum", "omega"]
     refused = subprocess.run(omega, capture_output=True, text=True, env=quiet)
     assert refused.returncode == 2 and "Pass MEGACallback(step_reward=r)" in refused.stderr
     done = subprocess.run([*omega, "--step-reward", "-0.5"], capture_output=True, text=True, env=quiet)
     assert done.returncode == 0, done.stderr
     run = (tmp_path / "run" / "run.json").read_text()
-    assert '"method": "sac+her+omega[sb3-her-example,step-reward=-0.5,clip=false]"' in run
+    assert '"method": "sac+her+omega[sb3-her-example,step-reward=-0.5,clip-return=false]"' in run
 
 
 def test_parking_in_the_zoo_by_command_alone(tmp_path):

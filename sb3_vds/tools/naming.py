@@ -6,9 +6,14 @@ for a curriculum other than uniform goals, and in brackets every setting that di
     ddpg+her                        DDPG+HER, the default configuration, uniform goals (plain HER)
     ddpg+her+vds                    the same agent with the VDS curriculum and its default ensemble
     ddpg+her[original-her]          the original HER's exact settings (its slow target schedule)
-    ddpg+her+vds[k=5,f=tanh]        VDS with 5 members and f = tanh
-    sac+her+vds[paper-ensemble,u=2] the paper's ensemble, updated twice per policy step
-    sac+her+omega[step-reward=-0.5,clip=false]  OMEGA on dense rewards (its cutoff in their scale), no target clip
+    ddpg+her+vds[ensemble-size=5,disagreement=tanh]     VDS with 5 members and f = tanh
+    sac+her+vds[paper-ensemble,updates-per-step=2]      the paper's ensemble, updated twice per policy step
+    sac+her+omega[step-reward=-0.5,clip-return=false]   OMEGA on dense rewards (its cutoff in their scale), no clip
+
+A setting is spelled as its callback's argument with dashes (``updates_per_step`` -> ``updates-per-step=``), and on
+the command line so too, VDS's ensemble settings with the prefix ``--ensemble-`` (``--ensemble-updates-per-step``:
+the command line sets the policy too). The short labels of sb3_vds 0.5 (``k``, ``u``, ``f``, ...) are still read,
+with a ``DeprecationWarning``, until 0.7.
 
 The CLI (``python -m sb3_vds.train``), the benchmark grids, their runner and their report all name runs
 through :func:`format_method` and read names through :func:`parse_method`, so that a name means one
@@ -19,6 +24,7 @@ from __future__ import annotations
 
 import dataclasses
 import re
+import warnings
 from typing import Any
 
 from sb3_vds.curricula.registry import curriculum_names
@@ -31,31 +37,65 @@ from sb3_vds.her.presets import (
     config_tau,
 )
 
-#: The ensemble's settings as ``(VDSCallback argument, label in a method name, CLI option)``.
-ENSEMBLE_OPTIONS: tuple[tuple[str, str, str], ...] = (
-    ("ensemble_size", "k", "--ensemble-size"),
-    ("n_candidates", "n", "--n-candidates"),
-    ("disagreement", "f", "--disagreement"),
-    ("hidden_sizes", "hidden", "--ensemble-hidden"),
-    ("batch_size", "batch", "--ensemble-batch"),
-    ("updates_per_step", "u", "--ensemble-updates-per-step"),
-    ("target_update", "targets", "--ensemble-target-update"),
-    ("init", "init", "--ensemble-init"),
-    ("normalizer", "norm", "--ensemble-normalizer"),
-    ("actor_precision", "actor", "--actor-precision"),
+
+def _label(name: str) -> str:
+    return name.replace("_", "-")
+
+
+#: VDS's ensemble settings as ``(VDSCallback argument, label in a method name, CLI option)``: the label is the
+#: argument with dashes, the option too, with ``--ensemble-`` before the ensemble's own settings.
+ENSEMBLE_OPTIONS: tuple[tuple[str, str, str], ...] = tuple(
+    (name, _label(name), option)
+    for name, option in (
+        ("ensemble_size", "--ensemble-size"),
+        ("n_candidates", "--n-candidates"),
+        ("disagreement", "--disagreement"),
+        *(
+            (name, f"--ensemble-{_label(name)}")
+            for name in (
+                "hidden_sizes",
+                "batch_size",
+                "updates_per_step",
+                "target_update",
+                "init",
+                "normalizer",
+                "actor_precision",
+            )
+        ),
+    )
 )
 _LABEL_TO_OPTION = {label: name for name, label, _ in ENSEMBLE_OPTIONS}
 #: MEGA/OMEGA's settings as ``(MEGACallback argument, label in a method name, CLI option)``; N is spelled as VDS's.
-MEGA_OPTIONS: tuple[tuple[str, str, str], ...] = (
-    ("n_candidates", "n", "--n-candidates"),
-    ("bandwidth", "bandwidth", "--bandwidth"),
-    ("density_samples", "density", "--density-samples"),
-    ("refit_every", "refit", "--refit-every"),
-    ("omega_refit_every", "omega-refit", "--omega-refit-every"),
-    ("step_reward", "step-reward", "--step-reward"),
-    ("goal_filter", "filter", "--goal-filter"),
+MEGA_OPTIONS: tuple[tuple[str, str, str], ...] = tuple(
+    (name, _label(name), f"--{_label(name)}")
+    for name in (
+        "n_candidates",
+        "bandwidth",
+        "density_samples",
+        "refit_every",
+        "omega_refit_every",
+        "step_reward",
+        "goal_filter",
+    )
 )
 _MEGA_LABEL_TO_OPTION = {label: name for name, label, _ in MEGA_OPTIONS}
+#: The labels of sb3_vds 0.5 (and of 0.6's first runs), read as the new ones with a warning until 0.7.
+OLD_LABELS: dict[str, str] = {
+    "k": "ensemble-size",
+    "n": "n-candidates",
+    "f": "disagreement",
+    "hidden": "hidden-sizes",
+    "batch": "batch-size",
+    "u": "updates-per-step",
+    "targets": "target-update",
+    "norm": "normalizer",
+    "actor": "actor-precision",
+    "density": "density-samples",
+    "refit": "refit-every",
+    "omega-refit": "omega-refit-every",
+    "filter": "goal-filter",
+    "clip": "clip-return",
+}
 #: The curricula whose settings :data:`MEGA_OPTIONS` are.
 MEGA_CURRICULA = ("mega", "omega")
 _NAME_PATTERN = re.compile(r"(?P<parts>[a-z0-9]+(?:\+[a-z0-9]+)*)(?:\[(?P<variant>[^\[\]]*)\])?")
@@ -166,7 +206,7 @@ def _label_value(value: Any) -> str:
 
 
 def format_method(method: Method) -> str:
-    """The method's name, e.g. ``ddpg+her+vds[k=5,f=tanh]`` (the inverse of :func:`parse_method`).
+    """The method's name, e.g. ``ddpg+her+vds[ensemble-size=5,disagreement=tanh]`` (the inverse of :func:`parse_method`).
 
     :param method: the method
     :return: its name
@@ -179,9 +219,27 @@ def format_method(method: Method) -> str:
     variant += [f"{label}={_label_value(values[name])}" for name, label, _ in ENSEMBLE_OPTIONS if name in values]
     mega = dict(method.mega)
     variant += [f"{label}={_label_value(mega[name])}" for name, label, _ in MEGA_OPTIONS if name in mega]
-    variant += [] if method.clip_return else ["clip=false"]
+    variant += [] if method.clip_return else ["clip-return=false"]
     name = "+".join(parts)
     return f"{name}[{','.join(variant)}]" if variant else name
+
+
+def old_method_name(name: str) -> str:
+    """The name sb3_vds 0.5 gave the method ``name`` names (its short labels: ``[u=1]`` for ``[updates-per-step=1]``),
+    to find a run directory it named.
+
+    :param name: a method name as :func:`format_method` writes it
+    :return: the same name in 0.5's labels
+    """
+    head, bracket, variant = name.partition("[")
+    if not bracket:
+        return name
+    new_to_old = {new: old for old, new in OLD_LABELS.items()}
+    items = []
+    for item in variant.rstrip("]").split(","):
+        label, equals, value = item.partition("=")
+        items.append(f"{new_to_old.get(label, label)}={value}" if equals else item)
+    return f"{head}[{','.join(items)}]"
 
 
 def _parse_value(name: str, text: str, defaults: dict[str, Any] = ENSEMBLE_DEFAULTS) -> Any:
@@ -202,13 +260,13 @@ def _parse_value(name: str, text: str, defaults: dict[str, Any] = ENSEMBLE_DEFAU
 def parse_method(name: str) -> Method:
     """The :class:`Method` a name spells (the inverse of :func:`format_method`).
 
-    :param name: a method name, e.g. ``sac+her+vds[u=1]``
+    :param name: a method name, e.g. ``sac+her+vds[updates-per-step=1]`` (0.5's labels, ``[u=1]``, with a warning)
     :return: the method
     """
     match = _NAME_PATTERN.fullmatch(name)
     if match is None:
         raise ValueError(
-            f"{name!r} is not a method name: write <algo>[+her][+<curriculum>][settings], e.g. ddpg+her+vds[k=5]."
+            f"{name!r} is not a method name: write <algo>[+her][+<curriculum>][settings], e.g. ddpg+her+vds[ensemble-size=5]."
         )
     algo, *rest = match.group("parts").split("+")
     her = bool(rest) and rest[0] == "her"
@@ -218,8 +276,12 @@ def parse_method(name: str) -> Method:
     fields: dict[str, Any] = {"algo": algo, "her": her, "curriculum": rest[0] if rest else "uniform"}
     ensemble: list[tuple[str, Any]] = []
     mega: list[tuple[str, Any]] = []
+    old = []
     for item in filter(None, (match.group("variant") or "").split(",")):
         label, _, value = item.partition("=")
+        if label in OLD_LABELS and value:
+            old.append(label)
+            label = OLD_LABELS[label]
         try:
             if item in CONFIGS:
                 fields["config"] = item
@@ -227,7 +289,7 @@ def parse_method(name: str) -> Method:
                 fields["ensemble_preset"] = item[: -len("-ensemble")]
             elif label == "tau" and value:
                 fields["tau"] = float(value)
-            elif label == "clip" and value in ("true", "false"):
+            elif label == "clip-return" and value in ("true", "false"):
                 fields["clip_return"] = value == "true"
             elif fields["curriculum"] in MEGA_CURRICULA and label in _MEGA_LABEL_TO_OPTION and value:
                 setting = _MEGA_LABEL_TO_OPTION[label]
@@ -239,9 +301,17 @@ def parse_method(name: str) -> Method:
         except ValueError:
             raise ValueError(
                 f"{name!r}: unknown setting {item!r} in brackets: use a configuration ({', '.join(CONFIGS[1:])}), "
-                f"tau=<value>, clip=false, <preset>-ensemble or one of {[label for _, label, _ in ENSEMBLE_OPTIONS]}=<value> "
+                f"tau=<value>, clip-return=false, <preset>-ensemble or one of "
+                f"{[label for _, label, _ in ENSEMBLE_OPTIONS]}=<value> "
                 f"(mega, omega: {[label for _, label, _ in MEGA_OPTIONS]}=<value>)."
             ) from None
+    if old:
+        warnings.warn(
+            f"{name!r}: the labels {old} of sb3_vds 0.5 are deprecated (read until 0.7): write "
+            f"{[OLD_LABELS[label] for label in old]}, as format_method does.",
+            DeprecationWarning,
+            stacklevel=2,
+        )
     return Method(ensemble=tuple(ensemble), mega=tuple(mega), **fields)
 
 

@@ -12,7 +12,14 @@ from sb3_vds.curricula.registry import curriculum_names
 from sb3_vds.curricula.vds.curriculum import DISAGREEMENT_FUNCTIONS
 from sb3_vds.curricula.vds.ensemble import ACTOR_PRECISIONS, MEMBER_INITS, NORMALIZERS, TARGET_UPDATES
 from sb3_vds.her.presets import ALGORITHMS, CONFIGS, ENSEMBLE_PRESETS, paper_n_envs
-from sb3_vds.tools.arguments import CommandLineParser, feature_switch, non_negative_int, positive_int, true_or_false
+from sb3_vds.tools.arguments import (
+    CommandLineParser,
+    DeprecatedAlias,
+    feature_switch,
+    non_negative_int,
+    positive_int,
+    true_or_false,
+)
 from sb3_vds.tools.naming import ENSEMBLE_OPTIONS, MEGA_CURRICULA, MEGA_OPTIONS, Method
 
 #: The CLI's one-line description (its ``--help``).
@@ -25,6 +32,12 @@ class UsageError(ValueError):
 
 #: Option values that checkpoints of sb3_vds 0.4 recorded under other names: ``--config paper`` was the original HER.
 _OLD_CONFIG_NAMES = {"paper": "original-her"}
+#: Options that runs of sb3_vds 0.5 recorded (``run.json``, ``meta.json``) under another name.
+_OLD_OPTION_KEYS = {
+    "ensemble_hidden": "ensemble_hidden_sizes",
+    "ensemble_batch": "ensemble_batch_size",
+    "actor_precision": "ensemble_actor_precision",
+}
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -88,8 +101,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--ensemble-size", type=positive_int, default=None)
     parser.add_argument("--n-candidates", type=positive_int, default=None)
     parser.add_argument("--disagreement", default=None, choices=sorted(DISAGREEMENT_FUNCTIONS))
-    parser.add_argument("--ensemble-hidden", type=positive_int, nargs="+", default=None, help="hidden sizes, e.g. 64 64")
-    parser.add_argument("--ensemble-batch", type=positive_int, default=None, help="transitions per member and update")
+    parser.add_argument("--ensemble-hidden-sizes", type=positive_int, nargs="+", default=None, help="hidden sizes, e.g. 64 64")
+    parser.add_argument("--ensemble-batch-size", type=positive_int, default=None, help="transitions per member and update")
     parser.add_argument("--ensemble-updates-per-step", type=float, default=None)
     parser.add_argument(
         "--ensemble-target-update",
@@ -105,8 +118,15 @@ def build_parser() -> argparse.ArgumentParser:
         help="own (default, the authors'): the ensemble's own statistics of real transitions; policy: the actor's",
     )
     parser.add_argument(
-        "--actor-precision", default=None, choices=ACTOR_PRECISIONS, help="VDS: the actor's passes for the ensemble"
+        "--ensemble-actor-precision", default=None, choices=ACTOR_PRECISIONS, help="the actor's passes for the ensemble"
     )
+    # 0.5's spellings, until 0.7.
+    for old, new, extra in (
+        ("--ensemble-hidden", "--ensemble-hidden-sizes", {"type": positive_int, "nargs": "+"}),
+        ("--ensemble-batch", "--ensemble-batch-size", {"type": positive_int}),
+        ("--actor-precision", "--ensemble-actor-precision", {"choices": ACTOR_PRECISIONS}),
+    ):
+        parser.add_argument(old, dest=new[2:].replace("-", "_"), action=DeprecatedAlias, new=new, **extra)  # type: ignore[arg-type]
     parser.add_argument(
         "--background-updates",
         default="auto",
@@ -208,7 +228,7 @@ def _flag(name: str) -> str:
 
 
 def _spell(name: str, value: Any) -> str:
-    """How an option's value reads on the command line (``--no-her``, ``--ensemble-hidden 64 64``)."""
+    """How an option's value reads on the command line (``--no-her``, ``--ensemble-hidden-sizes 64 64``)."""
     if isinstance(value, bool):
         return _flag(name) if value else f"no {_flag(name)}"
     if isinstance(value, (list, tuple)):
@@ -233,7 +253,7 @@ def complete_args(args: argparse.Namespace, saved: dict[str, Any] | None) -> Non
         saved["config"] = _OLD_CONFIG_NAMES.get(saved.get("config"), saved.get("config"))  # type: ignore[arg-type]
         for name in RUN_DEFINING_OPTIONS:
             value = getattr(args, name)
-            # argparse and meta.json both give lists for --ensemble-hidden, so == compares those too.
+            # argparse and meta.json both give lists for --ensemble-hidden-sizes, so == compares those too.
             if value is not None and name in saved and value != saved[name]:
                 if _same_method(saved, name, value):
                     setattr(args, name, saved[name])  # a default spelled out: the run's own spelling (its method name)
@@ -266,6 +286,12 @@ def check_recorded_options(config: Any, path: str, parser: argparse.ArgumentPars
     """
     if not isinstance(config, dict):
         raise UsageError(f"{path}: a run configuration is a JSON object, got {type(config).__name__}: {_REPAIR}")
+    config = dict(config)
+    for old, new in _OLD_OPTION_KEYS.items():
+        if old in config:
+            if new in config and config[new] != config[old]:
+                raise UsageError(f"{path}: it records both {old!r} and {new!r} (one is the other's old name): {_REPAIR}")
+            config[new] = config.pop(old)
     for action in (parser or build_parser())._actions:
         value = config.get(action.dest)
         if value is None or action.dest == "help":

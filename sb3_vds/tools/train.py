@@ -41,7 +41,7 @@ from sb3_vds.tools.experiment import (
 )
 from sb3_vds.tools.heatmaps import HeatmapCallback
 from sb3_vds.tools.logger import make_logger
-from sb3_vds.tools.naming import format_method
+from sb3_vds.tools.naming import format_method, old_method_name
 from sb3_vds.tools.options import (
     RUN_DEFINING_OPTIONS,
     UsageError,
@@ -172,7 +172,13 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         # options left out from its checkpoint (not from these defaults, which may differ: --n-envs).
         named = argparse.Namespace(**vars(args))
         complete_args(named, None)
-        args.log_dir = os.path.join("runs", f"{named.env}_{format_method(method_from_args(named))}_s{named.seed}")
+        name = format_method(method_from_args(named))
+        args.log_dir = os.path.join("runs", f"{named.env}_{name}_s{named.seed}")
+        old = os.path.join("runs", f"{named.env}_{old_method_name(name)}_s{named.seed}")
+        if args.resume and not os.path.exists(args.log_dir) and os.path.isdir(old):
+            # A run that sb3_vds 0.5 named with its short labels, resumed where it is.
+            print(f"sb3_vds: resuming {old}, named by sb3_vds 0.5 ({args.log_dir} in 0.6)", file=sys.stderr)
+            args.log_dir = old
     run_dir = RunDirectory(args.log_dir)
     run_dir.prepare()
     with run_dir.lock(), StopOnSignals() as signals:

@@ -72,7 +72,7 @@ def goal_box_filter(goal_env: Any, rng: np.random.Generator) -> GoalFilter:
     return inside_goal_box
 
 
-#: Goal filters by name (``MEGACallback(goal_filter="goal-box")``, ``--goal-filter goal-box``, ``[filter=goal-box]``):
+#: Goal filters by name (``MEGACallback(goal_filter="goal-box")``, ``--goal-filter goal-box``, ``[goal-filter=goal-box]``):
 #: each builds a filter from the goal env and a generator when training starts; ``"none"`` keeps every valid goal.
 GOAL_FILTERS: dict[str, Callable[[Any, np.random.Generator], GoalFilter | None]] = {
     "none": lambda goal_env, rng: None,
