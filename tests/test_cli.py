@@ -449,6 +449,6 @@ def test_resume_finds_a_default_directory_that_0_5_named(tmp_path, monkeypatch, 
     old = os.path.join("runs", "MazeA-v0_ddpg+her+vds[n=32,hidden=8,batch=16,u=1]_s0")
     assert train.main([*args, "--log-dir", old]) == 0
     assert train.main([*args[:3], "300", *args[4:], "--resume"]) == 0
-    assert "resuming runs/MazeA-v0_ddpg+her+vds[n=32,hidden=8,batch=16,u=1]_s0, named by sb3_vds 0.5" in capsys.readouterr().err
+    assert f"resuming {old}, named by sb3_vds 0.5" in capsys.readouterr().err
     assert [int(row["timesteps"]) for row in read_rows(os.path.join(old, "evaluations.csv"))] == [100, 200, 300]
     assert os.listdir("runs") == [os.path.basename(old)]
