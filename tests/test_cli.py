@@ -8,9 +8,10 @@ import numpy as np
 import pytest
 from conftest import TINY_CLI, TINY_NETS, TINY_VARIANT, read_rows
 
-from sb3_vds import __version__, experiment, logger, plot, run_dir, train
+from sb3_vds import __version__, plot, train
 from sb3_vds.common.data_files import from_json_data, to_json_data
 from sb3_vds.common.evaluation import evaluate_success
+from sb3_vds.tools import experiment, logger, run_dir
 from sb3_vds.tools.eval_checkpoint import EvalCheckpointCallback
 from sb3_vds.tools.naming import format_method, parse_method
 
