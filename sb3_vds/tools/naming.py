@@ -42,27 +42,13 @@ def _label(name: str) -> str:
     return name.replace("_", "-")
 
 
+#: The ensemble's own settings, which the command line spells with ``--ensemble-`` before their label.
+_ENSEMBLE_OWN = ("hidden_sizes", "batch_size", "updates_per_step", "target_update", "init", "normalizer", "actor_precision")
 #: VDS's ensemble settings as ``(VDSCallback argument, label in a method name, CLI option)``: the label is the
-#: argument with dashes, the option too, with ``--ensemble-`` before the ensemble's own settings.
+#: argument with dashes, the option too (with ``--ensemble-`` for the ensemble's own).
 ENSEMBLE_OPTIONS: tuple[tuple[str, str, str], ...] = tuple(
-    (name, _label(name), option)
-    for name, option in (
-        ("ensemble_size", "--ensemble-size"),
-        ("n_candidates", "--n-candidates"),
-        ("disagreement", "--disagreement"),
-        *(
-            (name, f"--ensemble-{_label(name)}")
-            for name in (
-                "hidden_sizes",
-                "batch_size",
-                "updates_per_step",
-                "target_update",
-                "init",
-                "normalizer",
-                "actor_precision",
-            )
-        ),
-    )
+    (name, _label(name), f"--{'ensemble-' if name in _ENSEMBLE_OWN else ''}{_label(name)}")
+    for name in ("ensemble_size", "n_candidates", "disagreement", *_ENSEMBLE_OWN)
 )
 _LABEL_TO_OPTION = {label: name for name, label, _ in ENSEMBLE_OPTIONS}
 #: MEGA/OMEGA's settings as ``(MEGACallback argument, label in a method name, CLI option)``; N is spelled as VDS's.
