@@ -67,10 +67,9 @@ class MEGACallback(CurriculumCallback):
     :param refit_every: gradient steps between refits of the density: it is refitted right before the first
         goal choice at least this many gradient steps after the last fit. The authors refit at every
         optimisation call, one gradient step of theirs; 1 (default) refits before every choice that follows
-        training, which is as fresh for the goals and cost 0.2% of a 10,000-step MazeB run's wall-clock (DDPG+HER
-        defaults, 2 envs; goal choice and refits together: 1.3%)
+        training, which is as fresh for the goals (the cost of both schedules: the MEGA page's Results)
     :param omega_refit_every: gradient steps between OMEGA's fits of p_dg and alpha (OMEGA: every 100
-        optimisation calls; on that MazeB run its fits cost 1.7% of the wall-clock, goal choice and fits 2.8%)
+        optimisation calls)
     :param goal_filter: ``goal_filter(goals (k, goal_dim)) -> bools (k,)``, True for achieved goals the env may
         take as its goal, or the name of a built-in filter (:data:`~sb3_vds.curricula.mega.replay_goals.GOAL_FILTERS`:
         ``"goal-box"`` keeps those inside the box of the env's own goals, e.g. Fetch's block on the table); None or
