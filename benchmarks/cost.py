@@ -5,6 +5,7 @@
     python -m benchmarks.cost --algo sac --env MazeB-v0 --timesteps 10000
     python -m benchmarks.cost --curriculum mega --env MazeB-v0 --timesteps 10000
     python -m benchmarks.cost --env MazeB-v0 --timesteps 10000 --repeats 3    # the median of 3 pairs
+    python -m benchmarks.cost --env FetchPush-v4 --timesteps 10000 --ensemble-preset authors-fetch
 
 For each env both runs start at the same time as separate processes (1 torch thread each), so that they
 share the machine alike and neither has a spare core: the VDS run's ensemble updates run in its training
@@ -29,7 +30,7 @@ from collections.abc import Sequence
 from typing import IO, Any
 
 from sb3_vds import __version__
-from sb3_vds.her.presets import ALGORITHMS, CURRICULA
+from sb3_vds.her.presets import ALGORITHMS, CURRICULA, ENSEMBLE_PRESETS
 from sb3_vds.tools.arguments import positive_int
 from sb3_vds.tools.run_dir import RunDirectory, atomic_write, rename_counters
 
@@ -75,7 +76,7 @@ def measure(
 
     :param env_id: the env
     :param timesteps: env steps of each run
-    :param ensemble_preset: ``default`` or ``paper`` (``--ensemble-preset`` of the CLI)
+    :param ensemble_preset: a name of :data:`sb3_vds.her.presets.ENSEMBLE_PRESETS` (``--ensemble-preset`` of the CLI)
     :param vec_env: ``dummy`` or ``subproc``
     :param extra: CLI arguments of both runs
     :param vds_args: CLI arguments of the VDS run only (ensemble settings)
@@ -178,9 +179,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--curriculum", default="vds", choices=[c for c in CURRICULA if c != "uniform"])
     parser.add_argument("--env", nargs="+", default=["MazeA-v0", "FetchPush-v4"])
     parser.add_argument("--timesteps", type=int, default=20_000)
-    parser.add_argument("--ensemble-preset", default="default", choices=("default", "paper"))
+    presets = sorted(ENSEMBLE_PRESETS)
+    parser.add_argument("--ensemble-preset", default="default", choices=presets, help="the VDS run's ensemble preset")
     # sb3_vds < 0.5's name, which the older rows of cost.csv record.
-    parser.add_argument("--vds-preset", dest="ensemble_preset", choices=("default", "paper"), help=argparse.SUPPRESS)
+    parser.add_argument("--vds-preset", dest="ensemble_preset", choices=presets, help=argparse.SUPPRESS)
     parser.add_argument("--vec-env", default="dummy", choices=("dummy", "subproc"))
     parser.add_argument("--vds-args", default="", help='CLI arguments of the VDS run only, e.g. "--ensemble-batch-size 512"')
     parser.add_argument("--repeats", type=positive_int, default=1, help="pairs per env; the row gives the median pair")
