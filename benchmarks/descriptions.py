@@ -143,6 +143,23 @@ DESCRIPTIONS: dict[str, GridDescription] = {
         "The same comparison in the default configuration: HER against VDS with the authors' maze ensemble and "
         "with VDSCallback's defaults, on the same mazes and seeds.",
     ),
+    "authors-fetchpush": GridDescription(
+        "The paper's FetchPush comparison, to the budget where DDPG+HER passes 0.9: HER against VDS with the "
+        "authors' maze-sized ensemble.",
+        conditions=(
+            "The authors' Fetch ensemble (1000 transitions per member, 100 updates per 40-update cycle) took 6.4x "
+            "its HER twin's wall-clock in `benchmarks.cost`, about 11 h a run at this budget: it runs to a shorter "
+            "budget in authors-fetch-ensemble-fetchpush, and the maze-sized ensemble (1.6x) runs here.",
+        ),
+    ),
+    "authors-fetch-ensemble-fetchpush": GridDescription(
+        "VDS with the authors' own Fetch ensemble on FetchPush against HER, to the longest budget one session of "
+        "this machine finishes (a session's processes end within 3 h, their checkpoints with them).",
+        caveats=(
+            "At this budget HER is far from its 0.9: the comparison says whether the ensemble helps early, not "
+            "where HER levels off.",
+        ),
+    ),
     "parking-sac": GridDescription(
         "highway-env's parking-v0 as SB3's HER example trains it: HER against VDS and against OMEGA.",
         conditions=(

@@ -265,6 +265,48 @@ GRIDS.update(
     }
 )
 
+#: FetchPush's budget for the paper's comparison: where DDPG+HER passes 0.9 (curricula-fetchpush).
+FETCHPUSH_STEPS = 700_000
+#: The budget of VDS with the authors' Fetch ensemble on FetchPush: the longest one session of this machine finishes.
+#: Its ensemble does 100 updates of 3 x 1000 transitions per 40-update cycle; its run took 6.4x its HER twin's
+#: wall-clock in ``benchmarks.cost`` (10k steps), about 11 h for 700k at two runs at a time, and a session's
+#: processes end within 3 h, checkpoints with them.
+AUTHORS_FETCH_STEPS = 150_000
+
+GRIDS.update(
+    {
+        # The paper's FetchPush comparison: HER against VDS with the authors' maze-sized ensemble (3 x 256, 256 per
+        # member, one update per policy update; 1.6x HER's wall-clock), to the budget where HER passes 0.9.
+        "authors-fetchpush": [
+            Run(
+                "FetchPush-v4",
+                curriculum=curriculum,
+                seed=seed,
+                timesteps=FETCHPUSH_STEPS,
+                eval_freq=10_000,
+                ensemble_preset=preset,
+                series=SERIES,
+            )
+            for seed in range(3)
+            for curriculum, preset in (("uniform", "default"), ("vds", "authors-maze"))
+        ],
+        # The authors' own Fetch ensemble against the first part of the same HER runs (read at this budget).
+        "authors-fetch-ensemble-fetchpush": [
+            Run(
+                "FetchPush-v4",
+                curriculum=curriculum,
+                seed=seed,
+                timesteps=AUTHORS_FETCH_STEPS,
+                eval_freq=10_000,
+                ensemble_preset=preset,
+                series=SERIES,
+            )
+            for seed in range(3)
+            for curriculum, preset in (("uniform", "default"), ("vds", "authors-fetch"))
+        ],
+    }
+)
+
 #: highway-env's parking-v0 as SB3's HER example trains it (SAC, its settings), with a 100-step time limit (the RL
 #: Zoo's) and no target clip (dense rewards); OMEGA's cutoff in parking's reward scale.
 PARKING_ARGS = ("--gym-packages", "highway_env", "--max-episode-steps", "100")
@@ -311,5 +353,7 @@ DEFAULT_ORDER = (
     "ensemble-defaults-mazeb",
     "authors-regime-mazes",
     "authors-default-mazes",
+    "authors-fetchpush",
+    "authors-fetch-ensemble-fetchpush",
     "parking-sac",
 )
