@@ -493,6 +493,38 @@ BASELINE_CHOICES = {
 }
 
 
+#: The grids that choose VDSCallback's ensemble defaults: (the method the defaults train, the grid that judges them
+#: on seeds that took no part).
+DEFAULT_CHOICES = {"ensemble-defaults-mazeb": ("ddpg+her+vds", "authors-default-mazes")}
+
+
+def default_choice(incumbent: str, judge: str, data: dict[str, dict]) -> str:
+    """Which ensemble the defaults should be: the VDS method of the grid with the highest mean success over
+    evaluations on the seeds every VDS method finished (the rule keeps the incumbent only where it has it).
+
+    :param incumbent: the method VDSCallback's current defaults train (no bracket)
+    :param judge: the grid that compares the chosen defaults with HER on other seeds
+    :param data: :func:`method_table`'s per-method data of the choice grid's env
+    """
+    vds = {method: d["area"] for method, d in data.items() if parse_method(method).curriculum == "vds"}
+    seeds = sorted(set.intersection(*(set(area) for area in vds.values()))) if vds else []
+    if incumbent not in vds or not seeds:
+        return f"**Default choice**: not made yet; {incumbent} and the other ensembles have no seeds in common."
+    means = {method: float(np.mean([area[seed] for seed in seeds])) for method, area in vds.items()}
+    ranked = sorted(means, key=lambda method: -means[method])
+    listed = ", ".join(f"{method} {means[method]:.2f}" for method in ranked)
+    text = f"**Default choice** (mean success over evaluations on {_seed_names(seeds)}: {listed}): "
+    if ranked[0] == incumbent:
+        return text + (
+            f"VDSCallback's defaults ({incumbent}) have the highest and stay. {judge} compares them with HER on "
+            "seeds that took no part."
+        )
+    return text + (
+        f"{ranked[0]} has the highest, so VDSCallback's defaults (`ENSEMBLE_DEFAULTS` in `sb3_vds/her/presets.py`) "
+        f"must switch to it and {judge} must be rerun."
+    )
+
+
 def default_pairs(methods: Sequence[str]) -> list[tuple[str, str]]:
     """Each VDS method against its HER twin (``ddpg+her+vds[ensemble-size=5]`` against ``ddpg+her``) and each VDS
     variant against the default VDS (``ddpg+her+vds``)."""
@@ -666,6 +698,8 @@ def grid_section(grid: str, tables: Tables | None = None) -> list[str]:
         if grid in BASELINE_CHOICES:
             incumbent, challenger, users = BASELINE_CHOICES[grid]
             lines.append(f"- {baseline_choice(incumbent, challenger, users, verdicts.get((challenger, incumbent)))}")
+        if grid in DEFAULT_CHOICES:
+            lines.append(f"- {default_choice(*DEFAULT_CHOICES[grid], data)}")
         shares = {method: list(d["unreachable"].values()) for method, d in data.items()}
         # Every method's, where any chose an unreachable goal (MEGA's 0.000 included); none on envs without them.
         shares = {m: v for m, v in shares.items() if v} if any(max(v, default=0) > 0 for v in shares.values()) else {}

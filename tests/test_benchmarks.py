@@ -465,6 +465,27 @@ def test_report_baseline_choice_switches_only_when_the_challenger_is_ahead():
     assert "not made yet" in baseline_choice("ddpg+her", "ddpg+her[paper]", "x", None)
 
 
+def test_report_default_choice_takes_the_best_ensemble_on_the_shared_seeds():
+    from benchmarks.report import default_choice
+
+    data = {
+        "ddpg+her": {"area": {0: 0.9, 1: 0.9}},  # HER takes no part in the choice
+        "ddpg+her+vds": {"area": {0: 0.6, 1: 0.7, 2: 0.0}},
+        "ddpg+her+vds[updates-per-step=1]": {"area": {0: 0.5, 1: 0.6}},
+    }
+    text = default_choice("ddpg+her+vds", "judge-grid", data)
+    # s2 is left out: the other ensemble has no run on it.
+    assert text.startswith(
+        "**Default choice** (mean success over evaluations on s0, s1: ddpg+her+vds 0.65, "
+        "ddpg+her+vds[updates-per-step=1] 0.55): VDSCallback's defaults (ddpg+her+vds) have the highest and stay."
+    )
+    data["ddpg+her+vds[updates-per-step=1]"]["area"] = {0: 0.8, 1: 0.6}
+    text = default_choice("ddpg+her+vds", "judge-grid", data)
+    assert "ddpg+her+vds[updates-per-step=1] has the highest, so VDSCallback's defaults" in text
+    assert text.endswith("must switch to it and judge-grid must be rerun.")
+    assert "not made yet" in default_choice("ddpg+her+vds", "judge-grid", {"ddpg+her": data["ddpg+her"]})
+
+
 def test_runner_stop_after_ends_a_run_resumably(tmp_path, monkeypatch):
     runs_dir, results_dir = str(tmp_path / "runs"), str(tmp_path / "results")
     run = _tiny_runs()[0]
