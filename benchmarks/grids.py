@@ -273,37 +273,24 @@ FETCHPUSH_STEPS = 700_000
 #: processes end within 3 h, checkpoints with them.
 AUTHORS_FETCH_STEPS = 150_000
 
+
+def _fetchpush_twins(timesteps: int, preset: str) -> list[Run]:
+    """HER and VDS with the ensemble ``preset`` on FetchPush s0-2 (series 0.6), evaluated every 10k steps."""
+    return [
+        Run("FetchPush-v4", curriculum=curriculum, seed=seed, timesteps=timesteps, eval_freq=10_000,
+            ensemble_preset=ensemble, series=SERIES)
+        for seed in range(3)
+        for curriculum, ensemble in (("uniform", "default"), ("vds", preset))
+    ]  # fmt: skip
+
+
 GRIDS.update(
     {
         # The paper's FetchPush comparison: HER against VDS with the authors' maze-sized ensemble (3 x 256, 256 per
         # member, one update per policy update; 1.6x HER's wall-clock), to the budget where HER passes 0.9.
-        "authors-fetchpush": [
-            Run(
-                "FetchPush-v4",
-                curriculum=curriculum,
-                seed=seed,
-                timesteps=FETCHPUSH_STEPS,
-                eval_freq=10_000,
-                ensemble_preset=preset,
-                series=SERIES,
-            )
-            for seed in range(3)
-            for curriculum, preset in (("uniform", "default"), ("vds", "authors-maze"))
-        ],
+        "authors-fetchpush": _fetchpush_twins(FETCHPUSH_STEPS, "authors-maze"),
         # The authors' own Fetch ensemble against the first part of the same HER runs (read at this budget).
-        "authors-fetch-ensemble-fetchpush": [
-            Run(
-                "FetchPush-v4",
-                curriculum=curriculum,
-                seed=seed,
-                timesteps=AUTHORS_FETCH_STEPS,
-                eval_freq=10_000,
-                ensemble_preset=preset,
-                series=SERIES,
-            )
-            for seed in range(3)
-            for curriculum, preset in (("uniform", "default"), ("vds", "authors-fetch"))
-        ],
+        "authors-fetch-ensemble-fetchpush": _fetchpush_twins(AUTHORS_FETCH_STEPS, "authors-fetch"),
     }
 )
 
