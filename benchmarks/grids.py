@@ -287,7 +287,9 @@ def _fetchpush_twins(timesteps: int, preset: str) -> list[Run]:
 GRIDS.update(
     {
         # The paper's FetchPush comparison: HER against VDS with the authors' maze-sized ensemble (3 x 256, 256 per
-        # member, one update per policy update; 1.6x HER's wall-clock), to the budget where HER passes 0.9.
+        # member, one update per policy update; 1.6x HER's wall-clock), to the budget where HER passes 0.9. About
+        # 2.7 h a VDS run at two runs at a time: run the HER runs two at a time (--match '*/ddpg+her/*') and the VDS
+        # runs with --jobs 1, where the ensemble's worker takes the second core.
         "authors-fetchpush": _fetchpush_twins(FETCHPUSH_STEPS, "authors-maze"),
         # The authors' own Fetch ensemble against the first part of the same HER runs (read at this budget).
         "authors-fetch-ensemble-fetchpush": _fetchpush_twins(AUTHORS_FETCH_STEPS, "authors-fetch"),
