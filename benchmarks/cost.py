@@ -22,10 +22,12 @@ import argparse
 import csv
 import json
 import os
+import platform
 import shlex
 import subprocess
 import sys
 import tempfile
+import time
 from collections.abc import Sequence
 from typing import IO, Any
 
@@ -54,8 +56,12 @@ FIELDS = (
     "set_goal_seconds",
     "repeats",
     "ratio_range",
+    "cpu",
+    "other_running",
     "command",
 )
+#: Seconds between two counts of the processes running beside a pair.
+SAMPLE_SECONDS = 2.0
 #: Columns that cost.csv files of sb3_vds < 0.5.3 name otherwise (they were named after VDS alone).
 RENAMED_COLUMNS = {"vds_seconds": "curriculum_seconds", "ensemble_update_seconds": "curriculum_update_seconds"}
 
@@ -85,8 +91,9 @@ def measure(
     :param repeats: pairs to train
     """
     pairs = [_pair(env_id, timesteps, ensemble_preset, vec_env, extra, vds_args, algo, curriculum) for _ in range(repeats)]
-    ratios = [vds["wall_seconds"] / her["wall_seconds"] for her, vds in pairs]
-    her, vds = pairs[sorted(range(repeats), key=ratios.__getitem__)[(repeats - 1) // 2]]
+    ratios = [vds["wall_seconds"] / her["wall_seconds"] for her, vds, _ in pairs]
+    her, vds, _ = pairs[sorted(range(repeats), key=ratios.__getitem__)[(repeats - 1) // 2]]
+    others = [other for _, _, other in pairs if other is not None]
     return {
         "sb3_vds": __version__,
         "curriculum": curriculum,
@@ -104,6 +111,9 @@ def measure(
         "set_goal_seconds": round(vds["curriculum_set_goal_seconds"], 2),
         "repeats": repeats,
         "ratio_range": f"{min(ratios):.3f}-{max(ratios):.3f}" if repeats > 1 else "",
+        "cpu": cpu_model(),
+        # Other processes that competed for the cores, on average over the pairs (e.g. a grid's runs beside them).
+        "other_running": round(sum(others) / len(others), 1) if others else "",
         "command": " ".join(["python", "-m", "benchmarks.cost"] + (["--algo", algo] if algo != "ddpg" else [])
                             + (["--curriculum", curriculum] if curriculum != "vds" else [])
                             + ["--env", env_id, "--timesteps", str(timesteps)]
@@ -112,6 +122,29 @@ def measure(
                             + (["--vds-args", shlex.quote(" ".join(vds_args))] if vds_args else [])
                             + (["--repeats", str(repeats)] if repeats > 1 else [])),
     }  # fmt: skip
+
+
+def cpu_model() -> str:
+    """The CPU's model name (``/proc/cpuinfo``; else what :func:`platform.processor` says), for the cost rows: timings
+    compare only on one CPU."""
+    try:
+        with open("/proc/cpuinfo") as file:
+            for line in file:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def running_processes() -> int | None:
+    """How many processes are runnable right now, this one included (``/proc/loadavg``'s fourth field); None where
+    the system does not say."""
+    try:
+        with open("/proc/loadavg") as file:
+            return int(file.read().split()[3].split("/")[0])
+    except (OSError, IndexError, ValueError):
+        return None
 
 
 def _pair(
@@ -124,7 +157,8 @@ def _pair(
     algo: str,
     curriculum: str,
 ) -> tuple[dict[str, Any], dict[str, Any]]:
-    """One pair of :func:`measure`: the HER run's summary and the curriculum run's."""
+    """One pair of :func:`measure`: the HER run's summary, the curriculum run's, and how many other processes were
+    runnable beside them on average (sampled every :data:`SAMPLE_SECONDS`; None where the system does not say)."""
     with tempfile.TemporaryDirectory() as tmp:
         base = [
             sys.executable, "-m", "sb3_vds.train", "--env", env_id, "--algo", algo, "--timesteps", str(timesteps),
@@ -147,17 +181,32 @@ def _pair(
             ],
         }
         env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": ROOT}
-        processes = {
-            name: subprocess.Popen(command, cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-            for name, command in commands.items()
-        }
-        summaries = {}
-        for name, process in processes.items():
-            _, stderr = process.communicate()
-            if process.returncode != 0:
-                raise RuntimeError(f"{name} run failed:\n{stderr[-3000:]}")
-            summaries[name] = RunDirectory(os.path.join(tmp, name)).read_summary()
-    return summaries["her"], summaries["vds"]
+        logs = {name: open(os.path.join(tmp, f"{name}.stderr"), "w+") for name in commands}
+        processes: dict[str, subprocess.Popen] = {}
+        try:
+            for name, command in commands.items():
+                processes[name] = subprocess.Popen(command, cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=logs[name])
+            samples = []
+            while any(process.poll() is None for process in processes.values()):
+                running = running_processes()
+                if running is not None:
+                    # Less this process (reading the file) and the pair's runs still training.
+                    samples.append(max(0, running - 1 - sum(p.poll() is None for p in processes.values())))
+                time.sleep(SAMPLE_SECONDS)
+            summaries = {}
+            for name, process in processes.items():
+                if process.returncode != 0:
+                    logs[name].seek(0)
+                    raise RuntimeError(f"{name} run failed:\n{logs[name].read()[-3000:]}")
+                summaries[name] = RunDirectory(os.path.join(tmp, name)).read_summary()
+        finally:
+            for process in processes.values():  # a failed or interrupted pair leaves no run behind
+                if process.poll() is None:
+                    process.kill()
+                    process.wait()
+            for log in logs.values():
+                log.close()
+    return summaries["her"], summaries["vds"], (sum(samples) / len(samples) if samples else None)
 
 
 def read_rows(path: str) -> list[dict[str, str]]:

@@ -879,6 +879,22 @@ def _version_key(version: str) -> Version:
     return Version(version)
 
 
+def _measured_where(rows: Sequence[dict[str, str]]) -> str:
+    """On which CPU the cost rows were measured, and how many other processes ran beside their pairs (cost.csv of
+    sb3_vds >= 0.6 records both)."""
+    cpus = sorted({row.get("cpu") or "not recorded" for row in rows})
+    text = f"measured on {', '.join(cpus)}"
+    others = [float(row["other_running"]) for row in rows if row.get("other_running")]
+    if others:
+        text += (
+            f"; other processes running beside a pair, on average: {min(others):.1f} to {max(others):.1f} "
+            f"({len(others)} of {len(rows)} rows; the rest did not record it)"
+        )
+        if max(others) >= 0.5:
+            text += ": the seconds there are slower than on an idle machine, the ratios of two runs sharing it alike compare"
+    return text
+
+
 def cost_section() -> list[str]:
     rows = read_result_rows("cost.csv")
     if not rows:
@@ -901,7 +917,7 @@ def cost_section() -> list[str]:
     ]
     if current:
         newer = "" if version == __version__ else f" (the newest version measured; the report's is {__version__})"
-        lines += [f"sb3_vds {version}{newer}, every row measured on this machine in one session:", ""]
+        lines += [f"sb3_vds {version}{newer}, {_measured_where(current)}:", ""]
         lines += _cost_rows(current)
         lines += ["", "Commands: " + "; ".join(f"`{row['command']}`" for row in current), ""]
     if earlier:

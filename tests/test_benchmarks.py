@@ -218,7 +218,12 @@ def test_cost_benchmark_names_the_algorithm_it_measured(tmp_path, monkeypatch):
 
     output = tmp_path / "cost.csv"
     # An older file's DDPG row, kept beside the new one, its columns renamed as sb3_vds 0.5.3 names them.
-    old_fields = [{v: k for k, v in cost.RENAMED_COLUMNS.items()}.get(field, field) for field in cost.FIELDS]
+    # (and without the CPU and load columns of 0.6)
+    old_fields = [
+        {v: k for k, v in cost.RENAMED_COLUMNS.items()}.get(field, field)
+        for field in cost.FIELDS
+        if field not in ("cpu", "other_running")
+    ]
     assert "vds_seconds" in old_fields and "ensemble_update_seconds" in old_fields
     with open(output, "w", newline="") as file:
         writer = csv.DictWriter(file, fieldnames=old_fields)
@@ -239,6 +244,12 @@ def test_cost_benchmark_names_the_algorithm_it_measured(tmp_path, monkeypatch):
     assert rows[1]["command"].startswith("python -m benchmarks.cost --algo sac --env MazeA-v0 --timesteps 120")
     assert float(rows[1]["her_seconds"]) > 0 and float(rows[1]["curriculum_update_seconds"]) > 0
     assert rows[1]["curriculum"] == "vds" and rows[1]["sb3_vds"] == report.__version__
+    # The CPU it ran on, and the processes beside the pair (Linux says; the old row recorded neither).
+    assert rows[1]["cpu"] == cost.cpu_model() != "" and rows[0]["cpu"] == rows[0]["other_running"] == ""
+    assert float(rows[1]["other_running"]) >= 0
+    where = report._measured_where(rows[:2])
+    assert where.startswith(f"measured on {', '.join(sorted([rows[1]['cpu'], 'not recorded']))}; other processes")
+    assert "(1 of 2 rows; the rest did not record it)" in where
     mega = ["--curriculum", "mega", "--env", "MazeA-v0", "--timesteps", "120", "--repeats", "2", "--output", str(output)]
     assert cost.main(mega) == 0
     with open(output, newline="") as file:
@@ -261,7 +272,8 @@ def test_cost_benchmark_names_the_algorithm_it_measured(tmp_path, monkeypatch):
     monkeypatch.setattr(report, "read_result_rows", lambda name: {"cost.csv": rows, "speed.csv": speed}[name])
     lines = report.cost_section()
     # The current version's rows (SAC, MEGA) apart from the older row; MEGA's goal choice counts its fits.
-    current = lines.index(f"sb3_vds {report.__version__}, every row measured on this machine in one session:")
+    current = next(i for i, line in enumerate(lines) if line.startswith(f"sb3_vds {report.__version__}, measured on "))
+    assert lines[current] == f"sb3_vds {report.__version__}, {report._measured_where(rows[1:])}:"
     earlier = next(i for i, line in enumerate(lines) if line.startswith("Earlier versions"))
     assert [line.split(" | ")[1:3] for line in lines[current:earlier] if line.startswith(f"| {report.__version__} ")] == [
         ["vds", "sac"],
