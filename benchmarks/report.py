@@ -886,10 +886,11 @@ def _measured_where(rows: Sequence[dict[str, str]]) -> str:
     text = f"measured on {', '.join(cpus)}"
     others = [float(row["other_running"]) for row in rows if row.get("other_running")]
     if others:
-        text += (
-            f"; other processes running beside a pair, on average: {min(others):.1f} to {max(others):.1f} "
-            f"({len(others)} of {len(rows)} rows; the rest did not record it)"
+        spread = (
+            f"{min(others):.1f}" if f"{min(others):.1f}" == f"{max(others):.1f}" else f"{min(others):.1f} to {max(others):.1f}"
         )
+        recorded = f"{len(others)} of {len(rows)} rows; the rest did not record it" if len(others) < len(rows) else "every row"
+        text += f"; other processes running beside a pair, on average: {spread} ({recorded})"
         if max(others) >= 0.5:
             text += ": the seconds there are slower than on an idle machine, the ratios of two runs sharing it alike compare"
     return text
