@@ -354,10 +354,15 @@ def share_difference(data: dict[str, dict], base: str, treatment: str) -> str | 
     if not seeds or not any(data[base]["unreachable"][s] > 0 for s in seeds):
         return None  # no unreachable goal in this env
     low, high = bootstrap_interval(diff, np.random.default_rng(BOOTSTRAP_SEED))
-    fewer = "fewer" if high < 0 else ("more" if low > 0 else "no clearly different share of")
+    paired = f"{len(seeds)} paired seed{'s' * (len(seeds) > 1)}"
+    if len(seeds) < MIN_VERDICT_SEEDS:  # as the verdicts: no claim below three seeds
+        said = "no verdict yet"
+    else:
+        said = f"{treatment} chose " + ("fewer" if high < 0 else ("more" if low > 0 else "no clearly different share of"))
+        said += " unreachable goals"
     return (
         f"Unreachable share, {treatment} minus {base}: {diff.mean():+.3f} (95% bootstrap [{low:+.3f}, "
-        f"{high:+.3f}], {len(seeds)} paired seeds): {treatment} chose {fewer} unreachable goals."
+        f"{high:+.3f}], {paired}): {said}."
     )
 
 

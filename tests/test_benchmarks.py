@@ -377,6 +377,9 @@ def test_report_names_waiting_comparisons_and_pairs_unreachable_shares():
     text = share_difference(data, "ddpg+her", "ddpg+her+vds")
     assert text.startswith("Unreachable share, ddpg+her+vds minus ddpg+her: -0.050 (95% bootstrap [-0.070, -0.030]")
     assert text.endswith("3 paired seeds): ddpg+her+vds chose fewer unreachable goals.")
+    # One seed says nothing yet, as with the verdicts.
+    one = {method: {**d, "unreachable": {0: d["unreachable"][0]}} for method, d in data.items()}
+    assert share_difference(one, "ddpg+her", "ddpg+her+vds").endswith(", 1 paired seed): no verdict yet.")
     data["ddpg+her"]["unreachable"] = {0: 0.0, 1: 0.0, 2: 0.0}
     assert share_difference(data, "ddpg+her", "ddpg+her+vds") is None  # no unreachable goal in this env
 
