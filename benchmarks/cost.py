@@ -156,7 +156,7 @@ def _pair(
     vds_args: Sequence[str],
     algo: str,
     curriculum: str,
-) -> tuple[dict[str, Any], dict[str, Any]]:
+) -> tuple[dict[str, Any], dict[str, Any], float | None]:
     """One pair of :func:`measure`: the HER run's summary, the curriculum run's, and how many other processes were
     runnable beside them on average (sampled every :data:`SAMPLE_SECONDS`; None where the system does not say)."""
     with tempfile.TemporaryDirectory() as tmp:

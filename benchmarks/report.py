@@ -50,6 +50,10 @@ MIN_EFFECT = 2 * SEED_NOISE
 SELECTION_SEEDS: dict[tuple[str, str], tuple[int, ...]] = {("MazeB-v0", "ddpg+her+vds"): (0, 1, 2)}
 
 
+def _paired_seeds(count: int) -> str:
+    return f"{count} paired seed{'s' * (count != 1)}"
+
+
 def _seed_names(seeds: Iterable[int]) -> str:
     return ", ".join(f"s{seed}" for seed in seeds)
 
@@ -282,7 +286,7 @@ def verdict(
     else:
         clock = f"no wall-clock ratio: on {_seed_names(untimed)} a twin trained on more than one thread"
     low, high = bootstrap_interval(diff, np.random.default_rng(BOOTSTRAP_SEED))
-    paired = f"{len(seeds)} paired seed{'s' * (len(seeds) > 1)}"
+    paired = _paired_seeds(len(seeds))
     leader = None
     planned = len(defined.get(base, set()) & defined.get(treatment, set())) if defined is not None else None
     if planned is not None and planned < MIN_VERDICT_SEEDS:
@@ -354,7 +358,7 @@ def share_difference(data: dict[str, dict], base: str, treatment: str) -> str | 
     if not seeds or not any(data[base]["unreachable"][s] > 0 for s in seeds):
         return None  # no unreachable goal in this env
     low, high = bootstrap_interval(diff, np.random.default_rng(BOOTSTRAP_SEED))
-    paired = f"{len(seeds)} paired seed{'s' * (len(seeds) > 1)}"
+    paired = _paired_seeds(len(seeds))
     if len(seeds) < MIN_VERDICT_SEEDS:  # as the verdicts: no claim below three seeds
         said = "no verdict yet"
     else:
@@ -891,9 +895,8 @@ def _measured_where(rows: Sequence[dict[str, str]]) -> str:
     text = f"measured on {', '.join(cpus)}"
     others = [float(row["other_running"]) for row in rows if row.get("other_running")]
     if others:
-        spread = (
-            f"{min(others):.1f}" if f"{min(others):.1f}" == f"{max(others):.1f}" else f"{min(others):.1f} to {max(others):.1f}"
-        )
+        low, high = f"{min(others):.1f}", f"{max(others):.1f}"
+        spread = low if low == high else f"{low} to {high}"
         recorded = f"{len(others)} of {len(rows)} rows; the rest did not record it" if len(others) < len(rows) else "every row"
         text += f"; other processes running beside a pair, on average: {spread} ({recorded})"
         if max(others) >= 0.5:
