@@ -22,7 +22,6 @@ import argparse
 import csv
 import json
 import os
-import platform
 import shlex
 import subprocess
 import sys
@@ -34,6 +33,7 @@ from typing import IO, Any
 from sb3_vds import __version__
 from sb3_vds.her.presets import ALGORITHMS, CURRICULA, ENSEMBLE_PRESETS
 from sb3_vds.tools.arguments import positive_int
+from sb3_vds.tools.experiment import cpu_model
 from sb3_vds.tools.run_dir import RunDirectory, atomic_write, rename_counters
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -122,19 +122,6 @@ def measure(
                             + (["--vds-args", shlex.quote(" ".join(vds_args))] if vds_args else [])
                             + (["--repeats", str(repeats)] if repeats > 1 else [])),
     }  # fmt: skip
-
-
-def cpu_model() -> str:
-    """The CPU's model name (``/proc/cpuinfo``; else what :func:`platform.processor` says), for the cost rows: timings
-    compare only on one CPU."""
-    try:
-        with open("/proc/cpuinfo") as file:
-            for line in file:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
 
 
 def running_processes() -> int | None:

@@ -579,6 +579,14 @@ def finished_versions(summaries: Sequence[dict]) -> str:
     return ", ".join(f"{version} for {count}" for version, count in sorted(counts.items()))
 
 
+def finished_cpus(summaries: Sequence[dict]) -> str:
+    """How many of the runs finished on which CPU model (recorded from sb3_vds 0.6.0 on)."""
+    counts: dict[str, int] = defaultdict(int)
+    for summary in summaries:
+        counts[summary.get("cpu", "not recorded")] += 1
+    return ", ".join(f"{cpu} for {count}" for cpu, count in sorted(counts.items()))
+
+
 def seed_range(seeds: Iterable[int]) -> str:
     """Seeds as ranges: ``s0-4``, ``s10-14``, ``s0, s2``."""
     ordered = sorted(set(seeds))
@@ -741,7 +749,8 @@ def grid_section(grid: str, tables: Tables | None = None) -> list[str]:
     lines += [
         f"Time of the finished runs: {hours:.1f} CPU-hours of training and {eval_hours:.1f} of evaluation "
         "(counted as in the time table at the top; runs shared with other grids count in each). "
-        f"sb3_vds version at the end of each run: {finished_versions(summaries)}.",
+        f"sb3_vds version at the end of each run: {finished_versions(summaries)}. "
+        f"CPU at the end of each run: {finished_cpus(summaries)}.",
         "",
     ]
     return lines
@@ -1098,8 +1107,9 @@ def main() -> int:
         "there means ahead on every seed; with 5 seeds the interval is narrower than that range.",
         f"A mean difference under {MIN_EFFECT} is never called ahead: it is within one seed's evaluation noise.",
         "",
-        f"- Hardware: {os.cpu_count()} CPU cores ({platform.processor() or platform.machine()}), no GPU; "
-        "two runs at a time, one torch thread each.",
+        f"- Hardware: {os.cpu_count()} CPU cores, no GPU; two runs at a time, one torch thread each. The CPU model "
+        "varies between sessions: each grid's section says which CPU its runs finished on (recorded from sb3_vds "
+        "0.6.0 on), and the cost table which CPU measured each row. Wall-clock figures compare only on one CPU.",
         f"- Versions where this report was generated: Python {platform.python_version()}, {versions()}. Each "
         "section says which sb3_vds its runs finished with.",
         "- Runner: `python -m benchmarks.run_grid --grid <grid>` (resumable); report: `python -m benchmarks.report`.",

@@ -616,6 +616,8 @@ def test_report_describes_every_grid_from_data_without_versions_or_commits():
         "Runs: MazeB-v0 s0, s1 (100k steps, 100 evaluation episodes every 5k); MazeC-v0 s0 (50k steps, 100 evaluation "
         "episodes every 5k). Methods: `ddpg+her`."
     )
+    # Which CPU finished the runs, counted; summaries from before sb3_vds 0.6.0 did not record one.
+    assert report.finished_cpus([{"cpu": "AMD EPYC"}, {}, {"cpu": "AMD EPYC"}]) == "AMD EPYC for 2, not recorded for 1"
     # What a version's training lacked is said where a grid has runs that finished with it.
     paragraph = report.description_lines("curricula-mazes", [{"sb3_vds_version": "0.4.1"}, {"sb3_vds_version": "0.5.2"}])[0]
     assert (

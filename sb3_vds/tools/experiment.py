@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import os
 import pickle
+import platform
 from dataclasses import dataclass
 from typing import Any
 
@@ -232,6 +233,19 @@ def restore_run(
     return parts
 
 
+def cpu_model() -> str:
+    """The CPU's model name (``/proc/cpuinfo``; else what :func:`platform.processor` says): wall-clock figures
+    compare only on one CPU model, so summaries and cost rows record it."""
+    try:
+        with open("/proc/cpuinfo") as file:
+            for line in file:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
 def summarize_run(
     run_dir: RunDirectory,
     method: Method,
@@ -255,6 +269,8 @@ def summarize_run(
         "counters_since_timesteps": parts.counters_since,
         # The version that finished the run; a resumed run's earlier parts may have used others.
         "sb3_vds_version": version,
+        # Likewise the CPU that finished it: wall-clock figures compare only on one CPU model.
+        "cpu": cpu_model(),
     }
     if env.has_attr("is_reachable") and env.chosen_goals:
         # Mazes: the share of training goals the curriculum chose that cannot be reached (MazeC's centre).

@@ -96,6 +96,7 @@ RENAMED_SUMMARY_KEYS = {**RENAMED_COUNTERS, "infeasible_goal_share": "unreachabl
 OPTIONAL_SUMMARY_FIELDS: dict[str, type | tuple[type, ...]] = {
     "counters_since_timesteps": int,
     "sb3_vds_version": str,
+    "cpu": str,
     "unreachable_goal_share": (int, float),
     "command": str,
     "note": str,
