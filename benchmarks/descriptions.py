@@ -147,9 +147,9 @@ DESCRIPTIONS: dict[str, GridDescription] = {
         "The paper's FetchPush comparison, to the budget where DDPG+HER passes 0.9: HER against VDS with the "
         "authors' maze-sized ensemble.",
         conditions=(
-            "The authors' Fetch ensemble (1000 transitions per member, 100 updates per 40-update cycle) took 6.4x "
-            "its HER twin's wall-clock in `benchmarks.cost`, about 11 h a run at this budget: it runs to a shorter "
-            "budget in authors-fetch-ensemble-fetchpush, and the maze-sized ensemble (1.6x) runs here.",
+            "The authors' Fetch ensemble (1000 transitions per member, 100 updates per 40-update cycle) costs too "
+            "much wall-clock for a run at this budget here (authors-fetch-ensemble-fetchpush gives its cost): it "
+            "runs to a shorter budget there, and the maze-sized ensemble runs here.",
         ),
     ),
     "authors-fetch-ensemble-fetchpush": GridDescription(

@@ -268,9 +268,8 @@ GRIDS.update(
 #: FetchPush's budget for the paper's comparison: where DDPG+HER passes 0.9 (curricula-fetchpush).
 FETCHPUSH_STEPS = 700_000
 #: The budget of VDS with the authors' Fetch ensemble on FetchPush: the longest one session of this machine finishes.
-#: Its ensemble does 100 updates of 3 x 1000 transitions per 40-update cycle; its run took 6.4x its HER twin's
-#: wall-clock in ``benchmarks.cost`` (10k steps), about 11 h for 700k at two runs at a time, and a session's
-#: processes end within 3 h, checkpoints with them.
+#: Its ensemble does 100 updates of 3 x 1000 transitions per 40-update cycle: ``benchmarks.cost`` (10k steps,
+#: cost.csv) put a 700k run at about 11 h at two runs at a time, and a session's processes end within 3 h.
 AUTHORS_FETCH_STEPS = 150_000
 
 
@@ -287,7 +286,7 @@ def _fetchpush_twins(timesteps: int, preset: str) -> list[Run]:
 GRIDS.update(
     {
         # The paper's FetchPush comparison: HER against VDS with the authors' maze-sized ensemble (3 x 256, 256 per
-        # member, one update per policy update; 1.6x HER's wall-clock), to the budget where HER passes 0.9. About
+        # member, one update per policy update; its cost is in cost.csv), to the budget where HER passes 0.9. About
         # 2.7 h a VDS run at two runs at a time: run the HER runs two at a time (--match '*/ddpg+her/*') and the VDS
         # runs with --jobs 1, where the ensemble's worker takes the second core.
         "authors-fetchpush": _fetchpush_twins(FETCHPUSH_STEPS, "authors-maze"),

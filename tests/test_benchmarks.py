@@ -7,6 +7,7 @@ import shutil
 import subprocess
 import sys
 import time
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -616,6 +617,26 @@ def test_report_describes_every_grid_from_data_without_versions_or_commits():
         "Runs: MazeB-v0 s0, s1 (100k steps, 100 evaluation episodes every 5k); MazeC-v0 s0 (50k steps, 100 evaluation "
         "episodes every 5k). Methods: `ddpg+her`."
     )
+    # A grid's VDS runs cite the newest cost row of their env, preset and series; a row of another series, vec env
+    # or with further ensemble options does not stand for them.
+    row = {"sb3_vds": "0.6.0", "curriculum": "vds", "algo": "ddpg", "env": "MazeB-v0", "vec_env": "dummy",
+           "timesteps": "10000", "ensemble_preset": "authors-maze", "ratio": "1.7", "ratio_range": "", "cpu": "AMD EPYC",
+           "command": "python -m benchmarks.cost"}  # fmt: skip
+    rows = [
+        {**row, "ratio": "1.5"},
+        row,
+        {**row, "sb3_vds": "0.5.6", "ratio": "9"},
+        {**row, "vec_env": "subproc", "ratio": "9"},
+        {**row, "ratio": "9", "command": "python -m benchmarks.cost --vds-args '--ensemble-size 5'"},
+    ]
+    runs = [Run("MazeB-v0", curriculum="vds", ensemble_preset="authors-maze", series="0.6"), Run("MazeB-v0")]
+    assert report.cost_sentences(runs, rows) == [
+        "Cost measured side by side by `benchmarks.cost` (the cost section has the rows): VDS with the `authors-maze` "
+        "ensemble 1.7x HER's wall-clock on MazeB-v0 (10k steps, sb3_vds 0.6.0, AMD EPYC)."
+    ]
+    earlier = report.cost_sentences([Run("MazeB-v0", curriculum="vds", ensemble_preset="authors-maze")], rows)
+    assert len(earlier) == 1 and "9x HER's wall-clock on MazeB-v0 (10k steps, sb3_vds 0.5.6, AMD EPYC)" in earlier[0]
+    assert report.cost_sentences([replace(runs[0], config="original-her")], rows) == []
     # Which CPU finished the runs, counted; summaries from before sb3_vds 0.6.0 did not record one.
     assert report.finished_cpus([{"cpu": "AMD EPYC"}, {}, {"cpu": "AMD EPYC"}]) == "AMD EPYC for 2, not recorded for 1"
     # What a version's training lacked is said where a grid has runs that finished with it.
