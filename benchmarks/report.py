@@ -571,20 +571,22 @@ def unfinished(runs: Sequence[Run]) -> str | None:
     return "- Not finished yet: " + "; ".join(f"{method} {', '.join(seeds)}" for method, seeds in by_method.items()) + "."
 
 
-def finished_versions(summaries: Sequence[dict]) -> str:
-    """How many of the runs finished with which sb3_vds (recorded from 0.3.1 on)."""
+def _counted(summaries: Sequence[dict], key: str, missing: str) -> str:
+    """How many of the summaries have which value of ``key`` (``missing`` where they lack it)."""
     counts: dict[str, int] = defaultdict(int)
     for summary in summaries:
-        counts[summary.get("sb3_vds_version", "not recorded (before 0.3.1)")] += 1
-    return ", ".join(f"{version} for {count}" for version, count in sorted(counts.items()))
+        counts[summary.get(key, missing)] += 1
+    return ", ".join(f"{value} for {count}" for value, count in sorted(counts.items()))
+
+
+def finished_versions(summaries: Sequence[dict]) -> str:
+    """How many of the runs finished with which sb3_vds (recorded from 0.3.1 on)."""
+    return _counted(summaries, "sb3_vds_version", "not recorded (before 0.3.1)")
 
 
 def finished_cpus(summaries: Sequence[dict]) -> str:
     """How many of the runs finished on which CPU model (recorded from sb3_vds 0.6.0 on)."""
-    counts: dict[str, int] = defaultdict(int)
-    for summary in summaries:
-        counts[summary.get("cpu", "not recorded")] += 1
-    return ", ".join(f"{cpu} for {count}" for cpu, count in sorted(counts.items()))
+    return _counted(summaries, "cpu", "not recorded")
 
 
 def seed_range(seeds: Iterable[int]) -> str:
