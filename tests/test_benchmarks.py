@@ -110,8 +110,11 @@ def test_runner_runs_resumes_and_collects(tmp_path):
     assert short["wall_seconds"] == float(before[1]["wall_seconds"]) < summary["wall_seconds"]
 
 
-def test_runner_on_a_local_ray_instance(tmp_path):
+def test_runner_on_a_local_ray_instance(tmp_path, monkeypatch):
     pytest.importorskip("ray")
+    # Ray runs its workers at nice 15, where beside the suite's other tests (and any other work on the machine) the
+    # task's training would wait for minutes; the raylet it starts reads the niceness from its environment.
+    monkeypatch.setenv("RAY_worker_niceness", "0")
     runs_dir, worker_results = str(tmp_path / "runs"), str(tmp_path / "worker_results")
     results_dir = str(tmp_path / "results")
     run = _tiny_runs()[1]
