@@ -394,6 +394,28 @@ def baseline_choice(incumbent: str, challenger: str, users: str, compared: Verdi
     )
 
 
+def _is_twin(base: str, treatment: str, methods: Sequence[str]) -> bool:
+    """Whether ``treatment`` is the curriculum twin of the HER method ``base`` among a grid's ``methods``: it
+    differs only in its curriculum, and in options of its own (``[ensemble-size=5]``) only where no other method
+    of that curriculum beside ``base`` competes for the name (parking's OMEGA with its cutoff, not an ablation's
+    variants)."""
+    if her_twin(treatment) != base:
+        return False
+    spec = parse_method(treatment)
+    if not spec.ensemble and not spec.mega:
+        return True
+    return not [
+        method
+        for method in methods
+        if method != treatment and her_twin(method) == base and parse_method(method).curriculum == spec.curriculum
+    ]
+
+
+def _versus(base: str, treatment: str) -> str:
+    """``ddpg+her vs +vds``; a treatment whose name does not extend its twin's in full."""
+    return f"{base} vs +{treatment[len(base) + 1 :]}" if treatment.startswith(f"{base}+") else f"{base} vs {treatment}"
+
+
 def curriculum_twins(
     grids: dict[str, list[Run]] = GRIDS, order: Sequence[str] = DEFAULT_ORDER, results_dir: str = RESULTS_DIR
 ) -> list[tuple[str, str, str, str]]:
@@ -401,17 +423,18 @@ def curriculum_twins(
     runs: grids whose runs of the two are the same runs, or a part of another's (an ablation's 3 MazeB seeds of
     ``main-mazes``' 5; a shorter budget of the same runs), count once, from the grid with the most finished runs,
     then the most runs (the first of ``order`` on a tie); grids with other runs (other seeds) each get their
-    own row. Returns ``(env, base, treatment, grid)``."""
+    own row. A twin shares its HER method's configuration (``[original-her]`` in both) and may name an ensemble
+    preset (``[authors-maze-ensemble]``); an ablation's variants (:func:`_is_twin`) are compared in their grid's
+    section only. Returns ``(env, base, treatment, grid)``."""
     found: list[tuple[tuple[str, str, str], frozenset[str], tuple[int, int], str]] = []
     for grid in order:
         runs = grids[grid]
         for env in dict.fromkeys(run.env for run in runs):
             methods = list(dict.fromkeys(run.method for run in runs if run.env == env))
-            # default_pairs' variant-free pairs are the twins; a variant is compared in its grid's own section.
             pairs = [
                 (base, treatment)
                 for base, treatment in default_pairs(methods)
-                if base in methods and treatment in (f"{base}+{name}" for name in CURRICULA if name != "uniform")
+                if base in methods and _is_twin(base, treatment, methods)
             ]
             for base, treatment in pairs:
                 twins = [run for run in runs if run.env == env and run.method in (base, treatment)]
@@ -455,7 +478,7 @@ def verdicts_section(
         "|---|---|---|---|---|---|---|---|---|",
     ]
     for env, base, treatment, grid in curriculum_twins(grids, order, results_dir):
-        versus = f"{base} vs +{treatment[len(base) + 1 :]}"
+        versus = _versus(base, treatment)
         runs = [run for run in grids[grid] if run.env == env and run.method in (base, treatment)]
         if grid not in tables:
             tables[grid] = env_tables(grids[grid], results_dir)

@@ -433,13 +433,25 @@ def test_report_verdicts_take_each_curriculum_twin_once_from_its_largest_grid(tm
         + [Run("MazeA-v0", curriculum="mega", seed=seed, timesteps=200) for seed in range(5)]
         + pair("MazeB-v0", range(2), algo="sac"),
         "vds-only": [Run("MazeC-v0", curriculum="vds", timesteps=200)],  # no HER twin: no comparison
+        # Twins in another configuration, with an ensemble preset, and a curriculum with an option of its own that
+        # no other OMEGA competes with (as parking's cutoff).
+        "regime": [
+            Run("MazeC-v0", curriculum=curriculum, config="original-her", ensemble_preset=preset, timesteps=200, mega=mega)
+            for curriculum, preset, mega in (
+                ("uniform", "default", ()),
+                ("vds", "authors-maze", ()),
+                ("omega", "default", (("step_reward", -0.5),)),
+            )
+        ],
     }
-    order = ("small", "large", "vds-only")
-    # Nothing finished yet: each twin from the later of the grids that define it.
+    order = ("small", "large", "vds-only", "regime")
+    # Nothing finished yet: each twin from the later of the grids that define it; the ablation's variant in none.
     assert curriculum_twins(grids, order, str(tmp_path)) == [
         ("MazeA-v0", "ddpg+her", "ddpg+her+vds", "large"),
         ("MazeA-v0", "ddpg+her", "ddpg+her+mega", "large"),
         ("MazeB-v0", "sac+her", "sac+her+vds", "large"),
+        ("MazeC-v0", "ddpg+her[original-her]", "ddpg+her+omega[original-her,step-reward=-0.5]", "regime"),
+        ("MazeC-v0", "ddpg+her[original-her]", "ddpg+her+vds[original-her,authors-maze-ensemble]", "regime"),
     ]
     for run in grids["large"][-4:]:  # the SAC pair's 2 seeds, HER at 10 min a run, VDS at 12
         _fake_result(
@@ -451,6 +463,11 @@ def test_report_verdicts_take_each_curriculum_twin_once_from_its_largest_grid(tm
         "| MazeA-v0 | ddpg+her vs +mega | large | 0 | | | | pending (0 of 10 runs finished) | |",
         "| MazeB-v0 | sac+her vs +vds | large | 2 | 0.50 | 0.50 | +0.000 [+0.000, +0.000] "
         "| **2 paired seeds: no verdict** (the grid defines 2; a verdict needs 3) | 1.20x |",
+        # A treatment whose name does not extend its twin's is named in full.
+        "| MazeC-v0 | ddpg+her[original-her] vs ddpg+her+omega[original-her,step-reward=-0.5] | regime | 0 | | | | "
+        "pending (0 of 2 runs finished) | |",
+        "| MazeC-v0 | ddpg+her[original-her] vs ddpg+her+vds[original-her,authors-maze-ensemble] | regime | 0 | | | | "
+        "pending (0 of 2 runs finished) | |",
     ]
     # Tables the caller read already (as main() passes them to every section) give the same rows.
     tables = {"large": env_tables(grids["large"], str(tmp_path))}
