@@ -742,17 +742,18 @@ def description_lines(
     return [" ".join(sentences), ""]
 
 
-def grid_section(grid: str, tables: Tables | None = None) -> list[str]:
+def grid_section(grid: str, tables: Tables | None = None, cost_rows: Sequence[dict[str, str]] | None = None) -> list[str]:
     """The grid's section: a table, a plot and the verdicts per env.
 
     :param tables: the grid's :func:`env_tables`, where the caller has read them already; read here otherwise
+    :param cost_rows: ``cost.csv``'s rows, likewise
     """
     runs = GRIDS[grid]
     finished = [run for run in runs if is_finished(run)]
     tables = tables if tables is not None else (env_tables(runs) if finished else {})
     # method_table read every finished run's summary already (env_tables): no second read of the files.
     summaries = [summary for _, data in tables.values() for d in data.values() for summary in d["summaries"]]
-    lines = [f"## {grid}", "", *description_lines(grid, summaries)]
+    lines = [f"## {grid}", "", *description_lines(grid, summaries, cost_rows=cost_rows)]
     if not finished:
         return [*lines, f"No finished run yet ({len(runs)} defined): `python -m benchmarks.run_grid --grid {grid}`.", ""]
     lines.append(f"{len(finished)} of {len(runs)} runs finished. Command: `python -m benchmarks.run_grid --grid {grid}`; "
@@ -986,8 +987,9 @@ def _measured_where(rows: Sequence[dict[str, str]]) -> str:
     return text
 
 
-def cost_section() -> list[str]:
-    rows = read_result_rows("cost.csv")
+def cost_section(rows: Sequence[dict[str, str]] | None = None) -> list[str]:
+    """The cost tables, from ``cost.csv``'s ``rows`` (read when None)."""
+    rows = read_result_rows("cost.csv") if rows is None else rows
     if not rows:
         return []
     # The newest version measured (a release that changed nothing the cost depends on is not re-measured).
@@ -1210,12 +1212,13 @@ def main() -> int:
     tables = {grid: env_tables(GRIDS[grid]) for grid in DEFAULT_ORDER}
     lines += verdicts_section(tables=tables)
     lines += time_section()
-    lines += cost_section()
+    cost_rows = read_result_rows("cost.csv")
+    lines += cost_section(cost_rows)
     lines += candidates_section()
     lines += fault_injection_section()
     lines += memory_section()
     for grid in DEFAULT_ORDER:
-        lines += grid_section(grid, tables[grid])
+        lines += grid_section(grid, tables[grid], cost_rows)
     lines += other_runs_section()
     with open(os.path.join(HERE, "RESULTS.md"), "w") as file:
         file.write("\n".join(lines).rstrip() + "\n")
