@@ -210,6 +210,7 @@ def execute(
     deadline: float | None = None,
     stop_at: float | None = None,
     torch_threads: int = 1,
+    checkout: str = ROOT,
 ) -> str:
     """Train one run to its budget (resuming if it was interrupted) and publish its results.
 
@@ -219,6 +220,8 @@ def execute(
         call resumes it from its last checkpoint); after it, the run is not started
     :param torch_threads: torch's threads in the training process (see :func:`run_command`); a run resumed
         from a checkpoint keeps the threads it was trained with (:func:`kept_threads`)
+    :param checkout: the sb3_vds checkout whose ``sb3_vds.train`` trains it (default this one): a grid keeps the
+        code version it started with (a worktree pinned at its commit) while this runner estimates and publishes
     :return: a one-line status
     """
     if is_finished(run, results_dir):
@@ -243,20 +246,26 @@ def execute(
     try:
         if is_finished(run, results_dir):  # finished by that other runner while this one waited
             return f"done already: {run.key}"
-        return _train_and_publish(run, log_dir, runs_dir, results_dir, stop_at, torch_threads)
+        return _train_and_publish(run, log_dir, runs_dir, results_dir, stop_at, torch_threads, checkout)
     finally:
         release_lock(log_dir)
 
 
 def _train_and_publish(
-    run: Run, log_dir: str, runs_dir: str, results_dir: str, stop_at: float | None = None, torch_threads: int = 1
+    run: Run,
+    log_dir: str,
+    runs_dir: str,
+    results_dir: str,
+    stop_at: float | None = None,
+    torch_threads: int = 1,
+    checkout: str = ROOT,
 ) -> str:
     command = run_command(run, runs_dir, torch_threads)
     threads = str(torch_threads)
-    env = {**os.environ, "OMP_NUM_THREADS": threads, "MKL_NUM_THREADS": threads, "PYTHONPATH": ROOT}
+    env = {**os.environ, "OMP_NUM_THREADS": threads, "MKL_NUM_THREADS": threads, "PYTHONPATH": checkout}
     start = time.time()
     with open(os.path.join(log_dir, "train.log"), "a") as log:
-        process = subprocess.Popen(command, cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT)
+        process = subprocess.Popen(command, cwd=checkout, env=env, stdout=log, stderr=subprocess.STDOUT)
         try:
             returncode = process.wait(timeout=None if stop_at is None else max(0.0, stop_at - time.time()))
         except subprocess.TimeoutExpired:
@@ -432,8 +441,17 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="torch threads per training process (default 1; give one run the whole machine with --jobs 1 "
         "--torch-threads 2, e.g. a run that does not fit a time-limited session at one thread)",
     )
+    parser.add_argument(
+        "--train-checkout",
+        default=ROOT,
+        metavar="DIR",
+        help="train with the sb3_vds of this checkout (a worktree pinned at the commit a grid started with), while "
+        "this runner estimates, publishes and collects (default: this checkout)",
+    )
     parser.add_argument("--match", default="*", help="only the runs whose key (<env>/<method>/s<seed>) matches this glob")
     args = parser.parse_args(argv)
+    if not os.path.isfile(os.path.join(args.train_checkout, "sb3_vds", "train.py")):
+        parser.error(f"--train-checkout {args.train_checkout}: no sb3_vds/train.py there; give an sb3_vds checkout")
     cores = os.cpu_count() or 1
     if args.torch_threads > 1 and not args.ray_address and args.jobs * args.torch_threads > cores:
         parser.error(
@@ -462,7 +480,13 @@ def main(argv: Sequence[str] | None = None) -> int:
             now = time.time()
             deadline = None if args.time_budget is None else now + 60 * args.time_budget
             stop_at = None if args.stop_after is None else now + 60 * args.stop_after
-            executor = functools.partial(execute, deadline=deadline, stop_at=stop_at, torch_threads=args.torch_threads)
+            executor = functools.partial(
+                execute,
+                deadline=deadline,
+                stop_at=stop_at,
+                torch_threads=args.torch_threads,
+                checkout=os.path.abspath(args.train_checkout),
+            )
             run_local(todo, args.jobs, executor)
     for grid in grids:
         print("wrote", collect(grid, GRIDS[grid]))

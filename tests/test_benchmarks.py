@@ -110,6 +110,24 @@ def test_runner_runs_resumes_and_collects(tmp_path):
     assert short["wall_seconds"] == float(before[1]["wall_seconds"]) < summary["wall_seconds"]
 
 
+def test_runner_trains_with_the_checkout_it_is_given(tmp_path):
+    # A grid keeps the code it started with: the training process is that checkout's sb3_vds.train.
+    checkout = tmp_path / "pinned"
+    (checkout / "sb3_vds").mkdir(parents=True)
+    (checkout / "sb3_vds" / "__init__.py").write_text("")
+    (checkout / "sb3_vds" / "train.py").write_text(
+        "import os, sys\nopen(os.path.join(os.path.dirname(__file__), 'ran'), 'w').write(' '.join(sys.argv[1:]))\n"
+        "sys.exit(3)\n"
+    )
+    run = _tiny_runs()[0]
+    status = run_grid.execute(run, str(tmp_path / "runs"), str(tmp_path / "results"), checkout=str(checkout))
+    assert (checkout / "sb3_vds" / "ran").read_text().startswith(f"--env {run.env}")
+    assert status.startswith("FAILED (3)") and not run_grid.is_finished(run, str(tmp_path / "results"))
+    # A directory without sb3_vds.train is refused before anything runs (--list would only print).
+    with pytest.raises(SystemExit):
+        run_grid.main(["--grid", "main-mazes", "--train-checkout", str(tmp_path), "--list"])
+
+
 def test_runner_on_a_local_ray_instance(tmp_path, monkeypatch):
     pytest.importorskip("ray")
     # Ray runs its workers at nice 15, where beside the suite's other tests (and any other work on the machine) the
