@@ -384,3 +384,32 @@ def test_a_resume_compares_the_method_not_the_spelling() -> None:
     # Settings a uniform run has no place for are refused, whatever their value.
     with pytest.raises(train.UsageError, match=r"--ensemble-size 3 differs from the checkpoint"):
         resumed(recorded("--curriculum", "uniform"), "--ensemble-size", "3")
+
+
+def test_a_permission_denied_write_of_the_run_directory_is_a_write_error(tmp_path: Any, capfd: Any, monkeypatch: Any) -> None:
+    import errno
+
+    from sb3_vds.tools import run_dir
+    from sb3_vds.tools.train import _is_write_error
+
+    real_atomic_write = run_dir.atomic_write
+
+    def refused(path: str, *args: Any, **kwargs: Any) -> None:
+        if os.path.basename(path) == "evaluations.csv":
+            raise OSError(errno.EACCES, "Permission denied", f"{path}.tmp")  # Python makes it a PermissionError
+        real_atomic_write(path, *args, **kwargs)
+
+    monkeypatch.setattr(run_dir, "atomic_write", refused)
+    log_dir = str(tmp_path / "run")
+    with pytest.raises(SystemExit) as stopped:
+        train.main([*BASE, "--log-dir", log_dir])
+    err = capfd.readouterr().err.strip().splitlines()
+    # Exit status 1 and the one line of a refused write, as for a full disk or a read-only directory.
+    assert stopped.value.code == 1, err
+    assert err[-1].startswith(
+        f"python -m sb3_vds.train: error: cannot write {log_dir}/evaluations.csv.tmp: Permission denied"
+    ), err
+    assert err[-1].endswith("make the directory writable or pass another --log-dir; nothing partial was left behind.")
+    # A permission error outside the run directory (a module, an env's data file) stays a usage error.
+    assert not _is_write_error(PermissionError(errno.EACCES, "Permission denied", "/etc/data.xml"), log_dir)
+    assert _is_write_error(OSError(errno.ENOSPC, "No space left on device", "/elsewhere"), log_dir)

@@ -706,6 +706,32 @@ def test_callback_keeps_the_curriculums_candidates_unless_given():
     assert env.n_candidates == TINY_VDS["n_candidates"] and env.default_n_candidates == 8
 
 
+def test_a_save_that_fails_midway_leaves_the_saved_model_as_it_was(tmp_path, monkeypatch):
+    import errno
+    import zipfile
+
+    model = DDPG(env=make_curriculum(), seed=0, replay_buffer_class=HerReplayBuffer, **tiny())
+    callback = VDSCallback(**TINY_VDS)
+    model.learn(200, callback=callback)
+    model.save(tmp_path / "model")
+    before = (tmp_path / "model.zip").read_bytes()
+    real_writestr = zipfile.ZipFile.writestr
+
+    def full_disk(archive, name, data, *args, **kwargs):
+        if name == callback.STATE_ENTRY:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return real_writestr(archive, name, data, *args, **kwargs)
+
+    monkeypatch.setattr(zipfile.ZipFile, "writestr", full_disk)
+    with pytest.raises(OSError, match=r"model\.zip\.tmp"):
+        callback.save(tmp_path / "model")
+    # The model's zip is the one model.save wrote, byte for byte, and no temporary file is left.
+    assert (tmp_path / "model.zip").read_bytes() == before and sorted(p.name for p in tmp_path.iterdir()) == ["model.zip"]
+    monkeypatch.undo()
+    callback.save(tmp_path / "model")
+    assert VDSCallback.load(tmp_path / "model").n_candidates == TINY_VDS["n_candidates"]
+
+
 def test_load_overrides_win_over_the_saved_settings(tmp_path):
     env = make_curriculum()
     model = DDPG(env=env, seed=0, replay_buffer_class=HerReplayBuffer, **tiny())

@@ -15,7 +15,7 @@ import io
 import os
 import warnings
 import zipfile
-from typing import Any, ClassVar
+from typing import IO, Any, ClassVar
 
 import numpy as np
 import torch as th
@@ -23,6 +23,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
+from sb3_vds.common.atomic_files import atomic_write
 from sb3_vds.common.rollouts import rollout_ends, wait_for_first_episode
 from sb3_vds.common.sb3_internals import check_sb3_version, last_observations, vec_normalize_env
 from sb3_vds.curricula.base import Curriculum
@@ -253,10 +254,15 @@ class CurriculumCallback(BaseCallback):
         th.save(self.get_state(), buffer)
         with zipfile.ZipFile(path) as archive:
             entries = {name: archive.read(name) for name in archive.namelist() if name != self.STATE_ENTRY}
-        with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED) as archive:
-            for name, data in entries.items():
-                archive.writestr(name, data)
-            archive.writestr(self.STATE_ENTRY, buffer.getvalue())
+
+        def write(file: IO[bytes]) -> None:
+            with zipfile.ZipFile(file, "w", compression=zipfile.ZIP_DEFLATED) as archive:
+                for name, data in entries.items():
+                    archive.writestr(name, data)
+                archive.writestr(self.STATE_ENTRY, buffer.getvalue())
+
+        # A new zip beside the old, renamed over it: a kill or a full disk mid-write leaves the model as saved.
+        atomic_write(path, write, binary=True)
 
     @classmethod
     def _read_state(cls, path: str) -> dict[str, Any]:

@@ -33,6 +33,8 @@ import shutil
 from collections.abc import Callable, Iterable, Mapping
 from typing import IO, Any
 
+from sb3_vds.common.atomic_files import atomic_write, fsync_dir, fsync_file
+
 EVALUATIONS_FILE = "evaluations.csv"
 PROGRESS_FILE = "progress.csv"
 SUMMARY_FILE = "summary.json"
@@ -104,47 +106,6 @@ OPTIONAL_SUMMARY_FIELDS: dict[str, type | tuple[type, ...]] = {
 }
 
 
-def fsync_dir(path: str) -> None:
-    """Make a rename inside directory ``path`` durable."""
-    fd = os.open(path or ".", os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
-def atomic_write(path: str, write: Callable[[IO[Any]], None], binary: bool = False) -> None:
-    """Write ``path`` through ``write(file)`` into a temporary file, fsync it and rename it over ``path``.
-
-    :param path: the file to (re)write
-    :param write: writes the whole content to the open file it is given
-    :param binary: open the temporary file in binary mode
-    """
-    tmp = f"{path}.tmp"
-    try:
-        with open_new(tmp, binary) as file:
-            write(file)
-            file.flush()
-            os.fsync(file.fileno())
-        os.replace(tmp, path)
-    except BaseException as error:
-        _remove_quietly(tmp)  # a full disk, or a second Ctrl-C: the old version stays, nothing half-written
-        if isinstance(error, OSError) and error.filename is None:  # raised by a write inside ``write``
-            raise OSError(error.errno, error.strerror, tmp) from error
-        raise
-    fsync_dir(os.path.dirname(path))
-
-
-def open_new(path: str, binary: bool = False) -> IO[Any]:
-    """Open a new file at ``path`` for writing; whatever was there (a stale file, a planted link) is removed first,
-    and the file is created exclusively, never through a link."""
-    if os.path.lexists(path):
-        os.unlink(path)  # removes a link itself, never its target
-    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_CLOEXEC", 0)
-    fd = os.open(path, flags, 0o644)
-    return os.fdopen(fd, "wb") if binary else os.fdopen(fd, "w", newline="")
-
-
 def make_fresh_dir(path: str) -> None:
     """Create the empty directory ``path``, removing what was there (a link is removed, never followed)."""
     if os.path.islink(path) or os.path.isfile(path):
@@ -152,14 +113,6 @@ def make_fresh_dir(path: str) -> None:
     elif os.path.isdir(path):
         shutil.rmtree(path)
     os.mkdir(path)
-
-
-def _remove_quietly(path: str) -> None:
-    try:
-        if os.path.lexists(path):
-            os.unlink(path)
-    except OSError:
-        pass
 
 
 def file_digest(path: str) -> str:
@@ -300,12 +253,6 @@ def check_checkpoint_meta(meta: Any, path: str) -> dict[str, Any]:
     return meta
 
 
-def fsync_file(path: str) -> None:
-    """Flush a file written by other code (SB3's ``save``) to disk."""
-    with open(path, "rb") as file:
-        os.fsync(file.fileno())
-
-
 def check_summary(summary: Any, path: str) -> dict[str, Any]:
     """Validate a summary against :data:`SUMMARY_FIELDS`; raise a ValueError naming the file and the key.
 
@@ -427,7 +374,7 @@ class RunDirectory:
                 f"{', '.join(foreign)}: not written by sb3_vds, in the run's checkpoint directory, which --overwrite "
                 "replaces: move it out of the run directory first."
             )
-        names = [*RUN_FILES, FINAL_MODEL_TMP_FILE, *(f"{name}.tmp" for name in RUN_FILES)]
+        names = [*RUN_FILES, FINAL_MODEL_TMP_FILE, *(f"{name}.tmp" for name in (*RUN_FILES, FINAL_MODEL_TMP_FILE))]
         names += [name for name in os.listdir(self.path) if TENSORBOARD_FILE.fullmatch(name)]
         for name in names:
             if os.path.lexists(self.file(name)):

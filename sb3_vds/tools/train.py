@@ -9,6 +9,7 @@ replay buffer, curriculum state and every random stream) let ``--resume`` contin
 from __future__ import annotations
 
 import argparse
+import errno
 import importlib
 import json
 import os
@@ -307,6 +308,23 @@ def _learn(
     return summarize_run(run_dir, method, args.env, args.seed, model, parts, eval_cb, env, sb3_vds.__version__)
 
 
+def _is_write_error(error: OSError, log_dir: str | None) -> bool:
+    """Whether ``error`` is a write that a full disk, a quota or a read-only directory refused (exit status 1).
+
+    Python raises a permission error (EACCES) as a :class:`PermissionError`: it counts as a write error only for
+    a file of the run directory; elsewhere (an env's data file, a ``--gym-packages`` module) it is a usage error.
+    """
+    if error.errno not in WRITE_ERRNOS:
+        return False
+    if error.errno != errno.EACCES:
+        return True
+    if log_dir is None or error.filename is None:
+        return False
+    run_dir = os.path.abspath(log_dir)
+    path = os.path.abspath(os.fsdecode(error.filename))
+    return path == run_dir or path.startswith(run_dir + os.sep)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``python -m sb3_vds.train``: exit status 2 and one line for an error (``--debug``: traceback)."""
     parser = build_parser()
@@ -319,17 +337,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:  # outside the run's handlers (imports, a library's own prompt)
         print("interrupted before the run started: nothing was written.", file=sys.stderr, flush=True)
         return 130
-    except (ValueError, TypeError, ImportError, FileNotFoundError, NotADirectoryError, PermissionError) as error:
+    except OSError as error:
+        if args.debug:
+            traceback.print_exc()
+        if isinstance(error, CheckpointWriteError) or _is_write_error(error, args.log_dir):
+            message = str(error) if isinstance(error, CheckpointWriteError) else write_error_message(error)
+            parser.exit(1, f"{parser.prog}: error: {message}\n")
+        if isinstance(error, (FileNotFoundError, NotADirectoryError, PermissionError)):
+            parser.exit(2, f"{parser.prog}: error: {error}\n")
+        raise
+    except (ValueError, TypeError, ImportError) as error:
         if args.debug:
             traceback.print_exc()
         parser.exit(2, f"{parser.prog}: error: {error}\n")
-    except OSError as error:
-        if error.errno not in WRITE_ERRNOS and not isinstance(error, CheckpointWriteError):
-            raise
-        if args.debug:
-            traceback.print_exc()
-        message = str(error) if isinstance(error, CheckpointWriteError) else write_error_message(error)
-        parser.exit(1, f"{parser.prog}: error: {message}\n")
     if args.verbose:
         print(json.dumps(summary, indent=1))
     return 0
