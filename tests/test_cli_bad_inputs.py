@@ -413,3 +413,21 @@ def test_a_permission_denied_write_of_the_run_directory_is_a_write_error(tmp_pat
     # A permission error outside the run directory (a module, an env's data file) stays a usage error.
     assert not _is_write_error(PermissionError(errno.EACCES, "Permission denied", "/etc/data.xml"), log_dir)
     assert _is_write_error(OSError(errno.ENOSPC, "No space left on device", "/elsewhere"), log_dir)
+
+
+def test_background_updates_on_is_refused_where_the_worker_cannot_fork(tmp_path: Any, capfd: Any, monkeypatch: Any) -> None:
+    from sb3_vds.tools import options
+    from sb3_vds.tools.train import build_parser
+
+    monkeypatch.setattr(options, "can_fork", lambda: False)
+    log_dir = str(tmp_path / "run")
+    with pytest.raises(SystemExit) as stopped:
+        train.main([*BASE, "--log-dir", log_dir, "--background-updates", "on"])
+    assert stopped.value.code == 2 and not os.path.exists(log_dir)
+    assert (
+        "--background-updates on trains the ensemble in a forked worker process, which needs Linux" in capfd.readouterr().err
+    )
+    # One member is refused for a disagreement, as VDSCallback refuses it, and taken for uniform goals.
+    options.check_args(build_parser().parse_args(["--ensemble-size", "1", "--disagreement", "uniform"]))
+    with pytest.raises(options.UsageError, match="only --disagreement uniform"):
+        options.check_args(build_parser().parse_args(["--ensemble-size", "1", "--disagreement", "std"]))

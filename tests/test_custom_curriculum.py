@@ -121,3 +121,15 @@ def test_registration_refuses_what_a_method_name_cannot_spell(monkeypatch):
     assert registry.make_curriculum_callback("omega").omega
     # The class's names follow it: its state entry in the model's zip, its log prefix.
     assert _NothingCallback.STATE_ENTRY == "_nothing_curriculum.pt" and _NothingCallback.LOG_PREFIX == "_nothing"
+
+
+def test_a_curriculum_registered_without_a_callback_trains_and_resumes(tmp_path, monkeypatch):
+    from sb3_vds import train
+
+    monkeypatch.setattr(registry, "_REGISTRY", dict(registry._REGISTRY))
+    registry.register_curriculum("envgoals", None)  # the env's own goals under another name, nothing to save
+    log_dir = str(tmp_path / "run")
+    command = ["--env", "MazeA-v0", "--curriculum", "envgoals", "--eval-freq", "100", "--log-dir", log_dir, *TINY_CLI]
+    assert train.main([*command, "--timesteps", "200"]) == 0
+    assert train.main([*command, "--timesteps", "300", "--resume"]) == 0
+    assert [int(row["timesteps"]) for row in read_rows(os.path.join(log_dir, "evaluations.csv"))] == [100, 200, 300]

@@ -152,6 +152,10 @@ def test_density_heatmaps_show_what_the_selector_scores_over_the_maze():
     assert maps["log_density"][free][near] > maps["log_density"][free][far]
     np.testing.assert_allclose(maps["log_density"][free], kde.log_density(goals.astype(np.float64)))
     assert selector.cutoff.get_state() == before  # mapping records nothing
+    # Dense rewards (a step's reward -2): Q is divided by the scale before the cutoff, as select reads it.
+    selector.value_scale = 2.0
+    maps = density_maps(selector, maze, resolution=9)
+    np.testing.assert_array_equal(maps["eligible"][free], (-10.0 * distance / 2.0 >= -3.0).astype(float))
     # Uniform goals: the model's critic over the same grid.
     model = DDPG(env=maze_curriculum(), **tiny())
     q = critic_maps(model.policy, maze, resolution=9)
@@ -501,7 +505,6 @@ def test_subproc_vec_env_and_bad_settings():
         env.close()
     for kwargs, error, message in [
         ({"n_candidates": 0}, ValueError, "n_candidates must be at least 1"),
-        ({"omega": True, "n_candidates": 1000}, ValueError, "at most 999"),
         ({"bandwidth": -1.0}, ValueError, "bandwidth"),
         ({"refit_every": 1.5}, TypeError, "refit_every must be an integer"),
         ({"goal_filter": 3}, TypeError, "goal_filter must be a callable"),
@@ -513,6 +516,8 @@ def test_subproc_vec_env_and_bad_settings():
     ]:
         with pytest.raises(error, match=message):
             MEGACallback(**kwargs)
+    # N has no upper bound: OMEGA's own goal is one more candidate.
+    assert MEGACallback(omega=True, n_candidates=1000).n_candidates == 1000
 
 
 class _NoGoalSetting(gym.Env):

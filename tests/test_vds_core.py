@@ -704,6 +704,9 @@ def test_callback_keeps_the_curriculums_candidates_unless_given():
     assert env.n_candidates == env.curriculum.n_candidates == 8
     model.learn(10, callback=VDSCallback(**TINY_VDS))
     assert env.n_candidates == TINY_VDS["n_candidates"] and env.default_n_candidates == 8
+    # A callback given none takes the wrapper's own N, not the one an earlier callback chose.
+    model.learn(10, callback=VDSCallback(**{**TINY_VDS, "n_candidates": None}))
+    assert env.n_candidates == env.curriculum.n_candidates == 8
 
 
 def test_a_save_that_fails_midway_leaves_the_saved_model_as_it_was(tmp_path, monkeypatch):

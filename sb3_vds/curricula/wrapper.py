@@ -540,7 +540,7 @@ def _bad_reward_message(venv: VecEnv, got: str) -> str:
     )
 
 
-def find_curriculum(env: VecEnv | None, needed_by: str = "VDSCallback") -> VecGoalCurriculum:
+def find_curriculum(env: VecEnv | None, needed_by: str = "find_curriculum") -> VecGoalCurriculum:
     """The ``VecGoalCurriculum`` in a chain of vec-env wrappers, or a ValueError that says how to add it.
 
     :param env: the model's env

@@ -12,7 +12,7 @@ OWN_GOAL_ENV_ROUTE = (
     "give the env (or a gym wrapper around it) sample_goals(n, rng) -> goals (n, *goal_shape) and set_goal(goal) methods, "
     "or pass proposer=fn(env, n, rng) -> goals (n, *goal_shape) to VecGoalCurriculum "
     "(with SubprocVecEnv: make_vec_env(..., wrapper_class=sb3_vds.CurriculumGoalWrapper, "
-    "wrapper_kwargs=dict(proposer=fn))); see the README's section 'Your own goal env'"
+    "wrapper_kwargs=dict(proposer=fn))); see 'Your own goal env' in the guide's goal envs page (docs/guide/goal_envs.md)"
 )
 
 

@@ -167,7 +167,7 @@ class EvalCheckpointCallback(BaseCallback):
 
     def checkpoint(self) -> None:
         """Write model, replay buffer, curriculum state and random streams as the run's new checkpoint."""
-        curriculum = find_curriculum(self.model.get_env())
+        curriculum = find_curriculum(self.model.get_env(), type(self).__name__)
 
         def write_files(directory: str) -> list[str]:
             model_path = os.path.join(directory, MODEL_FILE)

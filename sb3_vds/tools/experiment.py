@@ -158,12 +158,6 @@ def curriculum_callback(method: Method) -> CurriculumCallback | None:
     return make_curriculum_callback(method.curriculum, **method.curriculum_kwargs())
 
 
-def _callback_class(method: Method) -> type[CurriculumCallback]:
-    callback = registered_curriculum(method.curriculum).callback
-    assert callback is not None, "uniform goals have no callback state"
-    return callback
-
-
 def _load(path: str, what: str, load: Any) -> Any:
     try:
         return load()
@@ -207,8 +201,9 @@ def restore_run(
         grow_replay_buffer(model.replay_buffer, buffer_size, model.num_timesteps)
         model.buffer_size = max(model.buffer_size, buffer_size)
     callback: CurriculumCallback | None = None
-    if method.curriculum != "uniform":
-        callback_class = _callback_class(method)
+    # A curriculum registered without a callback (uniform goals) has no state to load.
+    callback_class = registered_curriculum(method.curriculum).callback
+    if callback_class is not None:
         what = f"the checkpoint's {callback_class.STATE_NAME} state"
         callback = _load(model_path, what, lambda: callback_class.load(model_path, model=model))
     run_dir.trim_evaluations(int(meta["timesteps"]))

@@ -102,7 +102,7 @@ def density_maps(curriculum: MEGACurriculum, maze: Any, resolution: int = 65) ->
     candidates = observations["desired_goal"][None]
     q = curriculum.q_values({key: value[:1] for key, value in observations.items()}, candidates)
     log_density = curriculum.density.log_density(candidates.astype(np.float64))
-    eligible = (q - curriculum.value_offset >= curriculum.cutoff.cutoff).astype(np.float64)
+    eligible = (curriculum.cutoff_units(q) >= curriculum.cutoff.cutoff).astype(np.float64)
     return _as_maps(free, log_density=log_density, q=q, eligible=eligible)
 
 

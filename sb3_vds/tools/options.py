@@ -4,6 +4,7 @@ else the defaults), the checks of their values and the :class:`~sb3_vds.tools.na
 from __future__ import annotations
 
 import argparse
+import sys
 import warnings
 from typing import Any
 
@@ -11,6 +12,7 @@ from sb3_vds.curricula.mega.replay_goals import GOAL_FILTERS
 from sb3_vds.curricula.registry import curriculum_names
 from sb3_vds.curricula.vds.curriculum import DISAGREEMENT_FUNCTIONS
 from sb3_vds.curricula.vds.ensemble import ACTOR_PRECISIONS, MEMBER_INITS, NORMALIZERS, TARGET_UPDATES
+from sb3_vds.curricula.vds.worker import can_fork
 from sb3_vds.her.presets import ALGORITHMS, CONFIGS, ENSEMBLE_PRESETS, paper_n_envs
 from sb3_vds.tools.arguments import (
     CommandLineParser,
@@ -375,8 +377,16 @@ def check_args(args: argparse.Namespace) -> None:
     args.tensorboard = feature_switch(args.tensorboard, "--tensorboard", ("tensorboard",))
     if args.resume and args.overwrite:
         raise UsageError("--resume continues the run in --log-dir and --overwrite replaces it: pass one of them.")
-    if args.ensemble_size is not None and args.ensemble_size < 2:
-        raise UsageError(f"--ensemble-size {args.ensemble_size}: a disagreement needs at least 2 members (the paper uses 3).")
+    if args.ensemble_size is not None and args.ensemble_size < 2 and args.disagreement != "uniform":
+        raise UsageError(
+            f"--ensemble-size {args.ensemble_size}: a disagreement needs at least 2 members (the paper uses 3); "
+            "only --disagreement uniform (the ablation's uniform goals) trains one."
+        )
+    if args.background_updates == "on" and not can_fork():
+        raise UsageError(
+            f"--background-updates on trains the ensemble in a forked worker process, which needs Linux (this is "
+            f"{sys.platform}): pass --background-updates auto or off (the updates then run in the training loop)."
+        )
     u = args.ensemble_updates_per_step
     if u is not None and not (u >= 0 and u != float("inf")):
         raise UsageError(f"--ensemble-updates-per-step {u}: must be a finite number >= 0 (0.5: every second policy step).")

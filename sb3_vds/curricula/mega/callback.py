@@ -108,8 +108,6 @@ class MEGACallback(CurriculumCallback):
         super().__init__(verbose)
         self.omega = check_bool("MEGACallback", "omega", omega)
         self.n_candidates = check_int("MEGACallback", "n_candidates", n_candidates, 1, 100)
-        if self.n_candidates + self.omega > 1000:
-            raise ValueError(f"MEGACallback: n_candidates must be at most {1000 - self.omega}: pass e.g. n_candidates=100.")
         self.bandwidth = check_float("MEGACallback", "bandwidth", bandwidth, 0.1, low=0.0, low_open=True)
         self.density_samples = check_int("MEGACallback", "density_samples", density_samples, 1, 10_000)
         self.refit_every = check_int("MEGACallback", "refit_every", refit_every, 1, 1)

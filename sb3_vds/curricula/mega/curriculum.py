@@ -147,6 +147,15 @@ class MEGACurriculum(Curriculum):
         stats["excluded_share"] = float(1.0 - eligible.mean())
         return chosen
 
+    def cutoff_units(self, q: np.ndarray) -> np.ndarray:
+        """Values in the cutoff's units: the returns of -1/0 rewards (a per-step reward of -1 while the goal is
+        missed), whatever the env's own reward scale.
+
+        :param q: values in the env's convention (:meth:`q_values`)
+        :return: ``(q - value_offset) / value_scale``
+        """
+        return (q - self.value_offset) / self.value_scale
+
     def select(self, choice: GoalChoice, candidates: np.ndarray, rng: np.random.Generator) -> Selection:
         """MEGA's deterministic choice; OMEGA draws one uniform number per env from ``rng``, whatever alpha, and keeps
         the env's own goal (the last candidate) where it is below alpha and the goal's Q reaches the cutoff.
@@ -161,8 +170,7 @@ class MEGACurriculum(Curriculum):
             return Selection(np.zeros(n_envs, dtype=np.int64), {})
         stats: dict[str, float] = {}
         q = self.q_values(choice.observations, candidates)
-        # The cutoff's units: -1/0 rewards' returns (a per-step reward of -1 while the goal is missed).
-        units = (q - self.value_offset) / self.value_scale
+        units = self.cutoff_units(q)
         # The cutoff's floor follows the lowest value seen among the candidates.
         self.cutoff.observe(units)
         log_density = self.density.log_density(candidates.reshape(n_envs, n_columns, -1))

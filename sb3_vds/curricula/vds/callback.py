@@ -49,8 +49,8 @@ class VDSCallback(CurriculumCallback):
     ``"authors-maze"``, ``"authors-fetch"``), chosen on MazeB; ``benchmarks/RESULTS.md`` has the grids and the cost.
 
     :param ensemble_size: K, number of Q-functions (at least 2 unless ``disagreement="uniform"``)
-    :param n_candidates: N, candidate goals per episode start (None: the ``VecGoalCurriculum``'s ``n_candidates``,
-        1000 by default)
+    :param n_candidates: N, candidate goals per episode start (None: the ``n_candidates`` the
+        ``VecGoalCurriculum`` was built with, 1000 by default)
     :param disagreement: f, one of ``"std"``, ``"var"``, ``"tanh"``, ``"exp"``, ``"uniform"``, or a callable
         on the std tensor
     :param hidden_sizes: hidden layers of every member
@@ -189,7 +189,7 @@ class VDSCallback(CurriculumCallback):
         )
         # Seeded from the model's seed, apart from SB3's own streams: same seed, same run.
         self._rng = np.random.default_rng(None if model.seed is None else [model.seed, 0x454E53])
-        n_candidates = goal_env.n_candidates if self.n_candidates is None else self.n_candidates
+        n_candidates = goal_env.default_n_candidates if self.n_candidates is None else self.n_candidates
         return VDSCurriculum(self.ensemble, n_candidates, self.disagreement)
 
     def _reattach_summary(self, goal_env: VecGoalCurriculum) -> str:
