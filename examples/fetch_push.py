@@ -3,9 +3,10 @@
 Trains DDPG with hindsight experience replay in the default configuration (the original HER's stabilisers
 and sizes, 2 envs, episode length T = 50, SB3's per-step tau = 0.05: the benchmarks' baseline) and, with
 ``--curriculum vds`` (the default), the VDS goal curriculum (K = 3 Q-functions, N = 1000 candidates,
-f = std; the ensemble's own sizes are VDSCallback's defaults, sb3_vds.PAPER_ENSEMBLE_KWARGS has the
-paper's); ``--curriculum uniform`` trains plain HER, ``mega``/``omega`` the MEGA/OMEGA curricula. Then reports
-success on the env's own uniform goal distribution, from a separate env without curriculum.
+f = std; the ensemble's own sizes are VDSCallback's defaults, the authors' are the
+presets of sb3_vds.her.presets.ENSEMBLE_PRESETS); ``--curriculum uniform`` trains plain HER, ``mega``/``omega``
+the MEGA/OMEGA curricula. Then reports success on the env's own uniform goal distribution, from a separate
+env without curriculum.
 
 Usage: python examples/fetch_push.py [--timesteps N] [--seed S] [--eval-episodes E]
        [--curriculum vds|uniform|mega|omega]

@@ -1,10 +1,11 @@
 """SAC + HER + a goal curriculum on highway-env's parking-v0, with the settings of SB3's HER example.
 
-``pip install 'sb3_vds[parking]'``. parking-v0 has no time limit of its own and dense rewards (minus a weighted
-distance to the parking spot), so the env gets a 100-step ``TimeLimit`` (as RL Zoo's parking config has it), VDS's
-ensemble no target clip (``clip_return=False``), and MEGA/OMEGA their cutoff in parking's reward scale
-(``step_reward``). ``--curriculum uniform`` trains plain HER, SB3's own example. Then reports success on the env's
-own goal distribution, from a separate env without curriculum.
+``pip install 'sb3_vds[parking]'``. parking-v0's spec has no time limit (the env's own ``duration`` ends an episode
+after 500 steps, which its spec does not say) and its rewards are dense (minus a weighted distance to the parking
+spot), so the env gets a 100-step ``TimeLimit`` (as RL Zoo's parking config has it), VDS's ensemble no target clip
+(``clip_return=False``), and MEGA/OMEGA their cutoff in parking's reward scale (``step_reward``). ``--curriculum
+uniform`` trains plain HER with SB3's example settings (its episodes cut at 100 steps). Then reports success on the
+env's own goal distribution, from a separate env without curriculum.
 
 Usage: python examples/parking.py [--timesteps N] [--seed S] [--eval-episodes E]
        [--curriculum vds|uniform|mega|omega]
@@ -23,7 +24,7 @@ from sb3_vds.common.evaluation import evaluate_success
 from sb3_vds.her.presets import CURRICULA
 
 ENV_ID = "parking-v0"
-T = 100  # episode length (a TimeLimit: the env has none)
+T = 100  # episode length (a TimeLimit: the env's spec has none)
 #: The reward of a step that misses the spot, in parking's scale (minus the square root of a weighted distance: about
 #: -0.3 to -0.5 from the start; success is above -0.12): MEGA/OMEGA's cutoff counts such steps.
 STEP_REWARD = -0.5

@@ -622,3 +622,13 @@ def test_states_saved_before_the_env_was_recorded_still_load(saved: SimpleNamesp
         warnings.simplefilter("error")
         restored = VDSCallback.load(saved.legacy, model=tiny_model(curriculum("MazeA-v0", n_envs=4)))
     assert restored.n_ensemble_updates > 0 and restored.curriculum is not None
+
+
+def test_a_numpy_bool_is_a_bool_and_a_string_is_not():
+    from sb3_vds import MEGACallback
+
+    # A flag read from an array or a config file parsed by numpy is np.bool_ (named "bool" under numpy 2).
+    assert VDSCallback(clip_return=np.False_).clip_return is False
+    assert MEGACallback(omega=np.True_).omega is True
+    with pytest.raises(TypeError, match=r"VDSCallback: clip_return must be True or False, got 'no' \(str\)"):
+        VDSCallback(clip_return="no")

@@ -152,6 +152,11 @@ CLI_CASES: list[tuple[str, Callable[[str, Any], list[str]], str]] = [
     ("not-a-goal-env", _new("--env", "CartPole-v1"), r"needs a goal-conditioned env with Dict observations"),
     ("missing-gym-package", _new("--gym-packages", "no_such_pkg"), r"--gym-packages no_such_pkg: cannot import it"),
     ("one-member", _new("--ensemble-size", "1"), r"--ensemble-size 1: a disagreement needs at least 2 members"),
+    (
+        "sac-example-with-ddpg",
+        _new("--config", "sb3-her-example"),
+        r"--config sb3-her-example with --algo ddpg: .*DDPG's deterministic policy would not explore\. Use algo 'sac'",
+    ),
     ("negative-updates", _new("--ensemble-updates-per-step", "-1"), r"--ensemble-updates-per-step -1\.0: must be a finite"),
     ("nan-updates", _new("--ensemble-updates-per-step", "nan"), r"--ensemble-updates-per-step nan: must be a finite"),
     ("negative-seed", _new("--seed", "-1"), r"argument --seed: must be 0 or more, got -1"),

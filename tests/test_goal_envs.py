@@ -582,6 +582,20 @@ def test_env_errors_inside_a_worker_reach_the_main_process_with_their_message(br
         venv.close()
 
 
+def test_env_errors_in_a_worker_that_no_curriculum_reads_end_it_as_in_sb3():
+    # An evaluation env built with the wrapper, no VecGoalCurriculum around it: no zero-reward step that hides the
+    # error (and, as the failed step is not counted by TimeLimit, never ends), the worker dies as SB3's do.
+    venv = make_vec_env("MazeA-v0", n_envs=1, vec_env_cls=SubprocVecEnv, wrapper_class=_breaks_then_curriculum(BreaksInStep))
+    try:
+        venv.reset()
+        with pytest.raises((EOFError, BrokenPipeError, ConnectionResetError)):
+            venv.step(np.zeros((1, 2)))
+        venv.processes[0].join(timeout=10)
+        assert not venv.processes[0].is_alive()
+    finally:
+        venv.closed = True  # its worker is gone: nothing to close
+
+
 # Reward and success conventions; long episodes ----------------------------------------------------------
 
 

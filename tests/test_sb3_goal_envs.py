@@ -272,6 +272,19 @@ def test_parking_candidates_are_free_spots_and_goals_are_set_in_the_landmark():
     assert reward == pytest.approx(float(unwrapped.compute_reward(obs["achieved_goal"], goals[0], {})))
 
 
+def test_her_kwargs_on_dense_rewards_names_its_own_fix():
+    from sb3_vds import her_kwargs
+
+    env = parking()
+    with pytest.raises(ValueError, match=r"her_kwargs\(\.\.\., clip_return=False\)"):
+        her_kwargs("sac", env=env)
+    assert her_kwargs("sac", env=env, clip_return=False)["policy_kwargs"]["return_range"] is None
+    # SB3's example is SAC's: without action noise a deterministic policy would not explore.
+    assert her_kwargs("tqc", config="sb3-her-example")["gamma"] == 0.95
+    with pytest.raises(ValueError, match="TD3's deterministic policy would not explore"):
+        her_kwargs("td3", config="sb3-her-example")
+
+
 def test_parking_goal_map_makes_achieved_goals_goals_the_env_shows():
     env = parking()
     env.reset(seed=0)

@@ -6,6 +6,8 @@ import math
 from numbers import Integral, Real
 from typing import Any
 
+import numpy as np
+
 
 def check_int(owner: str, name: str, value: Any, minimum: int, example: int) -> int:
     """``value`` as an int, or a ValueError/TypeError naming ``owner``'s option ``name`` and a valid example.
@@ -78,7 +80,7 @@ def check_bool(owner: str, name: str, value: Any) -> bool:
     :param value: what was given
     :return: the value as a Python bool
     """
-    if not isinstance(value, bool) and type(value).__name__ != "bool_":
+    if not isinstance(value, (bool, np.bool_)):
         raise TypeError(f"{owner}: {name} must be True or False, got {value!r} ({type(value).__name__}).")
     return bool(value)
 

@@ -143,14 +143,15 @@ def return_range(convention: str, gamma: float) -> tuple[float, float]:
     raise ValueError(f"Unknown reward convention {convention!r}; choose one of {list(CONVENTIONS)}.")
 
 
-def env_return_range(env: gym.Env | VecEnv, gamma: float) -> tuple[float, float]:
+def env_return_range(env: gym.Env | VecEnv, gamma: float, needs: tuple[str, str] = CLIP_NEEDS) -> tuple[float, float]:
     """:func:`return_range` for ``env``'s own convention (see :func:`reward_convention`).
 
     :param env: a goal env or vec env
     :param gamma: the discount
+    :param needs: for the error about other rewards, ``(why the caller needs sparse rewards, what else to do)``
     :return: the return range
     """
-    return return_range(reward_convention(env), gamma)
+    return return_range(reward_convention(env, needs), gamma)
 
 
 def info_success(info: dict[str, Any]) -> float:

@@ -310,7 +310,8 @@ class CurriculumGoalWrapper(gym.Wrapper):
 
     Inside a worker process, its errors (an env it cannot serve, a proposer that fails) reach the main process
     with their own message through :meth:`curriculum_call`, and so do the env's own ``step``/``reset`` errors
-    (in the info dict), instead of killing the worker.
+    (in the info dict), instead of killing the worker, once a ``VecGoalCurriculum`` reads them. Before one
+    attaches (and in an evaluation env that none wraps), an env's error ends the worker as in SB3.
 
     :param env: the environment
     :param proposer: see :class:`GoalSource`
@@ -330,11 +331,13 @@ class CurriculumGoalWrapper(gym.Wrapper):
         self._creation_error = created if isinstance(created, WorkerError) else None
         self._goal_source = created if isinstance(created, GoalSource) else None
         self._last_observation: Any = None
+        # Set when a VecGoalCurriculum attaches (its "check" call): only it re-raises an error from the info dict.
+        self._errors_read = False
 
     def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
-        """The env's reset; in a worker, its error is returned in the info dict
+        """The env's reset; in a worker read by a curriculum, its error is returned in the info dict
         (:data:`~sb3_vds.common.worker_errors.INFO_KEY`)."""
-        if not self._in_worker:
+        if not (self._in_worker and self._errors_read):
             return self.env.reset(**kwargs)
         result = run_captured(lambda: self.env.reset(**kwargs))
         if isinstance(result, WorkerError):
@@ -344,8 +347,9 @@ class CurriculumGoalWrapper(gym.Wrapper):
         return result
 
     def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
-        """The env's step; in a worker, its error is returned in the info dict, the episode going on."""
-        if not self._in_worker:
+        """The env's step; in a worker read by a curriculum, its error is returned in the info dict, the episode
+        going on."""
+        if not (self._in_worker and self._errors_read):
             return self.env.step(action)
         result = run_captured(self.env.step, action)
         if isinstance(result, WorkerError):
@@ -389,6 +393,7 @@ class CurriculumGoalWrapper(gym.Wrapper):
         :return: the call's result, or the error it raised
         """
         if name == "check":
+            self._errors_read = True
             return self._creation_error
         if name == "goal_setter":
             return run_captured(lambda: self._source().goal_setter)

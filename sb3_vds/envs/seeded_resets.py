@@ -36,7 +36,7 @@ class SeededResets(gym.Wrapper):
     ``reset(seed=s)`` is passed on as it is (the same first episode as without the wrapper), and seeds the
     env's ``np_random``; each following ``reset()`` gets a seed drawn from it, and so seeds it again. The seeds
     thus follow from the first one, and a run that saves and restores the envs' ``np_random`` (as
-    :func:`~sb3_vds.get_random_state` does, so a resumed CLI run) goes on with the same stream. SB3's
+    :func:`~sb3_vds.common.random_state.get_random_state` does, so a resumed CLI run) goes on with the same stream. SB3's
     ``make_vec_env(..., seed=s)`` seeds each env's first reset, so with this wrapper every episode of a run
     follows from its seed::
 
@@ -90,7 +90,7 @@ def warn_unless_seeded(venv: VecEnv, stacklevel: int = 2) -> None:
         warnings.warn(
             "panda-gym's envs reseed from OS entropy at every reset without a seed, so the episodes after the first "
             "differ from run to run whatever the seed: wrap each env, for training and evaluation, in "
-            "sb3_vds.SeededResets (make_vec_env(..., seed=s, wrapper_class=SeededResets)).",
+            "sb3_vds.envs.seeded_resets.SeededResets (make_vec_env(..., seed=s, wrapper_class=SeededResets)).",
             UserWarning,
             stacklevel=stacklevel + 1,
         )

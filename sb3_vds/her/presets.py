@@ -267,6 +267,14 @@ def _env_episodes(env: gym.Env | VecEnv | None, max_episode_steps: int | None) -
     return max_episode_steps, (env.num_envs if isinstance(env, VecEnv) else 1)
 
 
+#: What the policy's target clip needs of the rewards, and the fix in the call that asked for it.
+_POLICY_CLIP_NEEDS = (
+    "the policy's clipped target range would be wrong",
+    "Turn the policy's target clipping off (her_kwargs(..., clip_return=False), on the command line --clip-return "
+    "false; for VDS's ensemble too: VDSCallback(clip_return=False))",
+)
+
+
 def her_kwargs(
     algo: str = "ddpg",
     max_episode_steps: int | None = None,
@@ -340,7 +348,7 @@ def her_original_kwargs(
     gamma = 1.0 - 1.0 / max_episode_steps
     clip: tuple[float, float] | None = None
     if clip_return:
-        clip = (-1.0 / (1.0 - gamma), 0.0) if env is None else env_return_range(env, gamma)
+        clip = (-1.0 / (1.0 - gamma), 0.0) if env is None else env_return_range(env, gamma, _POLICY_CLIP_NEEDS)
     common: dict[str, Any] = {
         "learning_rate": 1e-3,
         "gamma": gamma,
@@ -385,15 +393,32 @@ def her_original_kwargs(
     }
 
 
+def check_config_algo(config: str, algo: str) -> None:
+    """Refuse a configuration that cannot train ``algo``: SB3's HER example (``"sb3-her-example"``) is SAC's, with no
+    action noise, so DDPG's and TD3's deterministic policies would never explore.
+
+    :param config: a name of :data:`CONFIGS`
+    :param algo: a name of :data:`ALGORITHMS`
+    """
+    if config == "sb3-her-example" and algo.lower() in ("ddpg", "td3"):
+        raise ValueError(
+            f"config 'sb3-her-example' is SB3's SAC example: it has no action noise, so {algo.upper()}'s deterministic "
+            "policy would not explore. Use algo 'sac' or 'tqc' (--algo sac), or config 'sb3' (plain SB3 with Gaussian "
+            "action noise)."
+        )
+
+
 def sb3_her_example_kwargs(algo: str = "sac", her: bool = True) -> dict[str, Any]:
     """The settings of SB3's HER example (``"sb3-her-example"``): SB3's documentation trains SAC+HER on highway-env's
     ``parking-v0`` with them; SB3's own defaults for everything they leave out.
 
-    :param algo: ``"ddpg"``, ``"td3"``, ``"sac"`` or ``"tqc"``
+    :param algo: ``"sac"`` or ``"tqc"``: the example's SAC explores through its stochastic policy, and the
+        settings have no action noise, so DDPG and TD3 (deterministic) are refused
     :param her: use ``HerReplayBuffer`` with k = 4 'future' goals
     :return: keyword arguments for ``Algo(env=env, **kwargs)``, including ``policy``
     """
     algorithm_class(algo.lower())
+    check_config_algo("sb3-her-example", algo)
     kwargs: dict[str, Any] = {
         "policy": "MultiInputPolicy",
         "policy_kwargs": {"net_arch": [256, 256, 256]},

@@ -13,7 +13,7 @@ from sb3_vds.curricula.registry import curriculum_names
 from sb3_vds.curricula.vds.curriculum import DISAGREEMENT_FUNCTIONS
 from sb3_vds.curricula.vds.ensemble import ACTOR_PRECISIONS, MEMBER_INITS, NORMALIZERS, TARGET_UPDATES
 from sb3_vds.curricula.vds.worker import can_fork
-from sb3_vds.her.presets import ALGORITHMS, CONFIGS, ENSEMBLE_PRESETS, paper_n_envs
+from sb3_vds.her.presets import ALGORITHMS, CONFIGS, ENSEMBLE_PRESETS, check_config_algo, paper_n_envs
 from sb3_vds.tools.arguments import (
     CommandLineParser,
     DeprecatedAlias,
@@ -382,6 +382,12 @@ def check_args(args: argparse.Namespace) -> None:
             f"--ensemble-size {args.ensemble_size}: a disagreement needs at least 2 members (the paper uses 3); "
             "only --disagreement uniform (the ablation's uniform goals) trains one."
         )
+    if args.config is not None and not args.resume:
+        algo = args.algo if args.algo is not None else _NEW_RUN_DEFAULTS["algo"]
+        try:
+            check_config_algo(args.config, algo)
+        except ValueError as error:
+            raise UsageError(f"--config {args.config} with --algo {algo}: {error}") from None
     if args.background_updates == "on" and not can_fork():
         raise UsageError(
             f"--background-updates on trains the ensemble in a forked worker process, which needs Linux (this is "
