@@ -184,6 +184,11 @@ def method_table(env: str, runs: list[Run], results_dir: str = RESULTS_DIR) -> t
             "runs": method_runs,
             "area": dict(zip([r.seed for r in method_runs], area, strict=True)),
             "wall": wall,
+            # Which code and machine trained each run (None where its summary predates recording it).
+            "machine": {
+                run.seed: (summary.get("sb3_vds_version"), summary.get("cpu"))
+                for run, (_, _, summary) in zip(method_runs, curves, strict=True)
+            },
             "summaries": [summary for _, _, summary in curves],
             "unreachable": {
                 run.seed: summary["unreachable_goal_share"]
@@ -252,6 +257,15 @@ def _seed_list(seeds: Sequence[int], diff: np.ndarray) -> str:
     return ", ".join(f"s{seed} {value:+.3f}" for seed, value in zip(seeds, diff, strict=True))
 
 
+def _same_machine(data: dict[str, dict], base: str, treatment: str, seed: int) -> bool:
+    """Whether both twins of ``seed`` were trained by one sb3_vds version on one CPU, as far as their summaries
+    record it (a summary from before a field was recorded does not rule it out)."""
+    unknown = (None, None)
+    base_machine = data[base].get("machine", {}).get(seed, unknown)
+    treatment_machine = data[treatment].get("machine", {}).get(seed, unknown)
+    return all(a is None or b is None or a == b for a, b in zip(base_machine, treatment_machine, strict=True))
+
+
 def verdict(
     data: dict[str, dict],
     base: str,
@@ -271,20 +285,25 @@ def verdict(
     chose = tuple(
         sorted({seed for method in (base, treatment) for seed in SELECTION_SEEDS.get((env or "", method), ())} & set(seeds))
     )
-    # A seed where either run had more than one thread (command_threads) has no comparable wall-clock ratio.
-    timed = [s for s in seeds if s in data[treatment]["wall"] and s in data[base]["wall"]]
+    # A seed where either run had more than one thread (command_threads), or where the twins were trained by
+    # different sb3_vds versions or on different CPUs, has no comparable wall-clock ratio.
+    threaded = [s for s in seeds if s not in data[treatment]["wall"] or s not in data[base]["wall"]]
+    apart = [s for s in seeds if s not in threaded and not _same_machine(data, base, treatment, s)]
+    timed = [s for s in seeds if s not in threaded and s not in apart]
     ratio = np.mean([data[treatment]["wall"][s] / data[base]["wall"][s] for s in timed]) if timed else np.nan
-    untimed = [s for s in seeds if s not in timed]
+    reasons = [f"on {_seed_names(threaded)} a twin trained on more than one thread"] if threaded else []
+    if apart:
+        reasons.append(f"on {_seed_names(apart)} the twins were trained by other sb3_vds versions or CPUs")
     if timed:
         clock = (
-            f"wall-clock ratio {ratio:.2f}x" + (f" over {_seed_names(timed)}" if untimed else "")
+            f"wall-clock ratio {ratio:.2f}x" + (f" over {_seed_names(timed)}" if reasons else "")
             + " (these runs did not always share the machine alike; the cost section measures the ratio side by "
             "side)"
         )  # fmt: skip
-        if untimed:
-            clock += f"; {_seed_names(untimed)} left out of it: a twin trained on more than one thread"
+        if reasons:
+            clock += f"; left out of it: {'; '.join(reasons)}"
     else:
-        clock = f"no wall-clock ratio: on {_seed_names(untimed)} a twin trained on more than one thread"
+        clock = f"no wall-clock ratio: {'; '.join(reasons)}"
     low, high = bootstrap_interval(diff, np.random.default_rng(BOOTSTRAP_SEED))
     paired = _paired_seeds(len(seeds))
     leader = None
@@ -306,6 +325,10 @@ def verdict(
         word = f"**no clear difference** (every seed one way, by less than {MIN_EFFECT} on average)"
     else:
         word = "**no clear difference**"
+    if planned is not None and MIN_VERDICT_SEEDS <= len(seeds) < planned:
+        # Part of the grid's pairs: the figures so far, not yet its verdict (nothing follows from it).
+        word = f"**interim, {len(seeds)} of {planned} paired seeds:** {word}"
+        leader = None
     # A finished seed whose twin has not run yet is in the table above but not in this comparison: say so.
     waiting: list[str] = []
     twinless: list[str] = []
@@ -532,7 +555,8 @@ DEFAULT_CHOICES = {"ensemble-defaults-mazeb": ("ddpg+her+vds", "authors-default-
 
 def default_choice(incumbent: str, judge: str, data: dict[str, dict]) -> str:
     """Which ensemble the defaults should be: the VDS method of the grid with the highest mean success over
-    evaluations on the seeds every VDS method finished (the rule keeps the incumbent only where it has it).
+    evaluations on the seeds every VDS method finished, where it is also ahead of the incumbent in their paired
+    comparison (:func:`verdict`, the threshold of every verdict); else the incumbent stays.
 
     :param incumbent: the method VDSCallback's current defaults train (no bracket)
     :param judge: the grid that compares the chosen defaults with HER on other seeds
@@ -551,9 +575,16 @@ def default_choice(incumbent: str, judge: str, data: dict[str, dict]) -> str:
             f"VDSCallback's defaults ({incumbent}) have the highest and stay. {judge} compares them with HER on "
             "seeds that took no part."
         )
+    compared = verdict(data, incumbent, ranked[0])
+    if compared is None or compared.leader != ranked[0]:
+        return text + (
+            f"{ranked[0]} has the highest, but is not ahead of VDSCallback's defaults ({incumbent}) in their paired "
+            f"comparison: the defaults stay by the rule, not because they were shown the stronger. {judge} compares "
+            "them with HER on seeds that took no part."
+        )
     return text + (
-        f"{ranked[0]} has the highest, so VDSCallback's defaults (`ENSEMBLE_DEFAULTS` in `sb3_vds/her/presets.py`) "
-        f"must switch to it and {judge} must be rerun."
+        f"{ranked[0]} has the highest and is ahead of {incumbent}, so VDSCallback's defaults (`ENSEMBLE_DEFAULTS` in "
+        f"`sb3_vds/her/presets.py`) must switch to it and {judge} must be rerun."
     )
 
 
@@ -608,7 +639,7 @@ def finished_versions(summaries: Sequence[dict]) -> str:
 
 
 def finished_cpus(summaries: Sequence[dict]) -> str:
-    """How many of the runs finished on which CPU model (recorded from sb3_vds 0.6.0 on)."""
+    """How many of the runs finished on which CPU model (recorded by sb3_vds 0.6 from commit e2e9e4e on)."""
     return _counted(summaries, "cpu", "not recorded")
 
 
@@ -1181,10 +1212,13 @@ def main() -> int:
         'at 3 the interval of the mean difference spans the smallest to the largest per-seed difference, so "ahead"',
         "there means ahead on every seed; with 5 seeds the interval is narrower than that range.",
         f"A mean difference under {MIN_EFFECT} is never called ahead: it is within one seed's evaluation noise.",
+        "A comparison on part of the seeds its grid pairs is marked interim and decides nothing until the rest finish.",
         "",
         f"- Hardware: {os.cpu_count()} CPU cores, no GPU; two runs at a time, one torch thread each. The CPU model "
-        "varies between sessions: each grid's section says which CPU its runs finished on (recorded from sb3_vds "
-        "0.6.0 on), and the cost table which CPU measured each row. Wall-clock figures compare only on one CPU.",
+        "varies between sessions: each grid's section says which CPU its runs finished on where their summaries "
+        "record it (runs trained by sb3_vds 0.6 after its series-0.6 grids were pinned; those grids' runs do not), "
+        "and the cost table which CPU measured each row. A wall-clock ratio leaves out twins that other sb3_vds "
+        "versions or CPUs trained, as far as their summaries record them.",
         f"- Versions where this report was generated: Python {platform.python_version()}, {versions()}. Each "
         "section says which sb3_vds its runs finished with.",
         "- Runner: `python -m benchmarks.run_grid --grid <grid>` (resumable); report: `python -m benchmarks.report`.",

@@ -25,7 +25,6 @@ import functools
 import json
 import os
 import re
-import shutil
 import subprocess
 import sys
 import time
@@ -36,7 +35,7 @@ from typing import Any
 from benchmarks.grids import DEFAULT_ORDER, GRIDS, Run
 from sb3_vds.tools.arguments import positive_int
 from sb3_vds.tools.naming import method_algo
-from sb3_vds.tools.run_dir import EVALUATIONS_FILE, SUMMARY_FILE, RunDirectory
+from sb3_vds.tools.run_dir import EVALUATIONS_FILE, SUMMARY_FILE, RunDirectory, atomic_write, atomic_write_json
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
@@ -71,10 +70,28 @@ def read_evaluations(run: Run, results_dir: str = RESULTS_DIR) -> list[dict[str,
 
     Grids share runs by key, and a run trained further for a grid with a larger budget (FetchPush's 500k
     baseline continued to 1M for the main comparison) keeps one result directory: each grid reads its own
-    budget's part of it.
+    budget's part of it. Training stops at the first whole rollout at or past a budget, with a final evaluation
+    there: where the run was trained to stop at this budget (its command, or an earlier one), that evaluation is
+    its last row even if it lies just past the budget (PointMaze's 1.2k-step rollouts end at 1,000,800).
     """
-    rows = RunDirectory(result_dir(run, results_dir)).read_evaluations()
-    return [row for row in rows if row["timesteps"] <= run.timesteps]
+    directory = result_dir(run, results_dir)
+    rows = RunDirectory(directory).read_evaluations()
+    last = run.timesteps
+    if run.timesteps in _trained_budgets(os.path.join(directory, SUMMARY_FILE)):
+        last = next((row["timesteps"] for row in rows if row["timesteps"] >= run.timesteps), run.timesteps)
+    return [row for row in rows if row["timesteps"] <= last]
+
+
+def _trained_budgets(summary_path: str) -> set[int]:
+    """The budgets a published run was trained to stop at: its command's ``--timesteps`` and its earlier commands'."""
+    with open(summary_path) as file:
+        summary = json.load(file)
+    budgets = set()
+    for entry in (summary, *summary.get("earlier_commands", [])):
+        command = (entry.get("command") or "").split()
+        if "--timesteps" in command:
+            budgets.add(int(command[command.index("--timesteps") + 1]))
+    return budgets
 
 
 def run_command(run: Run, runs_dir: str = RUNS_DIR, torch_threads: int = 1) -> list[str]:
@@ -229,6 +246,9 @@ def execute(
     if stop_at is not None and time.time() >= stop_at:
         return f"not started {run.key}: past --stop-after"
     log_dir = os.path.join(runs_dir, run.key)
+    refused = _unresumable_continuation(run, log_dir, results_dir)
+    if refused:
+        return refused
     torch_threads = kept_threads(log_dir, torch_threads)
     if deadline is not None:
         needed = estimated_seconds(run, runs_dir, results_dir, torch_threads)
@@ -249,6 +269,29 @@ def execute(
         return _train_and_publish(run, log_dir, runs_dir, results_dir, stop_at, torch_threads, checkout)
     finally:
         release_lock(log_dir)
+
+
+def _unresumable_continuation(run: Run, log_dir: str, results_dir: str) -> str | None:
+    """Why a published run cannot be continued to ``run``'s larger budget, or None.
+
+    A run published at a smaller budget continues from the checkpoint its training left at the end. Without that
+    checkpoint (a new checkout holds no ``benchmarks/runs``), ``--resume`` would start again from step 0, or from
+    an older checkpoint, and its files would replace the published run's, which other grids read.
+    """
+    path = os.path.join(result_dir(run, results_dir), SUMMARY_FILE)
+    if not os.path.exists(path):
+        return None
+    with open(path) as file:
+        published = int(json.load(file)["timesteps"])
+    checkpoint = read_checkpoint(log_dir) if os.path.isdir(log_dir) else None
+    at = 0 if checkpoint is None else int(checkpoint["timesteps"])
+    if at >= published:
+        return None
+    return (
+        f"not started {run.key}: it is published at {published} steps, and {log_dir} holds "
+        f"{'no checkpoint' if checkpoint is None else f'a checkpoint at {at} steps'}: continuing would train it again "
+        f"from step {at} and replace the published run. Restore its checkpoint, or retrain it under another series."
+    )
 
 
 def _train_and_publish(
@@ -283,7 +326,10 @@ def _train_and_publish(
         return f"FAILED ({returncode}) {run.key}: see {log_dir}/train.log"
     target = result_dir(run, results_dir)
     os.makedirs(target, exist_ok=True)
-    shutil.copy(os.path.join(log_dir, EVALUATIONS_FILE), os.path.join(target, EVALUATIONS_FILE))
+    # Crash-safe, the summary (a finished run's mark) last: a kill leaves the old files or the new ones.
+    with open(os.path.join(log_dir, EVALUATIONS_FILE), "rb") as source:
+        evaluations = source.read()
+    atomic_write(os.path.join(target, EVALUATIONS_FILE), lambda file: file.write(evaluations), binary=True)
     with open(os.path.join(log_dir, SUMMARY_FILE)) as file:
         summary = json.load(file)
     summary["method"] = run.method  # the grid's label, variant included
@@ -298,8 +344,7 @@ def _train_and_publish(
             earlier = [*earlier, {"timesteps": before["timesteps"], "command": before.get("command")}]
         if earlier:
             summary["earlier_commands"] = earlier
-    with open(os.path.join(target, SUMMARY_FILE), "w") as file:
-        json.dump(summary, file, indent=1)
+    atomic_write_json(os.path.join(target, SUMMARY_FILE), summary)
     return f"finished {run.key} in {time.time() - start:.0f}s"
 
 
@@ -375,6 +420,17 @@ def run_ray(
     """
     import ray
 
+    # A Ray worker holds neither the published files nor the checkpoints: a run published at a smaller budget
+    # would start again from step 0 there and replace the published run. The local runner continues it.
+    refused = {
+        run.key: f"not started {run.key}: it is published at a smaller budget, and a Ray worker has no checkpoint "
+        "to continue it from: run it with the local runner (--jobs)"
+        for run in runs
+        if os.path.exists(os.path.join(result_dir(run, results_dir), SUMMARY_FILE)) and not is_finished(run, results_dir)
+    }
+    for status in refused.values():
+        print(status, flush=True)
+    runs = [run for run in runs if run.key not in refused]
     if address == "local":
         ray.init(num_cpus=jobs, include_dashboard=False, log_to_driver=False)
     else:
@@ -384,17 +440,21 @@ def run_ray(
         outputs = ray.get([remote.remote(run, executor, worker_results_dir) for run in runs])
     finally:
         ray.shutdown()
-    statuses = []
+    statuses = list(refused.values())
     for run, (status, files) in zip(runs, outputs, strict=True):
         if files:
             target = result_dir(run, results_dir)
             os.makedirs(target, exist_ok=True)
-            for name, text in files.items():
-                with open(os.path.join(target, name), "w") as file:
-                    file.write(text)
+            # The summary (a finished run's mark) last, each file crash-safe.
+            for name in sorted(files, key=lambda name: name == SUMMARY_FILE):
+                atomic_write(os.path.join(target, name), functools.partial(_write_text, text=files[name]))
         print(status, flush=True)
         statuses.append(status)
     return statuses
+
+
+def _write_text(file: Any, text: str) -> None:
+    file.write(text)
 
 
 def unique_runs(grids: Sequence[str]) -> list[Run]:

@@ -108,6 +108,13 @@ def test_runner_runs_resumes_and_collects(tmp_path):
     steps, _, short = report.load(_tiny_runs()[1], results_dir)
     assert list(steps) == [100, 200] and short["timesteps"] == 200 and short["command"] == command
     assert short["wall_seconds"] == float(before[1]["wall_seconds"]) < summary["wall_seconds"]
+    # Without its checkpoint (a new checkout), continuing it further would start from step 0 and replace the
+    # published run: refused, the published files untouched.
+    shutil.rmtree(os.path.join(runs_dir, longer.key))
+    further = replace(longer, timesteps=400)
+    status = execute(further)
+    assert status.startswith(f"not started {longer.key}: it is published at 300 steps") and "no checkpoint" in status
+    assert read_rows(os.path.join(run_grid.result_dir(longer, results_dir), "evaluations.csv")) == after
 
 
 def test_runner_trains_with_the_checkout_it_is_given(tmp_path):
@@ -312,6 +319,31 @@ def test_cost_benchmark_names_the_algorithm_it_measured(tmp_path, monkeypatch):
     assert any(line.endswith("| 114.0 | 1 | 0.950 |") for line in lines)
 
 
+def test_a_cost_measurement_replaces_only_its_own_version_and_cpu(tmp_path, monkeypatch):
+    from benchmarks import cost
+
+    output = tmp_path / "cost.csv"
+    command = "python -m benchmarks.cost --env MazeB-v0 --timesteps 10000 --ensemble-preset default --vec-env dummy"
+    row = {**dict.fromkeys(cost.FIELDS, ""), "command": command, "ratio": "1.1"}
+    old = [
+        {**row, "sb3_vds": "0.5.3", "ratio": "1.158"},  # another version: stays
+        {**row, "sb3_vds": report.__version__, "cpu": "Other CPU", "ratio": "1.3"},  # another machine: stays
+        {**row, "sb3_vds": report.__version__, "cpu": cost.cpu_model(), "ratio": "1.2"},  # this one: replaced
+    ]
+    with open(output, "w", newline="") as file:
+        writer = csv.DictWriter(file, fieldnames=cost.FIELDS)
+        writer.writeheader()
+        writer.writerows(old)
+    monkeypatch.setattr(cost, "measure", lambda *args, **kwargs: {**old[2], "ratio": "1.05"})
+    assert cost.main(["--env", "MazeB-v0", "--output", str(output)]) == 0
+    with open(output, newline="") as file:
+        assert [(r["sb3_vds"], r["cpu"], r["ratio"]) for r in csv.DictReader(file)] == [
+            ("0.5.3", "", "1.158"),
+            (report.__version__, "Other CPU", "1.3"),
+            (report.__version__, cost.cpu_model(), "1.05"),
+        ]
+
+
 def test_report_pairs_every_vds_variant_with_its_twins():
     from benchmarks.report import default_pairs
 
@@ -379,6 +411,19 @@ def test_report_verdict_pairs_seeds_and_names_the_unpaired():
     assert verdict(data, "ddpg+her", "ddpg+her+vds") is None
 
 
+def test_report_verdict_on_part_of_the_grids_pairs_is_interim():
+    from benchmarks.report import verdict
+
+    base = {"area": {s: 0.5 for s in range(4)}, "wall": {}}
+    data = {"ddpg+her": base, "ddpg+her+vds": {"area": {s: 0.6 + 0.01 * s for s in range(4)}, "wall": {}}}
+    defined = {"ddpg+her": set(range(5)), "ddpg+her+vds": set(range(5))}
+    interim = verdict(data, "ddpg+her", "ddpg+her+vds", defined=defined)
+    # Ahead on 4 of 5 pairs: shown, but no leader until the fifth finishes.
+    assert interim.headline == "**interim, 4 of 5 paired seeds:** **ddpg+her+vds ahead**" and interim.leader is None
+    final = verdict(data, "ddpg+her", "ddpg+her+vds", defined={m: set(range(4)) for m in data})
+    assert final.headline == "**ddpg+her+vds ahead**" and final.leader == "ddpg+her+vds"
+
+
 def test_report_names_waiting_comparisons_and_pairs_unreachable_shares():
     from benchmarks.report import pending, share_difference
 
@@ -413,6 +458,22 @@ def _fake_result(results_dir, run, rows, **summary):
         file.write("timesteps,success_rate,wall_seconds\n" + "".join(f"{t},0.5,{w}\n" for t, w in rows))
     with open(os.path.join(directory, "summary.json"), "w") as file:
         json.dump({"timesteps": rows[-1][0], "wall_seconds": rows[-1][1], "eval_seconds": 0.0, **summary}, file)
+
+
+def test_a_grid_reads_a_run_through_its_final_evaluation_at_its_own_budget(tmp_path):
+    results_dir = str(tmp_path)
+    # Rollouts of 1.2k steps: a run trained to 1000 stops, and evaluates last, at 1200.
+    rounded = Run("MazeA-v0", seed=0, timesteps=1000)
+    _fake_result(results_dir, rounded, [(600, 1.0), (1200, 2.0)], command="python -m sb3_vds.train --timesteps 1000")
+    assert [row["timesteps"] for row in run_grid.read_evaluations(rounded, results_dir)] == [600, 1200]
+    # A run trained on to 2400 (first to 1000), read at 1000 by the grid that stopped it there, and at 600 by none.
+    continued = Run("MazeA-v0", seed=1, timesteps=1000)
+    earlier = [{"timesteps": 1200, "command": "python -m sb3_vds.train --timesteps 1000"}]
+    rows = [(600, 1.0), (1200, 2.0), (1800, 3.0), (2400, 4.0)]
+    _fake_result(results_dir, continued, rows, command="python -m sb3_vds.train --timesteps 2400", earlier_commands=earlier)
+    assert [row["timesteps"] for row in run_grid.read_evaluations(continued, results_dir)] == [600, 1200]
+    never = replace(continued, timesteps=1500)
+    assert [row["timesteps"] for row in run_grid.read_evaluations(never, results_dir)] == [600, 1200]
 
 
 def test_report_time_table_counts_each_run_once_and_lists_other_runs(tmp_path):
@@ -533,9 +594,17 @@ def test_report_default_choice_takes_the_best_ensemble_on_the_shared_seeds():
         "**Default choice** (mean success over evaluations on s0, s1: ddpg+her+vds 0.65, "
         "ddpg+her+vds[updates-per-step=1] 0.55): VDSCallback's defaults (ddpg+her+vds) have the highest and stay."
     )
+    # The highest mean, but on two seeds no verdict: the defaults stay by the rule.
     data["ddpg+her+vds[updates-per-step=1]"]["area"] = {0: 0.8, 1: 0.6}
+    for method in data:
+        data[method]["wall"] = {}
     text = default_choice("ddpg+her+vds", "judge-grid", data)
-    assert "ddpg+her+vds[updates-per-step=1] has the highest, so VDSCallback's defaults" in text
+    assert "ddpg+her+vds[updates-per-step=1] has the highest, but is not ahead of VDSCallback's defaults" in text
+    # Ahead on the paired seeds (three, by 0.2 each): the defaults must switch.
+    data["ddpg+her+vds"]["area"] = {0: 0.6, 1: 0.7, 2: 0.5}
+    data["ddpg+her+vds[updates-per-step=1]"]["area"] = {0: 0.8, 1: 0.9, 2: 0.7}
+    text = default_choice("ddpg+her+vds", "judge-grid", data)
+    assert "ddpg+her+vds[updates-per-step=1] has the highest and is ahead of ddpg+her+vds, so VDSCallback's" in text
     assert text.endswith("must switch to it and judge-grid must be rerun.")
     assert "not made yet" in default_choice("ddpg+her+vds", "judge-grid", {"ddpg+her": data["ddpg+her"]})
 
@@ -606,7 +675,15 @@ def test_report_leaves_runs_with_more_cores_out_of_wall_clock_comparisons(tmp_pa
     assert data["ddpg+her+vds"]["wall"] == {0: 11.0, 1: 11.0}
     text = verdict(data, "ddpg+her", "ddpg+her+vds").text
     assert "wall-clock ratio 1.10x over s0, s1 (these runs" in text
-    assert text.endswith("; s2 left out of it: a twin trained on more than one thread.")
+    assert text.endswith("; left out of it: on s2 a twin trained on more than one thread.")
+    # Twins trained by other sb3_vds versions (or CPUs) are not timed side by side either; an unrecorded one is.
+    data["ddpg+her"]["machine"][1], data["ddpg+her+vds"]["machine"][1] = ("0.5.0", None), ("0.5.3", "AMD EPYC")
+    data["ddpg+her"]["machine"][0], data["ddpg+her+vds"]["machine"][0] = ("0.5.3", None), ("0.5.3", "AMD EPYC")
+    apart = verdict(data, "ddpg+her", "ddpg+her+vds")
+    assert "wall-clock ratio 1.10x over s0 (" in apart.text and apart.text.endswith(
+        "; left out of it: on s2 a twin trained on more than one thread; on s1 the twins were trained by other "
+        "sb3_vds versions or CPUs."
+    )
     data["ddpg+her+vds"]["wall"] = {}
     none = verdict(data, "ddpg+her", "ddpg+her+vds")
     assert np.isnan(none.ratio)
