@@ -1,6 +1,7 @@
 """The benchmark grids, their runner, the cost benchmark and the report."""
 
 import csv
+import importlib
 import json
 import os
 import shutil
@@ -117,7 +118,7 @@ def test_runner_runs_resumes_and_collects(tmp_path):
     assert read_rows(os.path.join(run_grid.result_dir(longer, results_dir), "evaluations.csv")) == after
 
 
-def test_runner_trains_with_the_checkout_it_is_given(tmp_path):
+def test_runner_trains_with_the_checkout_it_is_given(tmp_path, capsys):
     # A grid keeps the code it started with: the training process is that checkout's sb3_vds.train.
     checkout = tmp_path / "pinned"
     (checkout / "sb3_vds").mkdir(parents=True)
@@ -133,10 +134,11 @@ def test_runner_trains_with_the_checkout_it_is_given(tmp_path):
     # A directory without sb3_vds.train is refused before anything runs (--list would only print).
     with pytest.raises(SystemExit):
         run_grid.main(["--grid", "main-mazes", "--train-checkout", str(tmp_path), "--list"])
+    assert "no sb3_vds/train.py there; give an sb3_vds checkout" in capsys.readouterr().err
 
 
 def test_runner_on_a_local_ray_instance(tmp_path, monkeypatch):
-    pytest.importorskip("ray")
+    importlib.import_module("ray")  # pinned by the tests extra: never skipped
     # Ray runs its workers at nice 15, where beside the suite's other tests (and any other work on the machine) the
     # task's training would wait for minutes; the raylet it starts reads the niceness from its environment.
     monkeypatch.setenv("RAY_worker_niceness", "0")
@@ -193,7 +195,7 @@ def _write_result(directory, timesteps, wall_seconds, eval_seconds):
         json.dump({"timesteps": timesteps, "wall_seconds": wall_seconds, "eval_seconds": eval_seconds}, file)
 
 
-def test_runner_time_budget_starts_only_the_runs_that_fit(tmp_path):
+def test_runner_time_budget_starts_only_the_runs_that_fit(tmp_path, capsys):
     runs_dir, results_dir = str(tmp_path / "runs"), str(tmp_path / "results")
     her = Run("MazeB-v0", seed=3)  # 100k steps
     vds = Run("MazeB-v0", curriculum="vds", seed=3)
@@ -240,6 +242,7 @@ def test_runner_time_budget_starts_only_the_runs_that_fit(tmp_path):
     assert "no finished FetchReach-v4 ddpg run" in status and status.endswith("(--stop-after needs no estimate)")
     with pytest.raises(SystemExit):
         run_grid.main(["--grid", "main-mazes", "--ray-address", "local", "--time-budget", "10"])
+    assert "are for this machine's runs, not for Ray" in capsys.readouterr().err
 
 
 def test_cost_benchmark_names_the_algorithm_it_measured(tmp_path, monkeypatch):

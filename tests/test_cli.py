@@ -1,5 +1,6 @@
 """The training CLI: train, evaluate, checkpoint, resume, refuse to lose or mix runs, name methods."""
 
+import importlib
 import json
 import os
 import pickle
@@ -378,26 +379,35 @@ def test_n_envs_defaults_to_the_papers_or_the_checkpoints():
 
 
 def test_evaluation_counts_reachable_goals_only():
+    import gymnasium as gym
     from stable_baselines3.common.env_util import make_vec_env
 
     class StayAtStart:
         def predict(self, obs, deterministic=True):
             return np.zeros((len(obs["observation"]), 2), dtype=np.float32), None
 
+    class SucceedsWhereReachable(gym.Wrapper):
+        """Reports success at an episode's end exactly where its goal is reachable."""
+
+        def step(self, action):
+            obs, reward, terminated, truncated, info = self.env.step(action)
+            if terminated or truncated:
+                info = {**info, "is_success": float(self.env.unwrapped.is_reachable(obs["desired_goal"]))}
+            return obs, reward, terminated, truncated, info
+
     env = make_vec_env("MazeC-v0", n_envs=4, seed=0)
-    maze = env.envs[0].unwrapped
     # Staying at the start succeeds only for goals within 0.1 of it, all reachable.
+    assert evaluate_success(StayAtStart(), env, 400)["mean_return"] <= -49
+    # Success exactly on the reachable goals: the reachable episodes' rate is 1, all episodes' is the reachable
+    # share (72 of MazeC's 97 free cells; 400 episodes: within 3 standard deviations, 0.07).
+    env = make_vec_env("MazeC-v0", n_envs=4, seed=0, wrapper_class=SucceedsWhereReachable)
     result = evaluate_success(StayAtStart(), env, 400)
-    assert result["mean_return"] <= -49
-    env.seed(0)
-    obs = env.reset()
-    reachable = [maze.is_reachable(goal) for goal in obs["desired_goal"]]
-    assert len(reachable) == 4
-    # With all goals reachable the two rates agree; with MazeC's centre they differ by the share 72/97.
-    success_all, success_reachable = result["success_rate_all"], result["success_rate"]
-    assert success_reachable >= success_all
-    if success_all > 0:
-        assert success_all / success_reachable == pytest.approx(72 / 97, abs=0.15)
+    assert result["success_rate"] == 1.0
+    assert result["success_rate_all"] == pytest.approx(72 / 97, abs=0.07)
+    # Without a reachability check (every goal reachable) the two rates agree.
+    fully = make_vec_env("MazeA-v0", n_envs=2, seed=0, wrapper_class=SucceedsWhereReachable)
+    both = evaluate_success(StayAtStart(), fully, 20)
+    assert both["success_rate"] == both["success_rate_all"] == 1.0
 
 
 def test_resume_in_the_default_directory_keeps_the_checkpoints_n_envs(tmp_path, monkeypatch):
@@ -429,7 +439,7 @@ def test_resume_keeps_the_runs_evaluation_schedule_unless_told_otherwise(tmp_pat
 )
 def test_cli_trains_goal_envs_sb3_vds_does_not_ship(env_id, steps, packages, tmp_path, capsys, recwarn):
     if packages:
-        pytest.importorskip(packages[-1])
+        importlib.import_module(packages[-1])  # pinned by the tests extra: never skipped
     log_dir = str(tmp_path / "run")
     args = ["--env", env_id, *packages, "--timesteps", str(steps), "--eval-freq", str(steps), "--log-dir", log_dir]
     assert train.main([*args, *TINY_CLI, *TINY_NETS, "--verbose", "1"]) == 0

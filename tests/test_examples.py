@@ -1,5 +1,6 @@
 """Every script in examples/ runs end to end (tiny budget) and prints its evaluation on uniform goals."""
 
+import importlib
 import os
 import pathlib
 import re
@@ -73,7 +74,7 @@ def test_hand_example_runs(env_id):
 
 @pytest.mark.parametrize("curriculum", ["vds", "omega"])
 def test_parking_example_runs(curriculum):
-    pytest.importorskip("highway_env")
+    importlib.import_module("highway_env")  # pinned by the tests extra: never skipped
     env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
     command = [sys.executable, str(OTHER_EXAMPLES["parking-v0"]), "--timesteps", "150", "--eval-episodes", "1"]
     result = subprocess.run([*command, "--curriculum", curriculum], cwd=ROOT, env=env, capture_output=True, text=True)

@@ -1,5 +1,6 @@
 """Any goal env through VecGoalCurriculum: sb3_vds mazes, gymnasium-robotics Point/AntMaze, Fetch, panda-gym, your own."""
 
+import importlib
 import math
 import os
 import re
@@ -108,12 +109,18 @@ def check_buffer_goals(venv, learn_steps):
     model.learn(learn_steps)
     stored = model.replay_buffer.observations["desired_goal"][: model.replay_buffer.pos]
     chosen = np.array(env.chosen_goals).astype(stored.dtype)
+    used = [False] * len(chosen)
     for i in range(env.num_envs):
-        # Each env's stored goals, run by run, are its chosen goals in order.
+        # Each env's stored goals, run by run, are chosen goals in the order they were chosen, each chosen once.
         runs = [g for t, g in enumerate(stored[:, i]) if t == 0 or not np.array_equal(g, stored[t - 1, i])]
-        assert any(np.array_equal(runs[0], c) for c in chosen)
+        where = []
         for goal in runs:
-            assert any(np.array_equal(goal, c) for c in chosen)
+            index = next(k for k, c in enumerate(chosen) if not used[k] and np.array_equal(goal, c))
+            used[index] = True
+            where.append(index)
+        assert where == sorted(where), f"env {i} stored its goals out of the order they were chosen"
+    # Every chosen goal of an episode that took a step is stored: the envs' runs account for all of them.
+    assert all(used)
     return env
 
 
@@ -284,7 +291,7 @@ PANDA_TASKS = ["PandaReach-v3", "PandaPush-v3", "PandaSlide-v3", "PandaPickAndPl
 
 @pytest.mark.parametrize("env_id", PANDA_TASKS)
 def test_panda_candidates_follow_the_tasks_own_sample_goal(env_id):
-    pytest.importorskip("panda_gym")
+    importlib.import_module("panda_gym")  # pinned by the tests extra: never skipped
     env = gym.make(env_id)
     env.reset(seed=0)
     task = env.unwrapped.task
@@ -302,7 +309,7 @@ def test_panda_candidates_follow_the_tasks_own_sample_goal(env_id):
 
 
 def test_panda_flip_candidates_are_uniform_rotations():
-    pytest.importorskip("panda_gym")
+    importlib.import_module("panda_gym")  # pinned by the tests extra: never skipped
     from scipy.spatial.transform import Rotation
 
     from sb3_vds.envs.panda import PANDA_GOAL_SAMPLERS
@@ -315,7 +322,7 @@ def test_panda_flip_candidates_are_uniform_rotations():
 
 @pytest.mark.parametrize("env_id", ["PandaReach-v3", "PandaPush-v3", "PandaStack-v3"])
 def test_panda_goals_are_set_in_the_task_and_the_sim(env_id):
-    pytest.importorskip("panda_gym")
+    importlib.import_module("panda_gym")  # pinned by the tests extra: never skipped
     venv = make_vec_env(env_id, n_envs=2, seed=0, env_kwargs=SHORT)
     env = check_episodes(venv, 14)
     for e in env.venv.envs:
@@ -337,7 +344,7 @@ def _panda_object_positions(env, n_steps):
 
 
 def test_seeded_resets_repeat_panda_episodes_from_the_seed():
-    pytest.importorskip("panda_gym")
+    importlib.import_module("panda_gym")  # pinned by the tests extra: never skipped
     from sb3_vds.envs.seeded_resets import SeededResets, seed_resets_where_needed
 
     def push():
@@ -379,7 +386,7 @@ def test_seeded_resets_repeat_panda_episodes_from_the_seed():
 
 
 def test_subproc_panda_matches_dummy():
-    pytest.importorskip("panda_gym")
+    importlib.import_module("panda_gym")  # pinned by the tests extra: never skipped
     from sb3_vds.envs.seeded_resets import SeededResets
 
     kwargs = {"env_kwargs": SHORT, "seed": 0}

@@ -120,7 +120,8 @@ def test_quickstart_as_written_trains_on_long_episodes(env_id, steps, tmp_path, 
 
 
 def test_git_keeps_result_files_and_ignores_run_directories():
-    if shutil.which("git") is None or not os.path.isdir(os.path.join(ROOT, ".git")):
+    # A worktree's .git is a file: any .git makes a checkout.
+    if shutil.which("git") is None or not os.path.exists(os.path.join(ROOT, ".git")):
         pytest.skip("not a git checkout")
 
     def ignored(path):

@@ -10,6 +10,7 @@ import sys
 import warnings
 
 import gymnasium as gym
+import highway_env  # noqa: F401  (registers parking-v0; pinned by the tests extra)
 import numpy as np
 import pytest
 from gymnasium import spaces
@@ -247,8 +248,6 @@ def test_dense_reward_probe_lists_rewards_from_the_goal_outwards():
 
 # highway-env's parking-v0 ----------------------------------------------------------------------------------
 
-highway_env = pytest.importorskip("highway_env")
-
 
 def parking(**kwargs) -> gym.Env:
     return gym.make("parking-v0", max_episode_steps=kwargs.pop("max_episode_steps", 50), **kwargs)
@@ -401,6 +400,10 @@ def test_parking_in_the_zoo_by_command_alone(tmp_path):
     assert "--env-kwargs max_episode_steps:T for the zoo" in missing.stderr and "Traceback" not in missing.stderr
     done = subprocess.run([*command, "--env-kwargs", "max_episode_steps:50"], capture_output=True, text=True, env=quiet)
     assert done.returncode == 0, done.stderr[-3000:]
-    entry = sb3_vds.zoo.zoo_hyperparams("sac", ["parking-v0"], max_episode_steps=50)["parking-v0"]
+    entries = sb3_vds.zoo.zoo_hyperparams("sac", ["parking-v0"], max_episode_steps=50)
+    entry = entries["parking-v0"]
     assert entry["policy_kwargs"]["return_range"] is None  # dense rewards: no clip, the policy's nor VDS's
     assert entry["callback"][0]["sb3_vds.VDSCallback"]["clip_return"] is False
+    # Parking's unclipped ensemble is parking's alone: the sparse envs of the same conf keep their clip.
+    assert "clip_return" not in entries["MazeA-v0"]["callback"][0]["sb3_vds.VDSCallback"]
+    assert entries["MazeA-v0"]["callback"] is not entries["FetchPush-v4"]["callback"]

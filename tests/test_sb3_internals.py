@@ -1,6 +1,8 @@
 """Each private attribute of Stable-Baselines3 that sb3_vds reads (sb3_vds.common.sb3_internals), checked against
 SB3 itself, and the version check that warns where another SB3 minor version is installed."""
 
+import warnings
+
 import numpy as np
 import pytest
 import stable_baselines3
@@ -27,7 +29,9 @@ def test_the_tested_sb3_is_installed_and_another_one_warns_once(monkeypatch):
     monkeypatch.setattr(sb3_internals, "_warned", False)
     with pytest.warns(UserWarning, match=r"private attributes of stable-baselines3 as 2\.9 has them; this is 3\.0\.0"):
         assert sb3_internals.check_sb3_version("3.0.0") is False
-    assert sb3_internals.check_sb3_version("2.10.1") is False  # warned once only
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # warned once only: a second warning would raise here
+        assert sb3_internals.check_sb3_version("2.10.1") is False
 
 
 def test_last_observations_are_what_the_policy_acts_on_next(trained):

@@ -74,8 +74,12 @@ def test_statistics_are_shared_and_updated_on_training_batches_only():
     model.learn(300)
     # One update of batch_size per gradient step: 3 training phases (learning_starts = T) x 4 steps x 32.
     assert float(normalizer.stats["observation"].count) == model._n_updates * 32 == 12 * 32
-    # The goal statistics come from (HER-relabelled) training goals: they are near the maze's positions.
-    assert np.all(np.abs(normalizer.stats["desired_goal"].mean.numpy()) < 1)
+    # The goal statistics come from the same (HER-relabelled) training batches: as many goals, moved off the zeros
+    # they start at, and with a spread (the maze's positions).
+    goals = normalizer.stats["desired_goal"]
+    assert float(goals.count) == 12 * 32
+    assert np.all(goals.mean.numpy() != 0) and np.all(np.abs(goals.mean.numpy()) < 1)
+    assert np.all(goals.std.numpy() != 1) and np.all(goals.std.numpy() > 0.03)
 
 
 def test_action_l2_changes_the_actor_gradient_as_computed_by_hand():

@@ -1,6 +1,7 @@
 """RL Baselines3 Zoo by configuration alone: ``--gym-packages sb3_vds --conf-file sb3_vds.zoo``."""
 
 import csv
+import importlib
 import os
 import pathlib
 import subprocess
@@ -43,8 +44,13 @@ def test_hyperparams_per_algo(algo):
         assert entry["monitor_kwargs"] == {"info_keywords": ("is_success",)}
         assert entry["callback"] == [{"sb3_vds.VDSCallback": sb3_vds.zoo.VDS_KWARGS}]
         assert entry["train_freq"][0] == entry["learning_starts"] == (100 if env_id.startswith("HandManipulate") else 50)
-    # Fresh dicts on every call: the zoo edits the entry it reads.
-    assert sb3_vds.zoo.zoo_hyperparams(algo) is not entries
+    # Fresh dicts on every call, inner ones too: the zoo edits the entry it reads.
+    entries["MazeA-v0"]["policy_kwargs"]["net_arch"] = [1]
+    entries["MazeA-v0"]["callback"][0]["sb3_vds.VDSCallback"]["n_candidates"] = 1
+    fresh = sb3_vds.zoo.zoo_hyperparams(algo)
+    assert fresh["MazeA-v0"]["policy_kwargs"]["net_arch"] != [1]
+    assert fresh["MazeA-v0"]["callback"] == [{"sb3_vds.VDSCallback": sb3_vds.zoo.VDS_KWARGS}]
+    assert sb3_vds.zoo.VDS_KWARGS.get("n_candidates") != 1  # the module's own settings untouched
 
 
 def test_the_conf_file_names_the_curriculum(monkeypatch):
@@ -132,7 +138,7 @@ def test_zoo_cli_trains_with_vds(tmp_path):
 )
 def test_zoo_trains_goal_envs_sb3_vds_does_not_ship(env_id, steps, packages, tmp_path):
     # No entry of their own: the conf's fallback for any goal env (T and learning_starts from the env's spec).
-    pytest.importorskip(packages[-1])
+    importlib.import_module(packages[-1])  # pinned by the tests extra: never skipped
     env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
     arguments = zoo_arguments("ddpg", env_id, tmp_path, n_timesteps=steps, packages=packages)
     arguments[arguments.index("--eval-freq") + 1] = str(steps)

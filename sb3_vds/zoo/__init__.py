@@ -101,11 +101,12 @@ def zoo_hyperparams(
         raise ValueError(f"sb3_vds.zoo supports --algo {' | '.join(ALGORITHMS)}, got {algo!r}.")
     if curriculum not in CURRICULUM_CALLBACKS:
         raise ValueError(f"sb3_vds.zoo: unknown curriculum {curriculum!r}: use one of {list(CURRICULUM_CALLBACKS)}.")
-    callbacks = copy.deepcopy(CURRICULUM_CALLBACKS[curriculum])
     entries: dict[str, dict[str, Any]] = {}
     others = {env_id: env_defaults(env_id, max_episode_steps) for env_id in env_ids if env_id not in ENV_DEFAULTS}
     every = {**ENV_DEFAULTS, **others}
     for env_id, defaults in every.items():
+        # Each entry's own callbacks: a dense-reward env's VDSCallback(clip_return=False) is that env's alone.
+        callbacks = copy.deepcopy(CURRICULUM_CALLBACKS[curriculum])
         success_key = "is_success"
         if env_id in ENV_DEFAULTS:
             kwargs = her_kwargs(algo, defaults.max_episode_steps)
