@@ -338,14 +338,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         print("interrupted before the run started: nothing was written.", file=sys.stderr, flush=True)
         return 130
     except OSError as error:
+        written = isinstance(error, CheckpointWriteError) or _is_write_error(error, args.log_dir)
+        if not written and not isinstance(error, (FileNotFoundError, NotADirectoryError, PermissionError)):
+            raise
         if args.debug:
             traceback.print_exc()
-        if isinstance(error, CheckpointWriteError) or _is_write_error(error, args.log_dir):
+        if written:
             message = str(error) if isinstance(error, CheckpointWriteError) else write_error_message(error)
             parser.exit(1, f"{parser.prog}: error: {message}\n")
-        if isinstance(error, (FileNotFoundError, NotADirectoryError, PermissionError)):
-            parser.exit(2, f"{parser.prog}: error: {error}\n")
-        raise
+        parser.exit(2, f"{parser.prog}: error: {error}\n")
     except (ValueError, TypeError, ImportError) as error:
         if args.debug:
             traceback.print_exc()
