@@ -56,13 +56,19 @@ def result_dir(run: Run, results_dir: str = RESULTS_DIR) -> str:
     return os.path.join(results_dir, "runs", run.key)
 
 
-def is_finished(run: Run, results_dir: str = RESULTS_DIR) -> bool:
-    """Whether the run reached its budget (its summary is in the results)."""
+def published_summary(run: Run, results_dir: str = RESULTS_DIR) -> dict[str, Any] | None:
+    """The run's published ``summary.json``, or None where it has none yet."""
     path = os.path.join(result_dir(run, results_dir), SUMMARY_FILE)
     if not os.path.exists(path):
-        return False
+        return None
     with open(path) as file:
-        return int(json.load(file)["timesteps"]) >= run.timesteps
+        return dict(json.load(file))
+
+
+def is_finished(run: Run, results_dir: str = RESULTS_DIR) -> bool:
+    """Whether the run reached its budget (its summary is in the results)."""
+    summary = published_summary(run, results_dir)
+    return summary is not None and int(summary["timesteps"]) >= run.timesteps
 
 
 def read_evaluations(run: Run, results_dir: str = RESULTS_DIR) -> list[dict[str, float]]:
@@ -77,15 +83,13 @@ def read_evaluations(run: Run, results_dir: str = RESULTS_DIR) -> list[dict[str,
     directory = result_dir(run, results_dir)
     rows = RunDirectory(directory).read_evaluations()
     last = run.timesteps
-    if run.timesteps in _trained_budgets(os.path.join(directory, SUMMARY_FILE)):
+    if run.timesteps in _trained_budgets(published_summary(run, results_dir) or {}):
         last = next((row["timesteps"] for row in rows if row["timesteps"] >= run.timesteps), run.timesteps)
     return [row for row in rows if row["timesteps"] <= last]
 
 
-def _trained_budgets(summary_path: str) -> set[int]:
+def _trained_budgets(summary: dict[str, Any]) -> set[int]:
     """The budgets a published run was trained to stop at: its command's ``--timesteps`` and its earlier commands'."""
-    with open(summary_path) as file:
-        summary = json.load(file)
     budgets = set()
     for entry in (summary, *summary.get("earlier_commands", [])):
         command = (entry.get("command") or "").split()
@@ -278,11 +282,10 @@ def _unresumable_continuation(run: Run, log_dir: str, results_dir: str) -> str |
     checkpoint (a new checkout holds no ``benchmarks/runs``), ``--resume`` would start again from step 0, or from
     an older checkpoint, and its files would replace the published run's, which other grids read.
     """
-    path = os.path.join(result_dir(run, results_dir), SUMMARY_FILE)
-    if not os.path.exists(path):
+    summary = published_summary(run, results_dir)
+    if summary is None:
         return None
-    with open(path) as file:
-        published = int(json.load(file)["timesteps"])
+    published = int(summary["timesteps"])
     checkpoint = read_checkpoint(log_dir) if os.path.isdir(log_dir) else None
     at = 0 if checkpoint is None else int(checkpoint["timesteps"])
     if at >= published:
@@ -426,7 +429,7 @@ def run_ray(
         run.key: f"not started {run.key}: it is published at a smaller budget, and a Ray worker has no checkpoint "
         "to continue it from: run it with the local runner (--jobs)"
         for run in runs
-        if os.path.exists(os.path.join(result_dir(run, results_dir), SUMMARY_FILE)) and not is_finished(run, results_dir)
+        if published_summary(run, results_dir) is not None and not is_finished(run, results_dir)
     }
     for status in refused.values():
         print(status, flush=True)
