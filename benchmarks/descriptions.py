@@ -43,8 +43,8 @@ VERSION_NOTES: dict[str, str] = {
 DESCRIPTIONS: dict[str, GridDescription] = {
     "baseline-mazeb": GridDescription(
         "Which agent configuration is the fair HER baseline: plain SB3 (`[sb3]`), the original HER's settings "
-        "(`[original-her]`, its targets moving once per cycle) or its stabilisers with SB3's per-step tau 0.05 "
-        "(no bracket, the default configuration of every other grid).",
+        "(`[original-her]`, its targets moving once per cycle) or its stabilisers with tau 0.05 per gradient step "
+        "(SB3's convention; no bracket, the default configuration of every other grid).",
     ),
     "baseline-fetchpush": GridDescription(
         "The same choice of baseline configuration on FetchPush, seed by seed: it decides main-fetchpush's settings.",

@@ -7,7 +7,7 @@ named by :func:`sb3_vds.tools.naming.format_method` exactly as the CLI names it 
 ``ddpg+her+vds[disagreement=tanh]``, ``ddpg+her+vds[ensemble-size=5]``, ``ddpg+her[original-her]``, ``ddpg+her[sb3]``).
 
 The runs without a bracket use the default configuration, the fair baseline chosen by ``baseline-mazeb``:
-the original HER's stabilisers with SB3's per-step Polyak ``tau = 0.05`` instead of the original's
+the original HER's stabilisers with a per-step Polyak ``tau = 0.05`` (SB3's convention) instead of the original's
 once-per-cycle 0.95 (``[original-her]``), which learned several times slower on MazeB; plain SB3 (``[sb3]``)
 failed outright on one of five seeds. See ``RESULTS.md``.
 """
@@ -254,7 +254,7 @@ GRIDS.update(
             for seed in seeds
             for curriculum, preset in (("uniform", "default"), ("vds", "authors-maze"), ("omega", "default"))
         ],
-        # The same in the default configuration (SB3's per-step tau 0.05 for the policy): HER, the authors' maze
+        # The same in the default configuration (the policy's tau 0.05 per gradient step): HER, the authors' maze
         # ensemble and VDSCallback's defaults.
         "authors-default-mazes": [
             Run(maze, curriculum=curriculum, seed=seed, ensemble_preset=preset, series=SERIES)

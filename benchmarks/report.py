@@ -45,6 +45,9 @@ MIN_VERDICT_SEEDS = 3
 SEED_NOISE = 0.01
 #: Smallest mean difference called "ahead": twice one seed's evaluation noise, so less is within it.
 MIN_EFFECT = 2 * SEED_NOISE
+#: Smallest difference of the unreachable share called "fewer" or "more": twice one seed's noise in it, the binomial
+#: standard error of a share near 0.25 over the ~2000 goals a 100k-step run chooses (about 0.01).
+MIN_SHARE_EFFECT = 0.02
 #: Runs that chose VDSCallback's ensemble defaults (ensemble-defaults-mazeb): (env, method) -> seeds. Comparisons
 #: on them favour the defaults, so a verdict that uses them says so and gives the other seeds' difference alone.
 SELECTION_SEEDS: dict[tuple[str, str], tuple[int, ...]] = {("MazeB-v0", "ddpg+her+vds"): (0, 1, 2)}
@@ -375,18 +378,30 @@ def pending(data: dict[str, dict], pairs: Sequence[tuple[str, str]]) -> str | No
     return f"**no verdict yet** for the comparisons of {', '.join(waiting)}: none of {whose} runs has finished."
 
 
-def share_difference(data: dict[str, dict], base: str, treatment: str) -> str | None:
-    """Paired difference of the share of chosen training goals that are unreachable (MazeC), or None."""
+def share_difference(
+    data: dict[str, dict], base: str, treatment: str, defined: dict[str, set[int]] | None = None
+) -> str | None:
+    """Paired difference of the share of chosen training goals that are unreachable (MazeC), or None.
+
+    :param defined: the seeds the grid defines per method (as :func:`verdict`'s): on part of them the figures are
+        marked interim and claim nothing; None: every twin is taken to be defined
+    """
     seeds, diff = paired_difference(data, base, treatment, "unreachable")
     if not seeds or not any(data[base]["unreachable"][s] > 0 for s in seeds):
         return None  # no unreachable goal in this env
     low, high = bootstrap_interval(diff, np.random.default_rng(BOOTSTRAP_SEED))
     paired = _paired_seeds(len(seeds))
+    planned = len(defined.get(base, set()) & defined.get(treatment, set())) if defined is not None else None
     if len(seeds) < MIN_VERDICT_SEEDS:  # as the verdicts: no claim below three seeds
         said = "no verdict yet"
+    elif (low > 0 or high < 0) and abs(diff.mean()) >= MIN_SHARE_EFFECT:
+        said = f"{treatment} chose {'fewer' if high < 0 else 'more'} unreachable goals"
+    elif low > 0 or high < 0:
+        said = f"no clearly different share (every seed one way, by less than {MIN_SHARE_EFFECT} on average)"
     else:
-        said = f"{treatment} chose " + ("fewer" if high < 0 else ("more" if low > 0 else "no clearly different share of"))
-        said += " unreachable goals"
+        said = f"{treatment} chose no clearly different share of unreachable goals"
+    if planned is not None and MIN_VERDICT_SEEDS <= len(seeds) < planned:
+        said = f"interim, {len(seeds)} of {planned} paired seeds: {said}"
     return (
         f"Unreachable share, {treatment} minus {base}: {diff.mean():+.3f} (95% bootstrap [{low:+.3f}, "
         f"{high:+.3f}], {paired}): {said}."
@@ -828,7 +843,7 @@ def grid_section(grid: str, tables: Tables | None = None, cost_rows: Sequence[di
         for method, values in sorted(shares.items()):
             lines.append(f"- Share of chosen training goals that are unreachable, {method}: {fmt_interval(values, 3)}.")
         if shares:
-            lines += [f"- {text}" for pair in pairs if (text := share_difference(data, *pair))]
+            lines += [f"- {text}" for pair in pairs if (text := share_difference(data, *pair, defined=defined))]
         choice = {
             method: [share for summary in d["summaries"] if (share := goal_choice_share(summary)) is not None]
             for method, d in sorted(data.items())
@@ -1223,9 +1238,10 @@ def main() -> int:
         "section says which sb3_vds its runs finished with.",
         "- Runner: `python -m benchmarks.run_grid --grid <grid>` (resumable); report: `python -m benchmarks.report`.",
         "- Methods are named as `python -m sb3_vds.train` names them (`sb3_vds.tools.naming`): `ddpg+her` and every method "
-        "without a bracket use the default configuration, the original HER's stabilisers with SB3's per-step target "
-        "update tau 0.05; `[original-her]` is the original's exact settings (`--config original-her`), whose per-step "
-        "tau equals its Polyak 0.95 once per 40-step cycle; `[sb3]` is plain SB3 DDPG (`--config sb3`); other brackets "
+        "without a bracket use the default configuration, the original HER's stabilisers with a target update tau 0.05 "
+        "per gradient step (SB3's convention); `[original-her]` is the original's exact settings "
+        "(`--config original-her`), whose per-step tau equals its Polyak 0.95 once per 40-step cycle; `[sb3]` is "
+        "plain SB3 DDPG (`--config sb3`); other brackets "
         "name the ensemble settings that differ from VDSCallback's defaults (`u=0.25`: one update every fourth policy "
         "step; `hidden=256x256x256`; `paper-ensemble`: Appendix D's sizes; `authors-maze-ensemble`, "
         "`authors-fetch-ensemble`: the authors' value ensembles). The baseline sections say why the grids use the "

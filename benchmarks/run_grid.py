@@ -35,7 +35,14 @@ from typing import Any
 from benchmarks.grids import DEFAULT_ORDER, GRIDS, Run
 from sb3_vds.tools.arguments import positive_int
 from sb3_vds.tools.naming import method_algo
-from sb3_vds.tools.run_dir import EVALUATIONS_FILE, SUMMARY_FILE, RunDirectory, atomic_write, atomic_write_json
+from sb3_vds.tools.run_dir import (
+    EVALUATIONS_FILE,
+    SUMMARY_FILE,
+    RunDirectory,
+    RunLock,
+    atomic_write,
+    atomic_write_json,
+)
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
@@ -111,57 +118,17 @@ def run_command(run: Run, runs_dir: str = RUNS_DIR, torch_threads: int = 1) -> l
 LOCK_FILE = "runner.lock"
 
 
-def process_identity(pid: int) -> str | None:
-    """The boot id and start time of process ``pid`` (Linux ``/proc``), which a reused pid does not share;
-    None where ``/proc`` cannot tell (another OS, or no such process)."""
-    try:
-        with open("/proc/sys/kernel/random/boot_id") as file:
-            boot = file.read().strip()
-        with open(f"/proc/{pid}/stat") as file:
-            # Field 22, start time in clock ticks since boot; the name (field 2) may hold spaces, so split after it.
-            start = file.read().rsplit(")", 1)[1].split()[19]
-    except (OSError, IndexError):
-        return None
-    return f"{boot}:{start}"
-
-
-def acquire_lock(log_dir: str) -> bool:
-    """Claim a run directory for this process; False if a live process holds it.
+def acquire_lock(log_dir: str) -> RunLock | None:
+    """Claim a run directory for this runner: its held lock, or None if a live process holds it.
 
     Grids share runs, so two runners (say ``--grid main-mazes`` and ``--grid paper-ensemble-mazeb``) may
-    reach the same run: the second skips it instead of training into the same checkpoint. A lock left by
-    a process that no longer exists (a killed runner, a restarted machine whose pids are reused) is taken
-    over: the lock holds the pid and the process's identity (:func:`process_identity`).
+    reach the same run: the second skips it instead of training into the same checkpoint. The claim is an OS
+    file lock (:class:`~sb3_vds.tools.run_dir.RunLock` on ``runner.lock``, beside the training process's own
+    ``run.lock``): it goes with the process, so a killed runner leaves nothing to take over, and two runners
+    that find it free at once cannot both get it.
     """
-    path = os.path.join(log_dir, LOCK_FILE)
-    for _ in range(2):
-        try:
-            fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
-        except FileExistsError:
-            try:
-                with open(path) as file:
-                    pid_text, _, identity = file.read().strip().partition(" ")
-                pid = int(pid_text or 0)
-                os.kill(pid, 0)
-                if identity and process_identity(pid) not in (identity, None):
-                    raise ProcessLookupError(pid)  # the pid now names another process
-                return False
-            except (ProcessLookupError, ValueError):
-                os.remove(path)  # stale: its runner is gone
-                continue
-            except PermissionError:
-                return False  # alive, another user's
-        with os.fdopen(fd, "w") as file:
-            file.write(f"{os.getpid()} {process_identity(os.getpid()) or ''}".strip())
-        return True
-    return False
-
-
-def release_lock(log_dir: str) -> None:
-    """Give back :func:`acquire_lock`'s claim."""
-    path = os.path.join(log_dir, LOCK_FILE)
-    if os.path.exists(path):
-        os.remove(path)
+    lock = RunLock(log_dir, LOCK_FILE)
+    return lock if lock.try_acquire() else None
 
 
 def command_threads(summary: dict[str, Any]) -> int:
@@ -265,14 +232,15 @@ def execute(
         if needed > left:
             return f"not started {run.key}: needs about {needed / 60:.0f} min, {max(0.0, left) / 60:.0f} min left"
     os.makedirs(log_dir, exist_ok=True)
-    if not acquire_lock(log_dir):
+    lock = acquire_lock(log_dir)
+    if lock is None:
         return f"skipped {run.key}: another runner is training it"
     try:
         if is_finished(run, results_dir):  # finished by that other runner while this one waited
             return f"done already: {run.key}"
         return _train_and_publish(run, log_dir, runs_dir, results_dir, stop_at, torch_threads, checkout)
     finally:
-        release_lock(log_dir)
+        lock.release()
 
 
 def _unresumable_continuation(run: Run, log_dir: str, results_dir: str) -> str | None:

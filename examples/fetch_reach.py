@@ -1,7 +1,7 @@
 """DDPG + HER + VDS (Value Disagreement Sampling) on FetchReach-v4, sb3_vds's default settings.
 
 Trains DDPG with hindsight experience replay in the default configuration (the original HER's stabilisers
-and sizes, 2 envs, episode length T = 50, SB3's per-step tau = 0.05: the benchmarks' baseline) and, with
+and sizes, 2 envs, episode length T = 50, tau = 0.05 per gradient step: the benchmarks' baseline) and, with
 ``--curriculum vds`` (the default), the VDS goal curriculum (K = 3 Q-functions, N = 1000 candidates,
 f = std; the ensemble's own sizes are VDSCallback's defaults, the authors' are the
 presets of sb3_vds.her.presets.ENSEMBLE_PRESETS); ``--curriculum uniform`` trains plain HER, ``mega``/``omega``

@@ -27,6 +27,7 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
 from sb3_vds import VDSCallback, VecGoalCurriculum
+from sb3_vds.common.random_state import get_random_state
 from sb3_vds.curricula.base import UniformCurriculum
 from sb3_vds.curricula.state import STATE_ENTRY
 from sb3_vds.curricula.vds.curriculum import VDSCurriculum
@@ -251,6 +252,12 @@ API_CASES = [
     ),
     Case("callback-n_candidates-fraction", lambda s: VDSCallback(n_candidates=2.5), TypeError, r"n_candidates .* got 2\.5"),
     Case(
+        "callback-n_candidates-zero",
+        lambda s: VDSCallback(n_candidates=0),
+        ValueError,
+        r"VDSCallback: n_candidates must be at least 1, got 0: pass e\.g\. n_candidates=1000",
+    ),
+    Case(
         "callback-unknown-disagreement", lambda s: VDSCallback(disagreement="cube"), ValueError, r"Unknown disagreement.*'std'"
     ),
     Case(
@@ -298,6 +305,12 @@ API_CASES = [
         _callback_on(lambda: make_vec_env("MazeA-v0", n_envs=2)),
         ValueError,
         r"needs the model's env to be wrapped in VecGoalCurriculum: env = VecGoalCurriculum\(make_vec_env",
+    ),
+    Case(
+        "random-state-without-curriculum",
+        lambda s: get_random_state(tiny_model(make_vec_env("MazeA-v0", n_envs=2)), None),
+        ValueError,
+        r"get_random_state needs the model's env to be wrapped in VecGoalCurriculum: env = VecGoalCurriculum\(",
     ),
     Case(
         "callback-vecnormalize-of-observations",

@@ -8,11 +8,12 @@ import shutil
 import subprocess
 import sys
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import replace
 
 import numpy as np
 import pytest
-from conftest import TINY_CLI, TINY_NETS, read_rows
+from conftest import ROOT, TINY_CLI, TINY_NETS, read_rows
 
 from benchmarks import report, run_grid
 from benchmarks.grids import GRIDS, Run
@@ -164,23 +165,34 @@ def test_runner_on_a_local_ray_instance(tmp_path, monkeypatch):
 
 def test_runner_lock_skips_a_run_another_runner_holds(tmp_path):
     log_dir = str(tmp_path)
-    assert run_grid.acquire_lock(log_dir)
-    assert not run_grid.acquire_lock(log_dir)  # held by a live process (this one)
-    run_grid.release_lock(log_dir)
-    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
-    with open(os.path.join(log_dir, run_grid.LOCK_FILE), "w") as file:
-        file.write(dead.stdout.strip())
-    assert run_grid.acquire_lock(log_dir)  # a killed runner's lock is taken over
+    lock = run_grid.acquire_lock(log_dir)
+    assert lock is not None
+    assert run_grid.acquire_lock(log_dir) is None  # held by a live runner (this one)
+    lock.release()
+    # Another runner, a real process, holds it; once it is killed (SIGKILL: no clean-up) the lock is free.
+    holder = subprocess.Popen(
+        [sys.executable, "-c", "import sys, time; from benchmarks import run_grid; "
+         f"assert run_grid.acquire_lock({log_dir!r}); print('held', flush=True); time.sleep(60)"],
+        stdout=subprocess.PIPE, text=True, cwd=ROOT,
+    )  # fmt: skip
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        assert run_grid.acquire_lock(log_dir) is None
+        with open(os.path.join(log_dir, run_grid.LOCK_FILE)) as file:
+            assert int(file.read()) == holder.pid
+    finally:
+        holder.kill()
+        holder.wait()
+    lock = run_grid.acquire_lock(log_dir)  # the killed runner's lock is taken, its file reused
+    assert lock is not None
     with open(os.path.join(log_dir, run_grid.LOCK_FILE)) as file:
-        pid, identity = file.read().split()
-    assert int(pid) == os.getpid() and identity == run_grid.process_identity(os.getpid())
-    assert not run_grid.acquire_lock(log_dir)
-    run_grid.release_lock(log_dir)
-    # A lock from before a restart: its pid is alive again, but as another process (here: this one).
-    with open(os.path.join(log_dir, run_grid.LOCK_FILE), "w") as file:
-        file.write(f"{os.getpid()} {identity.split(':')[0]}:1")
-    assert run_grid.acquire_lock(log_dir)
-    run_grid.release_lock(log_dir)
+        assert int(file.read()) == os.getpid()
+    lock.release()
+    # Many threads at once on a free lock (the runner's --jobs): exactly one gets it.
+    with ThreadPoolExecutor(8) as pool:
+        locks = list(pool.map(lambda _: run_grid.acquire_lock(log_dir), range(8)))
+    assert sum(lock is not None for lock in locks) == 1
+    next(lock for lock in locks if lock is not None).release()
     runs_dir = str(tmp_path / "runs")
     run = _tiny_runs()[0]
     os.makedirs(os.path.join(runs_dir, run.key))
@@ -450,6 +462,16 @@ def test_report_names_waiting_comparisons_and_pairs_unreachable_shares():
     # One seed says nothing yet, as with the verdicts.
     one = {method: {**d, "unreachable": {0: d["unreachable"][0]}} for method, d in data.items()}
     assert share_difference(one, "ddpg+her", "ddpg+her+vds").endswith(", 1 paired seed): no verdict yet.")
+    # Three of the grid's five pairs: the figures, marked interim, with no claim.
+    five = {"ddpg+her": {0, 1, 2, 3, 4}, "ddpg+her+vds": {0, 1, 2, 3, 4}}
+    assert share_difference(data, "ddpg+her", "ddpg+her+vds", defined=five).endswith(
+        "3 paired seeds): interim, 3 of 5 paired seeds: ddpg+her+vds chose fewer unreachable goals."
+    )
+    # Every seed one way, but by less than twice one seed's noise: not called fewer.
+    close = {**data, "ddpg+her+vds": {**data["ddpg+her+vds"], "unreachable": {0: 0.24, 1: 0.23, 2: 0.25}}}
+    assert share_difference(close, "ddpg+her", "ddpg+her+vds").endswith(
+        "3 paired seeds): no clearly different share (every seed one way, by less than 0.02 on average)."
+    )
     data["ddpg+her"]["unreachable"] = {0: 0.0, 1: 0.0, 2: 0.0}
     assert share_difference(data, "ddpg+her", "ddpg+her+vds") is None  # no unreachable goal in this env
 
@@ -621,7 +643,9 @@ def test_runner_stop_after_ends_a_run_resumably(tmp_path, monkeypatch):
     assert 1.0 <= time.time() - start < 30
     assert status == f"stopped {run.key} at --stop-after: the next call resumes it from the start (no checkpoint yet)"
     assert not run_grid.is_finished(run, results_dir)
-    assert not os.path.exists(os.path.join(runs_dir, run.key, run_grid.LOCK_FILE))  # released for the next call
+    lock = run_grid.acquire_lock(os.path.join(runs_dir, run.key))  # released for the next call
+    assert lock is not None
+    lock.release()
     assert run_grid.execute(run, runs_dir, results_dir, stop_at=time.time()) == f"not started {run.key}: past --stop-after"
 
 

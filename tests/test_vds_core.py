@@ -4,7 +4,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
-from stable_baselines3 import DDPG, PPO, SAC, TD3, HerReplayBuffer
+from stable_baselines3 import DDPG, SAC, TD3, HerReplayBuffer
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
 from torch import nn
@@ -12,7 +12,6 @@ from torch import nn
 import sb3_vds  # noqa: F401
 from sb3_vds import VDSCallback, VecGoalCurriculum
 from sb3_vds.common.buffers import draw_ensemble_batches, grow_replay_buffer, sample_ensemble_batch
-from sb3_vds.common.random_state import get_random_state
 from sb3_vds.curricula.base import GoalChoice, UniformCurriculum, WeightedCurriculum
 from sb3_vds.curricula.vds.curriculum import DISAGREEMENT_FUNCTIONS, VDSCurriculum
 from sb3_vds.curricula.vds.ensemble import BatchedMLP, QEnsemble, actor_dtype
@@ -600,31 +599,27 @@ def test_save_load_continue_gives_identical_ensemble_and_goals(tmp_path):
 # Bad input --------------------------------------------------------------------------------------------
 
 
-def test_bad_inputs_are_clear_errors():
-    with pytest.raises(ValueError, match=r"lacks \['achieved_goal', 'desired_goal'\]|Dict observations"):
-        VecGoalCurriculum(make_vec_env("Pendulum-v1", n_envs=1))
-    with pytest.raises(ValueError, match="n_candidates"):
-        make_curriculum(n_candidates=0)
-    with pytest.raises(ValueError, match="n_candidates"):
-        VDSCallback(n_candidates=0)
-    with pytest.raises(ValueError, match="at least 2 members"):
-        VDSCallback(ensemble_size=1)
-    VDSCallback(ensemble_size=1, disagreement="uniform")
-    with pytest.raises(ValueError, match=str(sorted(DISAGREEMENT_FUNCTIONS)).replace("[", r"\[").replace("]", r"\]")):
-        VDSCallback(disagreement="cube")
-    # VDSCallback without VecGoalCurriculum.
-    model = DDPG(env=make_vec_env("MazeA-v0", n_envs=2), replay_buffer_class=HerReplayBuffer, **tiny())
-    with pytest.raises(ValueError, match="VecGoalCurriculum"):
-        model.learn(10, callback=VDSCallback())
-    with pytest.raises(ValueError, match="get_random_state needs the model's env to be wrapped in VecGoalCurriculum"):
-        get_random_state(model, None)
-    # Unsupported algorithm.
-    ppo = PPO("MultiInputPolicy", make_curriculum(), n_steps=64, batch_size=32)
-    with pytest.raises(TypeError, match="DDPG, TD3, SAC"):
-        ppo.learn(10, callback=VDSCallback())
-    # VecNormalize inside the curriculum.
-    with pytest.raises(ValueError, match="before VecNormalize"):
-        VecGoalCurriculum(VecNormalize(make_vec_env("MazeA-v0", n_envs=1)))
+def test_one_member_trains_with_uniform_disagreement(monkeypatch):
+    # Bad inputs are tests/test_bad_inputs.py's; a single member is refused for every disagreement but "uniform",
+    # which weighs every candidate alike, so one member must train and choose with equal probabilities.
+    seen = []
+    real = WeightedCurriculum.probabilities
+
+    def spy(self, choice, candidates, stats):
+        probs = real(self, choice, candidates, stats)
+        seen.append((self, probs, dict(stats)))
+        return probs
+
+    monkeypatch.setattr(WeightedCurriculum, "probabilities", spy)
+    env = make_curriculum(n_candidates=8)
+    callback = VDSCallback(ensemble_size=1, disagreement="uniform", n_candidates=8, hidden_sizes=(8,), batch_size=16)
+    DDPG(env=env, replay_buffer_class=HerReplayBuffer, **tiny()).learn(400, callback=callback)
+    assert callback.ensemble.ensemble_size == 1 and callback.n_ensemble_updates > 0
+    scored = [(probs, stats) for curriculum, probs, stats in seen if isinstance(curriculum, VDSCurriculum)]
+    assert len(scored) >= 2  # the ensemble scored the candidates at episode starts after it first trained
+    for probs, stats in scored:
+        np.testing.assert_allclose(probs, 1.0 / 8)
+        assert stats["disagreement_max"] == 0.0  # one member: no spread
 
 
 class _NoGoalSampling(gym.Env):

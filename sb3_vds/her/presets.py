@@ -2,9 +2,10 @@
 
 Agent configurations (:data:`CONFIGS`), for ``Algo(env=env, **her_kwargs(algo, T, config=...))``:
 
-- ``"default"``: the original HER's stabilisers (:mod:`sb3_vds.her.policies`) and sizes, with SB3's per-step
-  Polyak ``tau = 0.05``. It is the benchmarks' DDPG+HER baseline: the original's slow target schedule learned
-  several times slower on MazeB (``benchmarks/RESULTS.md``, grid ``baseline-mazeb``).
+- ``"default"``: the original HER's stabilisers (:mod:`sb3_vds.her.policies`) and sizes, with a Polyak
+  ``tau = 0.05`` per gradient step (SB3's convention; SB3's own default is 0.005). It is the benchmarks' DDPG+HER
+  baseline: the original's slow target schedule learned several times slower on MazeB (``benchmarks/RESULTS.md``,
+  grid ``baseline-mazeb``).
 - ``"original-her"``: DDPG+HER exactly as OpenAI baselines ran it for the paper (Appendix D): 3 x 256
   networks, learning rate 1e-3, batch 256, buffer 1e6, gamma = 1 - 1/T, HER 'future' with k = 4, cycles of
   one episode per env followed by 40 gradient steps, Polyak 0.95 once per cycle (SB3:
@@ -38,10 +39,10 @@ from sb3_vds.her.policies import HerSACPolicy, HerTD3Policy
 #: Gradient steps per cycle of the original (n_batches) and its per-cycle Polyak coefficient.
 GRADIENT_STEPS_PER_CYCLE = 40
 POLYAK_PER_CYCLE = 0.95
-#: SB3's per-step tau equivalent to one Polyak update of 0.95 per 40-step cycle.
+#: The per-step tau (SB3's convention) equivalent to one Polyak update of 0.95 per 40-step cycle.
 CYCLE_EQUIVALENT_TAU = 1.0 - POLYAK_PER_CYCLE ** (1.0 / GRADIENT_STEPS_PER_CYCLE)
 
-#: SB3's per-step Polyak coefficient of the default configuration: on MazeB it learned several times faster
+#: The per-step Polyak coefficient (SB3's convention) of the default configuration: on MazeB it learned several times faster
 #: than the original's once-per-cycle schedule (``benchmarks/RESULTS.md``, grid ``baseline-mazeb``).
 DEFAULT_TAU = 0.05
 
@@ -287,7 +288,7 @@ def her_kwargs(
     """Constructor arguments of configuration ``config`` for ``algo`` (see :data:`CONFIGS`).
 
     ``DDPG(env=env, seed=0, **her_kwargs("ddpg", max_episode_steps=50))`` is the default: the original
-    HER's stabilisers and sizes with SB3's per-step ``tau = 0.05``.
+    HER's stabilisers and sizes with ``tau = 0.05`` per gradient step (SB3's convention).
 
     :param algo: ``"ddpg"``, ``"td3"``, ``"sac"`` or ``"tqc"``
     :param max_episode_steps: T, the episode length (gamma = 1 - 1/T; one cycle is T steps per env)
@@ -441,7 +442,7 @@ def sb3_plain_kwargs(
     """Plain SB3 with the paper's sizes and schedule but none of the original's stabilisers (``"sb3"``).
 
     ``MultiInputPolicy`` 3 x 256, batch 256,
-    40 gradient steps per cycle, Gaussian action noise 0.2 (DDPG/TD3), SB3's tau 0.05.
+    40 gradient steps per cycle, Gaussian action noise 0.2 (DDPG/TD3), tau 0.05 per gradient step.
 
     :param algo: ``"ddpg"``, ``"td3"``, ``"sac"`` or ``"tqc"``
     :param max_episode_steps: T

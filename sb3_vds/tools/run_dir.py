@@ -159,18 +159,34 @@ class RunLock:
     keeps the holder's pid for the message of a second process. Elsewhere (Windows) no lock is taken.
 
     :param path: the run directory
+    :param name: the lock file's name in it (the benchmark runner holds its own beside the training process's)
     """
 
-    def __init__(self, path: str) -> None:
-        self.path = os.path.join(path, LOCK_FILE)
+    def __init__(self, path: str, name: str = LOCK_FILE) -> None:
+        self.path = os.path.join(path, name)
         self._fd: int | None = None
 
     def acquire(self) -> None:
         """Take the lock, or raise a ValueError naming the process that holds it."""
+        holder = self._take()
+        if holder is not None:
+            pid = f"process {holder}" if holder.isdigit() else holder
+            raise ValueError(
+                f"{os.path.dirname(self.path)} is in use by {pid} (it holds {os.path.basename(self.path)}): wait "
+                f"for it to finish or stop it{f' (kill -TERM {holder})' if holder.isdigit() else ''}, or pass "
+                "another --log-dir."
+            )
+
+    def try_acquire(self) -> bool:
+        """Take the lock if no live process holds it; False if one does."""
+        return self._take() is None
+
+    def _take(self) -> str | None:
+        """Take the lock and return None, or return what the file says of the process that holds it."""
         try:
             import fcntl
         except ImportError:  # pragma: no cover (Windows)
-            return
+            return None
         flags = os.O_RDWR | os.O_CREAT | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_CLOEXEC", 0)
         try:
             fd = os.open(self.path, flags, 0o644)
@@ -183,14 +199,11 @@ class RunLock:
         except BlockingIOError:
             holder = os.pread(fd, 64, 0).decode(errors="replace").strip() or "another process"
             os.close(fd)
-            pid = f"process {holder}" if holder.isdigit() else holder
-            raise ValueError(
-                f"{os.path.dirname(self.path)} is in use by {pid} (it holds {LOCK_FILE}): wait for it to finish or stop "
-                f"it{f' (kill -TERM {holder})' if holder.isdigit() else ''}, or pass another --log-dir."
-            ) from None
+            return holder
         os.ftruncate(fd, 0)
         os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
         self._fd = fd
+        return None
 
     def release(self) -> None:
         """Release the lock (the file stays; the next run takes it again)."""
