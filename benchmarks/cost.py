@@ -33,7 +33,7 @@ from typing import IO, Any
 from sb3_vds import __version__
 from sb3_vds.her.presets import ALGORITHMS, CURRICULA, ENSEMBLE_PRESETS
 from sb3_vds.tools.arguments import positive_int
-from sb3_vds.tools.experiment import cpu_model
+from sb3_vds.tools.machine import cpu_model
 from sb3_vds.tools.run_dir import RunDirectory, atomic_write, rename_counters
 
 HERE = os.path.dirname(os.path.abspath(__file__))

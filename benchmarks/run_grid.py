@@ -34,6 +34,7 @@ from typing import Any
 
 from benchmarks.grids import DEFAULT_ORDER, GRIDS, Run
 from sb3_vds.tools.arguments import positive_int
+from sb3_vds.tools.machine import cpu_model
 from sb3_vds.tools.naming import method_algo
 from sb3_vds.tools.run_dir import (
     EVALUATIONS_FILE,
@@ -278,6 +279,8 @@ def _train_and_publish(
     threads = str(torch_threads)
     env = {**os.environ, "OMP_NUM_THREADS": threads, "MKL_NUM_THREADS": threads, "PYTHONPATH": checkout}
     start = time.time()
+    # Trained here from step 0 to the end: the runner knows the CPU it ran on (see the summary below).
+    whole_here = read_checkpoint(log_dir) is None and published_summary(run, results_dir) is None
     with open(os.path.join(log_dir, "train.log"), "a") as log:
         process = subprocess.Popen(command, cwd=checkout, env=env, stdout=log, stderr=subprocess.STDOUT)
         try:
@@ -305,6 +308,10 @@ def _train_and_publish(
         summary = json.load(file)
     summary["method"] = run.method  # the grid's label, variant included
     summary["command"] = " ".join(["python", *command[1:]]).replace(ROOT + os.sep, "")
+    if whole_here:
+        # A checkout from before summaries recorded the CPU (series 0.6's pinned one) leaves it out; wall-clock
+        # ratios compare only twins trained on one CPU model. A resumed or continued run may have begun elsewhere.
+        summary.setdefault("cpu", cpu_model())
     published = os.path.join(target, SUMMARY_FILE)
     if os.path.exists(published):
         # A run continued to a larger budget: its first part came from the earlier command(s).

@@ -649,6 +649,30 @@ def test_runner_stop_after_ends_a_run_resumably(tmp_path, monkeypatch):
     assert run_grid.execute(run, runs_dir, results_dir, stop_at=time.time()) == f"not started {run.key}: past --stop-after"
 
 
+def test_runner_records_the_cpu_of_a_run_it_trained_whole(tmp_path, monkeypatch):
+    # A training checkout whose summaries lack the CPU (series 0.6's pinned one): the runner adds the CPU it ran on,
+    # but only to a run it trained from step 0; a run resumed from a checkpoint may have begun on another machine.
+    runs_dir, results_dir = str(tmp_path / "runs"), str(tmp_path / "results")
+    run = _tiny_runs()[0]
+    log_dir = os.path.join(runs_dir, run.key)
+    script = (
+        "import json, os, sys; d = sys.argv[1]; open(os.path.join(d, 'evaluations.csv'), 'w').write('timesteps\\n'); "
+        f"json.dump({{'timesteps': {run.timesteps}, 'wall_seconds': 1.0}}, open(os.path.join(d, 'summary.json'), 'w'))"
+    )
+    monkeypatch.setattr(run_grid, "run_command", lambda run, runs_dir, threads=1: [sys.executable, "-c", script, log_dir])
+    monkeypatch.setattr(run_grid, "cpu_model", lambda: "Test CPU 9000")
+    assert run_grid.execute(run, runs_dir, results_dir).startswith("finished")
+    assert run_grid.published_summary(run, results_dir)["cpu"] == "Test CPU 9000"
+    other = _tiny_runs()[1]
+    log_dir = os.path.join(runs_dir, other.key)
+    os.makedirs(os.path.join(log_dir, run_dir.CHECKPOINT_DIR))
+    with open(os.path.join(log_dir, run_dir.CHECKPOINT_DIR, "meta.json"), "w") as file:
+        json.dump({"timesteps": 100, "wall_seconds": 1.0, "config": {}, "files": {}}, file)
+    script = script.replace(str(run.timesteps), str(other.timesteps))
+    assert run_grid.execute(other, runs_dir, results_dir).startswith("finished")
+    assert "cpu" not in run_grid.published_summary(other, results_dir)
+
+
 def test_runner_torch_threads_reach_the_training_process(tmp_path, monkeypatch, capsys):
     runs_dir, results_dir = str(tmp_path / "runs"), str(tmp_path / "results")
     run = _tiny_runs()[0]

@@ -12,7 +12,7 @@ from conftest import TINY_CLI, TINY_NETS, TINY_VARIANT, read_rows
 from sb3_vds import __version__, plot, train
 from sb3_vds.common.data_files import from_json_data, to_json_data
 from sb3_vds.common.evaluation import evaluate_success
-from sb3_vds.tools import experiment, logger, run_dir
+from sb3_vds.tools import experiment, logger, machine, run_dir
 from sb3_vds.tools.eval_checkpoint import EvalCheckpointCallback
 from sb3_vds.tools.naming import format_method, parse_method
 
@@ -33,7 +33,7 @@ def test_cli_trains_evaluates_checkpoints_and_resumes(tmp_path):
     assert summary["method"] == f"ddpg+her+vds[{TINY_VARIANT}]" and summary["timesteps"] == 400
     assert summary["curriculum_update_seconds"] > 0 and summary["counters_since_timesteps"] == 0
     assert summary["sb3_vds_version"] == __version__
-    assert summary["cpu"] == experiment.cpu_model() != ""
+    assert summary["cpu"] == machine.cpu_model() != ""
     goals = np.load(os.path.join(log_dir, "checkpoint", run_dir.CHOSEN_GOALS_FILE))
     # 2 envs: a first reset each, then one per 50-step episode; the goals chosen at the last step took no step: not counted.
     assert goals.shape == (2 + 2 * (400 // 2 // 50 - 1), 2)

@@ -155,7 +155,8 @@ def test_goal_injection_dummy_and_subproc_agree():
         subproc.close()
     # Same seed, same goal sequence, whatever the vec env.
     np.testing.assert_array_equal(goals_dummy, goals_subproc)
-    # The weighted sampler prefers the last candidates: the chosen goals are not the env's own draws.
+    # Goals change from episode to episode: the draw is not stuck on one candidate (its frequencies are
+    # test_choice_frequencies_match_probabilities's). 600 steps of 2 envs: 26 goals, 2 at the reset, 24 at auto-resets.
     assert len({tuple(g) for g in goals_dummy.reshape(-1, 2)}) > 20
 
 

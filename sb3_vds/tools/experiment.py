@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import os
 import pickle
-import platform
 from dataclasses import dataclass
 from typing import Any
 
@@ -30,6 +29,7 @@ from sb3_vds.envs.goal_sources import CurriculumGoalWrapper
 from sb3_vds.envs.seeded_resets import seed_resets_where_needed
 from sb3_vds.her.presets import ENV_DEFAULTS, algorithm_class, ensure_env_registered, her_kwargs
 from sb3_vds.tools.eval_checkpoint import EvalCheckpointCallback, run_counters
+from sb3_vds.tools.machine import cpu_model
 from sb3_vds.tools.naming import Method, format_method
 from sb3_vds.tools.run_dir import (
     CHOSEN_GOALS_FILE,
@@ -226,19 +226,6 @@ def restore_run(
     state = _load(state_path, "the checkpoint's random streams", lambda: read_random_state(state_path))
     set_random_state(model, eval_env, state)
     return parts
-
-
-def cpu_model() -> str:
-    """The CPU's model name (``/proc/cpuinfo``; else what :func:`platform.processor` says): wall-clock figures
-    compare only on one CPU model, so summaries and cost rows record it."""
-    try:
-        with open("/proc/cpuinfo") as file:
-            for line in file:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
 
 
 def summarize_run(
