@@ -5,9 +5,10 @@ checkpoint every 100) in a fresh directory and kills it with SIGKILL at one inst
 
 ``fsync:<file>:<n>:half``
     at the ``n``-th time the process flushes ``<file>`` to disk (the basename of the file being written:
-    ``model.zip``, ``replay_buffer.pkl``, ``chosen_goals.npy.tmp``, ``random_state.json.tmp``, ``meta.json.tmp``
-    inside ``checkpoint.tmp/``; ``evaluations.csv.tmp``, ``progress.csv.tmp``, ``summary.json.tmp``,
-    ``run.json.tmp``, ``final_model.tmp.zip``), with only the first half of its bytes written: a kill in the
+    ``model.zip``, ``model.zip.tmp`` (the zip rewritten with the curriculum's state), ``replay_buffer.pkl``,
+    ``chosen_goals.npy.tmp``, ``random_state.json.tmp``, ``meta.json.tmp`` inside ``checkpoint.tmp/``;
+    ``evaluations.csv.tmp``, ``progress.csv.tmp``, ``summary.json.tmp``, ``run.json.tmp``,
+    ``final_model.tmp.zip`` and its ``.tmp``), with only the first half of its bytes written: a kill in the
     middle of that write;
 ``fsync:<file>:<n>:whole``
     the same, with the file whole and on disk but not yet renamed into place;
@@ -74,13 +75,30 @@ TRAIN_ARGS = (
     *("--no-progress-bar", "--no-tensorboard", "--verbose", "0"),
 )
 #: Files rewritten by every checkpoint, and the run's other files, as the process flushes them.
-CHECKPOINT_FILES = ("model.zip", "replay_buffer.pkl", "chosen_goals.npy.tmp", "random_state.json.tmp", "meta.json.tmp")
-RUN_FILES = ("evaluations.csv.tmp", "progress.csv.tmp", "summary.json.tmp", "final_model.tmp.zip", "run.json.tmp")
+#: ``model.zip.tmp`` is the model's zip rewritten with the curriculum's state in it, renamed over ``model.zip``;
+#: ``final_model.tmp.zip.tmp`` the same for the final model.
+CHECKPOINT_FILES = (
+    "model.zip",
+    "model.zip.tmp",
+    "replay_buffer.pkl",
+    "chosen_goals.npy.tmp",
+    "random_state.json.tmp",
+    "meta.json.tmp",
+)
+RUN_FILES = (
+    "evaluations.csv.tmp",
+    "progress.csv.tmp",
+    "summary.json.tmp",
+    "final_model.tmp.zip",
+    "final_model.tmp.zip.tmp",
+    "run.json.tmp",
+)
 #: The instants of ``make test``: inside each checkpoint file (the first checkpoint's meta.json included),
 #: inside each CSV write, between the swap's renames, and one kill from outside.
 QUICK_POINTS = (
     "fsync:meta.json.tmp:1:half",
     "fsync:model.zip:2:half",
+    "fsync:model.zip.tmp:3:half",
     "fsync:replay_buffer.pkl:3:half",
     "fsync:chosen_goals.npy.tmp:2:half",
     "fsync:random_state.json.tmp:4:whole",
@@ -92,7 +110,7 @@ QUICK_POINTS = (
 
 
 def all_points() -> list[str]:
-    """The slower script's 60 instants: each file at several occurrences and in both phases, each swap, and kills
+    """The slower script's 68 instants: each file at several occurrences and in both phases, each swap, and kills
     from outside spread over the run."""
     checkpoints = [f"fsync:{name}:{n}:{phase}" for name in CHECKPOINT_FILES for n in (1, 2, 4) for phase in ("half", "whole")]
     evaluations = [f"fsync:evaluations.csv.tmp:{n}:{phase}" for n in (1, 3, 4) for phase in ("half", "whole")]
@@ -120,6 +138,7 @@ SIGNAL_POINTS = (
     "sigint2:fsync:model.zip:2:whole",
     "oserror:ENOSPC:replay_buffer.pkl:1",
     "oserror:ENOSPC:model.zip:3",
+    "oserror:ENOSPC:model.zip.tmp:2",
     "oserror:EROFS:meta.json.tmp:2",
     "oserror:ENOSPC:evaluations.csv.tmp:2",
     "concurrent:2",

@@ -24,12 +24,13 @@ def test_faults_at_any_instant_end_with_every_row_once(tmp_path):
         assert trial.resumes == (0 if trial.point.startswith("concurrent") else 1), trial
     # the instants cover every checkpoint file, both CSV files, the summary and the swap
     covered = {trial.point.split(":")[1] for trial in trials}
-    assert {"model.zip", "replay_buffer.pkl", "chosen_goals.npy.tmp", "random_state.json.tmp", "meta.json.tmp"} <= covered
+    checkpoint_files = {"model.zip", "model.zip.tmp", "replay_buffer.pkl", "chosen_goals.npy.tmp", "random_state.json.tmp"}
+    assert {*checkpoint_files, "meta.json.tmp"} <= covered
     assert {"evaluations.csv.tmp", "progress.csv.tmp", "summary.json.tmp", "checkpoint.tmp"} <= covered
 
 
 def test_the_committed_slow_run_killed_the_run_at_every_instant_and_lost_nothing():
-    # benchmarks/results/fault_injection.csv: the 60-instant version (python -m benchmarks.fault_injection).
+    # benchmarks/results/fault_injection.csv: the 68-instant version (python -m benchmarks.fault_injection).
     from conftest import ROOT, read_rows
 
     from benchmarks.fault_injection import all_points
