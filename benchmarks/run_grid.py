@@ -312,11 +312,9 @@ def _train_and_publish(
         # A checkout from before summaries recorded the CPU (series 0.6's pinned one) leaves it out; wall-clock
         # ratios compare only twins trained on one CPU model. A resumed or continued run may have begun elsewhere.
         summary.setdefault("cpu", cpu_model())
-    published = os.path.join(target, SUMMARY_FILE)
-    if os.path.exists(published):
+    before = published_summary(run, results_dir)
+    if before is not None:
         # A run continued to a larger budget: its first part came from the earlier command(s).
-        with open(published) as file:
-            before = json.load(file)
         earlier = before.get("earlier_commands", [])
         if before.get("command") != summary["command"]:
             earlier = [*earlier, {"timesteps": before["timesteps"], "command": before.get("command")}]
