@@ -279,8 +279,10 @@ def _train_and_publish(
     threads = str(torch_threads)
     env = {**os.environ, "OMP_NUM_THREADS": threads, "MKL_NUM_THREADS": threads, "PYTHONPATH": checkout}
     start = time.time()
+    # What an earlier command published (a run continued to a larger budget); the lock keeps it as it is meanwhile.
+    before = published_summary(run, results_dir)
     # Trained here from step 0 to the end: the runner knows the CPU it ran on (see the summary below).
-    whole_here = read_checkpoint(log_dir) is None and published_summary(run, results_dir) is None
+    whole_here = read_checkpoint(log_dir) is None and before is None
     with open(os.path.join(log_dir, "train.log"), "a") as log:
         process = subprocess.Popen(command, cwd=checkout, env=env, stdout=log, stderr=subprocess.STDOUT)
         try:
@@ -312,7 +314,6 @@ def _train_and_publish(
         # A checkout from before summaries recorded the CPU (series 0.6's pinned one) leaves it out; wall-clock
         # ratios compare only twins trained on one CPU model. A resumed or continued run may have begun elsewhere.
         summary.setdefault("cpu", cpu_model())
-    before = published_summary(run, results_dir)
     if before is not None:
         # A run continued to a larger budget: its first part came from the earlier command(s).
         earlier = before.get("earlier_commands", [])

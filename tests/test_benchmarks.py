@@ -654,12 +654,17 @@ def test_runner_records_the_cpu_of_a_run_it_trained_whole(tmp_path, monkeypatch)
     # but only to a run it trained from step 0; a run resumed from a checkpoint may have begun on another machine.
     runs_dir, results_dir = str(tmp_path / "runs"), str(tmp_path / "results")
     run = _tiny_runs()[0]
-    log_dir = os.path.join(runs_dir, run.key)
+    # The fake training writes the files of a finished run into the run's directory, at the run's budget.
     script = (
-        "import json, os, sys; d = sys.argv[1]; open(os.path.join(d, 'evaluations.csv'), 'w').write('timesteps\\n'); "
-        f"json.dump({{'timesteps': {run.timesteps}, 'wall_seconds': 1.0}}, open(os.path.join(d, 'summary.json'), 'w'))"
+        "import json, os, sys; d, steps = sys.argv[1], int(sys.argv[2]); "
+        "open(os.path.join(d, 'evaluations.csv'), 'w').write('timesteps\\n'); "
+        "json.dump({'timesteps': steps, 'wall_seconds': 1.0}, open(os.path.join(d, 'summary.json'), 'w'))"
     )
-    monkeypatch.setattr(run_grid, "run_command", lambda run, runs_dir, threads=1: [sys.executable, "-c", script, log_dir])
+
+    def command(run, runs_dir, torch_threads=1):
+        return [sys.executable, "-c", script, os.path.join(runs_dir, run.key), str(run.timesteps)]
+
+    monkeypatch.setattr(run_grid, "run_command", command)
     monkeypatch.setattr(run_grid, "cpu_model", lambda: "Test CPU 9000")
     assert run_grid.execute(run, runs_dir, results_dir).startswith("finished")
     assert run_grid.published_summary(run, results_dir)["cpu"] == "Test CPU 9000"
@@ -668,7 +673,6 @@ def test_runner_records_the_cpu_of_a_run_it_trained_whole(tmp_path, monkeypatch)
     os.makedirs(os.path.join(log_dir, run_dir.CHECKPOINT_DIR))
     with open(os.path.join(log_dir, run_dir.CHECKPOINT_DIR, "meta.json"), "w") as file:
         json.dump({"timesteps": 100, "wall_seconds": 1.0, "config": {}, "files": {}}, file)
-    script = script.replace(str(run.timesteps), str(other.timesteps))
     assert run_grid.execute(other, runs_dir, results_dir).startswith("finished")
     assert "cpu" not in run_grid.published_summary(other, results_dir)
 
