@@ -654,7 +654,8 @@ def finished_versions(summaries: Sequence[dict]) -> str:
 
 
 def finished_cpus(summaries: Sequence[dict]) -> str:
-    """How many of the runs finished on which CPU model (recorded by sb3_vds 0.6 from commit e2e9e4e on)."""
+    """How many of the runs trained on which CPU model (recorded by sb3_vds 0.6 from commit e2e9e4e on; a run resumed
+    on another model names both, ``A + B``, from sb3_vds 0.6's run segments on, before them the model that finished)."""
     return _counted(summaries, "cpu", "not recorded")
 
 
@@ -870,7 +871,7 @@ def grid_section(grid: str, tables: Tables | None = None, cost_rows: Sequence[di
         f"Time of the finished runs: {hours:.1f} CPU-hours of training and {eval_hours:.1f} of evaluation "
         "(counted as in the time table at the top; runs shared with other grids count in each). "
         f"sb3_vds version at the end of each run: {finished_versions(summaries)}. "
-        f"CPU at the end of each run: {finished_cpus(summaries)}.",
+        f"CPU of each run (that of its last process where earlier ones went unrecorded): {finished_cpus(summaries)}.",
         "",
     ]
     return lines

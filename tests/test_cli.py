@@ -145,6 +145,45 @@ def test_random_state_survives_the_reseeding_of_load():
         set_random_state(model, eval_env, state)
 
 
+def test_summary_names_every_cpu_that_trained_the_run(tmp_path, monkeypatch):
+    """Wall-clock compares only on one CPU model: a run resumed on another names both, and each process's part."""
+    log_dir = str(tmp_path / "run")
+    args = ["--env", "MazeA-v0", "--curriculum", "uniform", "--timesteps", "200", "--eval-freq", "200", "--log-dir", log_dir]
+
+    def train_on(cpu, timesteps, *extra):
+        monkeypatch.setattr(experiment, "cpu_model", lambda: cpu)
+        args[args.index("--timesteps") + 1] = str(timesteps)
+        assert train.main([*args, *TINY_CLI, *extra]) == 0
+        with open(os.path.join(log_dir, "summary.json")) as file:
+            return json.load(file)
+
+    whole = train_on("CPU A", 200)
+    assert whole["cpu"] == "CPU A" and "segments" not in whole
+    resumed = train_on("CPU B", 300, "--resume")
+    assert resumed["cpu"] == "CPU A + CPU B"
+    assert resumed["segments"] == [
+        {"from_timesteps": 0, "sb3_vds_version": __version__, "cpu": "CPU A"},
+        {"from_timesteps": 200, "sb3_vds_version": __version__, "cpu": "CPU B"},
+    ]
+    # A process that trains nothing (the budget reached) adds no part.
+    assert train_on("CPU C", 300, "--resume")["cpu"] == "CPU A + CPU B"
+    # A checkpoint of an sb3_vds that did not record the parts: the steps before it went on an unknown CPU.
+    meta_path = os.path.join(log_dir, "checkpoint", run_dir.META_FILE)
+    with open(meta_path) as file:
+        meta = json.load(file)
+    del meta["segments"]
+    with open(meta_path, "w") as file:
+        json.dump(meta, file)
+    older = train_on("CPU A", 400, "--resume")
+    assert older["cpu"] == "unrecorded + CPU A"
+    later = {"from_timesteps": 300, "sb3_vds_version": __version__, "cpu": "CPU A"}
+    assert older["segments"] == [{"from_timesteps": 0}, later]
+    # Damaged parts are refused, naming the file.
+    meta["segments"] = [{"cpu": "CPU A"}]
+    with pytest.raises(ValueError, match=r"meta\.json: its 'segments'"):
+        run_dir.check_checkpoint_meta(meta, meta_path)
+
+
 def test_resumed_run_continues_sb3s_progress_log(tmp_path):
     """SB3 opens progress.csv with "w+": a resume must keep the rows its checkpoint covers, and only those."""
     path = str(tmp_path / run_dir.PROGRESS_FILE)

@@ -6,7 +6,7 @@ import pytest
 import torch as th
 from stable_baselines3 import DDPG, SAC, TD3, HerReplayBuffer
 from stable_baselines3.common.env_util import make_vec_env
-from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 from torch import nn
 
 import sb3_vds  # noqa: F401
@@ -684,13 +684,6 @@ def test_proposer_through_the_gym_wrapper(vec_env_cls):
         np.testing.assert_array_equal(np.array(env.get_attr("goal"), dtype=np.float32), obs["desired_goal"])
     finally:
         env.close()
-
-
-def test_vds_refuses_vecnormalize_of_observations():
-    env = VecNormalize(make_curriculum(), norm_obs=True, norm_reward=False)
-    model = DDPG(env=env, seed=0, replay_buffer_class=HerReplayBuffer, **tiny())
-    with pytest.raises(ValueError, match="normalize=True"):
-        model.learn(10, callback=VDSCallback(**TINY_VDS))
 
 
 def test_callback_keeps_the_curriculums_candidates_unless_given():

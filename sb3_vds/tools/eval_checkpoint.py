@@ -58,6 +58,8 @@ class EvalCheckpointCallback(BaseCallback):
     :param run_config: the run's arguments, stored with checkpoints
     :param wall_offset: wall-clock seconds of the run before this process (resume)
     :param eval_offset: evaluation seconds of the run before this process (resume)
+    :param segments: the processes that have trained the run, this one included
+        (:func:`sb3_vds.tools.experiment.training_segment`), stored with checkpoints
     :param stop_requested: asked at each rollout start: True writes a checkpoint (unless one was just written) and
         stops training before the rollout's first step is taken (:mod:`sb3_vds.tools.stopping`); :attr:`stopped`
         says it did
@@ -76,6 +78,7 @@ class EvalCheckpointCallback(BaseCallback):
         run_config: dict[str, Any] | None = None,
         wall_offset: float = 0.0,
         eval_offset: float = 0.0,
+        segments: list[dict[str, Any]] | None = None,
         stop_requested: Callable[[], bool] | None = None,
         verbose: int = 1,
     ) -> None:
@@ -89,6 +92,7 @@ class EvalCheckpointCallback(BaseCallback):
         self.run_config = run_config or {}
         self.wall_offset = wall_offset
         self.eval_offset = eval_offset
+        self.segments = [] if segments is None else segments
         self.eval_seconds = 0.0
         self._start = time.perf_counter()
         self._next_eval = 0
@@ -187,6 +191,7 @@ class EvalCheckpointCallback(BaseCallback):
             "wall_seconds": self.wall_seconds(),
             "counters": run_counters(self.total_eval_seconds(), self.curriculum_callback, curriculum),
             "config": self.run_config,
+            "segments": self.segments,
         }
         buffer = getattr(self.model, "replay_buffer", None)
         size_hint = replay_buffer_bytes(buffer) if buffer is not None else None

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import os
 import pickle
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import gymnasium as gym
@@ -99,6 +99,8 @@ class RunParts:
     :param wall_offset: training seconds of the run before this process
     :param eval_offset: evaluation seconds of the run before this process
     :param counters_since: the step the time counters start at (0 unless an old checkpoint lacked them)
+    :param segments: the processes that trained the run so far, one :func:`training_segment` each (a checkpoint
+        from before sb3_vds recorded them gives one of unknown version and CPU for its steps)
     """
 
     model: OffPolicyAlgorithm
@@ -106,6 +108,11 @@ class RunParts:
     wall_offset: float = 0.0
     eval_offset: float = 0.0
     counters_since: int = 0
+    segments: list[dict[str, Any]] = field(default_factory=list)
+
+    def start_segment(self, version: str) -> None:
+        """Record that this process trains the run on from the model's step (call it only if it trains)."""
+        self.segments.append(training_segment(self.model.num_timesteps, version))
 
     def eval_callback(self, run_dir: RunDirectory, eval_env: VecEnv, **kwargs: Any) -> EvalCheckpointCallback:
         """The run's :class:`~sb3_vds.tools.eval_checkpoint.EvalCheckpointCallback` (``kwargs``: its other arguments)."""
@@ -115,8 +122,23 @@ class RunParts:
             curriculum_callback=self.curriculum_callback,
             wall_offset=self.wall_offset,
             eval_offset=self.eval_offset,
+            segments=self.segments,
             **kwargs,
         )
+
+
+def training_segment(from_timesteps: int, version: str) -> dict[str, Any]:
+    """One process's part of a run: the step it began at, its sb3_vds version and CPU model (wall-clock figures
+    compare only between runs trained wholly on one CPU model, and each version may train differently)."""
+    return {"from_timesteps": int(from_timesteps), "sb3_vds_version": version, "cpu": cpu_model()}
+
+
+def segments_cpu(segments: list[dict[str, Any]]) -> str:
+    """The CPU model a run trained on, from its segments: one name, or the distinct ones in order joined by
+    ``" + "`` (a part whose CPU went unrecorded is ``unrecorded``), so that only a run trained wholly on one
+    model compares with another trained on it."""
+    models = list(dict.fromkeys(segment.get("cpu") or "unrecorded" for segment in segments))
+    return " + ".join(models) if models else cpu_model()
 
 
 def build_run(
@@ -208,6 +230,8 @@ def restore_run(
         callback = _load(model_path, what, lambda: callback_class.load(model_path, model=model))
     run_dir.trim_evaluations(int(meta["timesteps"]))
     parts = RunParts(model, callback, wall_offset=float(meta["wall_seconds"]))
+    # A checkpoint from before sb3_vds recorded the segments: its steps were trained on an unrecorded CPU.
+    parts.segments = list(meta.get("segments") or ([{"from_timesteps": 0}] if int(meta["timesteps"]) > 0 else []))
     counters = None if meta.get("counters") is None else rename_counters(meta["counters"])
     if counters is None:
         # A checkpoint from before sb3_vds recorded them: the counters start at this step.
@@ -249,11 +273,13 @@ def summarize_run(
         **run_counters(eval_callback.total_eval_seconds(), parts.curriculum_callback, env),
         # 0 unless the run resumed a checkpoint that lacked the counters: they cover the steps after this one.
         "counters_since_timesteps": parts.counters_since,
-        # The version that finished the run; a resumed run's earlier parts may have used others.
+        # The version that finished the run; a resumed run's earlier parts may have used others (``segments``).
         "sb3_vds_version": version,
-        # Likewise the CPU that finished it: wall-clock figures compare only on one CPU model.
-        "cpu": cpu_model(),
+        # The CPU model(s) that trained it: wall-clock figures compare only on one CPU model.
+        "cpu": segments_cpu(parts.segments),
     }
+    if len(parts.segments) > 1:
+        summary["segments"] = parts.segments
     if env.has_attr("is_reachable") and env.chosen_goals:
         # Mazes: the share of training goals the curriculum chose that cannot be reached (MazeC's centre).
         reachable = env.env_method("is_reachable", np.array(env.chosen_goals), indices=[0])[0]

@@ -103,6 +103,7 @@ OPTIONAL_SUMMARY_FIELDS: dict[str, type | tuple[type, ...]] = {
     "command": str,
     "note": str,
     "earlier_commands": list,
+    "segments": list,
 }
 
 
@@ -240,7 +241,8 @@ def read_json(path: str, what: str) -> Any:
         ) from None
 
 
-#: A checkpoint's ``meta.json``: the keys a resume reads and their types (``counters`` is absent before 0.5.3).
+#: A checkpoint's ``meta.json``: the keys a resume reads and their types (``counters`` is absent before 0.5.3,
+#: ``segments``, the processes that trained it, before 0.6).
 META_FIELDS: dict[str, type | tuple[type, ...]] = {"timesteps": int, "wall_seconds": (int, float), "config": dict}
 
 
@@ -263,6 +265,12 @@ def check_checkpoint_meta(meta: Any, path: str) -> dict[str, Any]:
         or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in counters.values())
     ):
         raise ValueError(f"{path}: its 'counters' are {counters!r}, not numbers by name: {fix}.")
+    segments = meta.get("segments")
+    if segments is not None and (
+        not isinstance(segments, list)
+        or not all(isinstance(s, dict) and isinstance(s.get("from_timesteps"), int) for s in segments)
+    ):
+        raise ValueError(f"{path}: its 'segments' are {segments!r}, not a list of {{'from_timesteps': int, ...}}: {fix}.")
     return meta
 
 

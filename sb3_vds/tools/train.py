@@ -287,6 +287,7 @@ def _learn(
             flush=True,
         )
     if remaining > 0:
+        parts.start_segment(sb3_vds.__version__)  # in the checkpoints' metadata from here on
         model.learn(
             remaining,
             callback=CallbackList(callbacks),
