@@ -110,9 +110,22 @@ def test_uniform_sampler_is_the_env_distribution():
 # Goal injection ---------------------------------------------------------------------------------------
 
 
+class RecordedWeights(FixedWeights):
+    """FixedWeights that remembers the index it chose for every starting env."""
+
+    def __init__(self, weights):
+        super().__init__(weights)
+        self.chosen = []
+
+    def select(self, choice, candidates, rng):
+        selection = super().select(choice, candidates, rng)
+        self.chosen.extend(selection.chosen.tolist())
+        return selection
+
+
 def _check_injection(env, steps=600):
     """Run random actions through many auto-resets and check every consistency the wrapper promises."""
-    env.use(FixedWeights(np.linspace(0.0, 1.0, env.n_candidates)))
+    env.use(curriculum := RecordedWeights(np.linspace(0.0, 1.0, env.n_candidates)))
     env.seed(3)
     obs = env.reset()
     rng = np.random.default_rng(0)
@@ -142,6 +155,10 @@ def _check_injection(env, steps=600):
                 assert infos[i]["is_success"] == expected + 1
         goals.append(obs["desired_goal"].copy())
     assert n_resets >= steps // 50 * env.num_envs - env.num_envs
+    # The draws through the wrapper follow the weights i / (N - 1): never candidate 0, and a mean index of
+    # sum(i^2) / sum(i) = 10.3 for N = 16 (uniform: 7.5; the mean of 26 draws has an SD of 0.7).
+    assert len(curriculum.chosen) == n_resets + env.num_envs and 0 not in curriculum.chosen
+    assert np.mean(curriculum.chosen) > 9.0
     return np.array(goals)
 
 
@@ -155,8 +172,7 @@ def test_goal_injection_dummy_and_subproc_agree():
         subproc.close()
     # Same seed, same goal sequence, whatever the vec env.
     np.testing.assert_array_equal(goals_dummy, goals_subproc)
-    # Goals change from episode to episode: the draw is not stuck on one candidate (its frequencies are
-    # test_choice_frequencies_match_probabilities's). 600 steps of 2 envs: 26 goals, 2 at the reset, 24 at auto-resets.
+    # Goals change from episode to episode: 600 steps of 2 envs give 26 goals, 2 at the reset, 24 at auto-resets.
     assert len({tuple(g) for g in goals_dummy.reshape(-1, 2)}) > 20
 
 
