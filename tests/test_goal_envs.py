@@ -17,6 +17,7 @@ import sb3_vds  # noqa: F401  (registers the mazes and gymnasium_robotics)
 from sb3_vds import CurriculumGoalWrapper, MEGACallback, VDSCallback, VecGoalCurriculum
 from sb3_vds.common.evaluation import evaluate_success
 from sb3_vds.common.rewards import MINUS_ONE_ZERO, ZERO_ONE, check_return_range, info_success, reward_convention
+from sb3_vds.envs.goal_checks import check_candidates
 from sb3_vds.envs.goal_sources import GoalSource, builtin_proposer
 from sb3_vds.envs.robotics_mazes import robotics_maze_goals, start_radius
 from sb3_vds.her.presets import her_original_kwargs
@@ -561,6 +562,45 @@ def test_a_worker_that_dies_in_step_is_reported_with_the_way_to_its_error():
 class BreaksInReset(gym.Wrapper):
     def reset(self, **kwargs):
         raise ValueError("the env's own reset failed")
+
+
+class BreaksInLaterResets(gym.Wrapper):
+    def reset(self, **kwargs):
+        self.resets = getattr(self, "resets", 0) + 1
+        if self.resets > 1:
+            raise ValueError("the env's own second reset failed")
+        return self.env.reset(**kwargs)
+
+
+def test_an_auto_reset_error_in_a_worker_stops_the_step_that_caused_it():
+    # SB3 puts an auto-reset's info into reset_infos, not infos: its error must not leave a placeholder start behind.
+    venv = make_vec_env(
+        "MazeA-v0", n_envs=2, vec_env_cls=SubprocVecEnv, wrapper_class=_breaks_then_curriculum(BreaksInLaterResets)
+    )
+    try:
+        env = VecGoalCurriculum(venv, n_candidates=4)
+        env.reset()
+        for _ in range(49):
+            env.step(np.zeros((2, 2)))
+        with pytest.raises(
+            ValueError,
+            match=r"second reset failed\n\(raised in the SubprocVecEnv worker by the env's own "
+            r"auto-reset after step\(\) of env 0",
+        ):
+            env.step(np.zeros((2, 2)))  # the 50th step ends both episodes
+        assert all(process.is_alive() for process in venv.processes)
+    finally:
+        venv.close()
+
+
+def test_float64_goals_on_a_float32_bound_are_inside():
+    # float32(0.7) < 0.7: a float64 goal clipped to 0.7 is on the bound once the observation holds it.
+    box = gym.spaces.Box(np.array([-1.0, 0.1], np.float32), np.array([1.0, 0.7], np.float32), dtype=np.float32)
+    goals = np.clip(np.random.default_rng(0).normal(0.4, 1.0, size=(64, 2)), [-1.0, 0.1], [1.0, 0.7])
+    assert float(box.high[1]) < 0.7 and np.sum(goals[:, 1] == 0.7) > 0 and np.sum(goals[:, 1] == 0.1) > 0
+    np.testing.assert_array_equal(check_candidates(goals, 64, box, "test"), goals)
+    with pytest.raises(ValueError, match="returned 1 goals outside the env's desired_goal space"):
+        check_candidates(np.vstack([goals[:63], [[0.0, 0.7 + 1e-6]]]), 64, box, "test")
 
 
 def _breaks_then_curriculum(breaker):

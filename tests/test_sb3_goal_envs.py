@@ -86,6 +86,16 @@ def test_bit_flipping_goals_of_any_shape(curriculum, image):
         assert callback_n_refits(model) > 0
 
 
+def test_image_goal_distances_are_not_wrapped_around():
+    env = VecGoalCurriculum(DummyVecEnv([lambda: bit_flipping(image=True)]), n_candidates=16, seed=0)
+    obs = env.reset()
+    (stats,) = env.pop_goal_stats()
+    # uint8 images: 0 - 255 wraps to 1 in their own dtype; the distance is that of the pixel values.
+    difference = obs["achieved_goal"][0].astype(np.float64) - obs["desired_goal"][0].astype(np.float64)
+    assert np.any(difference < 0)
+    assert stats["goal_distance"] == pytest.approx(np.linalg.norm(difference))
+
+
 def callback_n_refits(model) -> int:
     goal_env = model.get_env()
     return goal_env.curriculum.n_refits
@@ -221,6 +231,56 @@ def test_a_reward_that_ignores_the_goal_set_is_caught():
         r"for the goal gives -1",
     ):
         env.step(np.zeros((1, 2)))
+
+
+class BatchOnlyReward(FetchIdiomEnv):
+    """compute_reward written for HER's batches alone: one goal fails."""
+
+    def compute_reward(self, achieved, desired, info):
+        if np.ndim(achieved) != 2:
+            raise KeyError("needs a batch")
+        return super().compute_reward(achieved, desired, info)
+
+    def step(self, action):
+        self.position = np.clip(self.position + 0.1 * np.asarray(action), -1.0, 1.0)
+        self.t += 1
+        reward = float(self.compute_reward(self.position[None], self._target()[None], [{}])[0])
+        return self._obs(), reward, reward == 0.0, self.t >= self.max_episode_steps, {"is_success": reward == 0.0}
+
+
+class NoReward(FetchIdiomEnv):
+    """Its steps reward as FetchIdiomEnv's; its compute_reward fails whatever it is given."""
+
+    def compute_reward(self, achieved, desired, info):
+        # Its own steps pass {}; the goal check passes the step's info (is_success in it), or an array of them.
+        if not (isinstance(info, dict) and info == {}):
+            raise KeyError("no reward here")
+        return super().compute_reward(achieved, desired, info)
+
+
+@pytest.mark.parametrize("vec_env_cls", [DummyVecEnv, SubprocVecEnv])
+def test_the_goal_check_takes_a_compute_reward_of_one_goal_or_a_batch(vec_env_cls):
+    kwargs = {} if vec_env_cls is DummyVecEnv else {"wrapper_class": CurriculumGoalWrapper}
+    env = VecGoalCurriculum(make_vec_env(BatchOnlyReward, n_envs=2, vec_env_cls=vec_env_cls, **kwargs), n_candidates=8)
+    try:
+        env.reset()
+        for _ in range(45):
+            env.step(np.zeros((2, 2), dtype=np.float32))
+        assert env.goals_checked == 6  # 2 envs x their first 3 episodes, checked through the batch of one
+    finally:
+        env.close()
+    # A compute_reward that takes neither is named, with the way out; the worker survives under the wrapper.
+    broken = VecGoalCurriculum(make_vec_env(NoReward, n_envs=1, vec_env_cls=vec_env_cls, **kwargs), n_candidates=8)
+    try:
+        broken.reset()
+        with pytest.raises(
+            ValueError,
+            match=r"goal check .* compute_reward for one goal, which raised KeyError: 'no reward "
+            r"here', and for a batch of one.*check_goals=False",
+        ):
+            broken.step(np.zeros((1, 2), dtype=np.float32))
+    finally:
+        broken.close()
 
 
 def test_training_waits_for_the_first_episode_of_an_env_without_a_time_limit():

@@ -73,10 +73,12 @@ class _RemoteGoalSource:
             return str(self._call("goal_setter"))
         return f"set_goal of env {self.index}"
 
-    def compute_reward(self, achieved: np.ndarray, desired: np.ndarray, infos: Any) -> np.ndarray | None:
+    def compute_reward(self, achieved: np.ndarray, desired: np.ndarray, info: Any) -> Any:
         if not self.venv.has_attr("compute_reward"):
             return None
-        return self.venv.env_method("compute_reward", achieved, desired, infos, indices=[self.index])[0]
+        # Through CurriculumGoalWrapper an error comes back (one goal, else a batch of one, as in-process); without
+        # it the worker calls the env's own method for one goal, and an error there ends it (the message says so).
+        return self._call("compute_reward", achieved, desired, info)
 
 
 #: Goal checks (:class:`VecGoalCurriculum`'s ``check_goals``): every env's first episodes with a goal set, then one
@@ -124,9 +126,10 @@ class VecGoalCurriculum(VecEnvWrapper):
         model's seed replaces it (SB3 calls ``env.seed``)
     :param check_goals: check that a goal set took effect: after the first step of each env's first
         :data:`GOAL_CHECK_FIRST` episodes, then of one episode in :data:`GOAL_CHECK_EVERY`, the env's observation must
-        show the goal set as its ``desired_goal`` and its reward must be ``compute_reward`` for that goal; a mismatch
-        raises a RuntimeError naming the env and how the goal was set. False for an env that changes its goal within
-        an episode on purpose.
+        show the goal set as its ``desired_goal`` and its reward must be ``compute_reward`` for that goal (with sparse
+        rewards, -1 for both a stale and the new goal far from the start, only the observation tells them apart); a
+        mismatch raises a RuntimeError naming the env and how the goal was set. False for an env that changes its goal
+        within an episode on purpose.
     :param selector: deprecated: pass ``curriculum``
     :param candidate_sampler: the deprecated name of ``proposer``
     """
@@ -374,6 +377,10 @@ class VecGoalCurriculum(VecEnvWrapper):
                 raise
             raise ValueError(_bad_reward_message(self.venv, "a sequence")) from error
         raise_info_errors(infos, "step()")
+        reset_infos = getattr(self.venv, "reset_infos", None)
+        if reset_infos is not None and np.any(dones):
+            # An auto-reset's info goes to reset_infos, not infos (SB3): its error must not leave a placeholder start.
+            raise_info_errors([reset_infos[i] if done else {} for i, done in enumerate(dones)], "auto-reset after step()")
         if np.shape(rewards) != (self.num_envs,):
             raise ValueError(_bad_reward_message(self.venv, f"shape {np.shape(rewards)[1:]} per env"))
         if self._to_check:
@@ -436,9 +443,9 @@ class VecGoalCurriculum(VecEnvWrapper):
         self.timings["candidates"] += sampled - start
         self.timings["scoring"] += scored - sampled
         self.timings["set_goal"] += time.perf_counter() - scored
-        distances = np.linalg.norm(
-            choice.observations["achieved_goal"].reshape(len(indices), -1) - goals.reshape(len(indices), -1), axis=1
-        )
+        # From the episode's start as the goals left it (a maze may have moved it), in float64 (uint8 image goals).
+        starts = np.asarray(obs["achieved_goal"])[indices].reshape(len(indices), -1).astype(np.float64)
+        distances = np.linalg.norm(starts - goals.reshape(len(indices), -1).astype(np.float64), axis=1)
         for distance in distances:
             self._pending_stats.append({"goal_distance": float(distance), **selection.stats})
 
@@ -466,7 +473,7 @@ class VecGoalCurriculum(VecEnvWrapper):
                 raise RuntimeError(
                     self._not_taken(index, goal, f"its next observation's desired_goal is {describe_goal(reported)}")
                 )
-            # One goal, as the env's own step computes its reward (some envs' compute_reward, Hand Pen's, takes no batch).
+            # One goal, as the env's own step computes its reward (sb3_vds.envs.goal_sources.reward_for_one_goal).
             expected = self._sources[index].compute_reward(seen["achieved_goal"], goal.astype(reported.dtype), info)
             if expected is not None:
                 expected_reward = float(np.asarray(expected, dtype=np.float64).reshape(-1)[0])

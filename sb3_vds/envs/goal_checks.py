@@ -81,6 +81,9 @@ def check_candidates(
 def _outside(flat: np.ndarray, goal_space: spaces.Space | None) -> np.ndarray | None:
     """Per row of ``flat`` (``(n, goal_dim)``), whether it lies outside ``goal_space``; None for spaces not checked."""
     if isinstance(goal_space, spaces.Box):
+        if np.issubdtype(goal_space.dtype, np.floating):
+            # As the observation will hold it: float32(0.7) < 0.7, so a float64 goal on the bound is inside once cast.
+            flat = flat.astype(goal_space.dtype)
         low = np.broadcast_to(goal_space.low, goal_space.shape).reshape(-1)
         high = np.broadcast_to(goal_space.high, goal_space.shape).reshape(-1)
         return np.any((flat < low) | (flat > high), axis=1)

@@ -255,7 +255,8 @@ class GoalSource:
         return check_candidates(goals, n, self._goal_space, self.origin, self._is_free)
 
     def compute_reward(self, achieved: np.ndarray, desired: np.ndarray, info: Any) -> Any:
-        """The env's ``compute_reward`` for one goal, or None where the env has none (the goal check's reward).
+        """The env's ``compute_reward`` for one goal (:func:`reward_for_one_goal`), or None where the env has none (the
+        goal check's reward).
 
         :param achieved: an achieved goal
         :param desired: a desired goal
@@ -264,7 +265,7 @@ class GoalSource:
         """
         if not self.env.has_wrapper_attr("compute_reward"):
             return None
-        return self.env.get_wrapper_attr("compute_reward")(achieved, desired, info)
+        return reward_for_one_goal(self.env.get_wrapper_attr("compute_reward"), achieved, desired, info)
 
     def set_goal(self, goal: np.ndarray) -> dict[str, np.ndarray] | None:
         """Make ``goal`` the running episode's goal, in the env itself (rewards and success follow it).
@@ -298,6 +299,33 @@ class GoalSource:
         # gymnasium-robotics: reset() set self.goal = self._sample_goal(); step() reads self.goal.
         unwrapped.goal = np.array(goal, dtype=np.asarray(unwrapped.goal).dtype).reshape(np.shape(unwrapped.goal))
         return None
+
+
+def reward_for_one_goal(compute_reward: Callable[..., Any], achieved: np.ndarray, desired: np.ndarray, info: Any) -> float:
+    """``compute_reward`` of one goal, as an env's step computes it, else in a batch of one, as HER calls it.
+
+    Both are tried because envs support one or the other: gymnasium-robotics' Hand Pen takes no batch, and an env
+    written for HER's batches alone may need one.
+
+    :param compute_reward: the env's ``compute_reward(achieved_goal, desired_goal, info)``
+    :param achieved: one achieved goal
+    :param desired: one desired goal
+    :param info: the step's info
+    :return: the reward
+    """
+    try:
+        return float(np.asarray(compute_reward(achieved, desired, info), dtype=np.float64).reshape(-1)[0])
+    except Exception as single:
+        try:
+            batched = compute_reward(np.asarray(achieved)[None], np.asarray(desired)[None], np.array([info]))
+            return float(np.asarray(batched, dtype=np.float64).reshape(-1)[0])
+        except Exception as batch:
+            raise ValueError(
+                f"The goal check (is the goal set the one the env rewards?) called the env's compute_reward for one goal, "
+                f"which raised {type(single).__name__}: {single}, and for a batch of one, which raised "
+                f"{type(batch).__name__}: {batch}: make compute_reward(achieved_goal, desired_goal, info) take one goal or "
+                "a batch, or pass check_goals=False to VecGoalCurriculum."
+            ) from single
 
 
 class CurriculumGoalWrapper(gym.Wrapper):
@@ -386,9 +414,9 @@ class CurriculumGoalWrapper(gym.Wrapper):
         An exception would kill a ``SubprocVecEnv`` worker and reach the main process as a bare ``EOFError``:
         it comes back as a :class:`~sb3_vds.common.worker_errors.WorkerError`, which the curriculum re-raises.
 
-        :param name: ``"sample_goals"``, ``"set_goal"``, ``"check"`` (the error of building the wrapper, or None) or
-            ``"goal_setter"`` (how goals are set, :attr:`GoalSource.goal_setter`) or ``"goal_map"`` (the family's
-            :func:`builtin_goal_map`)
+        :param name: ``"sample_goals"``, ``"set_goal"``, ``"check"`` (the error of building the wrapper, or None),
+            ``"goal_setter"`` (how goals are set, :attr:`GoalSource.goal_setter`), ``"goal_map"`` (the family's
+            :func:`builtin_goal_map`) or ``"compute_reward"`` (the goal check's, :meth:`GoalSource.compute_reward`)
         :param args: the call's arguments
         :return: the call's result, or the error it raised
         """
@@ -399,6 +427,8 @@ class CurriculumGoalWrapper(gym.Wrapper):
             return run_captured(lambda: self._source().goal_setter)
         if name == "goal_map":
             return run_captured(builtin_goal_map, self.env)
+        if name == "compute_reward":
+            return run_captured(lambda: self._source().compute_reward(*args))
         if name not in ("sample_goals", "set_goal"):
             return WorkerError("ValueError", f"curriculum_call: unknown call {name!r}.", "")
         return run_captured(getattr(self, name), *args)
