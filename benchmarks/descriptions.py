@@ -144,8 +144,8 @@ DESCRIPTIONS: dict[str, GridDescription] = {
         "with VDSCallback's defaults, on the same mazes and seeds.",
     ),
     "authors-fetchpush": GridDescription(
-        "The paper's FetchPush comparison, to the budget where DDPG+HER passes 0.9: HER against VDS with the "
-        "authors' maze-sized ensemble.",
+        "The paper's FetchPush comparison, to the budget where DDPG+HER passes 0.9 on average: HER against VDS "
+        "with the authors' maze-sized ensemble.",
         conditions=(
             "The authors' Fetch ensemble (1000 transitions per member, 100 updates per 40-update cycle) costs too "
             "much wall-clock for a run at this budget here (authors-fetch-ensemble-fetchpush gives its cost): it "

@@ -265,8 +265,11 @@ GRIDS.update(
     }
 )
 
-#: FetchPush's budget for the paper's comparison: where DDPG+HER passes 0.9 (curricula-fetchpush).
-FETCHPUSH_STEPS = 700_000
+#: FetchPush's budget for the paper's comparison: where DDPG+HER passes 0.9 on average. 700k was curricula-fetchpush's
+#: (its HER seeds passed 0.9 at 663k on average), but this grid's HER seeds printed 0.45, 0.91 and 0.79 at 700k (two
+#: of three still climbing), so the grid's runs go on to 1M (SB3's default replay buffer), continued from their
+#: 700k checkpoints.
+FETCHPUSH_STEPS = 1_000_000
 #: The budget of VDS with the authors' Fetch ensemble on FetchPush: the longest one session of this machine finishes.
 #: Its ensemble does 100 updates of 3 x 1000 transitions per 40-update cycle: ``benchmarks.cost`` (10k steps,
 #: cost.csv) put a 700k run at about 11 h at two runs at a time, and a session's processes end within 3 h.
@@ -287,7 +290,7 @@ GRIDS.update(
     {
         # The paper's FetchPush comparison: HER against VDS with the authors' maze-sized ensemble (3 x 256, 256 per
         # member, one update per policy update; its cost is in cost.csv), to the budget where HER passes 0.9. About
-        # 2.7 h a VDS run at two runs at a time: run the HER runs two at a time (--match '*/ddpg+her/*') and the VDS
+        # 4 h a 1M VDS run at two runs at a time: run the HER runs two at a time (--match '*/ddpg+her/*') and the VDS
         # runs with --jobs 1, where the ensemble's worker takes the second core.
         "authors-fetchpush": _fetchpush_twins(FETCHPUSH_STEPS, "authors-maze"),
         # The authors' own Fetch ensemble against the first part of the same HER runs (read at this budget).
