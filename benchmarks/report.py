@@ -24,7 +24,7 @@ from packaging.version import Version
 
 from benchmarks.descriptions import DESCRIPTIONS, SERIES_NOTES, VERSION_NOTES
 from benchmarks.grids import DEFAULT_ORDER, GRIDS, Run
-from benchmarks.run_grid import RESULTS_DIR, command_threads, is_finished, read_evaluations, result_dir
+from benchmarks.run_grid import RESULTS_DIR, command_threads, is_finished, measured_cost, read_evaluations, result_dir
 from sb3_vds import __version__
 from sb3_vds.her.presets import CURRICULA
 from sb3_vds.plot import bootstrap_interval, plot_runs
@@ -719,42 +719,23 @@ def shared_sentences(grid: str, grids: dict[str, list[Run]] = GRIDS, order: Sequ
     return sentences
 
 
-def _in_series(version: str, series: str) -> bool:
-    """Whether sb3_vds ``version`` trains as the runs of ``series`` do (``""``: the versions before 0.6)."""
-    release = Version(version).release
-    if not series:
-        return release < (0, 6)
-    return release[:2] == tuple(int(part) for part in series.split("."))
-
-
 def cost_sentences(runs: Sequence[Run], rows: Sequence[dict[str, str]]) -> list[str]:
     """What ``benchmarks.cost`` measured for the grid's VDS runs: the newest cost row of each env and ensemble
     preset, of a version of the runs' series, for runs in the default configuration (the one ``benchmarks.cost``
     trains) with the grids' DummyVecEnv that change no ensemble setting beyond the preset."""
+    newest = {
+        (run.env, run.algo, run.ensemble_preset, run.series): row
+        for run in runs
+        if (row := measured_cost(run, rows)) is not None
+    }
     cells = []
-    for env, algo, preset, series in sorted(
-        {
-            (run.env, run.algo, run.ensemble_preset, run.series)
-            for run in runs
-            if run.curriculum == "vds" and run.config == "default" and not run.ensemble
-        }
-    ):
-        measured = [
-            row
-            for row in rows
-            if (row.get("curriculum") or "vds") == "vds" and row["env"] == env and row["algo"] == algo
-            and row["vec_env"] == "dummy"
-            and row["ensemble_preset"] == preset and "--vds-args" not in row.get("command", "")
-            and row.get("sb3_vds") and _in_series(row["sb3_vds"], series)
-        ]  # fmt: skip
-        if measured:
-            row = measured[-1]
-            where = f", {row['cpu']}" if row.get("cpu") else ""
-            pairs = f", median of {row['repeats']} pairs, {row['ratio_range']}" if row.get("ratio_range") else ""
-            cells.append(
-                f"VDS with the `{preset}` ensemble {row['ratio']}x HER's wall-clock on {env} "
-                f"({steps_name(int(row['timesteps']))} steps{pairs}, sb3_vds {row['sb3_vds']}{where})"
-            )
+    for (env, _, preset, _), row in sorted(newest.items()):
+        where = f", {row['cpu']}" if row.get("cpu") else ""
+        pairs = f", median of {row['repeats']} pairs, {row['ratio_range']}" if row.get("ratio_range") else ""
+        cells.append(
+            f"VDS with the `{preset}` ensemble {row['ratio']}x HER's wall-clock on {env} "
+            f"({steps_name(int(row['timesteps']))} steps{pairs}, sb3_vds {row['sb3_vds']}{where})"
+        )
     if not cells:
         return []
     return [f"Cost measured side by side by `benchmarks.cost` (the cost section has the rows): {'; '.join(cells)}."]

@@ -32,10 +32,13 @@ from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
+from packaging.version import Version
+
+from benchmarks.cost import read_rows
 from benchmarks.grids import DEFAULT_ORDER, GRIDS, Run
 from sb3_vds.tools.arguments import positive_int
 from sb3_vds.tools.machine import cpu_model
-from sb3_vds.tools.naming import method_algo
+from sb3_vds.tools.naming import her_twin, method_algo
 from sb3_vds.tools.run_dir import (
     EVALUATIONS_FILE,
     SUMMARY_FILE,
@@ -152,16 +155,50 @@ def kept_threads(log_dir: str, torch_threads: int) -> int:
     return torch_threads if checkpoint is None else int(checkpoint.get("config", {}).get("torch_threads", 1))
 
 
+def in_series(version: str, series: str) -> bool:
+    """Whether sb3_vds ``version`` trains as the runs of ``series`` do (``""``: the versions before 0.6)."""
+    release = Version(version).release
+    if not series:
+        return release < (0, 6)
+    return release[:2] == tuple(int(part) for part in series.split("."))
+
+
+def measured_cost(run: Run, rows: Sequence[dict[str, str]]) -> dict[str, str] | None:
+    """The newest ``benchmarks.cost`` row that stands for a VDS run's cost against its HER twin, or None.
+
+    A row stands for the run where it measured the run's env, algorithm and ensemble preset with a version of the
+    run's series and the grids' DummyVecEnv, and the run is in the default configuration (the one
+    ``benchmarks.cost`` trains) and changes no ensemble setting beyond the preset.
+
+    :param run: the run
+    :param rows: ``cost.csv``'s rows, oldest first
+    :return: the row
+    """
+    if run.curriculum != "vds" or run.config != "default" or run.ensemble:
+        return None
+    measured = [
+        row
+        for row in rows
+        if (row.get("curriculum") or "vds") == "vds" and row["env"] == run.env and row["algo"] == run.algo
+        and row["vec_env"] == "dummy"
+        and row["ensemble_preset"] == run.ensemble_preset and "--vds-args" not in row.get("command", "")
+        and row.get("sb3_vds") and in_series(row["sb3_vds"], run.series)
+    ]  # fmt: skip
+    return measured[-1] if measured else None
+
+
 def estimated_seconds(
     run: Run, runs_dir: str = RUNS_DIR, results_dir: str = RESULTS_DIR, torch_threads: int = 1
 ) -> float | None:
     """Wall-clock seconds ``run`` still needs, estimated from the finished runs in ``results_dir``.
 
     Seconds per step (training plus evaluation, from each ``summary.json``) are the median over the finished
-    runs of the same env and method, or of the same env and algorithm when that method has none (a variant
-    borrows its plain twin's pace). Another algorithm's runs do not estimate it: SAC's batch of 1000 and one env
-    make its steps several times DDPG's. The steps left discount what the checkpoint a resume in ``runs_dir``
-    starts from has done. Runs that shared the machine alike estimate best.
+    runs of the same env and method. A method with none borrows its HER twin's pace times the ratio
+    ``benchmarks.cost`` measured between them (``cost.csv`` in ``results_dir``, :func:`measured_cost`), where
+    both are there: an ensemble can cost several times HER's wall-clock. Else it borrows the pace of the same env
+    and algorithm. Another algorithm's runs do not estimate it: SAC's batch of 1000 and one env make its steps
+    several times DDPG's. The steps left discount what the checkpoint a resume in ``runs_dir`` starts from has
+    done. Runs that shared the machine alike estimate best.
 
     :param torch_threads: the run's torch threads: runs trained with as many estimate it, where there are any
     :return: the estimate, or None when no run of this env and algorithm has finished
@@ -179,17 +216,25 @@ def estimated_seconds(
                 every.setdefault(method, []).append(rate)
                 if command_threads(summary) == torch_threads:
                     alike.setdefault(method, []).append(rate)
+    cost = measured_cost(run, read_rows(os.path.join(results_dir, "cost.csv")))
+    twin = her_twin(run.method)
     rates: list[float] = []
+    scale = 1.0
     for per_step in (alike, every):
         same_algo = [rate for method, rates in per_step.items() if method_algo(method) == run.algo for rate in rates]
-        rates = per_step.get(run.method) or same_algo
+        if per_step.get(run.method):
+            rates = per_step[run.method]
+        elif cost is not None and twin is not None and per_step.get(twin):
+            rates, scale = per_step[twin], float(cost["ratio"])
+        else:
+            rates = same_algo
         if rates:
             break
     if not rates:
         return None
     checkpoint = read_checkpoint(os.path.join(runs_dir, run.key))
     steps_left = max(0, run.timesteps - (checkpoint["timesteps"] if checkpoint is not None else 0))
-    return float(sorted(rates)[len(rates) // 2]) * steps_left
+    return float(sorted(rates)[len(rates) // 2]) * scale * steps_left
 
 
 def execute(

@@ -207,6 +207,34 @@ def _write_result(directory, timesteps, wall_seconds, eval_seconds):
         json.dump({"timesteps": timesteps, "wall_seconds": wall_seconds, "eval_seconds": eval_seconds}, file)
 
 
+def test_runner_estimates_an_ensemble_from_its_her_twin_times_its_measured_cost(tmp_path):
+    runs_dir, results_dir = str(tmp_path / "runs"), str(tmp_path / "results")
+    authors = Run("MazeB-v0", curriculum="vds", ensemble_preset="authors-maze", seed=0, series="0.6")
+    # Finished HER runs at 0.009 and 0.011 s per step (median: 0.011), OMEGA at 0.05: the four ddpg runs' median is
+    # 0.05, HER's 0.011.
+    for seed, wall in ((0, 800.0), (1, 1000.0)):
+        _write_result(run_grid.result_dir(Run("MazeB-v0", seed=seed, series="0.6"), results_dir), 100_000, wall, 100.0)
+    for seed in (0, 1):
+        omega = Run("MazeB-v0", curriculum="omega", seed=seed, series="0.6")
+        _write_result(run_grid.result_dir(omega, results_dir), 100_000, 4900.0, 100.0)
+    assert run_grid.estimated_seconds(authors, runs_dir, results_dir) == pytest.approx(5000.0)
+    # benchmarks.cost measured the authors' ensemble at 1.5x HER's wall-clock with a 0.6 version (and at 9x with
+    # 0.5.6, another series): the run is HER's pace times 1.5.
+    fields = ("sb3_vds", "curriculum", "algo", "env", "vec_env", "timesteps", "ensemble_preset", "ratio", "command")
+    row = {"sb3_vds": "0.6.0", "curriculum": "vds", "algo": "ddpg", "env": "MazeB-v0", "vec_env": "dummy",
+           "timesteps": "10000", "ensemble_preset": "authors-maze", "ratio": "1.5",
+           "command": "python -m benchmarks.cost"}  # fmt: skip
+    with open(os.path.join(results_dir, "cost.csv"), "w", newline="") as file:
+        writer = csv.DictWriter(file, fieldnames=fields)
+        writer.writeheader()
+        writer.writerows([row, {**row, "sb3_vds": "0.5.6", "ratio": "9"}])
+    assert run_grid.estimated_seconds(authors, runs_dir, results_dir) == pytest.approx(1650.0)
+    # Not for a configuration benchmarks.cost did not measure, nor once the method has finished runs of its own.
+    assert run_grid.estimated_seconds(replace(authors, config="original-her"), runs_dir, results_dir) == pytest.approx(5000.0)
+    _write_result(run_grid.result_dir(authors, results_dir), 100_000, 2900.0, 100.0)
+    assert run_grid.estimated_seconds(replace(authors, seed=1), runs_dir, results_dir) == pytest.approx(3000.0)
+
+
 def test_runner_time_budget_starts_only_the_runs_that_fit(tmp_path, capsys):
     runs_dir, results_dir = str(tmp_path / "runs"), str(tmp_path / "results")
     her = Run("MazeB-v0", seed=3)  # 100k steps
