@@ -326,8 +326,13 @@ def _train_and_publish(
     start = time.time()
     # What an earlier command published (a run continued to a larger budget); the lock keeps it as it is meanwhile.
     before = published_summary(run, results_dir)
-    # Trained here from step 0 to the end: the runner knows the CPU it ran on (see the summary below).
-    whole_here = read_checkpoint(log_dir) is None and before is None
+    # Trained here from step 0 to the end, or from the published budget on (a continuation): the runner knows the
+    # CPU this part ran on (see the summary below).
+    start_checkpoint = read_checkpoint(log_dir)
+    whole_here = start_checkpoint is None and before is None
+    continued_here = (
+        before is not None and start_checkpoint is not None and int(start_checkpoint["timesteps"]) == int(before["timesteps"])
+    )
     with open(os.path.join(log_dir, "train.log"), "a") as log:
         process = subprocess.Popen(command, cwd=checkout, env=env, stdout=log, stderr=subprocess.STDOUT)
         try:
@@ -355,9 +360,10 @@ def _train_and_publish(
         summary = json.load(file)
     summary["method"] = run.method  # the grid's label, variant included
     summary["command"] = " ".join(["python", *command[1:]]).replace(ROOT + os.sep, "")
-    if whole_here:
+    if whole_here or (continued_here and before is not None and before.get("cpu") == cpu_model()):
         # A checkout from before summaries recorded the CPU (series 0.6's pinned one) leaves it out; wall-clock
-        # ratios compare only twins trained on one CPU model. A resumed or continued run may have begun elsewhere.
+        # ratios compare only twins trained on one CPU model. A resumed run may have begun elsewhere; a continued
+        # one keeps its first part's CPU where this part ran on the same model, and records none where not.
         summary.setdefault("cpu", cpu_model())
     if before is not None:
         # A run continued to a larger budget: its first part came from the earlier command(s).

@@ -704,6 +704,20 @@ def test_runner_records_the_cpu_of_a_run_it_trained_whole(tmp_path, monkeypatch)
     assert run_grid.execute(other, runs_dir, results_dir).startswith("finished")
     assert "cpu" not in run_grid.published_summary(other, results_dir)
 
+    # Continued to a larger budget from the checkpoint at the published one: the first part's CPU stays where the
+    # continuation ran on the same model, and none is recorded where it did not.
+    def continued(published, longer, cpu):
+        with open(os.path.join(runs_dir, published.key, run_dir.CHECKPOINT_DIR, "meta.json"), "w") as file:
+            json.dump({"timesteps": published.timesteps, "wall_seconds": 1.0, "config": {}, "files": {}}, file)
+        monkeypatch.setattr(run_grid, "cpu_model", lambda: cpu)
+        assert run_grid.execute(longer, runs_dir, results_dir).startswith("finished")
+        return run_grid.published_summary(longer, results_dir)
+
+    os.makedirs(os.path.join(runs_dir, run.key, run_dir.CHECKPOINT_DIR))
+    longer = replace(run, timesteps=2 * run.timesteps)
+    assert continued(run, longer, "Test CPU 9000")["cpu"] == "Test CPU 9000"
+    assert "cpu" not in continued(longer, replace(run, timesteps=3 * run.timesteps), "Other CPU")
+
 
 def test_runner_torch_threads_reach_the_training_process(tmp_path, monkeypatch, capsys):
     runs_dir, results_dir = str(tmp_path / "runs"), str(tmp_path / "results")
