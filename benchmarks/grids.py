@@ -302,6 +302,10 @@ GRIDS.update(
 #: Zoo's) and no target clip (dense rewards); OMEGA's cutoff in parking's reward scale.
 PARKING_ARGS = ("--gym-packages", "highway_env", "--max-episode-steps", "100")
 PARKING_STEP_REWARD = -0.5
+#: Where HER's success levels off on parking-v0, measured on one HER run first (s0 to 100k, 20 evaluation episodes
+#: every 5k): 0.45 at 15k, 0.9 at 35k, then 0.9-1.0 at every evaluation from 35k to 95k (0.7 at 100k). 60k leaves a
+#: margin for slower seeds; s0's run is read to it.
+PARKING_STEPS = 60_000
 
 GRIDS["parking-sac"] = [
     Run(
@@ -309,6 +313,7 @@ GRIDS["parking-sac"] = [
         algo="sac",
         curriculum=curriculum,
         seed=seed,
+        timesteps=PARKING_STEPS,
         config="sb3-her-example",
         clip_return=False,
         # An evaluation episode is 100 steps of a slow env: 20 of them every 5k steps.
