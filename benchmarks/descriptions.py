@@ -160,10 +160,17 @@ DESCRIPTIONS: dict[str, GridDescription] = {
             "where HER levels off.",
         ),
     ),
+    "parking-sac-budget": GridDescription(
+        "Where HER's success levels off on highway-env's parking-v0, trained as SB3's HER example trains it: one "
+        "HER run to 100k steps, the most parking-sac may take, whose first part parking-sac reads.",
+        conditions=(
+            "SAC with the example's settings (`--config sb3-her-example`), a 100-step time limit, no target clip "
+            "(dense rewards).",
+        ),
+    ),
     "parking-sac": GridDescription(
         "highway-env's parking-v0 as SB3's HER example trains it: HER against VDS and against OMEGA, to the "
-        "budget where HER's success levels off (its s0, trained to 100k first, passed 0.9 at 35k and stayed at "
-        "0.9-1.0 from there to 95k).",
+        "budget where HER's success levels off (parking-sac-budget).",
         conditions=(
             "SAC with the example's settings (`--config sb3-her-example`), a 100-step time limit, no target clip "
             "(dense rewards).",

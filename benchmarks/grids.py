@@ -302,18 +302,20 @@ GRIDS.update(
 #: Zoo's) and no target clip (dense rewards); OMEGA's cutoff in parking's reward scale.
 PARKING_ARGS = ("--gym-packages", "highway_env", "--max-episode-steps", "100")
 PARKING_STEP_REWARD = -0.5
-#: Where HER's success levels off on parking-v0, measured on one HER run first (s0 to 100k, 20 evaluation episodes
-#: every 5k): 0.45 at 15k, 0.9 at 35k, then 0.9-1.0 at every evaluation from 35k to 95k (0.7 at 100k). 60k leaves a
-#: margin for slower seeds; s0's run is read to it.
+#: Where HER's success levels off on parking-v0, measured on one HER run first (parking-sac-budget: s0 to 100k, 20
+#: evaluation episodes every 5k): 0.45 at 15k, 0.9 at 35k, then 0.9-1.0 at every evaluation from 35k to 95k (0.7 at
+#: 100k). 60k leaves a margin for slower seeds.
 PARKING_STEPS = 60_000
 
-GRIDS["parking-sac"] = [
-    Run(
+
+def _parking(curriculum: str, seed: int, timesteps: int, mega: tuple[tuple[str, Any], ...] = ()) -> Run:
+    """A parking-v0 run as SB3's HER example trains it (see :data:`PARKING_ARGS`)."""
+    return Run(
         "parking-v0",
         algo="sac",
         curriculum=curriculum,
         seed=seed,
-        timesteps=PARKING_STEPS,
+        timesteps=timesteps,
         config="sb3-her-example",
         clip_return=False,
         # An evaluation episode is 100 steps of a slow env: 20 of them every 5k steps.
@@ -322,9 +324,19 @@ GRIDS["parking-sac"] = [
         extra_args=PARKING_ARGS,
         series=SERIES,
     )
-    for seed in range(3)
-    for curriculum, mega in (("uniform", ()), ("vds", ()), ("omega", (("step_reward", PARKING_STEP_REWARD),)))
-]
+
+
+GRIDS.update(
+    {
+        # One HER run to the issue's most, to find where HER's success levels off (parking-sac reads its first part).
+        "parking-sac-budget": [_parking("uniform", 0, 100_000)],
+        "parking-sac": [
+            _parking(curriculum, seed, PARKING_STEPS, mega)
+            for seed in range(3)
+            for curriculum, mega in (("uniform", ()), ("vds", ()), ("omega", (("step_reward", PARKING_STEP_REWARD),)))
+        ],
+    }
+)
 
 #: Order in which ``--grid all`` runs them on these machines (the fair baseline first).
 DEFAULT_ORDER = (
@@ -351,5 +363,6 @@ DEFAULT_ORDER = (
     "authors-default-mazes",
     "authors-fetchpush",
     "authors-fetch-ensemble-fetchpush",
+    "parking-sac-budget",
     "parking-sac",
 )
