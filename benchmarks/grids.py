@@ -289,9 +289,9 @@ def _fetchpush_twins(timesteps: int, preset: str) -> list[Run]:
 GRIDS.update(
     {
         # The paper's FetchPush comparison: HER against VDS with the authors' maze-sized ensemble (3 x 256, 256 per
-        # member, one update per policy update; its cost is in cost.csv), to the budget where HER passes 0.9. About
-        # 4 h a 1M VDS run at two runs at a time: run the HER runs two at a time (--match '*/ddpg+her/*') and the VDS
-        # runs with --jobs 1, where the ensemble's worker takes the second core.
+        # member, one update per policy update; its cost is in cost.csv), to the budget where HER passes 0.9. Run the
+        # HER runs two at a time (--match '*/ddpg+her/*') and the VDS runs with --jobs 1, where the ensemble's worker
+        # takes the second core: about 11-13 s per 1k steps there (s0's first 240k), about 3-3.5 h a 1M VDS run.
         "authors-fetchpush": _fetchpush_twins(FETCHPUSH_STEPS, "authors-maze"),
         # The authors' own Fetch ensemble against the first part of the same HER runs (read at this budget).
         "authors-fetch-ensemble-fetchpush": _fetchpush_twins(AUTHORS_FETCH_STEPS, "authors-fetch"),
