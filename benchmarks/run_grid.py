@@ -330,8 +330,11 @@ def _train_and_publish(
     # CPU this part ran on (see the summary below).
     start_checkpoint = read_checkpoint(log_dir)
     whole_here = start_checkpoint is None and before is None
-    continued_here = (
-        before is not None and start_checkpoint is not None and int(start_checkpoint["timesteps"]) == int(before["timesteps"])
+    continued_on_this_cpu = (
+        before is not None
+        and start_checkpoint is not None
+        and int(start_checkpoint["timesteps"]) == int(before["timesteps"])
+        and before.get("cpu") == cpu_model()
     )
     with open(os.path.join(log_dir, "train.log"), "a") as log:
         process = subprocess.Popen(command, cwd=checkout, env=env, stdout=log, stderr=subprocess.STDOUT)
@@ -360,7 +363,7 @@ def _train_and_publish(
         summary = json.load(file)
     summary["method"] = run.method  # the grid's label, variant included
     summary["command"] = " ".join(["python", *command[1:]]).replace(ROOT + os.sep, "")
-    if whole_here or (continued_here and before is not None and before.get("cpu") == cpu_model()):
+    if whole_here or continued_on_this_cpu:
         # A checkout from before summaries recorded the CPU (series 0.6's pinned one) leaves it out; wall-clock
         # ratios compare only twins trained on one CPU model. A resumed run may have begun elsewhere; a continued
         # one keeps its first part's CPU where this part ran on the same model, and records none where not.
