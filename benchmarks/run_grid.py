@@ -188,7 +188,11 @@ def measured_cost(run: Run, rows: Sequence[dict[str, str]]) -> dict[str, str] | 
 
 
 def estimated_seconds(
-    run: Run, runs_dir: str = RUNS_DIR, results_dir: str = RESULTS_DIR, torch_threads: int = 1
+    run: Run,
+    runs_dir: str = RUNS_DIR,
+    results_dir: str = RESULTS_DIR,
+    torch_threads: int = 1,
+    spare_core: bool = False,
 ) -> float | None:
     """Wall-clock seconds ``run`` still needs, estimated from the finished runs in ``results_dir``.
 
@@ -200,7 +204,14 @@ def estimated_seconds(
     several times DDPG's. The steps left discount what the checkpoint a resume in ``runs_dir`` starts from has
     done. Runs that shared the machine alike estimate best.
 
+    ``benchmarks.cost`` trains the ensemble in the training loop. A run whose ensemble worker gets a core of its own
+    (``--background-updates auto`` on one torch thread) trains it beside the policy instead, so its wall-clock is the
+    longer of the two parts: HER's pace times the larger of 1 and the ensemble's share, ``ratio - 1`` (series 0.6's
+    authors-maze ensemble on FetchPush: ratio 1.569, and 11.6 s per 1k steps against HER's 11.3).
+
     :param torch_threads: the run's torch threads: runs trained with as many estimate it, where there are any
+    :param spare_core: whether the machine has a core that the runs beside this one leave free for its ensemble
+        worker
     :return: the estimate, or None when no run of this env and algorithm has finished
     """
     env_dir = os.path.dirname(os.path.dirname(result_dir(run, results_dir)))
@@ -225,7 +236,8 @@ def estimated_seconds(
         if per_step.get(run.method):
             rates = per_step[run.method]
         elif cost is not None and twin is not None and per_step.get(twin):
-            rates, scale = per_step[twin], float(cost["ratio"])
+            ratio = float(cost["ratio"])
+            rates, scale = per_step[twin], max(1.0, ratio - 1.0) if spare_core and torch_threads == 1 else ratio
         else:
             rates = same_algo
         if rates:
@@ -245,6 +257,7 @@ def execute(
     stop_at: float | None = None,
     torch_threads: int = 1,
     checkout: str = ROOT,
+    spare_core: bool = False,
 ) -> str:
     """Train one run to its budget (resuming if it was interrupted) and publish its results.
 
@@ -256,6 +269,8 @@ def execute(
         from a checkpoint keeps the threads it was trained with (:func:`kept_threads`)
     :param checkout: the sb3_vds checkout whose ``sb3_vds.train`` trains it (default this one): a grid keeps the
         code version it started with (a worktree pinned at its commit) while this runner estimates and publishes
+    :param spare_core: whether the runs beside this one leave a core free for its ensemble worker (the estimate,
+        :func:`estimated_seconds`)
     :return: a one-line status
     """
     if is_finished(run, results_dir):
@@ -268,7 +283,7 @@ def execute(
         return refused
     torch_threads = kept_threads(log_dir, torch_threads)
     if deadline is not None:
-        needed = estimated_seconds(run, runs_dir, results_dir, torch_threads)
+        needed = estimated_seconds(run, runs_dir, results_dir, torch_threads, spare_core)
         left = deadline - time.time()
         if needed is None:
             return (
@@ -319,6 +334,7 @@ def _train_and_publish(
     stop_at: float | None = None,
     torch_threads: int = 1,
     checkout: str = ROOT,
+    spare_core: bool = False,
 ) -> str:
     command = run_command(run, runs_dir, torch_threads)
     threads = str(torch_threads)
@@ -577,6 +593,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 stop_at=stop_at,
                 torch_threads=args.torch_threads,
                 checkout=os.path.abspath(args.train_checkout),
+                spare_core=args.jobs * args.torch_threads < cores,
             )
             run_local(todo, args.jobs, executor)
     for grid in grids:

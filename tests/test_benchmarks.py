@@ -229,6 +229,13 @@ def test_runner_estimates_an_ensemble_from_its_her_twin_times_its_measured_cost(
         writer.writeheader()
         writer.writerows([row, {**row, "sb3_vds": "0.5.6", "ratio": "9"}])
     assert run_grid.estimated_seconds(authors, runs_dir, results_dir) == pytest.approx(1650.0)
+    # With a core left free for its worker the ensemble trains beside the policy: the longer part, here HER's (the
+    # ensemble's share is 0.5), unless the run has two torch threads (no worker then); a share of 3 sets the pace.
+    assert run_grid.estimated_seconds(authors, runs_dir, results_dir, spare_core=True) == pytest.approx(1100.0)
+    assert run_grid.estimated_seconds(authors, runs_dir, results_dir, 2, spare_core=True) == pytest.approx(1650.0)
+    with open(os.path.join(results_dir, "cost.csv"), "a", newline="") as file:
+        csv.DictWriter(file, fieldnames=fields).writerow({**row, "ratio": "4"})
+    assert run_grid.estimated_seconds(authors, runs_dir, results_dir, spare_core=True) == pytest.approx(3300.0)
     # Not for a configuration benchmarks.cost did not measure, nor once the method has finished runs of its own.
     assert run_grid.estimated_seconds(replace(authors, config="original-her"), runs_dir, results_dir) == pytest.approx(5000.0)
     _write_result(run_grid.result_dir(authors, results_dir), 100_000, 2900.0, 100.0)
