@@ -334,7 +334,6 @@ def _train_and_publish(
     stop_at: float | None = None,
     torch_threads: int = 1,
     checkout: str = ROOT,
-    spare_core: bool = False,
 ) -> str:
     command = run_command(run, runs_dir, torch_threads)
     threads = str(torch_threads)
