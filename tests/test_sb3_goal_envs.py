@@ -219,7 +219,8 @@ def test_a_reward_that_ignores_the_goal_set_is_caught():
             obs, _, terminated, truncated, info = super().step(action)
             return obs, float(self.compute_reward(self.position, self._goal, {})), terminated, truncated, info
 
-    env = VecGoalCurriculum(DummyVecEnv([StaleReward]), n_candidates=8)
+    # Seeded, so that the chosen goal is the same on every run and far from the start (the ball at 0).
+    env = VecGoalCurriculum(make_vec_env(StaleReward, n_envs=1, seed=0, vec_env_cls=DummyVecEnv), n_candidates=8)
     obs = env.reset()
     goal = obs["desired_goal"][0].copy()
     assert np.linalg.norm(goal) > 0.2
