@@ -153,8 +153,9 @@ DESCRIPTIONS: dict[str, GridDescription] = {
         ),
     ),
     "authors-fetch-ensemble-fetchpush": GridDescription(
-        "VDS with the authors' own Fetch ensemble on FetchPush against HER, to the longest budget one session of "
-        "this machine finishes (a session's processes end within 3 h, their checkpoints with them).",
+        "VDS with the authors' own Fetch ensemble on FetchPush against HER, to the longest budget one run finishes "
+        "within one 3-hour session of this machine: at its measured cost (the cost section) a run to where HER "
+        "passes 0.9 (about 700k steps) would take 13-14 hours here.",
         caveats=(
             "At this budget HER is far from its 0.9: the comparison says whether the ensemble helps early, not "
             "where HER levels off.",
