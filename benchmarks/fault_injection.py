@@ -412,7 +412,15 @@ def _concurrent_trial(point: str, log_dir: str, reference: Reference, start: flo
             break
         time.sleep(0.05)
     running = process.poll() is None
-    second = subprocess.run(_command(log_dir, "--resume"), env=_env(), cwd=ROOT, capture_output=True, text=True)
+    # Paused while the second one starts (it imports torch first): on a slow machine the run would otherwise
+    # finish before the second reaches the lock. A stopped process keeps its lock.
+    if running:
+        process.send_signal(signal.SIGSTOP)
+    try:
+        second = subprocess.run(_command(log_dir, "--resume"), env=_env(), cwd=ROOT, capture_output=True, text=True)
+    finally:
+        if running:
+            process.send_signal(signal.SIGCONT)
     code = process.wait()
     lines = second.stderr.strip().splitlines()
     refused = running and second.returncode == 2 and len(lines) == 1 and f"is in use by process {process.pid}" in lines[0]

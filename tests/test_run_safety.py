@@ -10,6 +10,7 @@ import json
 import os
 import pickle
 import shutil
+import signal
 import subprocess
 import sys
 import time
@@ -163,14 +164,20 @@ def test_a_second_process_is_refused_while_the_run_trains(tmp_path: Any) -> None
     while not os.path.exists(os.path.join(log_dir, "evaluations.csv")) and first.poll() is None:
         assert time.monotonic() < deadline
         time.sleep(0.2)
-    for extra in (["--resume"], ["--overwrite"], []):
-        second = subprocess.run([*command, *extra], env=env, cwd=ROOT, capture_output=True, text=True)
-        assert second.returncode == 2, (extra, second.stderr)
-        assert second.stderr.strip().endswith(
-            f"is in use by process {first.pid} (it holds run.lock): wait for it to "
-            f"finish or stop it (kill -TERM {first.pid}), or pass another --log-dir."
-        )
-        assert len(second.stderr.strip().splitlines()) == 1
+    # Paused mid-run while the others start (each imports torch first): on a slow machine the run would
+    # otherwise finish its budget before the third one reaches the lock. A stopped process keeps its lock.
+    first.send_signal(signal.SIGSTOP)
+    try:
+        for extra in (["--resume"], ["--overwrite"], []):
+            second = subprocess.run([*command, *extra], env=env, cwd=ROOT, capture_output=True, text=True)
+            assert second.returncode == 2, (extra, second.stderr)
+            assert second.stderr.strip().endswith(
+                f"is in use by process {first.pid} (it holds run.lock): wait for it to "
+                f"finish or stop it (kill -TERM {first.pid}), or pass another --log-dir."
+            )
+            assert len(second.stderr.strip().splitlines()) == 1
+    finally:
+        first.send_signal(signal.SIGCONT)
     _, err = first.communicate(timeout=600)
     assert first.returncode == 0, err
     rows = [int(row["timesteps"]) for row in read_rows(os.path.join(log_dir, "evaluations.csv"))]

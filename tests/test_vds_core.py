@@ -324,6 +324,7 @@ def test_actor_passes_in_bfloat16_where_asked_and_on_cpus_with_amx(monkeypatch):
         VDSCallback(actor_precision="fp16")
     model = _ensemble_model(env_id="FetchReach-v4")
     space = model.env.observation_space
+    space.seed(0)  # SB3 seeds the action space only: the same inputs on every run
     obs = {key: th.as_tensor(np.stack([space[key].sample() for _ in range(64)])) for key in space.spaces}
     features, actions = {}, {}
     for precision in ("float32", "bfloat16"):
