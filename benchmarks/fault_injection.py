@@ -47,6 +47,7 @@ line and that no ``checkpoint.tmp/`` is left. ``make test`` runs a handful of in
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import errno
 import os
@@ -57,7 +58,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any
@@ -401,6 +402,19 @@ def _check_rows(log_dir: str, reference: Reference, covered: list[dict[str, str]
     return _check_outputs(log_dir)
 
 
+@contextlib.contextmanager
+def paused(process: subprocess.Popen) -> Iterator[None]:
+    """``process`` stopped (SIGSTOP) inside the block, continued (SIGCONT) after it; nothing if it has exited.
+
+    For a run raced against other CLI processes: they import torch before they reach the run's lock, and on a
+    slow machine the run would otherwise finish first. A stopped process keeps its lock."""
+    process.send_signal(signal.SIGSTOP)
+    try:
+        yield
+    finally:
+        process.send_signal(signal.SIGCONT)
+
+
 def _concurrent_trial(point: str, log_dir: str, reference: Reference, start: float) -> Trial:
     """Once the run has written its ``n``-th evaluation row, start a ``--resume`` of its directory: refused (rc 2,
     one line naming the run's pid); the run finishes with every row once."""
@@ -412,15 +426,8 @@ def _concurrent_trial(point: str, log_dir: str, reference: Reference, start: flo
             break
         time.sleep(0.05)
     running = process.poll() is None
-    # Paused while the second one starts (it imports torch first): on a slow machine the run would otherwise
-    # finish before the second reaches the lock. A stopped process keeps its lock.
-    if running:
-        process.send_signal(signal.SIGSTOP)
-    try:
+    with paused(process):
         second = subprocess.run(_command(log_dir, "--resume"), env=_env(), cwd=ROOT, capture_output=True, text=True)
-    finally:
-        if running:
-            process.send_signal(signal.SIGCONT)
     code = process.wait()
     lines = second.stderr.strip().splitlines()
     refused = running and second.returncode == 2 and len(lines) == 1 and f"is in use by process {process.pid}" in lines[0]

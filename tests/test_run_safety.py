@@ -10,7 +10,6 @@ import json
 import os
 import pickle
 import shutil
-import signal
 import subprocess
 import sys
 import time
@@ -24,6 +23,7 @@ import torch as th
 from conftest import ROOT, TINY_CLI, TINY_NETS, read_rows
 from stable_baselines3.common.vec_env import DummyVecEnv
 
+from benchmarks.fault_injection import paused
 from sb3_vds import VDSCallback, VecGoalCurriculum, train
 from sb3_vds.common.data_files import from_json_data, load_legacy_pickle, to_json_data
 from sb3_vds.tools.run_dir import (
@@ -164,10 +164,7 @@ def test_a_second_process_is_refused_while_the_run_trains(tmp_path: Any) -> None
     while not os.path.exists(os.path.join(log_dir, "evaluations.csv")) and first.poll() is None:
         assert time.monotonic() < deadline
         time.sleep(0.2)
-    # Paused mid-run while the others start (each imports torch first): on a slow machine the run would
-    # otherwise finish its budget before the third one reaches the lock. A stopped process keeps its lock.
-    first.send_signal(signal.SIGSTOP)
-    try:
+    with paused(first):  # or, on a slow machine, the run could finish before the third one reaches the lock
         for extra in (["--resume"], ["--overwrite"], []):
             second = subprocess.run([*command, *extra], env=env, cwd=ROOT, capture_output=True, text=True)
             assert second.returncode == 2, (extra, second.stderr)
@@ -176,8 +173,6 @@ def test_a_second_process_is_refused_while_the_run_trains(tmp_path: Any) -> None
                 f"finish or stop it (kill -TERM {first.pid}), or pass another --log-dir."
             )
             assert len(second.stderr.strip().splitlines()) == 1
-    finally:
-        first.send_signal(signal.SIGCONT)
     _, err = first.communicate(timeout=600)
     assert first.returncode == 0, err
     rows = [int(row["timesteps"]) for row in read_rows(os.path.join(log_dir, "evaluations.csv"))]
