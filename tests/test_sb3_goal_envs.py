@@ -102,8 +102,9 @@ def callback_n_refits(model) -> int:
 
 
 @pytest.mark.parametrize("curriculum", ["uniform", "vds", "mega"])
-def test_bit_flipping_under_subproc(curriculum):
-    venv = make_vec_env(bit_flipping, n_envs=2, seed=0, vec_env_cls=SubprocVecEnv)
+@pytest.mark.parametrize("image", [False, True], ids=["multibinary", "image"])
+def test_bit_flipping_under_subproc(curriculum, image):
+    venv = make_vec_env(bit_flipping, n_envs=2, seed=0, vec_env_cls=SubprocVecEnv, env_kwargs=dict(image=image))
     env = VecGoalCurriculum(venv, n_candidates=16)
     try:
         model = sac(env, train_freq=4)
@@ -131,13 +132,23 @@ def test_bit_flipping_save_load_and_learn_on(curriculum, tmp_path):
     assert loaded.num_timesteps >= 160 and len(env2.chosen_goals) > 0 and env2.goals_checked > 0
 
 
-def test_discrete_goals_work_uniform_and_are_refused_by_mega():
+@pytest.mark.parametrize("curriculum", ["uniform", "vds"])
+def test_discrete_goals_work_with_uniform_and_vds_and_are_refused_by_mega(curriculum):
     env = VecGoalCurriculum(DummyVecEnv([lambda: bit_flipping(discrete=True)]), n_candidates=8)
     obs = env.reset()
     assert np.shape(obs["desired_goal"]) == (1,) and 0 <= int(obs["desired_goal"][0]) < 2**N_BITS
     model = sac(env)
-    model.learn(60)
+    callback = curriculum_callback(curriculum)
+    model.learn(120, callback=callback)
     assert np.asarray(env.chosen_goals).shape[1:] == ()
+    if curriculum == "vds":
+        # The ensemble's own normaliser sees the goal one-hot, as SB3's preprocessing gives it to the policy: 16
+        # features whose means sum to 1 (the raw index broadcast to 16 features would give 16 equal means).
+        stats = callback.ensemble.obs_normalizer.stats["desired_goal"]
+        assert stats.mean.shape == (2**N_BITS,) and float(stats.mean.sum()) == pytest.approx(1.0, abs=1e-5)
+        assert float(stats.mean.max()) < 1.0 and callback.ensemble.features(model.policy.obs_to_tensor(obs)[0]).shape[1] == (
+            3 * 2**N_BITS
+        )
     with pytest.raises(ValueError, match=r"MEGACallback .*Box or MultiBinary .*Discrete\(16\): use VDSCallback"):
         sac(VecGoalCurriculum(DummyVecEnv([lambda: bit_flipping(discrete=True)]))).learn(10, callback=MEGACallback())
 
@@ -430,8 +441,8 @@ def test_parking_by_command_alone(tmp_path):
     assert '"method": "sac+her+omega[sb3-her-example,step-reward=-0.5,clip-return=false]"' in run
 
 
-def test_parking_in_the_zoo_by_command_alone(tmp_path):
-    command = [
+def zoo_parking_command(conf: str, out: str) -> list[str]:
+    return [
         sys.executable,
         "-m",
         "rl_zoo3.train",
@@ -443,7 +454,7 @@ def test_parking_in_the_zoo_by_command_alone(tmp_path):
         "highway_env",
         "sb3_vds",
         "--conf-file",
-        "sb3_vds.zoo",
+        conf,
         "-n",
         "120",
         "--eval-freq",
@@ -451,10 +462,41 @@ def test_parking_in_the_zoo_by_command_alone(tmp_path):
         "--num-threads",
         "1",
         "-f",
-        str(tmp_path),
+        out,
         "--seed",
         "0",
     ]
+
+
+def test_omega_on_parking_in_the_zoo_is_refused_in_one_line_and_runs_from_a_conf_module_of_ones_own(tmp_path):
+    quiet = {**os.environ, "OMP_NUM_THREADS": "1"}
+    refused = subprocess.run(
+        [*zoo_parking_command("sb3_vds.zoo.omega", str(tmp_path)), "--env-kwargs", "max_episode_steps:50"],
+        capture_output=True,
+        text=True,
+        env=quiet,
+    )
+    assert refused.returncode == 1 and "Traceback" not in refused.stderr, refused.stderr[-3000:]
+    assert "sb3_vds.zoo: parking-v0's rewards are dense" in refused.stderr
+    assert 'zoo_hyperparams("sac", ["parking-v0"], "omega", max_episode_steps=T, step_reward=r)' in refused.stderr
+    (tmp_path / "parking_omega.py").write_text(
+        "import sb3_vds.zoo\n"
+        'hyperparams = sb3_vds.zoo.zoo_hyperparams("sac", ["parking-v0"], "omega", max_episode_steps=50, step_reward=-0.5)\n'
+    )
+    done = subprocess.run(
+        [*zoo_parking_command("parking_omega", str(tmp_path / "logs")), "--env-kwargs", "max_episode_steps:50"],
+        capture_output=True,
+        text=True,
+        env={**quiet, "PYTHONPATH": os.pathsep.join([str(tmp_path), os.environ.get("PYTHONPATH", "")])},
+        cwd=tmp_path,
+    )
+    assert done.returncode == 0, done.stderr[-3000:]
+    (config,) = (tmp_path / "logs").glob("sac/parking-v0_*/parking-v0/config.yml")
+    assert "step_reward: -0.5" in config.read_text() and "omega: true" in config.read_text()
+
+
+def test_parking_in_the_zoo_by_command_alone(tmp_path):
+    command = zoo_parking_command("sb3_vds.zoo", str(tmp_path))
     quiet = {**os.environ, "OMP_NUM_THREADS": "1"}
     missing = subprocess.run(command, capture_output=True, text=True, env=quiet)
     assert missing.returncode == 1 and "sb3_vds.zoo: parking-v0 has no max_episode_steps" in missing.stderr

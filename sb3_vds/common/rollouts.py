@@ -96,8 +96,9 @@ def wait_for_first_episode(model: OffPolicyAlgorithm, warn: bool = True) -> bool
             warnings.warn(
                 f"No episode has ended in the first {model.num_timesteps} steps, and SB3's HerReplayBuffer samples "
                 "finished episodes only: training waits for the first episode to end (learning_starts raised to the "
-                "steps done, step by step). Give the env a time limit (gymnasium.wrappers.TimeLimit; the CLI's and the "
-                "zoo's --max-episode-steps) or pass learning_starts of at least one episode per env.",
+                "steps done, step by step). Give the env a time limit (gymnasium.wrappers.TimeLimit; the CLI's "
+                "--max-episode-steps T, the zoo's --env-kwargs max_episode_steps:T) or pass learning_starts of at least "
+                "one episode per env.",
                 stacklevel=3,
             )
         model.learning_starts = model.num_timesteps

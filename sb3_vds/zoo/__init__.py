@@ -29,8 +29,10 @@ measured on uniform goals.
 
 An env without a time limit (highway-env ``parking-v0``) takes one from the zoo's ``--env-kwargs max_episode_steps:T``
 (the zoo passes it to ``gym.make``); an env with dense rewards gets no target clip (``return_range=None``,
-``VDSCallback(clip_return=False)``). MEGA/OMEGA refuse dense rewards here (``MEGACallback(step_reward=r)`` is
-Python's and the CLI's way).
+``VDSCallback(clip_return=False)``). MEGA/OMEGA's cutoff needs the reward of a step that misses the goal on such
+an env, which the zoo's command line cannot carry: the conf modules refuse it in one line, and a conf module of
+your own passes it (``hyperparams = sb3_vds.zoo.zoo_hyperparams("sac", ["parking-v0"], "omega",
+max_episode_steps=100, step_reward=-0.5)``; ``--step-reward`` in the CLI).
 
 Not covered: the zoo's ``model.save`` stores no curriculum state, so ``--trained-agent`` (``-i``) resumes
 with a fresh ensemble (and streams re-seeded); ``python -m sb3_vds.train --resume`` restores both.
@@ -82,7 +84,11 @@ def _class_path(cls: type) -> str:
 
 
 def zoo_hyperparams(
-    algo: str, env_ids: Sequence[str] = (), curriculum: str = "vds", max_episode_steps: int | None = None
+    algo: str,
+    env_ids: Sequence[str] = (),
+    curriculum: str = "vds",
+    max_episode_steps: int | None = None,
+    step_reward: float | None = None,
 ) -> dict[str, dict[str, Any]]:
     """The zoo's hyperparameters of ``algo`` for every env of :data:`~sb3_vds.her.presets.ENV_DEFAULTS` and ``env_ids``.
 
@@ -94,6 +100,9 @@ def zoo_hyperparams(
     :param curriculum: ``"vds"``, ``"uniform"`` (plain HER), ``"mega"`` or ``"omega"`` (:data:`CURRICULUM_CALLBACKS`)
     :param max_episode_steps: the time limit the zoo gives ``env_ids`` (its ``--env-kwargs max_episode_steps:T``, which
         it passes to ``gym.make``), for envs without one of their own (highway-env ``parking-v0``)
+    :param step_reward: MEGA/OMEGA on ``env_ids`` with dense rewards: the env's reward of a step that misses the goal,
+        which states their cutoff in the env's own scale (``MEGACallback(step_reward=r)``, the CLI's ``--step-reward``);
+        without it such an env is refused
     :return: ``{env_id: hyperparameters}``
     """
     algo = algo.lower()
@@ -122,6 +131,18 @@ def zoo_hyperparams(
                 for callback in callbacks:
                     if "sb3_vds.VDSCallback" in callback:
                         callback["sb3_vds.VDSCallback"] = {**callback["sb3_vds.VDSCallback"], "clip_return": False}
+                    if "sb3_vds.MEGACallback" in callback:
+                        if step_reward is None:
+                            probe.close()
+                            raise ValueError(
+                                f"{env_id}'s rewards are dense, and {curriculum.upper()}'s achievability cutoff reads "
+                                "Q as a sparse return: the zoo's command line cannot give the reward of a step that "
+                                "misses the goal. Use a conf module of your own, hyperparams = "
+                                f'sb3_vds.zoo.zoo_hyperparams("{algo}", ["{env_id}"], "{curriculum}", '
+                                "max_episode_steps=T, step_reward=r), or python -m sb3_vds.train --curriculum "
+                                f"{curriculum} --step-reward r, or --conf-file sb3_vds.zoo (VDS) or sb3_vds.zoo.uniform."
+                            )
+                        callback["sb3_vds.MEGACallback"] = {**callback["sb3_vds.MEGACallback"], "step_reward": step_reward}
             probe.reset(seed=0)
             info = probe.step(probe.action_space.sample())[-1]
             success_key = "success" if "success" in info and "is_success" not in info else "is_success"

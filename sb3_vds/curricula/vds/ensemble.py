@@ -23,7 +23,7 @@ import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.policies import BasePolicy
-from stable_baselines3.common.preprocessing import get_flattened_obs_dim
+from stable_baselines3.common.preprocessing import get_flattened_obs_dim, preprocess_obs
 from stable_baselines3.common.type_aliases import DictReplayBufferSamples
 from stable_baselines3.common.utils import obs_as_tensor
 from torch import nn
@@ -210,6 +210,8 @@ class QEnsemble(nn.Module):
             if not isinstance(space, spaces.Dict):
                 raise TypeError(f"QEnsemble needs a Dict observation space (a goal env), got {type(space).__name__}.")
             self.obs_normalizer = ObsNormalizer(space)
+            self._space = space
+            self._normalize_images = bool(getattr(policy, "normalize_images", True))
             self._keys = list(space.spaces)
             in_features = sum(get_flattened_obs_dim(sub) for sub in space.spaces.values()) + action_dim
         else:
@@ -273,7 +275,8 @@ class QEnsemble(nn.Module):
         """
         if self.obs_normalizer is not None:
             normalizer = self.obs_normalizer
-            return th.cat([normalizer.normalize(key, observations[key]) for key in self._keys], dim=1)
+            inputs = self._preprocessed(observations)
+            return th.cat([normalizer.normalize(key, inputs[key]) for key in self._keys], dim=1)
         actor = self._actor(self.policy[0] if policy is None else policy)
         return actor.extract_features(observations, actor.features_extractor).float()
 
@@ -285,7 +288,12 @@ class QEnsemble(nn.Module):
         """
         if self.obs_normalizer is not None and len(next(iter(observations.values()))):
             self.wait()
-            self.obs_normalizer.update(obs_as_tensor(observations, self.device))  # type: ignore[arg-type]
+            self.obs_normalizer.update(self._preprocessed(obs_as_tensor(observations, self.device)))  # type: ignore[arg-type]
+
+    def _preprocessed(self, observations: dict[str, th.Tensor]) -> dict[str, th.Tensor]:
+        """The observations as SB3's preprocessing gives them to a policy (one-hot Discrete and MultiDiscrete keys,
+        images scaled to [0, 1]), so that the own normaliser's statistics have one entry per input feature."""
+        return preprocess_obs(observations, self._space, normalize_images=self._normalize_images)  # type: ignore[return-value]
 
     @th.no_grad()
     def policy_inputs(
