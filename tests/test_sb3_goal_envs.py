@@ -307,7 +307,7 @@ def test_training_waits_for_the_first_episode_of_an_env_without_a_time_limit():
     assert model.learning_starts >= 149 and model._n_updates > 0
 
 
-def test_dense_reward_probe_lists_rewards_from_the_goal_outwards():
+def test_dense_reward_probe_lists_rewards_in_the_probes_order():
     class Dense(FetchIdiomEnv):
         def compute_reward(self, achieved, desired, info):
             return -np.linalg.norm(np.asarray(achieved) - np.asarray(desired), axis=-1)
@@ -316,6 +316,15 @@ def test_dense_reward_probe_lists_rewards_from_the_goal_outwards():
     env.reset(seed=0)
     with pytest.raises(ValueError, match=r"gave \[0\.0, -0\.0001, -0\.001, -0\.01, -0\.03, -0\.1\] from the goal outwards"):
         reward_convention(env)
+
+    class DenseBits(BitFlippingEnv):
+        def compute_reward(self, achieved, desired, info):
+            return -np.abs(np.asarray(achieved, float) - np.asarray(desired, float)).sum(axis=-1)
+
+    # Bit goals have no direction to step along: the probes are the goal, then other goals of the space.
+    probes = r"gave \[0\.0, -2\.0, -3\.0, -4\.0, -1\.0\] at the goal, then at other goals of its space\): "
+    with pytest.raises(ValueError, match=probes):
+        reward_convention(DenseBits(n_bits=N_BITS, continuous=True))
 
 
 # highway-env's parking-v0 ----------------------------------------------------------------------------------

@@ -45,13 +45,14 @@ def _compute_reward_function(env: gym.Env | VecEnv) -> Callable[[np.ndarray, np.
     return env.get_wrapper_attr("compute_reward") if env.has_wrapper_attr("compute_reward") else None
 
 
-def _probe_goals(space: spaces.Space | None) -> tuple[np.ndarray, np.ndarray]:
+def _probe_goals(space: spaces.Space | None) -> tuple[np.ndarray, np.ndarray, str]:
     """Pairs (achieved, desired) at which ``compute_reward`` is probed, the first reached (equal goals), the others
     ever farther apart: offsets along one direction for a float Box; other goals of the space for integer goals
     (a MultiBinary, Discrete or image goal).
 
     :param space: the ``achieved_goal`` observation space
-    :return: ``achieved`` and ``desired``, each ``(n_probes, *goal_shape)`` in the space's dtype
+    :return: ``achieved`` and ``desired``, each ``(n_probes, *goal_shape)`` in the space's dtype, and the probes'
+        order in words (for the error that lists their rewards)
     """
     rng = np.random.default_rng(0)
     if isinstance(space, spaces.Box) and np.issubdtype(space.dtype, np.floating):
@@ -65,14 +66,14 @@ def _probe_goals(space: spaces.Space | None) -> tuple[np.ndarray, np.ndarray]:
         achieved = np.repeat(base[None], len(_PROBE_SCALES), axis=0)
         desired = achieved + _PROBE_SCALES[:, None] * direction
         shape = (len(_PROBE_SCALES), *(space.shape or ()))
-        return achieved.reshape(shape), desired.reshape(shape)
+        return achieved.reshape(shape), desired.reshape(shape), "from the goal outwards"
     if isinstance(space, (spaces.Box, spaces.MultiBinary, spaces.Discrete, spaces.MultiDiscrete)):
         # A copy of the space draws them: the env's own space keeps its random stream.
         probe_space = copy.deepcopy(space)
         probe_space.seed(0)
         goals = np.stack([np.asarray(probe_space.sample()) for _ in range(len(_PROBE_SCALES))])
         achieved = np.repeat(goals[:1], len(goals), axis=0)
-        return achieved, goals
+        return achieved, goals, "at the goal, then at other goals of its space"
     raise ValueError(
         f"sb3_vds cannot tell the env's reward convention: it cannot draw goals from its achieved_goal space {space}. "
         "Give the env a reward_convention attribute ('-1/0' or '0/1')."
@@ -108,24 +109,23 @@ def reward_convention(env: gym.Env | VecEnv, needs: tuple[str, str] = CLIP_NEEDS
         )
     observation_space = getattr(env, "observation_space", None)
     goal_space = getattr(observation_space, "spaces", {}).get("achieved_goal")
-    achieved, desired = _probe_goals(goal_space)
+    achieved, desired, order = _probe_goals(goal_space)
     infos = np.array([{} for _ in achieved])
     rewards = np.asarray(compute_reward(achieved, desired, infos), dtype=np.float64)
     rewards = rewards.reshape(-1) + 0.0  # -0.0 (panda-gym) is 0
     values = set(np.unique(rewards).tolist())
-    # In the probes' order: from the goal outwards.
-    outwards = list(dict.fromkeys(rewards.tolist()))
+    # In the probes' order (a float goal's: from the goal outwards).
+    in_order = list(dict.fromkeys(rewards.tolist()))
     # The probe's goals need not be valid ones (a Hand task's random quaternions score -1 even when achieved ==
     # desired), so the values alone decide: -1 only appears in -1/0 rewards, 1 only in 0/1 rewards.
     if -1.0 in values and values <= {-1.0, 0.0}:
         return MINUS_ONE_ZERO
     if 1.0 in values and values <= {0.0, 1.0}:
         return ZERO_ONE
-    shown = [round(value, 4) for value in outwards[:6]]
+    shown = [round(value, 4) for value in in_order[:6]]
     raise ValueError(
-        f"The env's rewards are neither sparse -1/0 nor 0/1 (compute_reward gave {shown} from the goal "
-        f"outwards): {needs[0]}. {needs[1]}, or give the env a reward_convention attribute ('-1/0' or '0/1') if its "
-        "rewards are sparse."
+        f"The env's rewards are neither sparse -1/0 nor 0/1 (compute_reward gave {shown} {order}): {needs[0]}. "
+        f"{needs[1]}, or give the env a reward_convention attribute ('-1/0' or '0/1') if its rewards are sparse."
     )
 
 

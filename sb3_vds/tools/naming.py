@@ -100,7 +100,7 @@ class Method:
     :param ensemble: ensemble settings that differ from the preset, as sorted ``(VDSCallback argument, value)``
     :param mega: MEGA/OMEGA's settings that differ from ``MEGACallback``'s defaults, as sorted ``(argument, value)``
     :param clip_return: TD targets clipped to the sparse rewards' return range, the policy's and the ensemble's
-        (``clip=false`` in a name, ``--clip-return false``: dense rewards)
+        (``clip-return=false`` in a name, ``--clip-return false``: dense rewards)
     """
 
     algo: str = "ddpg"
