@@ -659,6 +659,13 @@ def finished_cpus(summaries: Sequence[dict]) -> str:
     return _counted(summaries, "cpu", "not recorded")
 
 
+def finished_commits(summaries: Sequence[dict]) -> str:
+    """How many of the runs which commit trained whole (recorded by the benchmark runner from sb3_vds 0.6 on, for
+    runs it trained from step 0 with one commit: ``benchmarks.run_grid.code_commit``)."""
+    short = [{"code_commit": summary["code_commit"][:10]} if "code_commit" in summary else {} for summary in summaries]
+    return _counted(short, "code_commit", "not recorded")
+
+
 def seed_range(seeds: Iterable[int]) -> str:
     """Seeds as ranges: ``s0-4``, ``s10-14``, ``s0, s2``."""
     ordered = sorted(set(seeds))
@@ -852,7 +859,8 @@ def grid_section(grid: str, tables: Tables | None = None, cost_rows: Sequence[di
         f"Time of the finished runs: {hours:.1f} CPU-hours of training and {eval_hours:.1f} of evaluation "
         "(counted as in the time table at the top; runs shared with other grids count in each). "
         f"sb3_vds version at the end of each run: {finished_versions(summaries)}. "
-        f"CPU of each run (that of its last process where earlier ones went unrecorded): {finished_cpus(summaries)}.",
+        f"CPU of each run (that of its last process where earlier ones went unrecorded): {finished_cpus(summaries)}. "
+        f"Commit that trained each run: {finished_commits(summaries)}.",
         "",
     ]
     return lines

@@ -120,6 +120,53 @@ def run_command(run: Run, runs_dir: str = RUNS_DIR, torch_threads: int = 1) -> l
 
 
 LOCK_FILE = "runner.lock"
+#: The runner's record, in a run's directory, of the code that trained it: one entry per training process it started
+#: (the step it began at and the training checkout's commit), so that a published run names the one commit that
+#: trained it whole (its summary's ``code_commit``), a grid pinned to a worktree included.
+CODE_FILE = "code.json"
+
+
+def checkout_commit(checkout: str) -> str | None:
+    """The git commit of ``checkout``, with ``+modified`` where its ``sb3_vds/`` differs from it; None outside git."""
+    try:
+        head = subprocess.run(["git", "-C", checkout, "rev-parse", "HEAD"], capture_output=True, text=True, check=True)
+        changed = subprocess.run(
+            ["git", "-C", checkout, "status", "--porcelain", "--untracked-files=no", "--", "sb3_vds"],
+            capture_output=True,
+            text=True,
+            check=True,
+        )
+    except (OSError, subprocess.CalledProcessError):
+        return None
+    return head.stdout.strip() + ("+modified" if changed.stdout.strip() else "")
+
+
+def read_code_segments(log_dir: str) -> list[dict[str, Any]]:
+    """The run's :data:`CODE_FILE` entries, oldest first ([] where the runner recorded none)."""
+    path = os.path.join(log_dir, CODE_FILE)
+    if not os.path.exists(path):
+        return []
+    with open(path) as file:
+        segments = json.load(file)
+    if not isinstance(segments, list) or not all(isinstance(entry, dict) for entry in segments):
+        raise ValueError(f"{path} is not a list of code segments: remove it (the run's summary then names no commit).")
+    return segments
+
+
+def record_code_segment(log_dir: str, from_timesteps: int, commit: str | None) -> None:
+    """Add a training process's entry to the run's :data:`CODE_FILE` (rewritten whole, crash-safe)."""
+    segments = [*read_code_segments(log_dir), {"from_timesteps": int(from_timesteps), "commit": commit}]
+    atomic_write_json(os.path.join(log_dir, CODE_FILE), segments)
+
+
+def code_commit(segments: Sequence[dict[str, Any]]) -> str | None:
+    """The one commit that trained a run from step 0 on, or None: no record of its start (an older runner trained
+    its first part), several commits, or a checkout outside git or with changes to ``sb3_vds/``."""
+    commits = {entry.get("commit") for entry in segments}
+    if not segments or int(segments[0].get("from_timesteps", -1)) != 0 or len(commits) != 1:
+        return None
+    (commit,) = commits
+    return None if commit is None or commit.endswith("+modified") else str(commit)
 
 
 def acquire_lock(log_dir: str) -> RunLock | None:
@@ -351,6 +398,8 @@ def _train_and_publish(
         and int(start_checkpoint["timesteps"]) == int(before["timesteps"])
         and before.get("cpu") == cpu_model()
     )
+    from_timesteps = 0 if start_checkpoint is None else int(start_checkpoint["timesteps"])
+    record_code_segment(log_dir, from_timesteps, checkout_commit(checkout))
     with open(os.path.join(log_dir, "train.log"), "a") as log:
         process = subprocess.Popen(command, cwd=checkout, env=env, stdout=log, stderr=subprocess.STDOUT)
         try:
@@ -383,6 +432,9 @@ def _train_and_publish(
         # ratios compare only twins trained on one CPU model. A resumed run may have begun elsewhere; a continued
         # one keeps its first part's CPU where this part ran on the same model, and records none where not.
         summary.setdefault("cpu", cpu_model())
+    commit = code_commit(read_code_segments(log_dir))
+    if commit is not None:
+        summary["code_commit"] = commit
     if before is not None:
         # A run continued to a larger budget: its first part came from the earlier command(s).
         earlier = before.get("earlier_commands", [])

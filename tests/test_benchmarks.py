@@ -726,6 +726,58 @@ def test_runner_records_the_cpu_of_a_run_it_trained_whole(tmp_path, monkeypatch)
     assert "cpu" not in continued(longer, replace(run, timesteps=3 * run.timesteps), "Other CPU")
 
 
+def test_runner_records_the_commit_that_trained_a_run_whole(tmp_path, monkeypatch):
+    # One code version per grid: a published run names the commit of the checkout that trained it from step 0, and
+    # none where the runner cannot vouch for it (a part before its record, a changed sb3_vds/, two commits).
+    runs_dir, results_dir = str(tmp_path / "runs"), str(tmp_path / "results")
+    checkout = tmp_path / "pinned"
+    (checkout / "sb3_vds").mkdir(parents=True)
+    (checkout / "sb3_vds" / "__init__.py").write_text("")
+    git = ["git", "-C", str(checkout), "-c", "user.name=t", "-c", "user.email=t@t"]
+    subprocess.run([*git, "init", "-q"], check=True)
+    subprocess.run([*git, "add", "."], check=True)
+    subprocess.run([*git, "commit", "-qm", "pinned"], check=True)
+    head = subprocess.run([*git, "rev-parse", "HEAD"], capture_output=True, text=True, check=True).stdout.strip()
+    assert run_grid.checkout_commit(str(checkout)) == head and run_grid.checkout_commit(str(tmp_path)) is None
+    script = (
+        "import json, os, sys; d, steps = sys.argv[1], int(sys.argv[2]); "
+        "open(os.path.join(d, 'evaluations.csv'), 'w').write('timesteps\\n'); "
+        "json.dump({'timesteps': steps, 'wall_seconds': 1.0}, open(os.path.join(d, 'summary.json'), 'w'))"
+    )
+
+    def command(run, runs_dir, torch_threads=1):
+        return [sys.executable, "-c", script, os.path.join(runs_dir, run.key), str(run.timesteps)]
+
+    monkeypatch.setattr(run_grid, "run_command", command)
+    run, resumed = _tiny_runs()[:2]
+    assert run_grid.execute(run, runs_dir, results_dir, checkout=str(checkout)).startswith("finished")
+    assert run_grid.published_summary(run, results_dir)["code_commit"] == head
+    # Continued to a larger budget with the same commit: still trained whole by it.
+    meta = {"timesteps": run.timesteps, "wall_seconds": 1.0, "config": {}, "files": {}}
+    os.makedirs(os.path.join(runs_dir, run.key, run_dir.CHECKPOINT_DIR))
+    with open(os.path.join(runs_dir, run.key, run_dir.CHECKPOINT_DIR, "meta.json"), "w") as file:
+        json.dump(meta, file)
+    longer = replace(run, timesteps=2 * run.timesteps)
+    assert run_grid.execute(longer, runs_dir, results_dir, checkout=str(checkout)).startswith("finished")
+    assert run_grid.published_summary(longer, results_dir)["code_commit"] == head
+    assert [entry["from_timesteps"] for entry in run_grid.read_code_segments(os.path.join(runs_dir, run.key))] == [
+        0,
+        run.timesteps,
+    ]
+    # Resumed from a checkpoint no record covers (an older runner trained its first part): no commit.
+    os.makedirs(os.path.join(runs_dir, resumed.key, run_dir.CHECKPOINT_DIR))
+    with open(os.path.join(runs_dir, resumed.key, run_dir.CHECKPOINT_DIR, "meta.json"), "w") as file:
+        json.dump({**meta, "timesteps": 100}, file)
+    assert run_grid.execute(resumed, runs_dir, results_dir, checkout=str(checkout)).startswith("finished")
+    assert "code_commit" not in run_grid.published_summary(resumed, results_dir)
+    # A checkout whose sb3_vds/ differs from its commit trains no commit's code.
+    (checkout / "sb3_vds" / "__init__.py").write_text("changed = True\n")
+    assert run_grid.checkout_commit(str(checkout)) == head + "+modified"
+    assert run_grid.code_commit([{"from_timesteps": 0, "commit": head + "+modified"}]) is None
+    assert run_grid.code_commit([{"from_timesteps": 0, "commit": head}, {"from_timesteps": 100, "commit": "other"}]) is None
+    assert report.finished_commits([{"code_commit": head}, {}]) == f"{head[:10]} for 1, not recorded for 1"
+
+
 def test_runner_torch_threads_reach_the_training_process(tmp_path, monkeypatch, capsys):
     runs_dir, results_dir = str(tmp_path / "runs"), str(tmp_path / "results")
     run = _tiny_runs()[0]
