@@ -57,9 +57,13 @@ class VDSCallback(CurriculumCallback):
     :param batch_size: transitions per member and update
     :param updates_per_step: ensemble updates per policy gradient step (fractions accumulate)
     :param learning_rate: Adam learning rate of the ensemble
-    :param tau: Polyak coefficient of the ensemble's targets (SB3 convention: 0.05 is the authors' Polyak 0.95)
+    :param tau: Polyak coefficient of the ensemble's targets (SB3 convention: 0.05 once per cycle is the authors'
+        Polyak 0.95)
     :param target_update: ``"cycle"``: ``tau`` applied once per training cycle, after its updates (the authors');
-        ``"update"``: after every ensemble update (SB3's schedule for its own networks, 20-40 times faster here)
+        ``"update"``: after every ensemble update (SB3's schedule for its own networks, 20-40 times faster here). A
+        cycle is one of SB3's rollouts (``train_freq``): one episode per env and 40 updates in sb3_vds's
+        configurations, as the authors'; with SB3's ``train_freq=1`` it is a single step, and the targets then move
+        after each step's updates, about as fast as ``"update"``
     :param init: the members' initial weights: ``"xavier"`` (the authors': Glorot-uniform, zero biases) or
         ``"torch"`` (PyTorch's ``nn.Linear`` default)
     :param normalizer: ``"own"``: the members' observation inputs normalised by the ensemble's own running

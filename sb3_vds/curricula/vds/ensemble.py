@@ -161,8 +161,8 @@ class QEnsemble(nn.Module):
     :param ensemble_size: K (the paper uses 3)
     :param hidden_sizes: hidden sizes of every member (the authors: the critic's 3 x 256)
     :param learning_rate: Adam learning rate (the authors: 1e-3)
-    :param tau: Polyak coefficient of the targets, SB3 convention (target <- (1 - tau) target + tau online): 0.05 is
-        the authors' Polyak 0.95 (Appendix D)
+    :param tau: Polyak coefficient of the targets, SB3 convention (target <- (1 - tau) target + tau online): 0.05
+        once per cycle (``target_update="cycle"``) is the authors' Polyak 0.95 (Appendix D); 0.05 per update is not
     :param target_update: when ``tau`` is applied, one of :data:`TARGET_UPDATES`: ``"cycle"`` once per
         :meth:`train_steps` call, after its updates (a call is one training cycle), ``"update"`` after every update
     :param init: how the members' weights start, one of :data:`MEMBER_INITS`
