@@ -115,8 +115,10 @@ def test_bit_flipping_under_subproc(curriculum, image):
 
 
 @pytest.mark.parametrize("curriculum", ["uniform", "vds", "mega"])
-def test_bit_flipping_save_load_and_learn_on(curriculum, tmp_path):
-    env = VecGoalCurriculum(DummyVecEnv([bit_flipping]), n_candidates=16)
+@pytest.mark.parametrize("n_envs", [1, 2])
+def test_bit_flipping_save_load_and_learn_on(curriculum, n_envs, tmp_path):
+    # SB3's test_save_load_replay_buffer: one env and two.
+    env = VecGoalCurriculum(DummyVecEnv([bit_flipping] * n_envs), n_candidates=16)
     model = sac(env)
     callback = curriculum_callback(curriculum)
     model.learn(100, callback=callback)
@@ -124,7 +126,7 @@ def test_bit_flipping_save_load_and_learn_on(curriculum, tmp_path):
     if callback is not None:
         callback.save(tmp_path / "model")
     model.save_replay_buffer(tmp_path / "buffer")
-    env2 = VecGoalCurriculum(DummyVecEnv([bit_flipping]), n_candidates=16)
+    env2 = VecGoalCurriculum(DummyVecEnv([bit_flipping] * n_envs), n_candidates=16)
     loaded = SAC.load(tmp_path / "model", env=env2)
     loaded.load_replay_buffer(tmp_path / "buffer")
     restored = None if callback is None else type(callback).load(tmp_path / "model", model=loaded)
