@@ -509,11 +509,14 @@ def verdicts_section(
         "Each task's comparison from the grid with most runs of it (the section of that grid has the per-seed",
         "differences and the notes); mean success over evaluations, on the paired seeds. The wall-clock ratios come",
         "from runs that did not always share the machine alike (the cost section measures them side by side), on",
-        "the seeds where both twins trained on one thread; n/a: on none.",
+        "the seeds where both twins trained on one thread; n/a: on none. A method's name means what its series'",
+        "code trains: "
+        + "; ".join(f"series {series_name(name)}: {note}" for name, note in sorted(SERIES_NOTES.items()))
+        + ".",
         "",
-        "| env | methods | grid | paired seeds | HER | +curriculum | +curriculum minus HER (95% bootstrap) | verdict "
-        "| wall-clock ratio |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| env | methods | grid | series | paired seeds | HER | +curriculum | +curriculum minus HER (95% bootstrap) "
+        "| verdict | wall-clock ratio |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for env, base, treatment, grid in curriculum_twins(grids, order, results_dir):
         versus = _versus(base, treatment)
@@ -522,19 +525,27 @@ def verdicts_section(
             tables[grid] = env_tables(grids[grid], results_dir)
         _, data = tables[grid][env]
         compared = verdict(data, base, treatment, env=env, defined=defined_seeds(runs))
+        series = ", ".join(series_name(name) for name in sorted({run.series for run in runs}))
         if compared is None:
             finished = sum(is_finished(run, results_dir) for run in runs)
-            lines.append(f"| {env} | {versus} | {grid} | 0 | | | | pending ({finished} of {len(runs)} runs finished) | |")
+            lines.append(
+                f"| {env} | {versus} | {grid} | {series} | 0 | | | | pending ({finished} of {len(runs)} runs finished) | |"
+            )
             continue
         means = [float(np.mean([data[method]["area"][seed] for seed in compared.seeds])) for method in (base, treatment)]
         low, high = compared.interval
         chose = _seed_names(compared.chose)
         note = f" ({chose} chose the defaults)" if chose else ""
         lines.append(
-            f"| {env} | {versus} | {grid} | {len(compared.seeds)} | {means[0]:.2f} | {means[1]:.2f} | "
+            f"| {env} | {versus} | {grid} | {series} | {len(compared.seeds)} | {means[0]:.2f} | {means[1]:.2f} | "
             f"{compared.mean:+.3f} [{low:+.3f}, {high:+.3f}] | {compared.headline}{note} | {_ratio_cell(compared.ratio)} |"
         )
     return [*lines, ""]
+
+
+def series_name(series: str) -> str:
+    """A run series as the report names it (``Run.series``; ``""``: the runs from before series were kept)."""
+    return series or "before 0.6"
 
 
 def versions() -> str:
@@ -764,7 +775,7 @@ def description_lines(
     sentences += shared_sentences(grid, grids)
     # How its series trained VDS's ensemble, where it has VDS runs.
     series = sorted({run.series for run in runs if run.curriculum == "vds"})
-    sentences += [f"Series {name or 'before 0.6'}: {SERIES_NOTES[name]}." for name in series]
+    sentences += [f"Series {series_name(name)}: {SERIES_NOTES[name]}." for name in series]
     counts: dict[str, int] = defaultdict(int)
     for summary in summaries:
         counts[summary.get("sb3_vds_version", "")] += 1

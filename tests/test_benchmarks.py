@@ -598,15 +598,15 @@ def test_report_verdicts_take_each_curriculum_twin_once_from_its_largest_grid(tm
         )
     rows = [line for line in verdicts_section(grids, order, str(tmp_path)) if line.startswith("| Maze")]
     assert rows == [
-        "| MazeA-v0 | ddpg+her vs +vds | large | 0 | | | | pending (0 of 10 runs finished) | |",
-        "| MazeA-v0 | ddpg+her vs +mega | large | 0 | | | | pending (0 of 10 runs finished) | |",
-        "| MazeB-v0 | sac+her vs +vds | large | 2 | 0.50 | 0.50 | +0.000 [+0.000, +0.000] "
+        "| MazeA-v0 | ddpg+her vs +vds | large | before 0.6 | 0 | | | | pending (0 of 10 runs finished) | |",
+        "| MazeA-v0 | ddpg+her vs +mega | large | before 0.6 | 0 | | | | pending (0 of 10 runs finished) | |",
+        "| MazeB-v0 | sac+her vs +vds | large | before 0.6 | 2 | 0.50 | 0.50 | +0.000 [+0.000, +0.000] "
         "| **2 paired seeds: no verdict** (the grid defines 2; a verdict needs 3) | 1.20x |",
         # A treatment whose name does not extend its twin's is named in full.
-        "| MazeC-v0 | ddpg+her[original-her] vs ddpg+her+omega[original-her,step-reward=-0.5] | regime | 0 | | | | "
-        "pending (0 of 2 runs finished) | |",
-        "| MazeC-v0 | ddpg+her[original-her] vs ddpg+her+vds[original-her,authors-maze-ensemble] | regime | 0 | | | | "
-        "pending (0 of 2 runs finished) | |",
+        "| MazeC-v0 | ddpg+her[original-her] vs ddpg+her+omega[original-her,step-reward=-0.5] | regime | before 0.6 "
+        "| 0 | | | | pending (0 of 2 runs finished) | |",
+        "| MazeC-v0 | ddpg+her[original-her] vs ddpg+her+vds[original-her,authors-maze-ensemble] | regime | before 0.6 "
+        "| 0 | | | | pending (0 of 2 runs finished) | |",
     ]
     # Tables the caller read already (as main() passes them to every section) give the same rows.
     tables = {"large": env_tables(grids["large"], str(tmp_path))}
