@@ -13,6 +13,7 @@ import shutil
 import subprocess
 import sys
 import time
+import warnings
 import zipfile
 from typing import Any
 
@@ -153,6 +154,20 @@ def test_a_run_directory_has_one_owner(tmp_path: Any) -> None:
         RunLock(str(tmp_path)).acquire()
     first.release()
     RunLock(str(tmp_path)).acquire()  # released: taken again
+
+
+def test_a_platform_without_file_locks_warns_once_that_the_run_is_unlocked(tmp_path: Any, monkeypatch: Any) -> None:
+    # Windows has no fcntl: RunLock takes no lock there, and says so instead of pretending.
+    from sb3_vds.tools import run_dir
+
+    monkeypatch.setitem(sys.modules, "fcntl", None)  # ``import fcntl`` raises ImportError
+    monkeypatch.setattr(run_dir, "_WARNED_UNLOCKED", False)
+    with pytest.warns(RuntimeWarning, match=r"cannot lock .* \(no fcntl\): nothing keeps a second process"):
+        RunLock(str(tmp_path)).acquire()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        RunLock(str(tmp_path)).acquire()  # once per process
+    assert RunLock(str(tmp_path)).try_acquire()
 
 
 def test_a_second_process_is_refused_while_the_run_trains(tmp_path: Any) -> None:

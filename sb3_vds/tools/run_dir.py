@@ -30,6 +30,7 @@ import json
 import os
 import re
 import shutil
+import warnings
 from collections.abc import Callable, Iterable, Mapping
 from typing import IO, Any
 
@@ -153,11 +154,27 @@ def write_error_message(error: OSError, needed: int | None = None, where: str | 
     return f"{text}: free space (or pass another --log-dir), then --resume; nothing partial was left behind."
 
 
+_WARNED_UNLOCKED = False
+
+
+def _warn_unlocked(directory: str) -> None:
+    global _WARNED_UNLOCKED
+    if not _WARNED_UNLOCKED:
+        _WARNED_UNLOCKED = True
+        warnings.warn(
+            f"sb3_vds cannot lock {directory} on this platform (no fcntl): nothing keeps a second process from "
+            "training into the same run directory. Start one process per --log-dir (warned once).",
+            RuntimeWarning,
+            stacklevel=4,
+        )
+
+
 class RunLock:
     """An OS file lock on a run directory (``run.lock``), held for a run's life: one process trains a run at a time.
 
     ``flock`` on Linux and macOS: the lock goes with the process, so a killed run never leaves it held. The file
-    keeps the holder's pid for the message of a second process. Elsewhere (Windows) no lock is taken.
+    keeps the holder's pid for the message of a second process. Elsewhere (Windows) no lock is taken, and
+    taking it warns once that nothing keeps a second process off the run directory.
 
     :param path: the run directory
     :param name: the lock file's name in it (the benchmark runner holds its own beside the training process's)
@@ -186,7 +203,8 @@ class RunLock:
         """Take the lock and return None, or return what the file says of the process that holds it."""
         try:
             import fcntl
-        except ImportError:  # pragma: no cover (Windows)
+        except ImportError:  # Windows
+            _warn_unlocked(os.path.dirname(self.path))
             return None
         flags = os.O_RDWR | os.O_CREAT | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_CLOEXEC", 0)
         try:
