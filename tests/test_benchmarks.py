@@ -684,22 +684,23 @@ def test_runner_stop_after_ends_a_run_resumably(tmp_path, monkeypatch):
     assert run_grid.execute(run, runs_dir, results_dir, stop_at=time.time()) == f"not started {run.key}: past --stop-after"
 
 
-def test_runner_records_the_cpu_of_a_run_it_trained_whole(tmp_path, monkeypatch):
-    # A training checkout whose summaries lack the CPU (series 0.6's pinned one): the runner adds the CPU it ran on,
-    # but only to a run it trained from step 0; a run resumed from a checkpoint may have begun on another machine.
-    runs_dir, results_dir = str(tmp_path / "runs"), str(tmp_path / "results")
-    run = _tiny_runs()[0]
-    # The fake training writes the files of a finished run into the run's directory, at the run's budget.
+def _finishing_command(run, runs_dir, torch_threads=1):
+    """A fake training command (for ``run_grid.run_command``): it writes the files of a finished run into the run's
+    directory, at the run's budget."""
     script = (
         "import json, os, sys; d, steps = sys.argv[1], int(sys.argv[2]); "
         "open(os.path.join(d, 'evaluations.csv'), 'w').write('timesteps\\n'); "
         "json.dump({'timesteps': steps, 'wall_seconds': 1.0}, open(os.path.join(d, 'summary.json'), 'w'))"
     )
+    return [sys.executable, "-c", script, os.path.join(runs_dir, run.key), str(run.timesteps)]
 
-    def command(run, runs_dir, torch_threads=1):
-        return [sys.executable, "-c", script, os.path.join(runs_dir, run.key), str(run.timesteps)]
 
-    monkeypatch.setattr(run_grid, "run_command", command)
+def test_runner_records_the_cpu_of_a_run_it_trained_whole(tmp_path, monkeypatch):
+    # A training checkout whose summaries lack the CPU (series 0.6's pinned one): the runner adds the CPU it ran on,
+    # but only to a run it trained from step 0; a run resumed from a checkpoint may have begun on another machine.
+    runs_dir, results_dir = str(tmp_path / "runs"), str(tmp_path / "results")
+    run = _tiny_runs()[0]
+    monkeypatch.setattr(run_grid, "run_command", _finishing_command)
     monkeypatch.setattr(run_grid, "cpu_model", lambda: "Test CPU 9000")
     assert run_grid.execute(run, runs_dir, results_dir).startswith("finished")
     assert run_grid.published_summary(run, results_dir)["cpu"] == "Test CPU 9000"
@@ -739,16 +740,7 @@ def test_runner_records_the_commit_that_trained_a_run_whole(tmp_path, monkeypatc
     subprocess.run([*git, "commit", "-qm", "pinned"], check=True)
     head = subprocess.run([*git, "rev-parse", "HEAD"], capture_output=True, text=True, check=True).stdout.strip()
     assert run_grid.checkout_commit(str(checkout)) == head and run_grid.checkout_commit(str(tmp_path)) is None
-    script = (
-        "import json, os, sys; d, steps = sys.argv[1], int(sys.argv[2]); "
-        "open(os.path.join(d, 'evaluations.csv'), 'w').write('timesteps\\n'); "
-        "json.dump({'timesteps': steps, 'wall_seconds': 1.0}, open(os.path.join(d, 'summary.json'), 'w'))"
-    )
-
-    def command(run, runs_dir, torch_threads=1):
-        return [sys.executable, "-c", script, os.path.join(runs_dir, run.key), str(run.timesteps)]
-
-    monkeypatch.setattr(run_grid, "run_command", command)
+    monkeypatch.setattr(run_grid, "run_command", _finishing_command)
     run, resumed = _tiny_runs()[:2]
     assert run_grid.execute(run, runs_dir, results_dir, checkout=str(checkout)).startswith("finished")
     assert run_grid.published_summary(run, results_dir)["code_commit"] == head
