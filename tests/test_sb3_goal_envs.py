@@ -155,6 +155,42 @@ def test_discrete_goals_work_with_uniform_and_vds_and_are_refused_by_mega(curric
         sac(VecGoalCurriculum(DummyVecEnv([lambda: bit_flipping(discrete=True)]))).learn(10, callback=MEGACallback())
 
 
+def test_the_ensembles_own_normaliser_sees_multidiscrete_and_image_keys_as_the_policy_does():
+    from sb3_vds.curricula.vds.ensemble import QEnsemble
+
+    image = spaces.Box(0, 255, (1, 36, 36), np.uint8)
+    space = spaces.Dict({"observation": spaces.MultiDiscrete([3, 4]), "achieved_goal": image, "desired_goal": image})
+
+    class Spaces(gym.Env):
+        observation_space, action_space = space, spaces.Box(-1, 1, (2,), np.float32)
+
+    ensemble = QEnsemble(SAC("MultiInputPolicy", Spaces(), buffer_size=10).policy, gamma=0.98, hidden_sizes=(8,))
+    space.seed(0)
+    batch = {key: np.stack([sample[key] for sample in (space.sample() for _ in range(64))]) for key in space.spaces}
+    ensemble.update_normalizer(batch)
+    stats = ensemble.obs_normalizer.stats
+    # One-hot MultiDiscrete (3 + 4 features, each part's means summing to 1), images in [0, 1].
+    assert stats["observation"].mean.shape == (7,) and float(stats["observation"].mean[:3].sum()) == pytest.approx(1.0)
+    assert float(stats["desired_goal"].mean.max()) <= 1.0 and float(stats["desired_goal"].mean.mean()) > 0.3
+    assert ensemble.preprocessed_keys() == ["achieved_goal", "desired_goal", "observation"]  # a Dict space sorts its keys
+
+
+def test_a_vds_state_of_raw_discrete_statistics_is_refused(tmp_path):
+    # A state saved before the own normaliser took preprocessed inputs has statistics of the raw index.
+    env = VecGoalCurriculum(DummyVecEnv([lambda: bit_flipping(discrete=True)]), n_candidates=8)
+    model = sac(env)
+    callback = VDSCallback()
+    model.learn(60, callback=callback)
+    state = callback.get_state()
+    del state["normalizer_inputs"]
+    callback.get_state = lambda: state
+    model.save(tmp_path / "model")
+    callback.save(tmp_path / "model")
+    raw = r"normaliser took the raw values of \['achieved_goal', 'desired_goal', 'observation'\] \(a Discrete index"
+    with pytest.raises(ValueError, match=raw):
+        VDSCallback.load(tmp_path / "model", model=SAC.load(tmp_path / "model", env=env))
+
+
 def test_candidates_in_the_wrong_shape_are_refused_with_the_shapes_that_work():
     class WrongShape(BitGoals):
         def sample_goals(self, n, rng):

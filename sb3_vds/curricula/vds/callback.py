@@ -343,6 +343,8 @@ class VDSCallback(CurriculumCallback):
             "normalized_steps": self._normalized_steps,
             "actor_dtype": str(self.ensemble.actor_dtype).removeprefix("torch."),
             "env": env_signature(self.goal_env),
+            # What the own normaliser's statistics are of: SB3's preprocessed observations (one-hot, scaled images).
+            "normalizer_inputs": "preprocessed",
         }
 
     def _restore(self, state: dict[str, Any]) -> None:
@@ -350,6 +352,13 @@ class VDSCallback(CurriculumCallback):
         source = self._state_source()
         if "env" in state:
             self._check_env(state["env"], source)
+        raw = self.ensemble.preprocessed_keys()
+        if raw and state.get("normalizer_inputs") != "preprocessed":
+            raise ValueError(
+                f"{source} was saved by an sb3_vds whose ensemble normaliser took the raw values of {raw} (a "
+                "Discrete index, unscaled pixels): its statistics do not fit the preprocessed inputs it takes now. "
+                "Train a new VDSCallback, or resume with the sb3_vds version that saved it."
+            )
         try:
             self.ensemble.load_state_dict(state["ensemble"])
             self.ensemble.optimizer.load_state_dict(state["optimizer"])

@@ -23,7 +23,7 @@ import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.policies import BasePolicy
-from stable_baselines3.common.preprocessing import get_flattened_obs_dim, preprocess_obs
+from stable_baselines3.common.preprocessing import get_flattened_obs_dim, is_image_space, preprocess_obs
 from stable_baselines3.common.type_aliases import DictReplayBufferSamples
 from stable_baselines3.common.utils import obs_as_tensor
 from torch import nn
@@ -289,6 +289,18 @@ class QEnsemble(nn.Module):
         if self.obs_normalizer is not None and len(next(iter(observations.values()))):
             self.wait()
             self.obs_normalizer.update(self._preprocessed(obs_as_tensor(observations, self.device)))  # type: ignore[arg-type]
+
+    def preprocessed_keys(self) -> list[str]:
+        """The observation keys whose own-normaliser inputs SB3's preprocessing changes beyond a cast to float
+        (Discrete and MultiDiscrete keys one-hot, images scaled); [] with ``normalizer="policy"``."""
+        if self.obs_normalizer is None:
+            return []
+        return [
+            key
+            for key, space in self._space.spaces.items()
+            if isinstance(space, (spaces.Discrete, spaces.MultiDiscrete))
+            or (self._normalize_images and is_image_space(space, check_channels=False))
+        ]
 
     def _preprocessed(self, observations: dict[str, th.Tensor]) -> dict[str, th.Tensor]:
         """The observations as SB3's preprocessing gives them to a policy (one-hot Discrete and MultiDiscrete keys,
