@@ -51,7 +51,7 @@ from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_vds.common.rewards import reward_convention
 from sb3_vds.curricula.wrapper import VecGoalCurriculum
-from sb3_vds.her.presets import ALGORITHMS, ENV_DEFAULTS, env_defaults, her_kwargs, paper_n_envs
+from sb3_vds.her.presets import ALGORITHMS, ENV_DEFAULTS, EnvDefaults, env_defaults, her_kwargs, paper_n_envs
 
 #: The VDS callback of every entry (K, N and f of the paper; the ensemble's other settings: VDSCallback's defaults).
 VDS_KWARGS: dict[str, Any] = {"ensemble_size": 3, "n_candidates": 1000, "disagreement": "std"}
@@ -120,33 +120,13 @@ def zoo_hyperparams(
         if env_id in ENV_DEFAULTS:
             kwargs = her_kwargs(algo, defaults.max_episode_steps)
         else:
-            # An env sb3_vds does not ship: its own reward convention sets the target clip (0/1 rewards of
-            # PointMaze/AntMaze), and the monitor records the success key it reports (theirs is "success").
+            # An env sb3_vds does not ship: a probe of it says its target clip and success key.
             limit: dict[str, Any] = {} if max_episode_steps is None else {"max_episode_steps": max_episode_steps}
             probe = gym.make(env_id, **limit)
-            # Dense rewards (parking) have no return range to clip targets to: the policy's and VDS's clips go.
-            clip_return = _sparse_rewards(probe)
-            kwargs = her_kwargs(algo, defaults.max_episode_steps, env=probe, clip_return=clip_return)
-            if not clip_return:
-                for callback in callbacks:
-                    if "sb3_vds.VDSCallback" in callback:
-                        callback["sb3_vds.VDSCallback"] = {**callback["sb3_vds.VDSCallback"], "clip_return": False}
-                    if "sb3_vds.MEGACallback" in callback:
-                        if step_reward is None:
-                            probe.close()
-                            raise ValueError(
-                                f"{env_id}'s rewards are dense, and {curriculum.upper()}'s achievability cutoff reads "
-                                "Q as a sparse return: the zoo's command line cannot give the reward of a step that "
-                                "misses the goal. Use a conf module of your own, hyperparams = "
-                                f'sb3_vds.zoo.zoo_hyperparams("{algo}", ["{env_id}"], "{curriculum}", '
-                                "max_episode_steps=T, step_reward=r), or python -m sb3_vds.train --curriculum "
-                                f"{curriculum} --step-reward r, or --conf-file sb3_vds.zoo (VDS) or sb3_vds.zoo.uniform."
-                            )
-                        callback["sb3_vds.MEGACallback"] = {**callback["sb3_vds.MEGACallback"], "step_reward": step_reward}
-            probe.reset(seed=0)
-            info = probe.step(probe.action_space.sample())[-1]
-            success_key = "success" if "success" in info and "is_success" not in info else "is_success"
-            probe.close()
+            try:
+                kwargs, success_key = _probed_entry(probe, env_id, algo, curriculum, defaults, callbacks, step_reward)
+            finally:
+                probe.close()
         policy = kwargs.pop("policy")
         kwargs.pop("replay_buffer_class")
         entries[env_id] = {
@@ -166,6 +146,43 @@ def zoo_hyperparams(
         if callbacks:
             entries[env_id]["callback"] = callbacks
     return entries
+
+
+def _probed_entry(
+    probe: gym.Env,
+    env_id: str,
+    algo: str,
+    curriculum: str,
+    defaults: EnvDefaults,
+    callbacks: list[dict[str, dict[str, Any]]],
+    step_reward: float | None,
+) -> tuple[dict[str, Any], str]:
+    """The hyperparameters of an env sb3_vds does not ship, from a probe of it: its reward convention sets the target
+    clip (0/1 rewards of PointMaze/AntMaze; none for dense rewards, VDS's too, and MEGA/OMEGA's ``step_reward``), and
+    the monitor records the success key it reports (theirs is "success"). ``callbacks`` are edited in place."""
+    # Dense rewards (parking) have no return range to clip targets to: the policy's and VDS's clips go.
+    clip_return = _sparse_rewards(probe)
+    kwargs = her_kwargs(algo, defaults.max_episode_steps, env=probe, clip_return=clip_return)
+    if not clip_return:
+        for callback in callbacks:
+            if "sb3_vds.VDSCallback" in callback:
+                callback["sb3_vds.VDSCallback"] = {**callback["sb3_vds.VDSCallback"], "clip_return": False}
+            if "sb3_vds.MEGACallback" in callback:
+                if step_reward is None:
+                    raise ValueError(
+                        f"{env_id}'s rewards are dense, and {curriculum.upper()}'s achievability cutoff reads Q as a "
+                        "sparse return: the zoo's command line cannot give the reward of a step that misses the goal. "
+                        "Use a conf module of your own, hyperparams = "
+                        f'sb3_vds.zoo.zoo_hyperparams("{algo}", ["{env_id}"], "{curriculum}", max_episode_steps=T, '
+                        "step_reward=r) (the zoo's --env-kwargs max_episode_steps:T still gives the env its limit), "
+                        f"or python -m sb3_vds.train --curriculum {curriculum} --step-reward r, or --conf-file "
+                        "sb3_vds.zoo (VDS) or sb3_vds.zoo.uniform."
+                    )
+                callback["sb3_vds.MEGACallback"] = {**callback["sb3_vds.MEGACallback"], "step_reward": step_reward}
+    probe.reset(seed=0)
+    info = probe.step(probe.action_space.sample())[-1]
+    success_key = "success" if "success" in info and "is_success" not in info else "is_success"
+    return kwargs, success_key
 
 
 def _sparse_rewards(env: gym.Env) -> bool:
