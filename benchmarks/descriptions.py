@@ -27,7 +27,8 @@ class GridDescription:
 
 #: How the runs of each series trained VDS's value ensemble (``Run.series``; ``""``: before series were kept).
 SERIES_NOTES: dict[str, str] = {
-    "": "VDS's ensemble targets moved by tau 0.05 after every ensemble update",
+    "": "VDS's ensemble targets moved by tau 0.05 after every ensemble update, its members started with PyTorch's "
+    "initialisation and its inputs went through the policy's normaliser",
     "0.6": "VDS's ensemble trained as its authors' code trains it: targets by Polyak 0.95 once per training cycle, "
     "Xavier-initialised members, the ensemble's own normaliser",
 }

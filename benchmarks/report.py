@@ -671,10 +671,10 @@ def finished_cpus(summaries: Sequence[dict]) -> str:
 
 
 def finished_commits(summaries: Sequence[dict]) -> str:
-    """How many of the runs which commit trained whole (recorded by the benchmark runner from sb3_vds 0.6 on, for
-    runs it trained from step 0 with one commit: ``benchmarks.run_grid.code_commit``)."""
+    """How many of the runs each commit trained whole (recorded by the benchmark runner from sb3_vds 0.6 on, for runs
+    it trained from step 0 with one clean commit: ``benchmarks.run_grid.code_commit``)."""
     short = [{"code_commit": summary["code_commit"][:10]} if "code_commit" in summary else {} for summary in summaries]
-    return _counted(short, "code_commit", "not recorded")
+    return _counted(short, "code_commit", "none (not recorded, several commits or a modified checkout)")
 
 
 def seed_range(seeds: Iterable[int]) -> str:

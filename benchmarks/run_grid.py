@@ -28,6 +28,7 @@ import re
 import subprocess
 import sys
 import time
+import warnings
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
@@ -142,15 +143,20 @@ def checkout_commit(checkout: str) -> str | None:
 
 
 def read_code_segments(log_dir: str) -> list[dict[str, Any]]:
-    """The run's :data:`CODE_FILE` entries, oldest first ([] where the runner recorded none)."""
+    """The run's :data:`CODE_FILE` entries, oldest first ([] where the runner recorded none, or, with a warning, where
+    the file is unreadable: the run then names no commit)."""
     path = os.path.join(log_dir, CODE_FILE)
     if not os.path.exists(path):
         return []
-    with open(path) as file:
-        segments = json.load(file)
-    if not isinstance(segments, list) or not all(isinstance(entry, dict) for entry in segments):
-        raise ValueError(f"{path} is not a list of code segments: remove it (the run's summary then names no commit).")
-    return segments
+    try:
+        with open(path) as file:
+            segments = json.load(file)
+        if not isinstance(segments, list) or not all(isinstance(entry, dict) for entry in segments):
+            raise ValueError("not a list of entries")
+        return segments
+    except (OSError, ValueError) as error:
+        warnings.warn(f"{path} is unreadable ({error}): the run's summary will name no commit.", stacklevel=2)
+        return []
 
 
 def record_code_segment(log_dir: str, from_timesteps: int, commit: str | None) -> None:
@@ -160,10 +166,17 @@ def record_code_segment(log_dir: str, from_timesteps: int, commit: str | None) -
 
 
 def code_commit(segments: Sequence[dict[str, Any]]) -> str | None:
-    """The one commit that trained a run from step 0 on, or None: no record of its start (an older runner trained
-    its first part), several commits, or a checkout outside git or with changes to ``sb3_vds/``."""
-    commits = {entry.get("commit") for entry in segments}
-    if not segments or int(segments[0].get("from_timesteps", -1)) != 0 or len(commits) != 1:
+    """The one commit that trained the steps a run kept, from step 0 on, or None: no record of its start (an older
+    runner trained its first part), several commits, or a checkout outside git or with changes to ``sb3_vds/``.
+
+    A process whose steps a later one trained again (it stopped before a checkpoint, and the next resumed from an
+    earlier one) left nothing in the run: only the chain of entries each starting before the next one counts."""
+    kept: list[dict[str, Any]] = []
+    for entry in reversed(segments):
+        if not kept or int(entry.get("from_timesteps", -1)) < int(kept[-1].get("from_timesteps", -1)):
+            kept.append(entry)
+    commits = {entry.get("commit") for entry in kept}
+    if not kept or int(kept[-1].get("from_timesteps", -1)) != 0 or len(commits) != 1:
         return None
     (commit,) = commits
     return None if commit is None or commit.endswith("+modified") else str(commit)

@@ -767,7 +767,20 @@ def test_runner_records_the_commit_that_trained_a_run_whole(tmp_path, monkeypatc
     assert run_grid.checkout_commit(str(checkout)) == head + "+modified"
     assert run_grid.code_commit([{"from_timesteps": 0, "commit": head + "+modified"}]) is None
     assert run_grid.code_commit([{"from_timesteps": 0, "commit": head}, {"from_timesteps": 100, "commit": "other"}]) is None
-    assert report.finished_commits([{"code_commit": head}, {}]) == f"{head[:10]} for 1, not recorded for 1"
+    # A process that trained steps the next one trained again (stopped before a checkpoint) left nothing in the run.
+    superseded = [{"from_timesteps": 0, "commit": "other"}, {"from_timesteps": 0, "commit": head}]
+    assert run_grid.code_commit(superseded) == head
+    redone = [*superseded, {"from_timesteps": 50, "commit": "x"}]
+    assert run_grid.code_commit([*redone, {"from_timesteps": 50, "commit": head}]) == head
+    assert run_grid.code_commit(redone) is None
+    assert report.finished_commits([{"code_commit": head}, {}]) == (
+        f"{head[:10]} for 1, none (not recorded, several commits or a modified checkout) for 1"
+    )
+    # An unreadable record warns and names no commit; the next process starts a new one.
+    (tmp_path / "broken").mkdir()
+    (tmp_path / "broken" / run_grid.CODE_FILE).write_text("{")
+    with pytest.warns(UserWarning, match=r"code\.json is unreadable .*: the run's summary will name no commit"):
+        assert run_grid.read_code_segments(str(tmp_path / "broken")) == []
 
 
 def test_runner_torch_threads_reach_the_training_process(tmp_path, monkeypatch, capsys):
