@@ -87,7 +87,10 @@ def test_bit_flipping_goals_of_any_shape(curriculum, image):
 
 
 def test_image_goal_distances_are_not_wrapped_around():
-    env = VecGoalCurriculum(DummyVecEnv([lambda: bit_flipping(image=True)]), n_candidates=16, seed=0)
+    # Seeded starts (seed 1) and goals (seed 0; one seed for both makes the start the goal): an unseeded start could
+    # have no pixel darker than the goal's.
+    venv = make_vec_env(bit_flipping, n_envs=1, seed=1, vec_env_cls=DummyVecEnv, env_kwargs=dict(image=True))
+    env = VecGoalCurriculum(venv, n_candidates=16, seed=0)
     obs = env.reset()
     (stats,) = env.pop_goal_stats()
     # uint8 images: 0 - 255 wraps to 1 in their own dtype; the distance is that of the pixel values.
