@@ -27,7 +27,7 @@ demo: $(STAMP)
 		--eval-freq 5000 --eval-episodes 50 --log-dir runs/demo --overwrite
 
 test: $(STAMP)
-	$(PY) -m pytest -n 2 --durations=15 tests
+	$(PY) -m pytest -n 2 --dist worksteal --durations=15 tests
 
 # The documentation, warnings as errors (CI builds it too).
 docs: $(STAMP)

@@ -1,7 +1,7 @@
-"""SIGKILL a real CLI run inside each checkpoint file's write, inside the CSV writes, between the checkpoint swap's
-renames and from outside; SIGINT and SIGTERM inside an evaluation and inside checkpoint writes, a second SIGINT, a
-full disk and a read-only directory, a concurrent ``--resume``: every trial ends with the uninterrupted run's
-evaluation rows (benchmarks.fault_injection; the full sets' results are committed in benchmarks/results/)."""
+"""SIGKILL a real CLI run inside each checkpoint file's write, inside the CSV writes and between the checkpoint swap's
+renames; SIGINT and SIGTERM inside an evaluation and inside checkpoint writes, a second SIGINT, a full disk: every
+trial ends with the uninterrupted run's evaluation rows (benchmarks.fault_injection; the full sets, with kills from
+outside, a read-only directory and a concurrent ``--resume`` too, are committed in benchmarks/results/)."""
 
 from benchmarks.fault_injection import QUICK_POINTS, run_trials
 
@@ -11,17 +11,18 @@ QUICK_SIGNAL_POINTS = (
     "sigterm:fsync:model.zip:2:whole",
     "sigint2:fsync:replay_buffer.pkl:2:whole",
     "oserror:ENOSPC:replay_buffer.pkl:1",
-    "concurrent:2",
 )
 
 
 def test_faults_at_any_instant_end_with_every_row_once(tmp_path):
     # One reference run for both sets.
-    trials = run_trials([*QUICK_POINTS, "time:0.60", *QUICK_SIGNAL_POINTS], str(tmp_path), jobs=2)
+    # (A kill from outside, time:F, and a concurrent --resume are in the committed full sets; the lock's refusal is
+    # test_run_safety's too.)
+    trials = run_trials([*QUICK_POINTS, *QUICK_SIGNAL_POINTS], str(tmp_path), jobs=2)
     for trial in trials:
         assert trial.interrupted, f"{trial.point}: the run ended before the instant"
         assert trial.ok, f"{trial.point}: {trial.problem}"
-        assert trial.resumes == (0 if trial.point.startswith("concurrent") else 1), trial
+        assert trial.resumes == 1, trial
     # the instants cover every checkpoint file, both CSV files, the summary and the swap
     covered = {trial.point.split(":")[1] for trial in trials}
     checkpoint_files = {"model.zip", "model.zip.tmp", "replay_buffer.pkl", "chosen_goals.npy.tmp", "random_state.json.tmp"}
