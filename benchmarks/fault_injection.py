@@ -68,11 +68,11 @@ from sb3_vds.tools.arguments import CommandLineParser, positive_int
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 TIMESTEPS = 400
 EVAL_FREQ = 100
-#: The run every trial kills: the tiny settings of the tests (small ensemble, 4 evaluation episodes).
+#: The run every trial kills: the tiny settings of the tests (small policy and ensemble, 4 evaluation episodes).
 TRAIN_ARGS = (
     *("--env", "MazeA-v0", "--curriculum", "vds", "--seed", "3", "--timesteps", str(TIMESTEPS)),
     *("--eval-freq", str(EVAL_FREQ), "--buffer-size", str(TIMESTEPS), "--eval-episodes", "4", "--eval-envs", "2"),
-    *("--ensemble-hidden-sizes", "8", "--ensemble-batch-size", "16", "--n-candidates", "32"),
+    *("--net-arch", "16", "--ensemble-hidden-sizes", "8", "--ensemble-batch-size", "16", "--n-candidates", "32"),
     *("--no-progress-bar", "--no-tensorboard", "--verbose", "0"),
 )
 #: Files rewritten by every checkpoint, and the run's other files, as the process flushes them.

@@ -7,10 +7,14 @@ import os
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 #: A CLI run's smallest evaluation and quietest output.
 TINY_CLI = ["--eval-episodes", "4", "--eval-envs", "2", "--no-progress-bar", "--no-tensorboard", "--verbose", "0"]
+#: A tiny policy (actor and critics), on the command line: a CLI run's own cost, most of it at 3 x 256.
+TINY_POLICY = ["--net-arch", "16"]
 #: A tiny ensemble, on the command line.
-TINY_NETS = ["--ensemble-hidden-sizes", "8", "--ensemble-batch-size", "16", "--n-candidates", "32"]
+TINY_ENSEMBLE = ["--ensemble-hidden-sizes", "8", "--ensemble-batch-size", "16", "--n-candidates", "32"]
+#: A tiny policy and ensemble, on the command line.
+TINY_NETS = [*TINY_POLICY, *TINY_ENSEMBLE]
 #: How TINY_NETS reads in a method's name.
-TINY_VARIANT = "n-candidates=32,hidden-sizes=8,batch-size=16"
+TINY_VARIANT = "net-arch=16,n-candidates=32,hidden-sizes=8,batch-size=16"
 
 
 def read_rows(path):

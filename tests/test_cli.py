@@ -7,7 +7,7 @@ import pickle
 
 import numpy as np
 import pytest
-from conftest import TINY_CLI, TINY_NETS, TINY_VARIANT, read_rows
+from conftest import TINY_CLI, TINY_ENSEMBLE, TINY_NETS, TINY_VARIANT, read_rows
 
 from sb3_vds import __version__, plot, train
 from sb3_vds.common.data_files import from_json_data, to_json_data
@@ -253,6 +253,7 @@ def test_cli_refuses_to_lose_or_mix_runs(tmp_path, capsys):
     refused(["--resume", "--algo", "td3"], "trained with --algo ddpg: pass that to continue the run")
     refused(["--resume", "--seed", "1"], "--seed 1 differs")
     refused(["--resume", "--tau", "0.01"], "trained with no --tau")
+    refused(["--resume", "--net-arch", "16"], "--net-arch 16 differs from the checkpoint")
     refused(["--resume", "--no-her"], "--no-her differs from the checkpoint")
     # Options that would be ignored, and values that cannot work.
     refused(["--ensemble-size", "5", "--overwrite"], "--ensemble-size: only --curriculum vds has an ensemble to set")
@@ -280,6 +281,8 @@ def test_method_names_spell_the_variant():
     assert name("--curriculum", "uniform", "--config", "original-her") == "ddpg+her[original-her]"
     assert name("--disagreement", "tanh", "--ensemble-size", "5") == "ddpg+her+vds[ensemble-size=5,disagreement=tanh]"
     assert name("--algo", "sac", "--tau", "0.01", "--ensemble-preset", "paper") == "sac+her+vds[tau=0.01,paper-ensemble]"
+    assert name("--curriculum", "uniform", "--net-arch", "64", "64") == "ddpg+her[net-arch=64x64]"
+    assert name("--net-arch", "256", "256", "256") == "ddpg+her+vds"
     # A setting equal to its default names the same configuration, so the same method.
     assert name("--tau", "0.05", "--ensemble-hidden-sizes", "64", "64", "--ensemble-updates-per-step", "0.5") == "ddpg+her+vds"
     assert (
@@ -495,8 +498,9 @@ def test_cli_trains_goal_envs_sb3_vds_does_not_ship(env_id, steps, packages, tmp
 def test_resume_finds_a_default_directory_that_0_5_named(tmp_path, monkeypatch, capsys):
     # Without --log-dir a run lives in runs/<env>_<method>_s<seed>; 0.5 spelled the method with its short labels.
     monkeypatch.chdir(tmp_path)
+    # (0.5 had no --net-arch: the run's policy is the configuration's.)
     args = ["--env", "MazeA-v0", "--timesteps", "200", "--eval-freq", "100", "--ensemble-updates-per-step", "1"]
-    args += [*TINY_CLI, *TINY_NETS]
+    args += [*TINY_CLI, *TINY_ENSEMBLE]
     old = os.path.join("runs", "MazeA-v0_ddpg+her+vds[n=32,hidden=8,batch=16,u=1]_s0")
     assert train.main([*args, "--log-dir", old]) == 0
     assert train.main([*args[:3], "300", *args[4:], "--resume"]) == 0

@@ -381,6 +381,12 @@ def test_a_resume_compares_the_method_not_the_spelling() -> None:
         resumed(paper, "--ensemble-hidden-sizes", "64", "64")
     with pytest.raises(train.UsageError, match=r"--tau 0\.01 differs from the checkpoint"):
         resumed(recorded(), "--tau", "0.01")
+    # The policy's sizes: the configuration's spelled out are the same method, others are not; a checkpoint of
+    # sb3_vds < 0.6 recorded none (the configuration's).
+    assert format_method(resumed(recorded(), "--net-arch", "256", "256", "256")) == "ddpg+her+vds"
+    with pytest.raises(train.UsageError, match=r"--net-arch 64 differs from the checkpoint .* trained with no --net-arch"):
+        resumed({key: value for key, value in recorded().items() if key != "net_arch"}, "--net-arch", "64")
+    assert format_method(resumed(recorded("--net-arch", "64"), "--net-arch", "64")) == "ddpg+her+vds[net-arch=64]"
     # A run that chose a value keeps it: its own value spelled out is the same, the default is not.
     five = recorded("--ensemble-size", "5")
     assert format_method(resumed(five, "--ensemble-size", "5")) == "ddpg+her+vds[ensemble-size=5]"

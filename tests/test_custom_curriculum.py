@@ -8,7 +8,7 @@ import sys
 
 import numpy as np
 import pytest
-from conftest import ROOT, TINY_CLI, read_rows, tiny_ddpg_her
+from conftest import ROOT, TINY_CLI, TINY_POLICY, read_rows, tiny_ddpg_her
 from stable_baselines3 import DDPG
 from stable_baselines3.common.env_util import make_vec_env
 
@@ -74,12 +74,12 @@ def test_the_documented_curriculum_on_the_command_line(tmp_path):
     log_dir = tmp_path / "run"
     command = [sys.executable, "-m", "sb3_vds.train", "--env", "MazeA-v0", "--gym-packages", "my_curriculum"]
     command += ["--curriculum", "achieved", "--timesteps", "300", "--eval-freq", "100", "--log-dir", str(log_dir)]
-    result = subprocess.run([*command, *TINY_CLI], env=env, capture_output=True, text=True, timeout=600)
+    result = subprocess.run([*command, *TINY_CLI, *TINY_POLICY], env=env, capture_output=True, text=True, timeout=600)
     assert result.returncode == 0, result.stderr[-2000:]
     assert [int(row["timesteps"]) for row in read_rows(log_dir / "evaluations.csv")] == [100, 200, 300]
     # Resumed to a larger budget from its checkpoint, the same run.
     more = [arg if arg != "300" else "500" for arg in command] + ["--resume"]
-    result = subprocess.run([*more, *TINY_CLI], env=env, capture_output=True, text=True, timeout=600)
+    result = subprocess.run([*more, *TINY_CLI, *TINY_POLICY], env=env, capture_output=True, text=True, timeout=600)
     assert result.returncode == 0, result.stderr[-2000:]
     assert [int(row["timesteps"]) for row in read_rows(log_dir / "evaluations.csv")] == [100, 200, 300, 400, 500]
     # Without the module that registers it, the name is refused with the fix.
@@ -129,7 +129,18 @@ def test_a_curriculum_registered_without_a_callback_trains_and_resumes(tmp_path,
     monkeypatch.setattr(registry, "_REGISTRY", dict(registry._REGISTRY))
     registry.register_curriculum("envgoals", None)  # the env's own goals under another name, nothing to save
     log_dir = str(tmp_path / "run")
-    command = ["--env", "MazeA-v0", "--curriculum", "envgoals", "--eval-freq", "100", "--log-dir", log_dir, *TINY_CLI]
+    command = [
+        "--env",
+        "MazeA-v0",
+        "--curriculum",
+        "envgoals",
+        "--eval-freq",
+        "100",
+        "--log-dir",
+        log_dir,
+        *TINY_CLI,
+        *TINY_POLICY,
+    ]
     assert train.main([*command, "--timesteps", "200"]) == 0
     assert train.main([*command, "--timesteps", "300", "--resume"]) == 0
     assert [int(row["timesteps"]) for row in read_rows(os.path.join(log_dir, "evaluations.csv"))] == [100, 200, 300]

@@ -4,6 +4,7 @@ import importlib
 import os
 import pathlib
 import re
+import runpy
 import subprocess
 import sys
 
@@ -39,22 +40,30 @@ def test_one_example_per_env_same_shape():
     assert len(shapes) == 1
 
 
-def _run_example(env_id: str) -> None:
+def _run_example(path: pathlib.Path, args: list[str]) -> str:
+    """``python examples/<name>.py ARGS`` in a process of its own (as a user runs it); its standard output."""
     env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
-    command = [
-        sys.executable,
-        str({**EXAMPLES, **OTHER_EXAMPLES}[env_id]),
-        "--timesteps",
-        "300",
-        "--seed",
-        "0",
-        "--eval-episodes",
-        "5",
-    ]
-    result = subprocess.run(command, cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
+    result = subprocess.run([sys.executable, str(path), *args], cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stderr[-3000:]
-    assert "success" in result.stdout
-    assert env_id in result.stdout
+    return result.stdout
+
+
+def _run_example_here(path: pathlib.Path, args: list[str], monkeypatch, capsys) -> str:
+    """The same script run as ``__main__`` in this process: the examples are plain SB3 code behind a ``__main__``
+    guard, and a process of their own would add only its start-up (torch's imports, a few CPU seconds each) to
+    every one of them. MazeA's example and parking's VDS one still run in a process of their own."""
+    monkeypatch.setattr(sys, "argv", [str(path), *args])
+    monkeypatch.chdir(ROOT)
+    runpy.run_path(str(path), run_name="__main__")
+    return capsys.readouterr().out
+
+
+EXAMPLE_ARGS = ["--timesteps", "300", "--seed", "0", "--eval-episodes", "5"]
+
+
+def test_an_example_runs_as_a_script():
+    stdout = _run_example(EXAMPLES["MazeA-v0"], EXAMPLE_ARGS)
+    assert "MazeA-v0 (vds) after 300 steps" in stdout and "success rate" in stdout
 
 
 FAST = [env_id for env_id in EXAMPLES if not env_id.startswith("Hand")]
@@ -62,21 +71,22 @@ HAND = [env_id for env_id in EXAMPLES if env_id.startswith("Hand")]
 
 
 @pytest.mark.parametrize("env_id", FAST)
-def test_example_runs(env_id):
-    _run_example(env_id)
+def test_example_runs(env_id, monkeypatch, capsys):
+    stdout = _run_example_here(EXAMPLES[env_id], EXAMPLE_ARGS, monkeypatch, capsys)
+    assert f"{env_id} (vds) after 300 steps" in stdout and "success rate" in stdout
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("env_id", HAND)
-def test_hand_example_runs(env_id):
-    _run_example(env_id)
+def test_hand_example_runs(env_id, monkeypatch, capsys):
+    stdout = _run_example_here(EXAMPLES[env_id], EXAMPLE_ARGS, monkeypatch, capsys)
+    assert f"{env_id} (vds) after 300 steps" in stdout and "success rate" in stdout
 
 
 @pytest.mark.parametrize("curriculum", ["vds", "omega"])
-def test_parking_example_runs(curriculum):
+def test_parking_example_runs(curriculum, monkeypatch, capsys):
     importlib.import_module("highway_env")  # pinned by the tests extra: never skipped
-    env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
-    command = [sys.executable, str(OTHER_EXAMPLES["parking-v0"]), "--timesteps", "150", "--eval-episodes", "1"]
-    result = subprocess.run([*command, "--curriculum", curriculum], cwd=ROOT, env=env, capture_output=True, text=True)
-    assert result.returncode == 0, result.stderr[-3000:]
-    assert f"parking-v0 ({curriculum}) after 150 steps" in result.stdout and "success rate" in result.stdout
+    path, args = OTHER_EXAMPLES["parking-v0"], ["--timesteps", "150", "--eval-episodes", "1", "--curriculum", curriculum]
+    # VDS as a script (its own process), OMEGA in this one.
+    stdout = _run_example(path, args) if curriculum == "vds" else _run_example_here(path, args, monkeypatch, capsys)
+    assert f"parking-v0 ({curriculum}) after 150 steps" in stdout and "success rate" in stdout

@@ -8,7 +8,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
-from conftest import TINY_CLI, read_rows, tiny_ddpg_her
+from conftest import TINY_CLI, TINY_POLICY, read_rows, tiny_ddpg_her
 from gymnasium import spaces
 from stable_baselines3 import DDPG
 from stable_baselines3.common.buffers import DictReplayBuffer
@@ -582,18 +582,18 @@ def test_method_names_spell_mega_and_omega():
 def test_cli_trains_and_resumes(curriculum, tmp_path, capsys):
     log_dir = str(tmp_path / "run")
     args = ["--env", "MazeA-v0", "--curriculum", curriculum, "--timesteps", "200", "--eval-freq", "100"]
-    args += ["--log-dir", log_dir, *TINY_CLI]
+    args += ["--log-dir", log_dir, *TINY_CLI, *TINY_POLICY]
     assert train.main(args) == 0
     assert train.main([*args[:5], "300", *args[6:], "--resume"]) == 0
     rows = read_rows(os.path.join(log_dir, "evaluations.csv"))
     assert [int(row["timesteps"]) for row in rows] == [100, 200, 300]
     with open(os.path.join(log_dir, "summary.json")) as file:
         summary = json.load(file)
-    assert summary["method"] == f"ddpg+her+{curriculum}" and summary["timesteps"] == 300
+    assert summary["method"] == f"ddpg+her+{curriculum}[net-arch=16]" and summary["timesteps"] == 300
     assert summary["unreachable_goal_share"] == 0.0 and summary["curriculum_update_seconds"] > 0
     progress = read_rows(os.path.join(log_dir, "progress.csv"))
     assert any(row.get("mega/cutoff") for row in progress)
     # The ensemble's options stay VDS's.
     with pytest.raises(SystemExit):
-        train.main([*args[: -len(TINY_CLI) - 2], "--log-dir", str(tmp_path / "other"), "--ensemble-size", "5"])
+        train.main([*args[:6], "--log-dir", str(tmp_path / "other"), "--ensemble-size", "5"])
     assert f"only --curriculum vds has an ensemble to set, this run is --curriculum {curriculum}" in capsys.readouterr().err

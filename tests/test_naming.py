@@ -40,6 +40,8 @@ NAMES = [
     "ddpg+her+omega[goal-filter=goal-box]",
     "sac+her+vds[clip-return=false]",
     "ddpg+her[clip-return=false]",
+    "ddpg+her+vds[net-arch=64x64,n-candidates=32]",
+    "sac+her[sb3-her-example,tau=0.01,net-arch=16,clip-return=false]",
 ]
 
 
@@ -56,6 +58,18 @@ def test_defaults_are_left_out_and_bad_names_refused():
     assert format_method(Method(curriculum="mega", mega=(("bandwidth", 0.1), ("n_candidates", 100)))) == "ddpg+her+mega"
     # The HER twin keeps what is not the curriculum's: the target clip.
     assert her_twin("sac+her+omega[step-reward=-0.5,clip-return=false]") == "sac+her[clip-return=false]"
+    # The policy's sizes are the agent's: the twin keeps them; the configuration's own 3 x 256 is left out.
+    assert her_twin("ddpg+her+vds[net-arch=64x64,ensemble-size=5]") == "ddpg+her[net-arch=64x64]"
+    assert format_method(Method(net_arch=(256, 256, 256))) == "ddpg+her"
+    assert parse_method("ddpg+her[net-arch=64x64]").cli_args() == [
+        "--algo",
+        "ddpg",
+        "--curriculum",
+        "uniform",
+        "--net-arch",
+        "64",
+        "64",
+    ]
     assert parse_method("ddpg+her+mega[n-candidates=50]").curriculum_kwargs() == {"n_candidates": 50}
     assert Method(curriculum="omega", mega=(("step_reward", -0.5),)).cli_args() == [
         *("--algo", "ddpg", "--curriculum", "omega", "--step-reward", "-0.5")
@@ -71,6 +85,8 @@ def test_defaults_are_left_out_and_bad_names_refused():
         ("ddpg+her+vds[bandwidth=0.2]", "unknown setting 'bandwidth=0.2'"),
         ("ddpg+her+mega[ensemble-size=5]", "Only the vds curriculum"),
         ("ddpg+her[clip-return=no]", "unknown setting 'clip-return=no'"),
+        ("ddpg+her[net-arch=64xa]", "unknown setting 'net-arch=64xa'"),
+        ("ddpg+her[net-arch=0]", "the policy's hidden sizes are positive integers"),
         ("DDPG", "not a method name"),
     ]:
         with pytest.raises(ValueError, match=message):

@@ -8,7 +8,7 @@ import subprocess
 import sys
 
 import pytest
-from conftest import ROOT, TINY_CLI, TINY_NETS
+from conftest import ROOT, TINY_CLI, TINY_ENSEMBLE, TINY_POLICY
 
 
 def _blocks(language, page="README.md"):
@@ -33,7 +33,7 @@ DOC_PAGES = sorted(
 
 #: How the README's commands are shortened for the tests (argparse keeps the last value of a repeated option).
 README_TINY = {
-    "-m sb3_vds.train": ["--timesteps", "200", "--eval-freq", "200", *TINY_CLI],
+    "-m sb3_vds.train": ["--timesteps", "200", "--eval-freq", "200", *TINY_CLI, *TINY_POLICY],
     "-m sb3_vds.plot": [],
     "examples/": ["--timesteps", "300", "--eval-episodes", "5"],
     "-m rl_zoo3.train": ["-n", "300", "--eval-freq", "200", "--eval-episodes", "2", "--num-threads", "1"],
@@ -65,7 +65,7 @@ def test_readme_and_docs_commands_run(page, tmp_path):
             words = [w for w in words if w != "FetchPush-v4"]  # one env is enough to exercise the command
         tiny = README_TINY[kind]
         if kind == "-m sb3_vds.train" and not {"uniform", "mega", "omega", "achieved"} & set(words):
-            tiny = [*tiny, "--heatmap-freq", "200", *TINY_NETS]  # small ensembles (a uniform run has none)
+            tiny = [*tiny, "--heatmap-freq", "200", *TINY_ENSEMBLE]  # small ensembles (a uniform run has none)
         # The same command with a tiny budget, in tmp_path (its runs/, plots/ and logs/ land there). The
         # timeout catches a hang; each takes seconds alone but up to minutes beside two benchmark processes.
         status = subprocess.run(

@@ -21,7 +21,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
-from conftest import ROOT, TINY_CLI, TINY_NETS, read_rows
+from conftest import ROOT, TINY_CLI, TINY_NETS, TINY_POLICY, read_rows
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from benchmarks.fault_injection import paused
@@ -36,7 +36,7 @@ from sb3_vds.tools.run_dir import (
     file_digest,
 )
 
-UNIFORM = ["--env", "MazeA-v0", "--curriculum", "uniform", "--timesteps", "200", "--eval-freq", "100", *TINY_CLI]
+UNIFORM = ["--env", "MazeA-v0", "--curriculum", "uniform", "--timesteps", "200", "--eval-freq", "100", *TINY_CLI, *TINY_POLICY]
 VDS = ["--env", "MazeA-v0", "--curriculum", "vds", "--timesteps", "200", "--eval-freq", "100", *TINY_CLI, *TINY_NETS]
 
 

@@ -46,8 +46,10 @@ def bit_flipping(image: bool = False, discrete: bool = False) -> gym.Env:
 
 
 def curriculum_callback(name: str):
-    # BitFlippingEnv has no spec time limit: MEGA's cutoff needs T.
-    return {"uniform": None, "vds": VDSCallback(), "mega": MEGACallback(max_episode_steps=N_BITS)}[name]
+    # BitFlippingEnv has no spec time limit: MEGA's cutoff needs T. Its density on 500 of the buffer's achieved goals,
+    # not 10,000: a fit on 10,000 image goals (1296 values each) takes a quarter of a second, at every gradient step.
+    mega = MEGACallback(max_episode_steps=N_BITS, density_samples=500)
+    return {"uniform": None, "vds": VDSCallback(), "mega": mega}[name]
 
 
 def sac(env, **kwargs) -> SAC:
@@ -249,6 +251,40 @@ def test_a_fetch_idiom_env_is_taken_and_its_goals_checked():
     sac(env).learn(200, callback=VDSCallback())
     assert env.goals_checked >= 6
     assert "goal attribute of FetchIdiomEnv" in env._sources[0].goal_setter
+
+
+class ImageObservationEnv(FetchIdiomEnv):
+    """A user's visual env: the observation is a 36 x 36 image of the point (SB3's CNN extractor takes it), the goals
+    are the point's coordinates."""
+
+    def __init__(self):
+        super().__init__()
+        goal = self.observation_space["desired_goal"]
+        image = spaces.Box(0, 255, (1, 36, 36), np.uint8)
+        self.observation_space = spaces.Dict(observation=image, achieved_goal=goal, desired_goal=goal)
+
+    def _obs(self):
+        image = np.zeros((1, 36, 36), np.uint8)
+        row, col = np.rint((self.position + 1.0) / 2.0 * 35).astype(int)
+        image[0, row, col] = 255
+        return dict(observation=image, achieved_goal=self.position.copy(), desired_goal=self._target().copy())
+
+
+@pytest.mark.parametrize("curriculum", ["uniform", "vds", "mega"])
+def test_image_observations_with_vector_goals(curriculum):
+    env = VecGoalCurriculum(DummyVecEnv([ImageObservationEnv] * 2), n_candidates=8)
+    model = sac(env)
+    callback = {"uniform": None, "vds": VDSCallback(), "mega": MEGACallback(max_episode_steps=20)}[curriculum]
+    model.learn(200, callback=callback)
+    assert np.asarray(env.chosen_goals).shape[1:] == (2,) and env.goals_checked >= 6
+    if curriculum == "vds":
+        # The ensemble sees the image as the policy does (scaled to [0, 1]) beside the two goals' coordinates.
+        stats = callback.ensemble.obs_normalizer.stats
+        assert stats["observation"].mean.shape == (1296,) and 0.0 < float(stats["observation"].mean.max()) <= 1.0
+        features = callback.ensemble.features(model.policy.obs_to_tensor(env.reset())[0])
+        assert features.shape == (2, 1296 + 2 + 2)
+    if curriculum == "mega":
+        assert callback_n_refits(model) > 0
 
 
 def test_a_goal_that_does_not_take_effect_stops_training_naming_env_and_attribute():

@@ -45,6 +45,9 @@ CYCLE_EQUIVALENT_TAU = 1.0 - POLYAK_PER_CYCLE ** (1.0 / GRADIENT_STEPS_PER_CYCLE
 #: The per-step Polyak coefficient (SB3's convention) of the default configuration: on MazeB it learned several times faster
 #: than the original's once-per-cycle schedule (``benchmarks/RESULTS.md``, grid ``baseline-mazeb``).
 DEFAULT_TAU = 0.05
+#: The policy's hidden sizes (actor and critics) in every configuration: the paper's and the original HER's 3 x 256
+#: (Appendix D, from the original HER; SB3's HER example uses them too). ``--net-arch`` changes them for a run.
+NET_ARCH = (256, 256, 256)
 
 ALGORITHMS = ("ddpg", "td3", "sac", "tqc")
 #: The agent's configurations (see the module's docstring); the first is the default.
@@ -365,7 +368,7 @@ def her_original_kwargs(
     }
     if algo in ("ddpg", "td3"):
         policy_kwargs = {
-            "net_arch": [256, 256, 256],
+            "net_arch": list(NET_ARCH),
             "normalize": True,
             "action_l2": 1.0,
             "return_range": clip,
@@ -387,7 +390,7 @@ def her_original_kwargs(
         policy = HerTQCPolicy
     return {
         "policy": policy,
-        "policy_kwargs": {"net_arch": [256, 256, 256], "normalize": True, "return_range": clip},
+        "policy_kwargs": {"net_arch": list(NET_ARCH), "normalize": True, "return_range": clip},
         "buffer_size": 2_000_000,
         "batch_size": 1000,
         **common,
@@ -422,7 +425,7 @@ def sb3_her_example_kwargs(algo: str = "sac", her: bool = True) -> dict[str, Any
     check_config_algo("sb3-her-example", algo)
     kwargs: dict[str, Any] = {
         "policy": "MultiInputPolicy",
-        "policy_kwargs": {"net_arch": [256, 256, 256]},
+        "policy_kwargs": {"net_arch": list(NET_ARCH)},
         "learning_rate": 1e-3,
         "gamma": 0.95,
         "buffer_size": 1_000_000,
@@ -458,7 +461,7 @@ def sb3_plain_kwargs(
     _check_episode_steps(max_episode_steps)
     kwargs: dict[str, Any] = {
         "policy": "MultiInputPolicy",
-        "policy_kwargs": {"net_arch": [256, 256, 256]},
+        "policy_kwargs": {"net_arch": list(NET_ARCH)},
         "learning_rate": 1e-3,
         "gamma": 1.0 - 1.0 / max_episode_steps,
         "buffer_size": 1_000_000,

@@ -171,6 +171,8 @@ def build_run(
         kwargs["buffer_size"] = buffer_size
     if method.tau is not None:
         kwargs["tau"] = method.tau
+    if method.net_arch is not None:
+        kwargs["policy_kwargs"] = {**kwargs.get("policy_kwargs", {}), "net_arch": list(method.net_arch)}
     model = algorithm_class(method.algo)(env=env, seed=seed, verbose=0, **kwargs)
     return RunParts(model, curriculum_callback(method))
 

@@ -6,6 +6,7 @@ for a curriculum other than uniform goals, and in brackets every setting that di
     ddpg+her                        DDPG+HER, the default configuration, uniform goals (plain HER)
     ddpg+her+vds                    the same agent with the VDS curriculum and its default ensemble
     ddpg+her[original-her]          the original HER's exact settings (its slow target schedule)
+    ddpg+her[net-arch=64x64]        the policy's hidden sizes 64, 64 instead of the configuration's 3 x 256
     ddpg+her+vds[ensemble-size=5,disagreement=tanh]     VDS with 5 members and f = tanh
     sac+her+vds[paper-ensemble,updates-per-step=2]      the paper's ensemble, updated twice per policy step
     sac+her+omega[step-reward=-0.5,clip-return=false]   OMEGA on dense rewards (its cutoff in their scale), no clip
@@ -34,6 +35,7 @@ from sb3_vds.her.presets import (
     ENSEMBLE_DEFAULTS,
     ENSEMBLE_PRESETS,
     MEGA_DEFAULTS,
+    NET_ARCH,
     config_tau,
 )
 
@@ -96,6 +98,8 @@ class Method:
     :param curriculum: how training goals are chosen (``"uniform"``: the env's own distribution, plain HER)
     :param config: the agent's configuration, a name of :data:`sb3_vds.her.presets.CONFIGS`
     :param tau: the Polyak coefficient when it differs from the configuration's, else None
+    :param net_arch: the policy's hidden sizes (actor and critics) when they differ from the configuration's
+        (:data:`sb3_vds.her.presets.NET_ARCH`), else None
     :param ensemble_preset: the ensemble's preset, a name of :data:`sb3_vds.her.presets.ENSEMBLE_PRESETS`
     :param ensemble: ensemble settings that differ from the preset, as sorted ``(VDSCallback argument, value)``
     :param mega: MEGA/OMEGA's settings that differ from ``MEGACallback``'s defaults, as sorted ``(argument, value)``
@@ -108,6 +112,7 @@ class Method:
     curriculum: str = "uniform"
     config: str = "default"
     tau: float | None = None
+    net_arch: tuple[int, ...] | None = None
     ensemble_preset: str = "default"
     ensemble: tuple[tuple[str, Any], ...] = ()
     clip_return: bool = True
@@ -145,6 +150,13 @@ class Method:
         object.__setattr__(self, "mega", mega_kept)
         if self.tau is not None and float(self.tau) == config_tau(self.config, self.algo):
             object.__setattr__(self, "tau", None)
+        if self.net_arch is not None:
+            net_arch = tuple(self.net_arch)
+            if not net_arch or not all(isinstance(size, int) and size > 0 for size in net_arch):
+                raise ValueError(
+                    f"net_arch {self.net_arch!r}: the policy's hidden sizes are positive integers, e.g. (64, 64)."
+                )
+            object.__setattr__(self, "net_arch", None if net_arch == NET_ARCH else net_arch)
 
     @property
     def vds(self) -> bool:
@@ -171,6 +183,7 @@ class Method:
         args += [] if self.her else ["--no-her"]
         args += [] if self.config == "default" else ["--config", self.config]
         args += [] if self.tau is None else ["--tau", _label_value(self.tau)]
+        args += [] if self.net_arch is None else ["--net-arch", *map(str, self.net_arch)]
         args += [] if self.ensemble_preset == "default" else ["--ensemble-preset", self.ensemble_preset]
         values = dict(self.ensemble)
         for name, _, option in ENSEMBLE_OPTIONS:
@@ -200,6 +213,7 @@ def format_method(method: Method) -> str:
     parts = [method.algo] + (["her"] if method.her else []) + ([] if method.curriculum == "uniform" else [method.curriculum])
     variant = [] if method.config == "default" else [method.config]
     variant += [] if method.tau is None else [f"tau={_label_value(method.tau)}"]
+    variant += [] if method.net_arch is None else [f"net-arch={_label_value(method.net_arch)}"]
     variant += [] if method.ensemble_preset == "default" else [f"{method.ensemble_preset}-ensemble"]
     values = dict(method.ensemble)
     variant += [f"{label}={_label_value(values[name])}" for name, label, _ in ENSEMBLE_OPTIONS if name in values]
@@ -275,6 +289,8 @@ def parse_method(name: str) -> Method:
                 fields["ensemble_preset"] = item[: -len("-ensemble")]
             elif label == "tau" and value:
                 fields["tau"] = float(value)
+            elif label == "net-arch" and value:
+                fields["net_arch"] = tuple(int(size) for size in value.split("x"))
             elif label == "clip-return" and value in ("true", "false"):
                 fields["clip_return"] = value == "true"
             elif fields["curriculum"] in MEGA_CURRICULA and label in _MEGA_LABEL_TO_OPTION and value:
@@ -287,7 +303,7 @@ def parse_method(name: str) -> Method:
         except ValueError:
             raise ValueError(
                 f"{name!r}: unknown setting {item!r} in brackets: use a configuration ({', '.join(CONFIGS[1:])}), "
-                f"tau=<value>, clip-return=false, <preset>-ensemble or one of "
+                f"tau=<value>, net-arch=<sizes, e.g. 64x64>, clip-return=false, <preset>-ensemble or one of "
                 f"{[label for _, label, _ in ENSEMBLE_OPTIONS]}=<value> "
                 f"(mega, omega: {[label for _, label, _ in MEGA_OPTIONS]}=<value>)."
             ) from None

@@ -170,6 +170,15 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--heatmap-freq", type=non_negative_int, default=0, help="mazes: env steps between goal heatmaps")
     parser.add_argument("--tau", type=float, default=None, help="override the configuration's Polyak tau (SB3 convention)")
     parser.add_argument(
+        "--net-arch",
+        type=positive_int,
+        nargs="+",
+        default=None,
+        metavar="SIZE",
+        help="the policy's hidden sizes, actor and critics (SB3's net_arch), e.g. 64 64; default: the configuration's "
+        "256 256 256",
+    )
+    parser.add_argument(
         "--buffer-size", type=positive_int, default=None, help="replay buffer size; with --resume, a larger one grows it"
     )
     parser.add_argument("--torch-threads", type=positive_int, default=1)
@@ -187,7 +196,7 @@ _MEGA_ARGS = tuple((option[2:].replace("-", "_"), name) for name, _, option in M
 _MEGA_ONLY_ARGS = tuple(arg for arg, _ in _MEGA_ARGS if arg not in dict(_ENSEMBLE_ARGS))
 #: What a run trains, filled in from the checkpoint on ``--resume`` when left out, refused when it differs.
 RUN_DEFINING_OPTIONS = (
-    *("env", "algo", "curriculum", "no_her", "config", "seed", "tau", "ensemble_preset", "n_envs"),
+    *("env", "algo", "curriculum", "no_her", "config", "seed", "tau", "net_arch", "ensemble_preset", "n_envs"),
     *("eval_episodes", "eval_envs", "max_episode_steps", "clip_return"),
     *(arg for arg, _ in _ENSEMBLE_ARGS),
     *_MEGA_ONLY_ARGS,
@@ -209,7 +218,7 @@ _NEW_RUN_DEFAULTS: dict[str, Any] = {
 
 #: Options that, left out, take the configuration's or the ensemble preset's value: spelled out at that value
 #: (``--tau 0.05``, ``--ensemble-size 3``) they train the same method, so a resume accepts them.
-_METHOD_SETTINGS = ("tau", *(arg for arg, _ in _ENSEMBLE_ARGS), *_MEGA_ONLY_ARGS)
+_METHOD_SETTINGS = ("tau", "net_arch", *(arg for arg, _ in _ENSEMBLE_ARGS), *_MEGA_ONLY_ARGS)
 
 
 def _same_method(saved: dict[str, Any], name: str, value: Any) -> bool:
@@ -253,6 +262,7 @@ def complete_args(args: argparse.Namespace, saved: dict[str, Any] | None) -> Non
         saved = dict(saved)
         saved.setdefault("curriculum", saved.get("sampler"))  # checkpoints of sb3_vds < 0.5
         saved["config"] = _OLD_CONFIG_NAMES.get(saved.get("config"), saved.get("config"))  # type: ignore[arg-type]
+        saved.setdefault("net_arch", None)  # checkpoints of sb3_vds < 0.6: the configuration's sizes
         for name in RUN_DEFINING_OPTIONS:
             value = getattr(args, name)
             # argparse and meta.json both give lists for --ensemble-hidden-sizes, so == compares those too.
@@ -362,6 +372,7 @@ def method_from_args(args: argparse.Namespace) -> Method:
         curriculum=args.curriculum,
         config=args.config,
         tau=args.tau,
+        net_arch=None if args.net_arch is None else tuple(args.net_arch),
         ensemble_preset=args.ensemble_preset,
         ensemble=ensemble,
         clip_return=bool(args.clip_return),
