@@ -8,7 +8,7 @@ from stable_baselines3.common.vec_env import SubprocVecEnv
 
 import sb3_vds  # noqa: F401  (also registers gymnasium_robotics)
 from sb3_vds import CurriculumGoalWrapper, VecGoalCurriculum
-from sb3_vds.envs.goal_sources import GoalSource, builtin_proposer, looped_goals
+from sb3_vds.envs.goal_sources import GoalSource, builtin_goal_map, builtin_proposer, looped_goals
 from sb3_vds.her.presets import ENV_DEFAULTS
 
 FETCH = [env_id for env_id in ENV_DEFAULTS if env_id.startswith("Fetch")]
@@ -112,3 +112,41 @@ def test_user_proposer_for_other_goal_envs():
     assert np.all(np.abs(obs["desired_goal"][0] - start) <= 0.01)
     with pytest.raises(ValueError, match=r"shape \(n=3"):
         GoalSource(gym.make("FetchReach-v4"), lambda env, n, rng: np.zeros((n + 1, 3))).sample(3, 0)
+
+
+#: One env of each family whose achieved goals builtin_goal_map leaves as they are (parking's map is
+#: test_sb3_goal_envs'): the sb3_vds mazes, gymnasium-robotics' PointMaze, AntMaze, Fetch and Hand (positions and
+#: poses with unit quaternions), panda-gym.
+IDENTITY_FAMILIES = [
+    "MazeB-v0",
+    "PointMaze_UMaze-v3",
+    "AntMaze_UMaze-v5",
+    "FetchPush-v4",
+    "HandReach-v3",
+    "HandManipulateBlockRotateXYZ-v1",
+    "PandaPush-v3",
+]
+
+
+@pytest.mark.parametrize("env_id", IDENTITY_FAMILIES)
+def test_an_achieved_goal_is_a_goal_the_env_takes_as_it_is(env_id):
+    if env_id.startswith("Panda"):
+        import panda_gym  # noqa: F401  (registers the Panda envs; pinned by the tests extra)
+    env = gym.make(env_id)
+    try:
+        assert builtin_goal_map(env) is None
+        # An achieved goal of one episode, a few random steps from its start ...
+        obs, _ = env.reset(seed=0)
+        env.action_space.seed(0)
+        for _ in range(10):
+            obs, *_ = env.step(env.action_space.sample())
+        goal = obs["achieved_goal"].copy()
+        # ... lies in the goal space and, set as the goal of another episode, is the goal the env shows.
+        space = env.observation_space["desired_goal"]
+        assert space.contains(goal.astype(space.dtype))
+        env.reset(seed=1)
+        GoalSource(env).set_goal(goal)
+        obs, *_ = env.step(np.zeros(env.action_space.shape, dtype=env.action_space.dtype))
+        np.testing.assert_allclose(obs["desired_goal"], goal, rtol=1e-6, atol=1e-6)
+    finally:
+        env.close()
