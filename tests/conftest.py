@@ -13,6 +13,9 @@ TINY_POLICY = ["--net-arch", "16"]
 TINY_ENSEMBLE = ["--ensemble-hidden-sizes", "8", "--ensemble-batch-size", "16", "--n-candidates", "32"]
 #: A tiny policy and ensemble, on the command line.
 TINY_NETS = [*TINY_POLICY, *TINY_ENSEMBLE]
+#: The RL Zoo's tiny training: batches of 64 and 4 gradient steps per cycle (the confs' 256 or 1000 and 40 are most
+#: of a tiny run's cost: 29 CPU seconds for the documented TQC FetchPush command at 300 steps, against 9).
+TINY_ZOO = ["-params", "batch_size:64", "gradient_steps:4"]
 #: How TINY_NETS reads in a method's name.
 TINY_VARIANT = "net-arch=16,n-candidates=32,hidden-sizes=8,batch-size=16"
 

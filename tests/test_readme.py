@@ -8,7 +8,7 @@ import subprocess
 import sys
 
 import pytest
-from conftest import ROOT, TINY_CLI, TINY_ENSEMBLE, TINY_POLICY
+from conftest import ROOT, TINY_CLI, TINY_ENSEMBLE, TINY_POLICY, TINY_ZOO
 
 
 def _blocks(language, page="README.md"):
@@ -36,7 +36,7 @@ README_TINY = {
     "-m sb3_vds.train": ["--timesteps", "200", "--eval-freq", "200", *TINY_CLI, *TINY_POLICY],
     "-m sb3_vds.plot": [],
     "examples/": ["--timesteps", "300", "--eval-episodes", "5"],
-    "-m rl_zoo3.train": ["-n", "300", "--eval-freq", "200", "--eval-episodes", "2", "--num-threads", "1"],
+    "-m rl_zoo3.train": ["-n", "300", "--eval-freq", "200", "--eval-episodes", "2", "--num-threads", "1", *TINY_ZOO],
     "-m rl_zoo3.enjoy": [],
     "-m benchmarks.run_grid": ["--list"],
     "-m benchmarks.cost": ["--timesteps", "200", "--repeats", "1", "--output", "cost.csv"],

@@ -13,6 +13,7 @@ import gymnasium as gym
 import highway_env  # noqa: F401  (registers parking-v0; pinned by the tests extra)
 import numpy as np
 import pytest
+from conftest import TINY_ZOO
 from gymnasium import spaces
 from stable_baselines3 import SAC, HerReplayBuffer
 from stable_baselines3.common.env_util import make_vec_env
@@ -551,6 +552,7 @@ def zoo_parking_command(conf: str, out: str) -> list[str]:
         out,
         "--seed",
         "0",
+        *TINY_ZOO,
     ]
 
 

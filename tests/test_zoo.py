@@ -9,6 +9,7 @@ import sys
 
 import numpy as np
 import pytest
+from conftest import TINY_ZOO
 from rl_zoo3.utils import get_class_by_name
 from stable_baselines3.common.callbacks import EvalCallback
 from stable_baselines3.common.env_util import make_vec_env
@@ -29,7 +30,7 @@ def zoo_arguments(algo, env_id, log_folder, n_timesteps=400, packages=("sb3_vds"
     return [
         *("--algo", algo, "--env", env_id, "--gym-packages", *packages, "--conf-file", conf),
         *("-n", str(n_timesteps), "--eval-freq", "200", "--eval-episodes", "2", "--num-threads", "1"),
-        *("-f", str(log_folder), "--seed", "0"),
+        *("-f", str(log_folder), "--seed", "0", *TINY_ZOO),
     ]
 
 
