@@ -15,9 +15,10 @@ checkpoint every 100) in a fresh directory and kills it with SIGKILL at one inst
 ``rename:checkpoint.tmp:<n>``
     between the two renames that swap the ``n``-th checkpoint in (the previous one moved aside);
 ``time:<fraction>``
-    from outside, at that fraction of the uninterrupted run's wall-clock after the process started (a late
-    fraction may come after the run finished, under another load than the reference's: then the trial says
-    ``killed=False`` and proves nothing);
+    from outside, at that fraction of the uninterrupted run's wall-clock after the process started (the fastest
+    of :data:`TIMED_REFERENCES` uninterrupted runs: one slowed by a passing load would put late fractions after
+    the trials' end; a late fraction may still come after the run finished, under another load than the
+    reference's: then the trial says ``killed=False`` and proves nothing);
 ``sigint:<instant>``, ``sigterm:<instant>``
     SIGINT or SIGTERM instead of SIGKILL, at one of the instants above or ``eval:<n>`` (when the ``n``-th
     evaluation starts); the run must stop by itself with 130 or 143 after writing a checkpoint
@@ -292,13 +293,27 @@ def _progress_steps(log_dir: str) -> list[str]:
     return [row["time/total_timesteps"] for row in _rows(os.path.join(log_dir, "progress.csv"))]
 
 
-def reference_run(work: str) -> Reference:
-    """Train the same run uninterrupted, in ``work``."""
+#: Uninterrupted runs timed for the kills from outside (``time:``): their fastest wall-clock is the reference's.
+TIMED_REFERENCES = 3
+
+
+def reference_run(work: str, timed: bool = False) -> Reference:
+    """Train the same run uninterrupted, in ``work``; ``timed``: :data:`TIMED_REFERENCES` times, the fastest's
+    wall-clock."""
+    durations = []
+    for repeat in range(TIMED_REFERENCES if timed else 1):
+        log_dir = os.path.join(work, f"reference{repeat or ''}")
+        start = time.perf_counter()
+        subprocess.run(_command(log_dir), check=True, env=_env(), cwd=ROOT, capture_output=True, text=True)
+        durations.append(time.perf_counter() - start)
     log_dir = os.path.join(work, "reference")
-    start = time.perf_counter()
-    subprocess.run(_command(log_dir), check=True, env=_env(), cwd=ROOT, capture_output=True, text=True)
     steps = [int(row["timesteps"]) for row in _rows(os.path.join(log_dir, "evaluations.csv"))]
-    return Reference(steps, _progress_steps(log_dir), time.perf_counter() - start)
+    return Reference(steps, _progress_steps(log_dir), min(durations))
+
+
+def _timed(points: Sequence[str]) -> bool:
+    """Whether any of ``points`` kills from outside at a fraction of the reference's time."""
+    return any(point.split(":")[0] == "time" or ":time:" in point for point in points)
 
 
 def _expected_code(point: str) -> int:
@@ -463,7 +478,7 @@ def _check_outputs(log_dir: str) -> str:
 
 def run_trials(points: Sequence[str], work: str, jobs: int = 1) -> list[Trial]:
     """Every trial of ``points`` in ``work``, ``jobs`` at a time, after the uninterrupted reference run."""
-    reference = reference_run(work)
+    reference = reference_run(work, timed=_timed(points))
     with ThreadPoolExecutor(jobs) as pool:
         return list(pool.map(lambda point: run_trial(point, work, reference), points))
 
@@ -498,7 +513,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     points = make_points()[: args.limit]
     start = time.perf_counter()
     with tempfile.TemporaryDirectory() as work:
-        reference = reference_run(work)
+        reference = reference_run(work, timed=_timed(points))
         trials: list[Trial] = []
         with ThreadPoolExecutor(args.jobs) as pool:
             for trial in pool.map(lambda point: run_trial(point, work, reference), points):
