@@ -1136,8 +1136,9 @@ def fault_injection_section() -> list[str]:
     lines = [
         "## Fault injection",
         "",
-        "A real `python -m sb3_vds.train` run (MazeA-v0, VDS with a tiny ensemble, 400 steps, an evaluation and a",
-        "checkpoint every 100) is interrupted at each instant, then resumed until it finishes; a trial is ok when the",
+        "A real `python -m sb3_vds.train` run (MazeA-v0, VDS, a 16-unit policy and a tiny ensemble, 400 steps, an",
+        "evaluation and a checkpoint every 100) is interrupted at each instant (from outside: at a fraction of the",
+        "fastest of 3 uninterrupted runs' wall-clock), then resumed until it finishes; a trial is ok when the",
         "run ends with the uninterrupted run's evaluation rows, each once, the rows its checkpoint covered unchanged,",
         "progress.csv's steps, the summary and a final model that loads (`benchmarks/fault_injection.py` says more).",
         "",
