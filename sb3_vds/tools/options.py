@@ -13,7 +13,7 @@ from sb3_vds.curricula.registry import curriculum_names
 from sb3_vds.curricula.vds.curriculum import DISAGREEMENT_FUNCTIONS
 from sb3_vds.curricula.vds.ensemble import ACTOR_PRECISIONS, MEMBER_INITS, NORMALIZERS, TARGET_UPDATES
 from sb3_vds.curricula.vds.worker import can_fork
-from sb3_vds.her.presets import ALGORITHMS, CONFIGS, ENSEMBLE_PRESETS, check_config_algo, paper_n_envs
+from sb3_vds.her.presets import ALGORITHMS, CONFIGS, ENSEMBLE_PRESETS, NET_ARCH, check_config_algo, paper_n_envs
 from sb3_vds.tools.arguments import (
     CommandLineParser,
     DeprecatedAlias,
@@ -176,7 +176,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         metavar="SIZE",
         help="the policy's hidden sizes, actor and critics (SB3's net_arch), e.g. 64 64; default: the configuration's "
-        "256 256 256",
+        + " ".join(map(str, NET_ARCH)),
     )
     parser.add_argument(
         "--buffer-size", type=positive_int, default=None, help="replay buffer size; with --resume, a larger one grows it"
