@@ -59,7 +59,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any
@@ -476,11 +476,21 @@ def _check_outputs(log_dir: str) -> str:
     return ""
 
 
-def run_trials(points: Sequence[str], work: str, jobs: int = 1) -> list[Trial]:
-    """Every trial of ``points`` in ``work``, ``jobs`` at a time, after the uninterrupted reference run."""
+def run_trials(
+    points: Sequence[str], work: str, jobs: int = 1, on_trial: Callable[[list[Trial]], None] | None = None
+) -> list[Trial]:
+    """Every trial of ``points`` in ``work``, ``jobs`` at a time, after the uninterrupted reference run.
+
+    :param on_trial: called with the trials so far after each one ends, in the order of ``points``
+    """
     reference = reference_run(work, timed=_timed(points))
+    trials: list[Trial] = []
     with ThreadPoolExecutor(jobs) as pool:
-        return list(pool.map(lambda point: run_trial(point, work, reference), points))
+        for trial in pool.map(lambda point: run_trial(point, work, reference), points):
+            trials.append(trial)
+            if on_trial is not None:
+                on_trial(trials)
+    return trials
 
 
 def write_results(trials: Sequence[Trial], path: str) -> None:
@@ -512,17 +522,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     args.output = args.output or os.path.join(ROOT, "benchmarks", "results", name)
     points = make_points()[: args.limit]
     start = time.perf_counter()
+
+    def report(trials: list[Trial]) -> None:
+        trial = trials[-1]
+        print(
+            f"{trial.point}: interrupted={trial.interrupted} resumes={trial.resumes} ok={trial.ok} {trial.problem}", flush=True
+        )
+        write_results(trials, args.output)
+
     with tempfile.TemporaryDirectory() as work:
-        reference = reference_run(work, timed=_timed(points))
-        trials: list[Trial] = []
-        with ThreadPoolExecutor(args.jobs) as pool:
-            for trial in pool.map(lambda point: run_trial(point, work, reference), points):
-                trials.append(trial)
-                print(
-                    f"{trial.point}: interrupted={trial.interrupted} resumes={trial.resumes} ok={trial.ok} {trial.problem}",
-                    flush=True,
-                )
-                write_results(trials, args.output)
+        trials = run_trials(points, work, args.jobs, on_trial=report)
     ok = sum(trial.ok for trial in trials)
     seconds = time.perf_counter() - start
     print(f"{ok}/{len(trials)} trials ended with the uninterrupted run's set of rows in {seconds:.0f} s: {args.output}")
