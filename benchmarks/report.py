@@ -1252,6 +1252,11 @@ def main() -> int:
         "them by tau 0.05 after each of its updates, 20-40 times faster than the authors' schedule (not, as those "
         "versions said, the paper's Polyak 0.95), initialised its members as PyTorch does and used the policy's "
         "normaliser; their `f=tanh` is tanh of the std, the series 0.6's tanh of the variance.",
+        "- Evaluation episodes: the methods of one seed evaluate on the same episodes (the same eval env seeds). "
+        "The runs of series 0.6 and earlier seeded eval env i with 10000 + seed + i, so seeds s and s + 1 shared "
+        "nine of their ten eval envs' episodes: the seeds' success rates are less independent than their number "
+        "says (a paired difference compares the same episodes either way). Grids started from a checkout with "
+        "`sb3_vds.tools.experiment.eval_seed` give each seed a block of eval envs of its own.",
         "- Resumes: checkpoints before sb3_vds 0.3.0 kept only VDS's own generators, so a run resumed from one "
         "drew its starts, exploration noise, relabelling and (with uniform goals) its goals from its seed again, "
         "repeating its first episodes' draws on new weights and data; from 0.3.0 every stream continues.",

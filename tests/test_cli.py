@@ -420,6 +420,23 @@ def test_n_envs_defaults_to_the_papers_or_the_checkpoints():
         n_envs(["--algo", "sac", "--n-envs", "3"], {"algo": "sac", "n_envs": 2})
 
 
+def test_each_seed_evaluates_on_episodes_of_its_own():
+    # make_vec_env seeds env i with seed + i: eval envs seeded seed + 10000 gave seeds 0 and 1 nine of ten eval
+    # envs' episodes in common. MazeA's goals are continuous, so a goal two seeds share is a shared stream.
+    def first_goals(seed, n_envs=10):
+        env = experiment.make_eval_env("MazeA-v0", n_envs, seed)
+        goals = [env.reset()["desired_goal"] for _ in range(3)]
+        env.close()
+        return np.concatenate(goals)
+
+    goals = {seed: first_goals(seed) for seed in range(5)}
+    np.testing.assert_array_equal(first_goals(0), goals[0])  # the same seed evaluates on the same episodes
+    for seed in range(1, 5):
+        shared = {tuple(goal) for goal in goals[0]} & {tuple(goal) for goal in goals[seed]}
+        assert not shared, (seed, len(shared))
+    assert experiment.eval_seed(3, 10) == experiment.EVAL_SEEDS_FROM + 30
+
+
 def test_evaluation_counts_reachable_goals_only():
     import gymnasium as gym
     from stable_baselines3.common.env_util import make_vec_env

@@ -82,11 +82,32 @@ def _goal_wrappers(env: gym.Env) -> gym.Env:
     return CurriculumGoalWrapper(seed_resets_where_needed(env))
 
 
+#: Where the evaluation envs' seeds start, apart from the training envs' (``seed + rank``).
+EVAL_SEEDS_FROM = 10_000
+
+
+def eval_seed(seed: int, n_envs: int) -> int:
+    """The seed of a run's first evaluation env (``make_vec_env`` gives env i this plus i): each training seed a
+    block of ``n_envs`` of its own, so that no two seeds evaluate on the same env's episodes (``seed + 10000`` gave
+    seeds s and s + 1 nine of ten eval envs' episodes in common). The methods of one seed share their episodes.
+
+    :param seed: the run's seed
+    :param n_envs: the evaluation envs
+    :return: the first evaluation env's seed
+    """
+    return EVAL_SEEDS_FROM + seed * n_envs
+
+
 def make_eval_env(env_id: str, n_envs: int, seed: int, max_episode_steps: int | None = None) -> VecEnv:
-    """The evaluation vec env: the env's own goal distribution, seeded apart from training (``seed + 10000``), with
-    the training env's time limit (``max_episode_steps``, None: the env's own)."""
+    """The evaluation vec env: the env's own goal distribution, seeded apart from training and from every other
+    seed's evaluation (:func:`eval_seed`), with the training env's time limit (``max_episode_steps``, None: the
+    env's own)."""
     return make_vec_env(
-        env_id, n_envs=n_envs, seed=seed + 10_000, wrapper_class=seed_resets_where_needed, **_time_limit(max_episode_steps)
+        env_id,
+        n_envs=n_envs,
+        seed=eval_seed(seed, n_envs),
+        wrapper_class=seed_resets_where_needed,
+        **_time_limit(max_episode_steps),
     )
 
 
