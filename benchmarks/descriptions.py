@@ -155,7 +155,7 @@ DESCRIPTIONS: dict[str, GridDescription] = {
     ),
     "authors-fetch-ensemble-fetchpush": GridDescription(
         "VDS with the authors' own Fetch ensemble on FetchPush against HER, to a shorter budget: at its measured "
-        "cost one run to this budget takes about 3.6 hours of one core here, and a run to where HER passes 0.9 "
+        "cost one run to this budget takes 3.6-4 hours of one core here, and a run to where HER passes 0.9 "
         "(about 700k steps) would take 13-14 hours. Each run resumes from its last checkpoint (every 10k steps) on "
         "the next call on the same disk.",
         caveats=(
