@@ -66,7 +66,7 @@ if __name__ == "__main__":
         callback = MEGACallback(omega=args.curriculum == "omega")  # sb3_vds: MEGA/OMEGA (Pitis et al. 2020)
     model.learn(args.timesteps, callback=callback)
 
-    eval_env = make_vec_env(ENV_ID, n_envs=5, seed=args.seed + 10_000)  # no curriculum: uniform goals
+    eval_env = make_vec_env(ENV_ID, n_envs=5, seed=10_000 + 5 * args.seed)  # no curriculum: uniform goals; 5 envs per seed
     result = evaluate_success(model, eval_env, args.eval_episodes)
     print(
         f"{ENV_ID} ({args.curriculum}) after {args.timesteps} steps, {args.eval_episodes} episodes on uniform goals: "

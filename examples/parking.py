@@ -64,7 +64,7 @@ if __name__ == "__main__":
         callback = MEGACallback(omega=args.curriculum == "omega", step_reward=STEP_REWARD)
     model.learn(args.timesteps, callback=callback)
 
-    eval_env = make_vec_env(make_env, n_envs=5, seed=args.seed + 10_000)  # no curriculum: the env's own goals
+    eval_env = make_vec_env(make_env, n_envs=5, seed=10_000 + 5 * args.seed)  # no curriculum; 5 envs per seed
     result = evaluate_success(model, eval_env, args.eval_episodes)
     print(
         f"{ENV_ID} ({args.curriculum}) after {args.timesteps} steps, {args.eval_episodes} episodes on the env's own goals: "

@@ -1,6 +1,7 @@
 """The training CLI: train, evaluate, checkpoint, resume, refuse to lose or mix runs, name methods."""
 
 import importlib
+import itertools
 import json
 import os
 import pickle
@@ -431,9 +432,9 @@ def test_each_seed_evaluates_on_episodes_of_its_own():
 
     goals = {seed: first_goals(seed) for seed in range(5)}
     np.testing.assert_array_equal(first_goals(0), goals[0])  # the same seed evaluates on the same episodes
-    for seed in range(1, 5):
-        shared = {tuple(goal) for goal in goals[0]} & {tuple(goal) for goal in goals[seed]}
-        assert not shared, (seed, len(shared))
+    for first, second in itertools.combinations(goals, 2):
+        shared = {tuple(goal) for goal in goals[first]} & {tuple(goal) for goal in goals[second]}
+        assert not shared, (first, second, len(shared))
     assert experiment.eval_seed(3, 10) == experiment.EVAL_SEEDS_FROM + 30
 
 
