@@ -270,9 +270,11 @@ GRIDS.update(
 #: of three still climbing), so the grid's runs go on to 1M (SB3's default replay buffer), continued from their
 #: 700k checkpoints.
 FETCHPUSH_STEPS = 1_000_000
-#: The budget of VDS with the authors' Fetch ensemble on FetchPush: the longest one session of this machine finishes.
-#: Its ensemble does 100 updates of 3 x 1000 transitions per 40-update cycle: ``benchmarks.cost`` (10k steps,
-#: cost.csv) put a 700k run at about 11 h at two runs at a time, and a session's processes end within 3 h.
+#: The budget of VDS with the authors' Fetch ensemble on FetchPush. Its ensemble does 100 updates of 3 x 1000
+#: transitions per 40-update cycle: ``benchmarks.cost`` (10k steps, cost.csv) puts it at 6.4x HER's wall-clock, so a
+#: run to 700k (where HER passes 0.9) would take 13-14 hours of one core, past the 8 hours a run may take here; 150k
+#: takes 3.6-4 hours (91-96 s per 1k steps measured beside another run) and resumes from its checkpoints. HER's
+#: success is still at its floor there (0.07-0.10), so this grid measures early learning and cost only.
 AUTHORS_FETCH_STEPS = 150_000
 
 
