@@ -1244,14 +1244,14 @@ def main() -> int:
         "per gradient step (SB3's convention); `[original-her]` is the original's exact settings "
         "(`--config original-her`), whose per-step tau equals its Polyak 0.95 once per 40-step cycle; `[sb3]` is "
         "plain SB3 DDPG (`--config sb3`); other brackets "
-        "name the ensemble settings that differ from VDSCallback's defaults (`u=0.25`: one update every fourth policy "
-        "step; `hidden=256x256x256`; `paper-ensemble`: Appendix D's sizes; `authors-maze-ensemble`, "
+        "name the ensemble settings that differ from VDSCallback's defaults (`updates-per-step=0.25`: one update every fourth "
+        "policy step; `hidden-sizes=256x256x256`; `paper-ensemble`: Appendix D's sizes; `authors-maze-ensemble`, "
         "`authors-fetch-ensemble`: the authors' value ensembles). The baseline sections say why the grids use the "
         "default. The grids of series 0.6 (run keys under `v0.6/`) train the ensemble as the authors' code does: its "
         "targets move by Polyak 0.95 once per training cycle, after the cycle's updates. Every earlier VDS run moved "
         "them by tau 0.05 after each of its updates, 20-40 times faster than the authors' schedule (not, as those "
         "versions said, the paper's Polyak 0.95), initialised its members as PyTorch does and used the policy's "
-        "normaliser; their `f=tanh` is tanh of the std, the series 0.6's tanh of the variance.",
+        "normaliser; their `disagreement=tanh` is tanh of the std, the series 0.6's tanh of the variance.",
         "- Evaluation episodes: the methods of one seed evaluate on the same episodes (the same eval env seeds). "
         "The runs of series 0.6 and earlier seeded eval env i with 10000 + seed + i, so seeds s and s + 1 shared "
         "nine of their ten eval envs' episodes: the seeds' success rates are less independent than their number "

@@ -61,7 +61,7 @@ if __name__ == "__main__":
     )
     callback: BaseCallback | None = None
     if args.curriculum == "vds":
-        callback = VDSCallback(ensemble_size=3, n_candidates=1000, disagreement="std")  # sb3_vds: the VDS selector
+        callback = VDSCallback(ensemble_size=3, n_candidates=1000, disagreement="std")  # sb3_vds: the VDS curriculum
     elif args.curriculum in ("mega", "omega"):
         callback = MEGACallback(omega=args.curriculum == "omega")  # sb3_vds: MEGA/OMEGA (Pitis et al. 2020)
     model.learn(args.timesteps, callback=callback)

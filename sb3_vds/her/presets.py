@@ -82,9 +82,10 @@ MEGA_DEFAULTS: dict[str, Any] = {
     "goal_filter": "none",
 }
 
-#: The authors' value ensemble for the mazes (their ``vds_config.py``): 3 members of the critic's 3 x 256, 256
-#: transitions per member, as many ensemble updates per cycle as policy updates (40 of 40), Adam 1e-3, Polyak 0.95
-#: once per cycle, Xavier initialisation, its own normaliser. ``VDSCallback(**AUTHORS_MAZE_ENSEMBLE_KWARGS)``.
+#: The authors' value ensemble for the mazes (https://github.com/zzyunzhi/vds,
+#: ``baselines/her/experiment/vds_config.py``): 3 members of the critic's 3 x 256, 256 transitions per member, as many
+#: ensemble updates per cycle as policy updates (40 of 40), Adam 1e-3, Polyak 0.95 once per cycle, Xavier
+#: initialisation, its own normaliser. ``VDSCallback(**AUTHORS_MAZE_ENSEMBLE_KWARGS)``.
 AUTHORS_MAZE_ENSEMBLE_KWARGS: dict[str, Any] = {
     "ensemble_size": 3,
     "n_candidates": 1000,
@@ -98,8 +99,8 @@ AUTHORS_MAZE_ENSEMBLE_KWARGS: dict[str, Any] = {
     "normalizer": "own",
 }
 
-#: The authors' value ensemble for Fetch and Hand (their ``experiment/config.py``, the command of their README):
-#: as for the mazes, with 1000 transitions per member and 100 ensemble updates per 40-update cycle.
+#: The authors' value ensemble for Fetch and Hand (``baselines/her/experiment/config.py`` of the same repository,
+#: the command of its README): as for the mazes, with 1000 transitions per member and 100 ensemble updates per 40-update cycle.
 AUTHORS_FETCH_ENSEMBLE_KWARGS: dict[str, Any] = {
     **AUTHORS_MAZE_ENSEMBLE_KWARGS,
     "batch_size": 1000,

@@ -60,8 +60,9 @@ class VDSCallback(CurriculumCallback):
     :param tau: Polyak coefficient of the ensemble's targets (SB3 convention: 0.05 once per cycle is the authors'
         Polyak 0.95)
     :param target_update: ``"cycle"``: ``tau`` applied once per training cycle, after its updates (the authors');
-        ``"update"``: after every ensemble update (SB3's schedule for its own networks, 20-40 times faster here). A
-        cycle is one of SB3's rollouts (``train_freq``): one episode per env and 40 updates in sb3_vds's
+        ``"update"``: after every ensemble update (SB3's schedule for its own networks), as many times faster as a
+        cycle has ensemble updates: 20 at the defaults, 40 and 100 with the authors' maze and Fetch presets. A
+        cycle is one of SB3's rollouts (``train_freq``): one episode per env and 40 policy updates in sb3_vds's
         configurations, as the authors'; with SB3's ``train_freq=1`` it is a single step, and the targets then move
         after each step's updates, about as fast as ``"update"``
     :param init: the members' initial weights: ``"xavier"`` (the authors': Glorot-uniform, zero biases) or

@@ -75,8 +75,8 @@ def actor_dtype(precision: str, device: th.device) -> th.dtype:
 #: biases: TensorFlow's dense layers with the Xavier initialiser), ``"torch"`` as PyTorch's ``nn.Linear``.
 MEMBER_INITS = ("xavier", "torch")
 #: When the targets move towards the online members: ``"cycle"`` once per training cycle (rollout), after all
-#: of its updates, as the authors' code (``vds.py``: the cycle's ensemble updates, then one target update);
-#: ``"update"`` after every update, as SB3's own ``polyak_update``.
+#: of its updates, as the authors' code (``baselines/her/vds.py`` of https://github.com/zzyunzhi/vds: the
+#: cycle's ensemble updates, then one target update); ``"update"`` after every update, as SB3's own ``polyak_update``.
 TARGET_UPDATES = ("cycle", "update")
 #: Where the members' observation inputs are normalised: ``"own"``, the ensemble's own running statistics of the
 #: real transitions it trains on, as the authors' value ensemble; ``"policy"``, the actor's features.
