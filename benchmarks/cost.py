@@ -208,8 +208,9 @@ def read_rows(path: str) -> list[dict[str, str]]:
         return [rename_counters(row, RENAMED_COLUMNS, f"{path}'s columns") for row in csv.DictReader(file)]
 
 
-def _measurement(row: dict[str, Any]) -> tuple[str, str, str]:
-    """What a cost row measured: its command, with the sb3_vds version and the CPU it ran on."""
+def measurement(row: dict[str, Any]) -> tuple[str, str, str]:
+    """What a row of cost.csv (or ensemble_precision.csv) measured: its command, with the sb3_vds version and the CPU
+    it ran on."""
     return (str(row["command"]), str(row["sb3_vds"]), str(row.get("cpu") or ""))
 
 
@@ -246,8 +247,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ]
     # A measurement replaces only its own earlier one: the same command, version and CPU. Other versions' and
     # other machines' rows stay (the report's earlier-versions table and each grid's cost read them).
-    measured = {_measurement(row) for row in rows}
-    existing = [row for row in earlier if _measurement(row) not in measured]
+    measured = {measurement(row) for row in rows}
+    existing = [row for row in earlier if measurement(row) not in measured]
     os.makedirs(os.path.dirname(os.path.abspath(args.output)), exist_ok=True)
 
     def write(file: IO[str]) -> None:

@@ -123,8 +123,8 @@ DESCRIPTIONS: dict[str, GridDescription] = {
     ),
     "actor-precision-mazeb": GridDescription(
         "The ensemble's actor passes (its TD targets' next actions, the candidates' actions) in bfloat16 "
-        '(`[actor-precision=bfloat16]`, what `actor_precision="auto"` chooses on CPUs with AMX) against float32, on '
-        "curricula-mazes' held-out MazeB seeds.",
+        '(`[actor-precision=bfloat16]`, what `actor_precision="auto"` chooses on CPUs with AMX or AVX512-BF16) '
+        "against float32, on curricula-mazes' held-out MazeB seeds.",
     ),
     "ensemble-defaults-mazeb": GridDescription(
         "VDSCallback's defaults chosen again with the ensemble trained as the authors' code trains it: 2 x 64 "
@@ -161,6 +161,17 @@ DESCRIPTIONS: dict[str, GridDescription] = {
         caveats=(
             "At this budget HER is far from its 0.9: the comparison says whether the ensemble helps early, not "
             "where HER levels off.",
+        ),
+    ),
+    "member-precision-mazeb": GridDescription(
+        "Whether the value ensemble's members may train in bfloat16 (`[member-precision=bfloat16]`: the hidden "
+        "layers of its training passes under autocast; weights, Adam, the output layer and the scoring of candidates "
+        "in float32) without a learning difference: VDS with the authors' maze ensemble, float32 against bfloat16 "
+        "members, on MazeB's held-out seeds.",
+        conditions=(
+            "The actor's passes for the ensemble are bfloat16 in both arms (`actor-precision=bfloat16`, what "
+            '`actor_precision="auto"` chooses on CPUs with bfloat16 instructions, the CPUs where bfloat16 members '
+            "save time).",
         ),
     ),
     "parking-sac-budget": GridDescription(

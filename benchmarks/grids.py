@@ -300,6 +300,27 @@ GRIDS.update(
     }
 )
 
+#: The ensemble's passes in bfloat16: the actor's (``actor_precision="auto"`` on CPUs with bfloat16 instructions) in
+#: both arms, the members' training passes in one. With the authors' Fetch sizes a training cycle takes 1.9x less
+#: time with bfloat16 members (the actor's in float32) and 2.6x less with both, on an AMD EPYC with AVX512-BF16.
+BFLOAT16_ACTOR = (("actor_precision", "bfloat16"),)
+
+GRIDS.update(
+    {
+        # Whether the members may train in bfloat16: the authors' maze ensemble (the smallest of their sizes, where
+        # bfloat16 saves least) with float32 and bfloat16 members, on MazeB's held-out seeds, HER shared.
+        "member-precision-mazeb": [
+            Run("MazeB-v0", curriculum=curriculum, seed=seed, ensemble_preset=preset, ensemble=ensemble, series=SERIES)
+            for seed in range(10, 15)
+            for curriculum, preset, ensemble in (
+                ("uniform", "default", ()),
+                ("vds", "authors-maze", BFLOAT16_ACTOR),
+                ("vds", "authors-maze", (*BFLOAT16_ACTOR, ("member_precision", "bfloat16"))),
+            )
+        ],
+    }
+)
+
 #: highway-env's parking-v0 as SB3's HER example trains it (SAC, its settings), with a 100-step time limit (the RL
 #: Zoo's) and no target clip (dense rewards); OMEGA's cutoff in parking's reward scale.
 PARKING_ARGS = ("--gym-packages", "highway_env", "--max-episode-steps", "100")
@@ -365,6 +386,7 @@ DEFAULT_ORDER = (
     "authors-default-mazes",
     "authors-fetchpush",
     "authors-fetch-ensemble-fetchpush",
+    "member-precision-mazeb",
     "parking-sac-budget",
     "parking-sac",
 )

@@ -1068,7 +1068,35 @@ def cost_section(rows: Sequence[dict[str, str]] | None = None) -> list[str]:
         ]
         lines += _cost_rows(earlier)
         lines += ["", "Commands: " + "; ".join(f"`{row['command']}`" for row in earlier), ""]
-    return lines + speed_section() + goal_choice_section()
+    return lines + speed_section() + ensemble_precision_section() + goal_choice_section()
+
+
+def ensemble_precision_section() -> list[str]:
+    rows = read_result_rows("ensemble_precision.csv")
+    if not rows:
+        return []
+    lines = [
+        "### The ensemble's training cycle by precision",
+        "",
+        "`python -m benchmarks.ensemble_precision`: one training cycle of the value ensemble (`QEnsemble.train_steps`",
+        "on the preset's updates per cycle) with the actor's passes and the members' training passes each in float32",
+        "or bfloat16 (`actor_precision`, `member_precision`), the same weights and batches, rounds of all four on one",
+        "torch thread; the median cycle and float32's median over it. `other runnable` counts the processes that ran",
+        "beside the measurement.",
+        "",
+        "| sb3_vds | env | preset | updates x rows per member | actor | members | cycle s (range) | float32 / this "
+        "| CPU | other runnable |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for row in rows:
+        lines.append(
+            f"| {row['sb3_vds']} | {row['env']} | {row['ensemble_preset']} | {row['updates_per_cycle']} x "
+            f"{row['rows_per_member']} | {row['actor_precision']} | {row['member_precision']} | {row['cycle_seconds']} "
+            f"({row['cycle_seconds_range']}) | {row['float32_over_this']} | {row['cpu']} | {row['other_running']} |"
+        )
+    commands = list(dict.fromkeys(row["command"] for row in rows))
+    lines += ["", "Commands: " + "; ".join(f"`{command}`" for command in commands), ""]
+    return lines
 
 
 def speed_section() -> list[str]:

@@ -922,3 +922,36 @@ def test_report_describes_every_grid_from_data_without_versions_or_commits():
         in paragraph
     )
     assert "0.5.2" not in paragraph and "Shared with main-mazes (10 runs)" in paragraph
+
+
+def test_ensemble_precision_benchmark_times_the_four_precisions_side_by_side(tmp_path, monkeypatch):
+    from benchmarks import ensemble_precision
+
+    # A tiny ensemble and actor: 2 updates of 2 x 4 transitions per cycle.
+    tiny = {"ensemble_size": 2, "hidden_sizes": (8,), "batch_size": 4, "updates_per_step": 0.05}
+    monkeypatch.setattr(ensemble_precision, "ENSEMBLE_PRESETS", {"tiny": tiny})
+    monkeypatch.setattr(ensemble_precision, "NET_ARCH", (16,))
+    output = tmp_path / "ensemble_precision.csv"
+    command = "python -m benchmarks.ensemble_precision --env MazeB-v0 --ensemble-preset tiny --repeats 2"
+    stale = {**dict.fromkeys(ensemble_precision.FIELDS, ""), "command": command, "cycle_seconds": "9"}
+    with open(output, "w", newline="") as file:
+        writer = csv.DictWriter(file, fieldnames=ensemble_precision.FIELDS)
+        writer.writeheader()
+        # Another version's row stays; this version's on this CPU is replaced.
+        writer.writerows(
+            [{**stale, "sb3_vds": "0.5.6"}, {**stale, "sb3_vds": report.__version__, "cpu": ensemble_precision.cpu_model()}]
+        )
+    args = ["--env", "MazeB-v0", "--ensemble-preset", "tiny", "--repeats", "2", "--output", str(output)]
+    assert ensemble_precision.main(args) == 0
+    rows = read_rows(output)
+    assert [row["sb3_vds"] for row in rows] == ["0.5.6", *[report.__version__] * 4]
+    new = rows[1:]
+    assert [(row["actor_precision"], row["member_precision"]) for row in new] == list(ensemble_precision.PRECISIONS)
+    assert {row["command"] for row in new} == {command} and new[0]["float32_over_this"] == "1.0"
+    assert all(row["updates_per_cycle"] == "2" and row["rows_per_member"] == "4" and row["repeats"] == "2" for row in new)
+    for row in new:
+        low, high = map(float, row["cycle_seconds_range"].split("-"))
+        assert 0 < low <= float(row["cycle_seconds"]) <= high
+    monkeypatch.setattr(report, "read_result_rows", lambda name: new if name == "ensemble_precision.csv" else [])
+    section = "\n".join(report.ensemble_precision_section())
+    assert "| MazeB-v0 | tiny | 2 x 4 | bfloat16 | bfloat16 |" in section and f"`{command}`" in section

@@ -23,7 +23,7 @@ def _as_saved_by_0_5(path):
     with zipfile.ZipFile(path) as archive:
         entries = {name: archive.read(name) for name in archive.namelist()}
     state = th.load(io.BytesIO(entries[STATE_ENTRY]), weights_only=False)
-    for key in ("target_update", "init", "normalizer"):
+    for key in ("target_update", "init", "normalizer", "member_precision"):
         del state["config"][key]
     del state["normalized_steps"]
     state["config"]["n_candidates"] = None  # 0.5 kept a callback's N in the wrapper's state when it was given none
@@ -49,6 +49,7 @@ def test_a_vds_state_of_0_5_resumes_with_the_schedule_it_trained_with(tmp_path):
     loaded = DDPG.load(path, env=VecGoalCurriculum(make_vec_env("MazeA-v0", n_envs=2, seed=0)))
     restored = VDSCallback.load(path, model=loaded)
     assert (restored.target_update, restored.init, restored.normalizer) == ("update", "torch", "policy")
+    assert restored.member_precision == "float32" and restored.ensemble.member_dtype == th.float32
     assert restored.ensemble.target_update == "update" and restored.ensemble.obs_normalizer is None
     assert restored.n_candidates == 16 and loaded.get_env().n_candidates == 16
     for a, b in zip(restored.ensemble.parameters(), callback.ensemble.parameters(), strict=True):

@@ -205,3 +205,42 @@ def test_presets_are_the_authors_configurations():
     assert schedule.cli_args()[-6:] == [
         "--ensemble-target-update", "update", "--ensemble-init", "torch", "--ensemble-normalizer", "policy",
     ]  # fmt: skip
+
+
+def test_members_train_in_bfloat16_only_where_asked(tmp_path):
+    model = _model()
+    exact = QEnsemble(model.policy, gamma=0.98, ensemble_size=3, hidden_sizes=(64, 64))
+    fast = QEnsemble(model.policy, gamma=0.98, ensemble_size=3, hidden_sizes=(64, 64), member_precision="bfloat16")
+    fast.load_state_dict(exact.state_dict())
+    assert exact.member_dtype == th.float32 and fast.member_dtype == th.bfloat16
+    obs = {key: np.random.default_rng(1).uniform(-1, 1, size=(32, 2)).astype(np.float32) for key in KEYS}
+    # Candidates are scored in float32 either way: the same numbers, bit for bit.
+    assert th.equal(exact.clipped_values(obs), fast.clipped_values(obs))
+    inputs = th.as_tensor(np.random.default_rng(2).uniform(-1, 1, size=(3, 32, 8)), dtype=th.float32)
+    low = fast.q_net(inputs, th.bfloat16)
+    assert low.dtype == th.float32
+    th.testing.assert_close(low, exact.q_net(inputs), rtol=0, atol=0.05)
+    batches = _batches(3, 3 * 32)
+    losses, _ = exact.train_steps(batches, 3)
+    fast_losses, _ = fast.train_steps(batches, 3)
+    # Trained in bfloat16 (not the same numbers), near float32's; weights, targets and Adam's moments stay float32.
+    assert fast_losses != losses
+    np.testing.assert_allclose(fast_losses, losses, rtol=0.05)
+    assert all(p.dtype == th.float32 for p in (*fast.q_net.parameters(), *fast.q_target.parameters()))
+    assert all(v.dtype == th.float32 for s in fast.optimizer.state.values() for k, v in s.items() if k != "step")
+    for a, b in zip(fast.q_net.parameters(), exact.q_net.parameters(), strict=True):
+        th.testing.assert_close(a, b, rtol=0, atol=0.01)
+    with pytest.raises(ValueError, match=r"member_precision='fp16': use one of \['float32', 'bfloat16'\]"):
+        QEnsemble(model.policy, gamma=0.98, member_precision="fp16")
+    with pytest.raises(ValueError, match=r"VDSCallback: member_precision='fp16': use one of"):
+        VDSCallback(member_precision="fp16")
+    method = parse_method("ddpg+her+vds[member-precision=bfloat16]")
+    assert method.cli_args()[-2:] == ["--ensemble-member-precision", "bfloat16"]
+    assert VDSCallback(**method.ensemble_kwargs()).member_precision == "bfloat16"
+    # A run trained so resumes so (test_compatibility: a state saved before the option existed, in float32).
+    callback = VDSCallback(ensemble_size=2, n_candidates=16, hidden_sizes=(8,), batch_size=8, member_precision="bfloat16")
+    model.learn(150, callback=callback)
+    model.save(tmp_path / "model")
+    callback.save(tmp_path / "model")
+    loaded = VDSCallback.load(tmp_path / "model", model=DDPG.load(tmp_path / "model", env=_model().env))
+    assert loaded.member_precision == "bfloat16" and loaded.ensemble.member_dtype == th.bfloat16

@@ -311,11 +311,16 @@ def test_disagreement_is_std_of_clipped_member_values():
     np.testing.assert_allclose(delta.numpy(), np.std([-10.0, -20.0, 0.0]), rtol=1e-5)
 
 
-def test_actor_passes_in_bfloat16_where_asked_and_on_cpus_with_amx(monkeypatch):
+def _bfloat16_instructions(monkeypatch, amx, avx512_bf16=False):
+    monkeypatch.setattr(th.cpu, "_is_amx_tile_supported", lambda: amx)
+    monkeypatch.setattr(th.cpu, "_is_avx512_bf16_supported", lambda: avx512_bf16)
+
+
+def test_actor_passes_in_bfloat16_where_asked_and_on_cpus_with_bfloat16_instructions(monkeypatch):
     cpu = th.device("cpu")
     assert actor_dtype("float32", cpu) == th.float32 and actor_dtype("bfloat16", cpu) == th.bfloat16
-    for amx, expected in ((False, th.float32), (True, th.bfloat16)):
-        monkeypatch.setattr(th.cpu, "_is_amx_tile_supported", lambda amx=amx: amx)
+    for amx, avx512_bf16, expected in ((False, False, th.float32), (True, False, th.bfloat16), (False, True, th.bfloat16)):
+        _bfloat16_instructions(monkeypatch, amx, avx512_bf16)
         assert actor_dtype("auto", cpu) == expected
     assert actor_dtype("auto", th.device("cuda")) == th.float32  # measured on CPUs only
     with pytest.raises(ValueError, match=r"actor_precision='fp16': use one of \['auto', 'float32', 'bfloat16'\]"):
@@ -336,15 +341,15 @@ def test_actor_passes_in_bfloat16_where_asked_and_on_cpus_with_amx(monkeypatch):
 
 
 def test_a_resumed_ensemble_keeps_the_precision_it_trained_with(tmp_path, monkeypatch):
-    monkeypatch.setattr(th.cpu, "_is_amx_tile_supported", lambda: True)
+    _bfloat16_instructions(monkeypatch, amx=True)
     model = DDPG(env=make_curriculum(), seed=0, replay_buffer_class=HerReplayBuffer, **tiny())
     callback = VDSCallback(**TINY_VDS)
     model.learn(200, callback=callback)
     assert callback.ensemble.actor_dtype == th.bfloat16 and callback.get_state()["actor_dtype"] == "bfloat16"
     model.save(tmp_path / "model")
     callback.save(tmp_path / "model")
-    # Resumed on a machine without AMX, "auto" keeps the run's bfloat16; a precision asked for wins.
-    monkeypatch.setattr(th.cpu, "_is_amx_tile_supported", lambda: False)
+    # Resumed on a machine without bfloat16 instructions, "auto" keeps the run's bfloat16; a precision asked for wins.
+    _bfloat16_instructions(monkeypatch, amx=False)
     for kwargs, expected in (({}, th.bfloat16), ({"actor_precision": "float32"}, th.float32)):
         loaded = DDPG.load(tmp_path / "model", env=make_curriculum())
         assert VDSCallback.load(tmp_path / "model", model=loaded, **kwargs).ensemble.actor_dtype == expected
@@ -352,7 +357,7 @@ def test_a_resumed_ensemble_keeps_the_precision_it_trained_with(tmp_path, monkey
     restored = VDSCallback.load(tmp_path / "model", model=DDPG.load(tmp_path / "model", env=make_curriculum()))
     state = callback.get_state()
     del state["actor_dtype"]
-    monkeypatch.setattr(th.cpu, "_is_amx_tile_supported", lambda: True)
+    _bfloat16_instructions(monkeypatch, amx=True)
     restored._restore(state)
     assert restored.ensemble.actor_dtype == th.float32
 

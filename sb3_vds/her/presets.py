@@ -68,6 +68,7 @@ ENSEMBLE_DEFAULTS: dict[str, Any] = {
     "init": "xavier",
     "normalizer": "own",
     "actor_precision": "auto",
+    "member_precision": "float32",
 }
 
 #: MEGACallback's settings that a method name and the CLI spell (``MEGACallback``'s defaults; a ``goal_filter`` by

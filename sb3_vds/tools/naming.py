@@ -45,7 +45,16 @@ def _label(name: str) -> str:
 
 
 #: The ensemble's own settings, which the command line spells with ``--ensemble-`` before their label.
-_ENSEMBLE_OWN = ("hidden_sizes", "batch_size", "updates_per_step", "target_update", "init", "normalizer", "actor_precision")
+_ENSEMBLE_OWN = (
+    "hidden_sizes",
+    "batch_size",
+    "updates_per_step",
+    "target_update",
+    "init",
+    "normalizer",
+    "actor_precision",
+    "member_precision",
+)
 #: VDS's ensemble settings as ``(VDSCallback argument, label in a method name, CLI option)``: the label is the
 #: argument with dashes, the option too (with ``--ensemble-`` for the ensemble's own).
 ENSEMBLE_OPTIONS: tuple[tuple[str, str, str], ...] = tuple(

@@ -11,7 +11,7 @@ from typing import Any
 from sb3_vds.curricula.mega.replay_goals import GOAL_FILTERS
 from sb3_vds.curricula.registry import curriculum_names
 from sb3_vds.curricula.vds.curriculum import DISAGREEMENT_FUNCTIONS
-from sb3_vds.curricula.vds.ensemble import ACTOR_PRECISIONS, MEMBER_INITS, NORMALIZERS, TARGET_UPDATES
+from sb3_vds.curricula.vds.ensemble import ACTOR_PRECISIONS, MEMBER_INITS, MEMBER_PRECISIONS, NORMALIZERS, TARGET_UPDATES
 from sb3_vds.curricula.vds.worker import can_fork
 from sb3_vds.her.presets import ALGORITHMS, CONFIGS, ENSEMBLE_PRESETS, NET_ARCH, check_config_algo, paper_n_envs
 from sb3_vds.tools.arguments import (
@@ -121,6 +121,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument(
         "--ensemble-actor-precision", default=None, choices=ACTOR_PRECISIONS, help="the actor's passes for the ensemble"
+    )
+    parser.add_argument(
+        "--ensemble-member-precision",
+        default=None,
+        choices=MEMBER_PRECISIONS,
+        help="float32 (default, the authors'); bfloat16: the members' hidden layers in training",
     )
     # 0.5's spellings, until 0.7.
     for old, new, extra in (

@@ -23,13 +23,21 @@ from sb3_vds.common.sb3_internals import vec_normalize_env
 from sb3_vds.curricula.callback import CurriculumCallback
 from sb3_vds.curricula.state import ARCHITECTURE_KEYS, STATE_ENTRY, env_signature, read_state, short_error
 from sb3_vds.curricula.vds.curriculum import VDSCurriculum, resolve_disagreement
-from sb3_vds.curricula.vds.ensemble import ACTOR_PRECISIONS, MEMBER_INITS, NORMALIZERS, TARGET_UPDATES, QEnsemble, actor_dtype
+from sb3_vds.curricula.vds.ensemble import (
+    ACTOR_PRECISIONS,
+    MEMBER_INITS,
+    MEMBER_PRECISIONS,
+    NORMALIZERS,
+    TARGET_UPDATES,
+    QEnsemble,
+    actor_dtype,
+)
 from sb3_vds.curricula.vds.worker import can_fork
 from sb3_vds.curricula.wrapper import VecGoalCurriculum
 
 #: How saved VDS states without these settings trained (sb3_vds before 0.6): targets moved after every update,
-#: PyTorch's initialisation, the policy's normaliser.
-LEGACY_SETTINGS = {"target_update": "update", "init": "torch", "normalizer": "policy"}
+#: PyTorch's initialisation, the policy's normaliser, members in float32.
+LEGACY_SETTINGS = {"target_update": "update", "init": "torch", "normalizer": "policy", "member_precision": "float32"}
 
 
 class VDSCallback(CurriculumCallback):
@@ -74,9 +82,12 @@ class VDSCallback(CurriculumCallback):
         ``[-1/(1-gamma), 0]`` for -1/0 rewards, ``[0, 1/(1-gamma)]`` for 0/1 rewards (PointMaze/AntMaze); other
         rewards are refused (pass ``clip_return=False``), see :func:`sb3_vds.common.rewards.reward_convention`
     :param actor_precision: precision of the actor's passes for the ensemble (its targets' next actions, the
-        candidates' actions): ``"auto"`` is bfloat16 on CPUs with AMX, else float32
-        (:func:`sb3_vds.curricula.vds.ensemble.actor_dtype`);
+        candidates' actions): ``"auto"`` is bfloat16 on CPUs with bfloat16 instructions (AMX, AVX512-BF16), else
+        float32 (:func:`sb3_vds.curricula.vds.ensemble.actor_dtype`);
         a resumed run keeps the precision it trained with unless this names one
+    :param member_precision: precision of the members' hidden layers in training: ``"float32"`` (the authors') or
+        ``"bfloat16"`` (autocast, the output layer, weights, Adam and the scoring of candidates in float32; several
+        times faster on CPUs with bfloat16 instructions, see :func:`sb3_vds.curricula.vds.ensemble.member_dtype`)
     :param background_updates: run the ensemble's updates in a worker process beside the policy's training
         (:meth:`QEnsemble.train_in_background`, Linux: the same numbers as running them first); None: where torch
         runs on one thread and the machine has a core more (:meth:`QEnsemble.spare_core`) and a rollout ends
@@ -113,6 +124,7 @@ class VDSCallback(CurriculumCallback):
         relabel: bool = False,
         clip_return: bool = True,
         actor_precision: str = "auto",
+        member_precision: str = "float32",
         background_updates: bool | None = None,
         verbose: int = 0,
     ) -> None:
@@ -154,6 +166,7 @@ class VDSCallback(CurriculumCallback):
         self.relabel = check_bool("VDSCallback", "relabel", relabel)
         self.clip_return = check_bool("VDSCallback", "clip_return", clip_return)
         self.actor_precision = check_choice("VDSCallback", "actor_precision", actor_precision, ACTOR_PRECISIONS)
+        self.member_precision = check_choice("VDSCallback", "member_precision", member_precision, MEMBER_PRECISIONS)
         self.background_updates = (
             None if background_updates is None else check_bool("VDSCallback", "background_updates", background_updates)
         )
@@ -191,6 +204,7 @@ class VDSCallback(CurriculumCallback):
             clip_return=self.clip_return,
             return_range=env_return_range(goal_env, model.gamma) if self.clip_return else None,
             actor_precision=self.actor_precision,
+            member_precision=self.member_precision,
         )
         # Seeded from the model's seed, apart from SB3's own streams: same seed, same run.
         self._rng = np.random.default_rng(None if model.seed is None else [model.seed, 0x454E53])
@@ -325,6 +339,7 @@ class VDSCallback(CurriculumCallback):
             "relabel": self.relabel,
             "clip_return": self.clip_return,
             "actor_precision": self.actor_precision,
+            "member_precision": self.member_precision,
         }
 
     def get_state(self) -> dict[str, Any]:

@@ -52,12 +52,26 @@ def deterministic_actions(policy: BasePolicy, observations: dict[str, th.Tensor]
 ACTOR_PRECISIONS = ("auto", "float32", "bfloat16")
 
 
+def fast_bfloat16(device: th.device) -> bool:
+    """Whether ``device`` is a CPU with bfloat16 matrix instructions: AMX tiles (Intel) or AVX512-BF16 (AMD Zen 4
+    and later, Intel Cooper Lake), where bfloat16 products are several times faster than float32's. Elsewhere
+    (e.g. AVX2-only CPUs) bfloat16 is emulated and many times slower.
+
+    :param device: the ensemble's device
+    :return: True on such a CPU
+    """
+    if device.type != "cpu":
+        return False
+    checks = (getattr(th.cpu, name, None) for name in ("_is_amx_tile_supported", "_is_avx512_bf16_supported"))
+    return any(check is not None and check() for check in checks)
+
+
 def actor_dtype(precision: str, device: th.device) -> th.dtype:
     """The dtype of the ensemble's actor passes for ``precision`` (:data:`ACTOR_PRECISIONS`) on ``device``.
 
-    ``"auto"``: bfloat16 on CPUs with AMX tiles, where the actor's matrix products are several times faster (the
-    Performance page has the figures), else float32. Members, targets and the policy's training stay float32; the
-    actions differ by about 2e-3.
+    ``"auto"``: bfloat16 on CPUs with bfloat16 instructions (:func:`fast_bfloat16`), where the actor's matrix
+    products are several times faster (the Performance page has the figures), else float32. Members, targets and
+    the policy's training stay float32; the actions differ by about 2e-3.
 
     :param precision: the requested precision
     :param device: the ensemble's device
@@ -66,8 +80,28 @@ def actor_dtype(precision: str, device: th.device) -> th.dtype:
     if precision not in ACTOR_PRECISIONS:
         raise ValueError(f"actor_precision={precision!r}: use one of {list(ACTOR_PRECISIONS)}.")
     if precision == "auto":
-        amx = getattr(th.cpu, "_is_amx_tile_supported", None)
-        return th.bfloat16 if device.type == "cpu" and amx is not None and amx() else th.float32
+        return th.bfloat16 if fast_bfloat16(device) else th.float32
+    return th.bfloat16 if precision == "bfloat16" else th.float32
+
+
+#: Precisions of the members' passes in training (online members, and the targets of their TD targets).
+MEMBER_PRECISIONS = ("float32", "bfloat16")
+
+
+def member_dtype(precision: str) -> th.dtype:
+    """The dtype of the members' hidden layers in :meth:`QEnsemble.train_steps` for ``precision``
+    (:data:`MEMBER_PRECISIONS`).
+
+    ``"bfloat16"`` runs the hidden layers' products in bfloat16 (autocast) and the output layer in float32; weights,
+    gradients' accumulation, Adam and the targets' Polyak step stay float32, and so does the scoring of candidates
+    (a small share of the ensemble's arithmetic, and the disagreement is a difference of values). The authors
+    trained in float32, the default.
+
+    :param precision: the requested precision
+    :return: ``th.bfloat16`` or ``th.float32``
+    """
+    if precision not in MEMBER_PRECISIONS:
+        raise ValueError(f"member_precision={precision!r}: use one of {list(MEMBER_PRECISIONS)}.")
     return th.bfloat16 if precision == "bfloat16" else th.float32
 
 
@@ -139,11 +173,20 @@ class BatchedMLP(nn.Module):
         self.net = nn.Sequential(*layers)
         self.ensemble_size = ensemble_size
 
-    def forward(self, x: th.Tensor) -> th.Tensor:
-        """``(K, B, in)`` (or ``(B, in)``, shared by all members) ``-> (K, B, out)``."""
+    def forward(self, x: th.Tensor, hidden_dtype: th.dtype = th.float32) -> th.Tensor:
+        """``(K, B, in)`` (or ``(B, in)``, shared by all members) ``-> (K, B, out)``.
+
+        :param x: the inputs
+        :param hidden_dtype: ``th.bfloat16`` runs the hidden layers under bfloat16 autocast and the output layer in
+            float32 on their activations (:func:`member_dtype`)
+        """
         if x.dim() == 2:
             x = x.unsqueeze(0).expand(self.ensemble_size, -1, -1)
-        return self.net(x)
+        if hidden_dtype == th.float32:
+            return self.net(x)
+        with th.autocast(x.device.type, dtype=hidden_dtype):
+            hidden = self.net[:-1](x)
+        return self.net[-1](hidden.float())
 
 
 class QEnsemble(nn.Module):
@@ -172,6 +215,8 @@ class QEnsemble(nn.Module):
         (:func:`sb3_vds.common.rewards.env_return_range`); default ``(-1/(1-gamma), 0)``, sparse -1/0 rewards
     :param actor_precision: precision of the actor's passes for the ensemble (:func:`actor_dtype`); the resolved
         dtype is :attr:`actor_dtype`
+    :param member_precision: precision of the members' hidden layers in training (:func:`member_dtype`); the
+        resolved dtype is :attr:`member_dtype`
     :param n_members: the deprecated name of ``ensemble_size``
     :param clip_range: the deprecated name of ``return_range``
     """
@@ -190,6 +235,7 @@ class QEnsemble(nn.Module):
         clip_return: bool = True,
         return_range: tuple[float, float] | None = None,
         actor_precision: str = "auto",
+        member_precision: str = "float32",
         n_members: int | None = None,
         clip_range: tuple[float, float] | None = None,
     ) -> None:
@@ -203,6 +249,7 @@ class QEnsemble(nn.Module):
             raise ValueError(f"normalizer={normalizer!r}: use one of {list(NORMALIZERS)}.")
         actor = self._actor(policy)
         self.actor_dtype = actor_dtype(actor_precision, policy.device)
+        self.member_dtype = member_dtype(member_precision)
         action_dim = int(np.prod(policy.action_space.shape))  # type: ignore[arg-type]
         self.obs_normalizer: ObsNormalizer | None = None
         if normalizer == "own":
@@ -399,11 +446,11 @@ class QEnsemble(nn.Module):
         losses = []
         for step in range(n_steps):
             with th.no_grad():
-                next_q = self.q_target(per_member(next_inputs, step)).squeeze(-1)
+                next_q = self.q_target(per_member(next_inputs, step), self.member_dtype).squeeze(-1)
                 gamma = self.gamma if discounts is None else per_member(discounts, step)
                 # Clipped TD target, as the original HER's critic's: clip(r + gamma Q'(o', g, pi(o', g)), -1/(1-gamma), 0)
                 targets = (per_member(rewards, step) + per_member(not_done, step) * gamma * next_q).clamp(*self.return_range)
-            q = self.q_net(per_member(inputs, step)).squeeze(-1)
+            q = self.q_net(per_member(inputs, step), self.member_dtype).squeeze(-1)
             # Sum over members of each member's mean squared error: each member's gradient is its own loss's.
             loss = ((q - targets) ** 2).mean(dim=1).sum()
             self.optimizer.zero_grad()
