@@ -15,7 +15,6 @@ precision: the median cycle, the range, and the float32 cycle's median over it. 
 
 from __future__ import annotations
 
-import csv
 import os
 import sys
 import time
@@ -33,9 +32,9 @@ from sb3_vds.curricula.vds.ensemble import QEnsemble
 from sb3_vds.her.presets import ENSEMBLE_DEFAULTS, ENSEMBLE_PRESETS, GRADIENT_STEPS_PER_CYCLE, NET_ARCH
 from sb3_vds.tools.arguments import CommandLineParser, positive_int
 from sb3_vds.tools.machine import cpu_model
-from sb3_vds.tools.run_dir import atomic_write
 
 from .cost import measurement, running_processes
+from .result_rows import replace_rows, show_rows
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 FIELDS = (
@@ -139,21 +138,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--repeats", type=positive_int, default=3, help="rounds of the four ensembles; rows give the median")
     parser.add_argument("--output", default=os.path.join(HERE, "results", "ensemble_precision.csv"))
     args = parser.parse_args(argv)
-    old: list[dict[str, str]] = []
-    if os.path.exists(args.output):
-        with open(args.output, newline="") as file:
-            old = list(csv.DictReader(file))
     new = measure(args.env, args.ensemble_preset, args.repeats)
-    for row in new:
-        print(", ".join(f"{key}={row[key]}" for key in FIELDS if key != "command"), flush=True)
-
-    def write(file: object) -> None:
-        writer = csv.DictWriter(file, fieldnames=FIELDS, lineterminator="\n")  # type: ignore[arg-type]
-        writer.writeheader()
-        measured = {measurement(row) for row in new}
-        writer.writerows([*(row for row in old if measurement(row) not in measured), *new])
-
-    atomic_write(args.output, write)
+    show_rows(new, FIELDS)
+    replace_rows(args.output, FIELDS, new, key=measurement)
     return 0
 
 

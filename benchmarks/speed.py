@@ -15,7 +15,6 @@ steps over training wall-clock (``summary.json``'s ``wall_seconds``). Results go
 
 from __future__ import annotations
 
-import csv
 import json
 import os
 import subprocess
@@ -28,7 +27,8 @@ import numpy as np
 from sb3_vds import __version__
 from sb3_vds.her.presets import ALGORITHMS
 from sb3_vds.tools.arguments import CommandLineParser, positive_int
-from sb3_vds.tools.run_dir import atomic_write
+
+from .result_rows import replace_rows, show_rows
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
@@ -121,21 +121,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--repeats", type=positive_int, default=1, help="rounds of all methods; rows give the median")
     parser.add_argument("--output", default=os.path.join(HERE, "results", "speed.csv"))
     args = parser.parse_args(argv)
-    old: list[dict[str, str]] = []
-    if os.path.exists(args.output):
-        with open(args.output, newline="") as file:
-            old = list(csv.DictReader(file))
     new = [row for env_id in args.env for row in measure(env_id, args.timesteps, algo=args.algo, repeats=args.repeats)]
-    for row in new:
-        print(", ".join(f"{key}={row[key]}" for key in FIELDS if key != "command"), flush=True)
-
-    def write(file: object) -> None:
-        writer = csv.DictWriter(file, fieldnames=FIELDS, lineterminator="\n")  # type: ignore[arg-type]
-        writer.writeheader()
-        commands = {row["command"] for row in new}
-        writer.writerows([*(row for row in old if row["command"] not in commands), *new])
-
-    atomic_write(args.output, write)
+    show_rows(new, FIELDS)
+    replace_rows(args.output, FIELDS, new, key=lambda row: row["command"])
     return 0
 
 

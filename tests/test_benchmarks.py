@@ -348,7 +348,7 @@ def test_cost_benchmark_names_the_algorithm_it_measured(tmp_path, monkeypatch):
             ("sb3 ddpg+her", 100.0), ("sb3_vds ddpg+her", 120.0), ("sb3_vds ddpg+her+vds, spare core", 114.0)
         )
     ]  # fmt: skip
-    monkeypatch.setattr(report, "read_result_rows", lambda name: {"cost.csv": rows, "speed.csv": speed}[name])
+    monkeypatch.setattr(report, "read_result_rows", lambda name: {"cost.csv": rows, "speed.csv": speed}.get(name, []))
     lines = report.cost_section()
     # The current version's rows (SAC, MEGA) apart from the older row; MEGA's goal choice counts its fits.
     current = next(i for i, line in enumerate(lines) if line.startswith(f"sb3_vds {report.__version__}, measured on "))
