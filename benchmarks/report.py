@@ -1099,6 +1099,35 @@ def ensemble_precision_section() -> list[str]:
     return lines
 
 
+def shadow_ensembles_section() -> list[str]:
+    rows = read_result_rows("shadow_ensembles.csv")
+    if not rows:
+        return []
+    lines = [
+        "## Shadow ensembles: the same batches, the same candidates",
+        "",
+        "`python -m benchmarks.shadow_ensembles`: DDPG+HER+VDS chooses its goals with one ensemble (`chooser`); each",
+        "shadow, the same ensemble but for the settings it names, trains on the chooser's batches and scores the",
+        "chooser's candidates at each goal choice. `init_seed=S` starts a float32 shadow from other weights: the",
+        "spread between two ensembles that differ only by chance. Per ensemble: the share of p's mass on unreachable",
+        "candidates, and the correlation of its disagreement with the chooser's over each choice's candidates, both",
+        "averaged over the choices.",
+        "",
+        "| sb3_vds | env | seed | steps | preset | ensemble | choices | unreachable candidates | p's mass on them "
+        "| correlation with the chooser | CPU |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for row in rows:
+        lines.append(
+            f"| {row['sb3_vds']} | {row['env']} | {row['seed']} | {row['timesteps']} | {row['ensemble_preset']} | "
+            f"{row['ensemble']} | {row['choices']} | {row['unreachable_candidates']} | {row['unreachable_mass']} | "
+            f"{row['correlation_with_chooser']} | {row['cpu']} |"
+        )
+    commands = list(dict.fromkeys(row["command"] for row in rows))
+    lines += ["", "Commands: " + "; ".join(f"`{command}`" for command in commands), ""]
+    return lines
+
+
 def speed_section() -> list[str]:
     rows = read_result_rows("speed.csv")
     if not rows:
@@ -1302,6 +1331,7 @@ def main() -> int:
     lines += candidates_section()
     lines += fault_injection_section()
     lines += memory_section()
+    lines += shadow_ensembles_section()
     for grid in DEFAULT_ORDER:
         lines += grid_section(grid, tables[grid], cost_rows)
     lines += other_runs_section()

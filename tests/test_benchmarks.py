@@ -13,7 +13,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from conftest import ROOT, TINY_CLI, TINY_NETS, read_rows
+from conftest import ROOT, TINY_CLI, TINY_NETS, read_rows, tiny_ddpg_her
 
 from benchmarks import report, run_grid
 from benchmarks.grids import GRIDS, Run
@@ -955,3 +955,28 @@ def test_ensemble_precision_benchmark_times_the_four_precisions_side_by_side(tmp
     monkeypatch.setattr(report, "read_result_rows", lambda name: new if name == "ensemble_precision.csv" else [])
     section = "\n".join(report.ensemble_precision_section())
     assert "| MazeB-v0 | tiny | 2 x 4 | bfloat16 | bfloat16 |" in section and f"`{command}`" in section
+
+
+def test_shadow_ensembles_train_and_score_as_the_chooser(tmp_path, monkeypatch):
+    from benchmarks import shadow_ensembles
+
+    tiny = {"ensemble_size": 2, "hidden_sizes": (8,), "batch_size": 8, "n_candidates": 32}
+    monkeypatch.setattr(shadow_ensembles, "ENSEMBLE_PRESETS", {"tiny": tiny})
+    monkeypatch.setattr(shadow_ensembles, "her_kwargs", lambda *args, **kwargs: tiny_ddpg_her())
+    output = tmp_path / "shadow.csv"
+    shadows = ["member_precision=float32", "member_precision=bfloat16", "init_seed=1"]
+    args = ["--env", "MazeC-v0", "--timesteps", "400", "--ensemble-preset", "tiny", "--output", str(output)]
+    assert shadow_ensembles.main([*args, *(word for text in shadows for word in ("--shadow", text))]) == 0
+    chooser, same, low, other = read_rows(output)
+    assert [row["ensemble"] for row in (chooser, same, low, other)] == ["chooser", *shadows]
+    assert int(chooser["choices"]) > 0 and 0 < float(chooser["unreachable_candidates"]) < 1
+    # A shadow of the same settings trains on the same batches and data: the chooser's numbers exactly.
+    assert chooser["correlation_with_chooser"] == same["correlation_with_chooser"] == "1.0"
+    assert same["unreachable_mass"] == chooser["unreachable_mass"]
+    assert float(low["correlation_with_chooser"]) > float(other["correlation_with_chooser"])
+    with pytest.raises(SystemExit):
+        shadow_ensembles.main([*args, "--shadow", "member_precision"])
+    with pytest.raises(ValueError, match=r"--shadow: unknown settings \['depth'\]"):
+        shadow_ensembles.main([*args, "--shadow", "depth=2"])
+    monkeypatch.setattr(report, "read_result_rows", lambda name: read_rows(output) if name == "shadow_ensembles.csv" else [])
+    assert "| member_precision=bfloat16 |" in "\n".join(report.shadow_ensembles_section())
