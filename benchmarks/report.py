@@ -560,10 +560,20 @@ def versions() -> str:
     return ", ".join(found)
 
 
-#: Comparisons of the grids whose methods :func:`default_pairs` does not pair (the baselines, without VDS).
+#: member-precision-mazeb's two VDS methods: float32 and bfloat16 members.
+_MEMBERS_FLOAT32 = "ddpg+her+vds[authors-maze-ensemble,actor-precision=bfloat16]"
+_MEMBERS_BFLOAT16 = "ddpg+her+vds[authors-maze-ensemble,actor-precision=bfloat16,member-precision=bfloat16]"
+
+#: Comparisons of the grids whose methods :func:`default_pairs` does not pair (the baselines, without VDS), or not
+#: all of them (member-precision-mazeb's question is bfloat16 members against float32 ones, besides each against HER).
 PAIRS = {
     "baseline-mazeb": [("ddpg+her[sb3]", "ddpg+her"), ("ddpg+her[original-her]", "ddpg+her")],
     "baseline-fetchpush": [("ddpg+her[sb3]", "ddpg+her"), ("ddpg+her[original-her]", "ddpg+her")],
+    "member-precision-mazeb": [
+        ("ddpg+her", _MEMBERS_FLOAT32),
+        ("ddpg+her", _MEMBERS_BFLOAT16),
+        (_MEMBERS_FLOAT32, _MEMBERS_BFLOAT16),
+    ],
 }
 
 

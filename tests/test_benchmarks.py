@@ -869,6 +869,14 @@ def test_report_leaves_runs_with_more_cores_out_of_wall_clock_comparisons(tmp_pa
     assert rows[0].endswith("| n/a |")
 
 
+def test_report_pairs_only_methods_their_grid_defines():
+    # A pair naming a method its grid lacks would print "no verdict yet" for ever.
+    for grid, pairs in report.PAIRS.items():
+        methods = {run.method for run in GRIDS[grid]}
+        assert pairs and all(set(pair) <= methods for pair in pairs), grid
+    assert ("ddpg+her", report._MEMBERS_BFLOAT16) in report.PAIRS["member-precision-mazeb"]
+
+
 def test_report_describes_every_grid_from_data_without_versions_or_commits():
     import re
 
