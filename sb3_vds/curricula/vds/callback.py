@@ -86,9 +86,9 @@ class VDSCallback(CurriculumCallback):
         float32 (:func:`sb3_vds.curricula.vds.ensemble.actor_dtype`);
         a resumed run keeps the precision it trained with unless this names one
     :param member_precision: precision of the members' hidden layers in training: ``"float32"`` (the authors') or
-        ``"bfloat16"`` (autocast, the output layer, weights, Adam and the scoring of candidates in float32; a training
-        cycle of the authors' ensembles took 1.7-1.9x less time on a CPU with AVX512-BF16, see
-        :func:`sb3_vds.curricula.vds.ensemble.member_dtype`)
+        ``"bfloat16"`` (autocast, the output layer, weights, Adam and the scoring of candidates in float32; faster for
+        members as wide as the authors' on CPUs with bfloat16 instructions, see
+        :func:`sb3_vds.curricula.vds.ensemble.member_dtype`; the Performance page has the figures)
     :param background_updates: run the ensemble's updates in a worker process beside the policy's training
         (:meth:`QEnsemble.train_in_background`, Linux: the same numbers as running them first); None: where torch
         runs on one thread and the machine has a core more (:meth:`QEnsemble.spare_core`) and a rollout ends
