@@ -564,17 +564,13 @@ def versions() -> str:
 _MEMBERS_FLOAT32 = "ddpg+her+vds[authors-maze-ensemble,actor-precision=bfloat16]"
 _MEMBERS_BFLOAT16 = "ddpg+her+vds[authors-maze-ensemble,actor-precision=bfloat16,member-precision=bfloat16]"
 
-#: Comparisons of the grids whose methods :func:`default_pairs` does not pair (the baselines, without VDS), or not
-#: all of them (member-precision-mazeb's question is bfloat16 members against float32 ones, besides each against HER).
+#: Comparisons of the grids whose methods :func:`default_pairs` does not pair (the baselines, without VDS).
 PAIRS = {
     "baseline-mazeb": [("ddpg+her[sb3]", "ddpg+her"), ("ddpg+her[original-her]", "ddpg+her")],
     "baseline-fetchpush": [("ddpg+her[sb3]", "ddpg+her"), ("ddpg+her[original-her]", "ddpg+her")],
-    "member-precision-mazeb": [
-        ("ddpg+her", _MEMBERS_FLOAT32),
-        ("ddpg+her", _MEMBERS_BFLOAT16),
-        (_MEMBERS_FLOAT32, _MEMBERS_BFLOAT16),
-    ],
 }
+#: Comparisons besides :func:`default_pairs`' (member-precision-mazeb's question: bfloat16 members against float32).
+EXTRA_PAIRS = {"member-precision-mazeb": [(_MEMBERS_FLOAT32, _MEMBERS_BFLOAT16)]}
 
 
 #: The baseline grids decide the configuration of the others' HER runs: (incumbent, challenger, who uses it).
@@ -837,6 +833,7 @@ def grid_section(grid: str, tables: Tables | None = None, cost_rows: Sequence[di
         # Pairs from every method the grid defines, so that a comparison still waiting for runs says so.
         methods = {run.method for run in env_runs}
         pairs = PAIRS.get(grid, [pair for pair in default_pairs(sorted(methods)) if set(pair) <= methods])
+        pairs += EXTRA_PAIRS.get(grid, [])
         defined = defined_seeds(env_runs)
         verdicts = {pair: verdict(data, *pair, env=env, defined=defined) for pair in pairs}
         lines += [f"- {compared.text}" for compared in verdicts.values() if compared is not None]

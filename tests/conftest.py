@@ -6,8 +6,8 @@ import os
 import shutil
 import tempfile
 
-# SB3's logger makes a folder per ``learn()`` (``<tempdir>/SB3-<date>``) unless $SB3_LOGDIR names one: a run of the
-# suite left some 1900 empty ones behind. One folder per test process (its subprocesses inherit it), removed at exit.
+# SB3's logger makes an empty folder per ``learn()`` (``<tempdir>/SB3-<date>``) unless $SB3_LOGDIR names one (seven
+# from test_ensemble_schedule.py alone). One folder per test process (its subprocesses inherit it), removed at exit.
 if "SB3_LOGDIR" not in os.environ:
     os.environ["SB3_LOGDIR"] = tempfile.mkdtemp(prefix="sb3_vds-tests-sb3-log-")
     atexit.register(shutil.rmtree, os.environ["SB3_LOGDIR"], ignore_errors=True)

@@ -871,10 +871,13 @@ def test_report_leaves_runs_with_more_cores_out_of_wall_clock_comparisons(tmp_pa
 
 def test_report_pairs_only_methods_their_grid_defines():
     # A pair naming a method its grid lacks would print "no verdict yet" for ever.
-    for grid, pairs in report.PAIRS.items():
+    for grid, pairs in [*report.PAIRS.items(), *report.EXTRA_PAIRS.items()]:
         methods = {run.method for run in GRIDS[grid]}
         assert pairs and all(set(pair) <= methods for pair in pairs), grid
-    assert ("ddpg+her", report._MEMBERS_BFLOAT16) in report.PAIRS["member-precision-mazeb"]
+    # Besides each against HER, the two precisions against each other.
+    section = "\n".join(report.grid_section("member-precision-mazeb"))
+    assert section.count("**no clear difference**") + section.count("ahead**") == 3, section
+    assert f"{report._MEMBERS_BFLOAT16} minus {report._MEMBERS_FLOAT32}" in section
 
 
 def test_report_describes_every_grid_from_data_without_versions_or_commits():
