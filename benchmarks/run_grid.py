@@ -14,6 +14,10 @@ Each run trains with ``python -m sb3_vds.train --resume`` in ``benchmarks/runs/<
 ``summary.json`` to ``benchmarks/results/runs/...`` (committed); finished runs are never redone and an
 interrupted one resumes from its last checkpoint. ``benchmarks/results/<grid>.csv`` holds one row per
 evaluation: env, method, seed, timesteps, success_rate, success_rate_all, mean_return, wall_seconds.
+
+SIGINT (Ctrl-C) or SIGTERM, to the runner or its process group, stops it: no run starts after it, each training
+process stops as on a signal of its own (``sb3_vds.train`` with a checkpoint), each run's line says the step it
+resumes from, and the runner exits with 130 or 143 (:class:`RunnerSignals`).
 """
 
 from __future__ import annotations
@@ -25,12 +29,15 @@ import functools
 import json
 import os
 import re
+import signal
 import subprocess
 import sys
+import threading
 import time
 import warnings
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ThreadPoolExecutor
+from types import FrameType
 from typing import Any
 
 from packaging.version import Version
@@ -48,6 +55,7 @@ from sb3_vds.tools.run_dir import (
     atomic_write,
     atomic_write_json,
 )
+from sb3_vds.tools.stopping import STOPPING_WORDS, StopOnSignals, say
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
@@ -61,6 +69,93 @@ def read_checkpoint(log_dir: str) -> dict[str, Any] | None:
 RUNS_DIR = os.path.join(HERE, "runs")
 RESULTS_DIR = os.path.join(HERE, "results")
 RESULT_FIELDS = ("env", "method", "seed", "timesteps", "success_rate", "success_rate_all", "mean_return", "wall_seconds")
+
+
+#: Seconds a training process has, after the runner received SIGINT or SIGTERM, to show that it received the signal
+#: too (a terminal's Ctrl-C, ``kill -- -<group>``: it writes ``STOPPING_WORDS`` to its log, or ends) before the
+#: runner sends it on (a signal to the runner alone, ``kill <pid>``).
+FORWARD_AFTER = 3.0
+
+
+class RunnerSignals(StopOnSignals):
+    """SIGINT and SIGTERM for a runner on this machine: no run starts after the first, and every training process
+    stops as ``sb3_vds.train`` does on a signal (with a checkpoint, where its checkout has that), each receiving the
+    signal once: the runner sends it to those that did not receive it with the runner's process group. A second
+    signal is sent on to all of them (``sb3_vds.train`` then aborts at once, keeping its last complete checkpoint).
+    Each run's status line says where the next call resumes it.
+    """
+
+    def __init__(self) -> None:
+        super().__init__()
+        self._lock = threading.Lock()
+        #: The live training processes, each with its log and the log's size when it started.
+        self._training: dict[subprocess.Popen[bytes], tuple[str, int]] = {}
+
+    def start(self, command: Sequence[str], log_path: str, **popen_kwargs: Any) -> subprocess.Popen[bytes] | None:
+        """Start a training process that writes to ``log_path`` (opened for appending), or None after a signal."""
+        with self._lock:
+            if self.received is not None:
+                return None
+            with open(log_path, "ab") as log:
+                offset = log.tell()
+                process = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, **popen_kwargs)
+            self._training[process] = (log_path, offset)
+            return process
+
+    def finished(self, process: subprocess.Popen[bytes]) -> None:
+        """Forget a process that has ended."""
+        with self._lock:
+            self._training.pop(process, None)
+
+    def _handle(self, signum: int, frame: FrameType | None) -> None:
+        name = signal.Signals(signum).name
+        if self.received is not None:
+            say(f"run_grid: {name} again: sending it to every training process, which ends it at once.")
+            for process in list(self._training):
+                _send(process, signum)
+            return
+        self.received = signum
+        say(
+            f"run_grid: {name}: no run starts after this; each training process stops as on a signal of its own "
+            "(a second signal ends them at once)."
+        )
+        threading.Thread(target=self._send_where_missed, args=(signum,), daemon=True).start()
+
+    def _send_where_missed(self, signum: int) -> None:
+        deadline = time.monotonic() + FORWARD_AFTER
+        pending = None
+        while pending is None or (pending and time.monotonic() < deadline):
+            time.sleep(0.05)
+            with self._lock:
+                pending = {process: place for process, place in self._training.items() if process.poll() is None}
+            pending = {process: place for process, place in pending.items() if not _wrote_stopping_words(*place)}
+        for process in pending:
+            _send(process, signum)
+
+
+def _send(process: subprocess.Popen[bytes], signum: int) -> None:
+    try:
+        process.send_signal(signum)
+    except ProcessLookupError:  # it ended meanwhile
+        pass
+
+
+def _wrote_stopping_words(log_path: str, offset: int) -> bool:
+    with open(log_path, "rb") as log:
+        log.seek(offset)
+        return STOPPING_WORDS.encode() in log.read()
+
+
+def signal_status(run: Run, log_dir: str, returncode: int) -> str | None:
+    """The status of a training process that SIGINT or SIGTERM stopped, else None: ended with 128 + the signal
+    (``sb3_vds.train``, after writing a checkpoint) or killed by it (a checkout without that, ``returncode < 0``)."""
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        if returncode in (128 + signum, -signum):
+            checkpoint = read_checkpoint(log_dir)
+            at = f"its checkpoint at {checkpoint['timesteps']} steps" if checkpoint else "the start (no checkpoint yet)"
+            how = "with a checkpoint" if returncode > 0 else "at once (its sb3_vds.train writes no checkpoint on a signal)"
+            return f"stopped {run.key} by {signal.Signals(signum).name} {how}: the next call resumes it from {at}"
+    return None
 
 
 def result_dir(run: Run, results_dir: str = RESULTS_DIR) -> str:
@@ -318,6 +413,7 @@ def execute(
     torch_threads: int = 1,
     checkout: str = ROOT,
     spare_core: bool = False,
+    signals: RunnerSignals | None = None,
 ) -> str:
     """Train one run to its budget (resuming if it was interrupted) and publish its results.
 
@@ -331,12 +427,15 @@ def execute(
         code version it started with (a worktree pinned at its commit) while this runner estimates and publishes
     :param spare_core: whether the runs beside this one leave a core free for its ensemble worker (the estimate,
         :func:`estimated_seconds`)
+    :param signals: the runner's SIGINT and SIGTERM (:class:`RunnerSignals`): after one, the run is not started
     :return: a one-line status
     """
     if is_finished(run, results_dir):
         return f"done already: {run.key}"
     if stop_at is not None and time.time() >= stop_at:
         return f"not started {run.key}: past --stop-after"
+    if signals is not None and signals.received is not None:
+        return f"not started {run.key}: the runner received {signal.Signals(signals.received).name}"
     log_dir = os.path.join(runs_dir, run.key)
     refused = _unresumable_continuation(run, log_dir, results_dir)
     if refused:
@@ -359,7 +458,7 @@ def execute(
     try:
         if is_finished(run, results_dir):  # finished by that other runner while this one waited
             return f"done already: {run.key}"
-        return _train_and_publish(run, log_dir, runs_dir, results_dir, stop_at, torch_threads, checkout)
+        return _train_and_publish(run, log_dir, runs_dir, results_dir, stop_at, torch_threads, checkout, signals)
     finally:
         lock.release()
 
@@ -394,6 +493,7 @@ def _train_and_publish(
     stop_at: float | None = None,
     torch_threads: int = 1,
     checkout: str = ROOT,
+    signals: RunnerSignals | None = None,
 ) -> str:
     command = run_command(run, runs_dir, torch_threads)
     threads = str(torch_threads)
@@ -413,23 +513,30 @@ def _train_and_publish(
     )
     from_timesteps = 0 if start_checkpoint is None else int(start_checkpoint["timesteps"])
     record_code_segment(log_dir, from_timesteps, checkout_commit(checkout))
-    with open(os.path.join(log_dir, "train.log"), "a") as log:
-        process = subprocess.Popen(command, cwd=checkout, env=env, stdout=log, stderr=subprocess.STDOUT)
+    starter = signals if signals is not None else RunnerSignals()  # without a runner's signals: only its start()
+    process = starter.start(command, os.path.join(log_dir, "train.log"), cwd=checkout, env=env)
+    if process is None:
+        assert starter.received is not None
+        return f"not started {run.key}: the runner received {signal.Signals(starter.received).name}"
+    try:
+        returncode = process.wait(timeout=None if stop_at is None else max(0.0, stop_at - time.time()))
+    except subprocess.TimeoutExpired:
+        # sb3_vds.train stops with a checkpoint on SIGTERM; a checkout without that is killed, which is safe even
+        # mid-checkpoint: the next --resume recovers the swap (RunDirectory.recover_checkpoint).
+        process.terminate()
         try:
-            returncode = process.wait(timeout=None if stop_at is None else max(0.0, stop_at - time.time()))
+            process.wait(timeout=60)
         except subprocess.TimeoutExpired:
-            # A kill mid-checkpoint is safe: the next --resume recovers the swap (RunDirectory.recover_checkpoint).
-            process.terminate()
-            try:
-                process.wait(timeout=60)
-            except subprocess.TimeoutExpired:
-                process.kill()
-                process.wait()
-            checkpoint = read_checkpoint(log_dir)
-            at = f"its checkpoint at {checkpoint['timesteps']} steps" if checkpoint else "the start (no checkpoint yet)"
-            return f"stopped {run.key} at --stop-after: the next call resumes it from {at}"
+            process.kill()
+            process.wait()
+        checkpoint = read_checkpoint(log_dir)
+        at = f"its checkpoint at {checkpoint['timesteps']} steps" if checkpoint else "the start (no checkpoint yet)"
+        return f"stopped {run.key} at --stop-after: the next call resumes it from {at}"
+    finally:
+        starter.finished(process)
     if returncode != 0:
-        return f"FAILED ({returncode}) {run.key}: see {log_dir}/train.log"
+        stopped = signal_status(run, log_dir, returncode)
+        return stopped if stopped is not None else f"FAILED ({returncode}) {run.key}: see {log_dir}/train.log"
     target = result_dir(run, results_dir)
     os.makedirs(target, exist_ok=True)
     # Crash-safe, the summary (a finished run's mark) last: a kill leaves the old files or the new ones.
@@ -641,6 +748,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         for run in runs:
             print(("done " if is_finished(run) else "todo ") + run.key)
         return 0
+    signals = None
     if not args.collect_only:
         todo = [run for run in runs if not is_finished(run)]
         if args.ray_address:
@@ -651,18 +759,21 @@ def main(argv: Sequence[str] | None = None) -> int:
             now = time.time()
             deadline = None if args.time_budget is None else now + 60 * args.time_budget
             stop_at = None if args.stop_after is None else now + 60 * args.stop_after
-            executor = functools.partial(
-                execute,
-                deadline=deadline,
-                stop_at=stop_at,
-                torch_threads=args.torch_threads,
-                checkout=os.path.abspath(args.train_checkout),
-                spare_core=args.jobs * args.torch_threads < cores,
-            )
-            run_local(todo, args.jobs, executor)
+            with RunnerSignals() as signals:
+                executor = functools.partial(
+                    execute,
+                    deadline=deadline,
+                    stop_at=stop_at,
+                    torch_threads=args.torch_threads,
+                    checkout=os.path.abspath(args.train_checkout),
+                    spare_core=args.jobs * args.torch_threads < cores,
+                    signals=signals,
+                )
+                run_local(todo, args.jobs, executor)
     for grid in grids:
         print("wrote", collect(grid, GRIDS[grid]))
-    return 0
+    # Stopped by a signal: each run's line above says where the next call resumes it.
+    return 0 if signals is None or signals.received is None else 128 + signals.received
 
 
 if __name__ == "__main__":

@@ -1,10 +1,12 @@
 """The benchmark grids, their runner, the cost benchmark and the report."""
 
 import csv
+import functools
 import importlib
 import json
 import os
 import shutil
+import signal
 import subprocess
 import sys
 import time
@@ -682,6 +684,102 @@ def test_runner_stop_after_ends_a_run_resumably(tmp_path, monkeypatch):
     assert lock is not None
     lock.release()
     assert run_grid.execute(run, runs_dir, results_dir, stop_at=time.time()) == f"not started {run.key}: past --stop-after"
+
+
+#: A fake training process that stops on SIGINT/SIGTERM as sb3_vds.train does: it says so (StopOnSignals, loaded
+#: alone: the package's import takes seconds), finishes "the rollout in progress" and exits with 128 + the signal; a
+#: second signal aborts it at once, saying so. It writes "ready" once its handlers are in place.
+_STOPPING_CHILD = (
+    "import importlib.util, os, sys, time; "
+    f"spec = importlib.util.spec_from_file_location('stopping', {os.path.join(ROOT, 'sb3_vds', 'tools', 'stopping.py')!r}); "
+    "stopping = importlib.util.module_from_spec(spec); spec.loader.exec_module(stopping)\n"
+    "with stopping.StopOnSignals() as signals:\n"
+    "    os.write(2, b'ready\\n')\n"
+    "    while not signals.requested(): time.sleep(0.01)\n"
+    "    time.sleep(0.5)\n"
+    "sys.exit(128 + signals.received)"
+)
+#: One that a signal kills, as a checkout without sb3_vds.tools.stopping ends.
+_PLAIN_CHILD = "import os, time; os.write(2, b'ready\\n'); time.sleep(60)"
+
+
+def _execute_until_signalled(run, runs_dir, results_dir, monkeypatch, child, group_too):
+    """Run ``execute`` in a thread with a fake training process; once it is ready, signal the runner with SIGTERM
+    (and the process too where ``group_too``: a signal to the runner's process group); return the status and log."""
+    monkeypatch.setattr(run_grid, "run_command", lambda *args: [sys.executable, "-c", child])
+    monkeypatch.setattr(run_grid, "FORWARD_AFTER", 0.5)
+    signals = run_grid.RunnerSignals()
+    log_path = os.path.join(runs_dir, run.key, "train.log")
+    with ThreadPoolExecutor(1) as pool:
+        future = pool.submit(run_grid.execute, run, runs_dir, results_dir, signals=signals)
+        deadline = time.time() + 60
+        while not (os.path.exists(log_path) and b"ready" in open(log_path, "rb").read()):
+            assert time.time() < deadline and not future.done(), future.result() if future.done() else "no start"
+            time.sleep(0.02)
+        if group_too:
+            (process,) = signals._training
+            process.send_signal(signal.SIGTERM)
+        signals._handle(signal.SIGTERM, None)  # what the runner's handler does on the signal
+        status = future.result(timeout=60)
+    with open(log_path) as log:
+        return signals, status, log.read()
+
+
+@pytest.mark.parametrize("group_too", [False, True], ids=["runner-alone", "process-group"])
+def test_runner_on_sigterm_stops_each_training_process_once_and_starts_no_run(tmp_path, monkeypatch, group_too):
+    runs_dir, results_dir = str(tmp_path / "runs"), str(tmp_path / "results")
+    run, other = _tiny_runs()
+    signals, status, log = _execute_until_signalled(run, runs_dir, results_dir, monkeypatch, _STOPPING_CHILD, group_too)
+    # The process received SIGTERM once, from the group or else from the runner: it stopped as after a rollout, not
+    # aborted (a second signal would).
+    assert log.count("stopping after the rollout in progress") == 1 and "again" not in log, log
+    resumes = "the next call resumes it from the start (no checkpoint yet)"
+    assert status == f"stopped {run.key} by SIGTERM with a checkpoint: {resumes}"
+    assert not run_grid.is_finished(run, results_dir) and not signals._training
+    refused = run_grid.execute(other, runs_dir, results_dir, signals=signals)
+    assert refused == f"not started {other.key}: the runner received SIGTERM"
+
+
+def test_runner_command_on_sigterm_to_itself_stops_its_runs_and_exits_143(tmp_path, monkeypatch, capfd):
+    # The command's own handler: SIGTERM to the runner's process alone reaches the training process through it.
+    runs_dir, results_dir = str(tmp_path / "runs"), str(tmp_path / "results")
+    runs = [replace(run, seed=99) for run in _tiny_runs()]  # main() asks the committed results whether it is done
+    monkeypatch.setattr(run_grid, "GRIDS", {"tiny": runs})
+    monkeypatch.setattr(run_grid, "execute", functools.partial(run_grid.execute, runs_dir=runs_dir, results_dir=results_dir))
+    monkeypatch.setattr(run_grid, "collect", functools.partial(run_grid.collect, results_dir=results_dir))
+    monkeypatch.setattr(run_grid, "run_command", lambda *args: [sys.executable, "-c", _STOPPING_CHILD])
+    monkeypatch.setattr(run_grid, "FORWARD_AFTER", 0.5)
+    log_path = os.path.join(runs_dir, runs[0].key, "train.log")
+
+    def signal_when_ready():
+        deadline = time.time() + 60
+        while not (os.path.exists(log_path) and b"ready" in open(log_path, "rb").read()):
+            if time.time() > deadline:
+                return  # main() returns without it; the assertions below say why
+            time.sleep(0.02)
+        os.kill(os.getpid(), signal.SIGTERM)
+
+    previous = signal.getsignal(signal.SIGTERM)
+    with ThreadPoolExecutor(1) as pool:
+        pool.submit(signal_when_ready)
+        assert run_grid.main(["--grid", "tiny", "--jobs", "1"]) == 143
+    assert signal.getsignal(signal.SIGTERM) == previous
+    out = capfd.readouterr()
+    assert "run_grid: SIGTERM: no run starts after this" in out.err
+    assert out.out.splitlines()[:2] == [
+        f"stopped {runs[0].key} by SIGTERM with a checkpoint: the next call resumes it from the start (no checkpoint yet)",
+        f"not started {runs[1].key}: the runner received SIGTERM",
+    ]
+
+
+def test_runner_on_sigterm_says_a_checkout_without_checkpoints_on_signals_stopped_at_once(tmp_path, monkeypatch):
+    runs_dir, results_dir = str(tmp_path / "runs"), str(tmp_path / "results")
+    run = _tiny_runs()[0]
+    _, status, _ = _execute_until_signalled(run, runs_dir, results_dir, monkeypatch, _PLAIN_CHILD, group_too=False)
+    assert status == (
+        f"stopped {run.key} by SIGTERM at once (its sb3_vds.train writes no checkpoint on a signal): the next call "
+        "resumes it from the start (no checkpoint yet)"
+    )
 
 
 def _finishing_command(run, runs_dir, torch_threads=1):

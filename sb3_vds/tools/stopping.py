@@ -13,10 +13,15 @@ import os
 import signal
 import threading
 from types import FrameType
-from typing import Any
+from typing import Any, TypeVar
+
+_Stop = TypeVar("_Stop", bound="StopOnSignals")
 
 #: The signals a run stops on.
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+#: What a run writes to stderr on the first signal: a process that started it (``benchmarks.run_grid``) reads it in
+#: the run's log to know the run received the signal itself, and must not send it again (a second one aborts).
+STOPPING_WORDS = "stopping after the rollout in progress"
 
 
 class RunStopped(Exception):
@@ -51,12 +56,12 @@ class StopOnSignals:
     def _handle(self, signum: int, frame: FrameType | None) -> None:
         name = signal.Signals(signum).name
         if self.received is not None:
-            _say(f"{name} again: aborting now; --resume continues from the last complete checkpoint.")
+            say(f"{name} again: aborting now; --resume continues from the last complete checkpoint.")
             os._exit(128 + signum)
         self.received = signum
-        _say(f"{name}: stopping after the rollout in progress, with a checkpoint (a second signal aborts at once).")
+        say(f"{name}: {STOPPING_WORDS}, with a checkpoint (a second signal aborts at once).")
 
-    def __enter__(self) -> StopOnSignals:
+    def __enter__(self: _Stop) -> _Stop:
         if threading.current_thread() is threading.main_thread():
             for signum in STOP_SIGNALS:
                 self._previous[signum] = signal.signal(signum, self._handle)
@@ -75,6 +80,7 @@ def ignore_stop_signals() -> None:
         signal.signal(signum, signal.SIG_IGN)
 
 
-def _say(line: str) -> None:
+def say(line: str) -> None:
+    """Write ``line`` to stderr, safely from a signal handler."""
     # os.write, not print: a signal handler may run while print holds the stream's lock.
     os.write(2, f"{line}\n".encode())
