@@ -151,11 +151,16 @@ def signal_status(run: Run, log_dir: str, returncode: int) -> str | None:
     (``sb3_vds.train``, after writing a checkpoint) or killed by it (a checkout without that, ``returncode < 0``)."""
     for signum in (signal.SIGINT, signal.SIGTERM):
         if returncode in (128 + signum, -signum):
-            checkpoint = read_checkpoint(log_dir)
-            at = f"its checkpoint at {checkpoint['timesteps']} steps" if checkpoint else "the start (no checkpoint yet)"
             how = "with a checkpoint" if returncode > 0 else "at once (its sb3_vds.train writes no checkpoint on a signal)"
-            return f"stopped {run.key} by {signal.Signals(signum).name} {how}: the next call resumes it from {at}"
+            name = signal.Signals(signum).name
+            return f"stopped {run.key} by {name} {how}: the next call resumes it from {resume_point(log_dir)}"
     return None
+
+
+def resume_point(log_dir: str) -> str:
+    """Where the next call resumes the run of ``log_dir``: its newest complete checkpoint, or the start."""
+    checkpoint = read_checkpoint(log_dir)
+    return f"its checkpoint at {checkpoint['timesteps']} steps" if checkpoint else "the start (no checkpoint yet)"
 
 
 def result_dir(run: Run, results_dir: str = RESULTS_DIR) -> str:
@@ -529,9 +534,7 @@ def _train_and_publish(
         except subprocess.TimeoutExpired:
             process.kill()
             process.wait()
-        checkpoint = read_checkpoint(log_dir)
-        at = f"its checkpoint at {checkpoint['timesteps']} steps" if checkpoint else "the start (no checkpoint yet)"
-        return f"stopped {run.key} at --stop-after: the next call resumes it from {at}"
+        return f"stopped {run.key} at --stop-after: the next call resumes it from {resume_point(log_dir)}"
     finally:
         starter.finished(process)
     if returncode != 0:
