@@ -424,8 +424,8 @@ def execute(
 
     :param deadline: a ``time.time()`` by which the run must be expected to finish, else it is not started
         (see :func:`estimated_seconds`; a run with no estimate is not started either)
-    :param stop_at: a ``time.time()`` at which the training process is ended, however far it got (the next
-        call resumes it from its last checkpoint); after it, the run is not started
+    :param stop_at: a ``time.time()`` at which the training process is sent SIGTERM (``sb3_vds.train`` stops with a
+        checkpoint; a checkout without that is killed) and the next call resumes it; after it, the run is not started
     :param torch_threads: torch's threads in the training process (see :func:`run_command`); a run resumed
         from a checkpoint keeps the threads it was trained with (:func:`kept_threads`)
     :param checkout: the sb3_vds checkout whose ``sb3_vds.train`` trains it (default this one): a grid keeps the
@@ -711,8 +711,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         type=float,
         default=None,
         metavar="MINUTES",
-        help="end the training processes MINUTES from now, however far they got, and start no run after that "
-        "(for a time-limited machine: each resumes from its last checkpoint on the next call, on the same disk)",
+        help="end the training processes MINUTES from now with SIGTERM (sb3_vds.train finishes its rollout and "
+        "writes a checkpoint), and start no run after that (for a time-limited machine: each resumes from its "
+        "checkpoint on the next call, on the same disk)",
     )
     parser.add_argument(
         "--torch-threads",
