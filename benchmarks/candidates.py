@@ -15,6 +15,7 @@ import os
 import sys
 import time
 from collections.abc import Sequence
+from typing import IO
 
 import gymnasium as gym
 import numpy as np
@@ -22,6 +23,7 @@ import numpy as np
 import sb3_vds  # noqa: F401  (registers gymnasium-robotics)
 from benchmarks.grids import FETCH_TASKS, HAND_TASKS
 from sb3_vds.envs.goal_sources import builtin_proposer, looped_goals
+from sb3_vds.tools.run_dir import atomic_write
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 
@@ -76,10 +78,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     rows = [measure(env_id, args.n) for env_id in args.env]
     os.makedirs(os.path.dirname(os.path.abspath(args.output)), exist_ok=True)
-    with open(args.output, "w", newline="") as file:
+
+    def write(file: IO[str]) -> None:
         writer = csv.DictWriter(file, fieldnames=FIELDS)
         writer.writeheader()
         writer.writerows(rows)
+
+    atomic_write(args.output, write)
     for row in rows:
         print(row)
     return 0

@@ -29,7 +29,7 @@ from sb3_vds import __version__
 from sb3_vds.her.presets import CURRICULA
 from sb3_vds.plot import bootstrap_interval, plot_runs
 from sb3_vds.tools.naming import format_method, her_twin, parse_method
-from sb3_vds.tools.run_dir import RENAMED_SUMMARY_KEYS, rename_counters
+from sb3_vds.tools.run_dir import RENAMED_SUMMARY_KEYS, atomic_write, rename_counters
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 
@@ -1342,8 +1342,8 @@ def main() -> int:
     for grid in DEFAULT_ORDER:
         lines += grid_section(grid, tables[grid], cost_rows)
     lines += other_runs_section()
-    with open(os.path.join(HERE, "RESULTS.md"), "w") as file:
-        file.write("\n".join(lines).rstrip() + "\n")
+    text = "\n".join(lines).rstrip() + "\n"
+    atomic_write(os.path.join(HERE, "RESULTS.md"), lambda file: file.write(text))
     print("wrote", os.path.join(HERE, "RESULTS.md"))
     return 0
 

@@ -38,7 +38,7 @@ import warnings
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from types import FrameType
-from typing import Any
+from typing import IO, Any
 
 from packaging.version import Version
 
@@ -570,17 +570,22 @@ def _train_and_publish(
 
 
 def collect(grid: str, runs: Iterable[Run], results_dir: str = RESULTS_DIR) -> str:
-    """Write ``<grid>.csv`` from the finished runs' evaluations; return its path."""
+    """Write ``<grid>.csv`` from the finished runs' evaluations (in one atomic rename); return its path."""
     path = os.path.join(results_dir, f"{grid}.csv")
     os.makedirs(results_dir, exist_ok=True)
-    with open(path, "w", newline="") as file:
+    rows = [
+        {"env": run.env, "method": run.method, "seed": run.seed, **row}
+        for run in runs
+        if is_finished(run, results_dir)
+        for row in read_evaluations(run, results_dir)
+    ]
+
+    def write(file: IO[str]) -> None:
         writer = csv.DictWriter(file, fieldnames=RESULT_FIELDS)
         writer.writeheader()
-        for run in runs:
-            if not is_finished(run, results_dir):
-                continue
-            for row in read_evaluations(run, results_dir):
-                writer.writerow({"env": run.env, "method": run.method, "seed": run.seed, **row})
+        writer.writerows(rows)
+
+    atomic_write(path, write)
     return path
 
 
