@@ -106,6 +106,8 @@ def plot(samples: Sequence[dict[str, Any]], path: str) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from sb3_vds.tools.plot import save_figure
+
     fig, (memory, files) = plt.subplots(1, 2, figsize=(10, 3.5))
     steps = [sample["timesteps"] for sample in samples]
     memory.plot(steps, [sample["rss_mb"] for sample in samples], label="training process")
@@ -118,7 +120,7 @@ def plot(samples: Sequence[dict[str, Any]], path: str) -> None:
     files.set_ylabel("open file descriptors")
     fig.suptitle(f"MazeA-v0 VDS: {samples[-1]['seconds'] / 60:.0f} minutes, a sample every {samples[1]['seconds']:.0f} s")
     fig.tight_layout()
-    fig.savefig(path, dpi=80)
+    save_figure(fig, path, dpi=80)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

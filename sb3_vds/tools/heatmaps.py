@@ -25,6 +25,7 @@ from sb3_vds.curricula.mega.curriculum import MEGACurriculum
 from sb3_vds.curricula.vds.callback import VDSCallback
 from sb3_vds.curricula.vds.curriculum import resolve_disagreement
 from sb3_vds.curricula.vds.ensemble import QEnsemble
+from sb3_vds.tools.plot import save_figure
 from sb3_vds.tools.run_dir import atomic_write
 
 #: Every map a heatmap file may hold, with its panel title, in the order the panels are drawn.
@@ -229,5 +230,5 @@ class HeatmapCallback(BaseCallback):
         save_maps(os.path.join(self.out_dir, f"step_{step}.npz"), maps, step)
         fig = render_maps(maps, f"{self.maze.maze_name} at {step} steps")
         png = os.path.join(self.out_dir, f"step_{step}.png")
-        atomic_write(png, lambda file: fig.savefig(file, dpi=80, format="png"), binary=True)
+        save_figure(fig, png, dpi=80)
         self.logger.record(self.tag, Image(figure_to_array(fig), "HWC"), exclude=("stdout", "log", "json", "csv"))

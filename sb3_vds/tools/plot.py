@@ -22,9 +22,11 @@ import traceback
 import zipfile
 from collections import defaultdict
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
+from sb3_vds.common.atomic_files import atomic_write
 from sb3_vds.tools.arguments import CommandLineParser
 
 
@@ -149,7 +151,7 @@ def plot_runs(
     (env, method), labelled ``"<env>: <method>"``.
 
     :param run_dirs: directories holding ``evaluations.csv`` and ``summary.json``
-    :param output: image path
+    :param output: image path (its format from the extension: .png, .pdf or .svg; PNG without one)
     :param title: plot title (default: the envs' names)
     :param max_timesteps: plot evaluations up to this step only (a run trained past the budget compared)
     :return: per line (the method, or ``"<env>: <method>"`` for several envs), the plotted steps, mean, low and high
@@ -212,12 +214,24 @@ def plot_runs(
     fig.tight_layout()
     try:
         os.makedirs(os.path.dirname(os.path.abspath(output)), exist_ok=True)
-        fig.savefig(output, dpi=100)
+        save_figure(fig, output, dpi=100)
     except OSError as error:
         raise PlotError(f"-o {output}: cannot write it ({error.strerror or error}): pass a writable path with -o.") from error
     except ValueError as error:
         raise PlotError(f"-o {output}: {error}; name the image .png, .pdf or .svg.") from error
     return stats
+
+
+def save_figure(fig: Any, path: str, dpi: int) -> None:
+    """Save the matplotlib figure ``fig`` as ``path`` in one atomic rename (a kill leaves the old file or the new
+    one), in the format its extension names (PNG without one).
+
+    :param fig: the figure
+    :param path: the image file
+    :param dpi: its resolution
+    """
+    image_format = os.path.splitext(path)[1][1:].lower() or "png"
+    atomic_write(path, lambda file: fig.savefig(file, dpi=dpi, format=image_format), binary=True)
 
 
 def render_heatmaps(run_dirs: Sequence[str], output: str, steps: Sequence[int] | None = None) -> list[str]:
@@ -245,7 +259,7 @@ def render_heatmaps(run_dirs: Sequence[str], output: str, steps: Sequence[int] |
             os.makedirs(out_dir, exist_ok=True)
             name = os.path.join(out_dir, f"{os.path.basename(os.path.normpath(run_dir))}_step_{step}.png")
             try:
-                fig.savefig(name, dpi=80)
+                save_figure(fig, name, dpi=80)
             except OSError as error:
                 raise PlotError(
                     f"-o {output}: cannot write {name} ({error.strerror or error}): pass a writable -o."
