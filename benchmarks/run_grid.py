@@ -16,7 +16,7 @@ interrupted one resumes from its last checkpoint. ``benchmarks/results/<grid>.cs
 evaluation: env, method, seed, timesteps, success_rate, success_rate_all, mean_return, wall_seconds.
 
 SIGINT (Ctrl-C) or SIGTERM, to the runner or its process group, stops it: no run starts after it, each training
-process stops as on a signal of its own (``sb3_vds.train`` with a checkpoint), each run's line says the step it
+process stops with a checkpoint (``sb3_vds.train``; a second signal kills them), each run's line says the step it
 resumes from, and the runner exits with 130 or 143 (:class:`RunnerSignals`).
 """
 
@@ -55,7 +55,7 @@ from sb3_vds.tools.run_dir import (
     atomic_write,
     atomic_write_json,
 )
-from sb3_vds.tools.stopping import STOPPING_WORDS, StopOnSignals, say
+from sb3_vds.tools.stopping import HANDLED_SIGNALS, STOP_REQUEST_SIGNAL, StopOnSignals, say
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
@@ -71,25 +71,35 @@ RESULTS_DIR = os.path.join(HERE, "results")
 RESULT_FIELDS = ("env", "method", "seed", "timesteps", "success_rate", "success_rate_all", "mean_return", "wall_seconds")
 
 
-#: Seconds a training process has, after the runner received SIGINT or SIGTERM, to show that it received the signal
-#: too (a terminal's Ctrl-C, ``kill -- -<group>``: it writes ``STOPPING_WORDS`` to its log, or ends) before the
-#: runner sends it on (a signal to the runner alone, ``kill <pid>``).
-FORWARD_AFTER = 3.0
+#: Seconds a training process has to stop after a stop request (its rollout, then a checkpoint) before it is killed.
+STOP_GRACE = 300.0
+
+
+def request_stop(process: subprocess.Popen[bytes]) -> None:
+    """Ask a training process to stop: SIGUSR1, on which ``sb3_vds.train`` stops with a checkpoint and never aborts,
+    whatever other signals it received (:mod:`sb3_vds.tools.stopping`); SIGTERM where the OS has no SIGUSR1."""
+    try:
+        if STOP_REQUEST_SIGNAL is None:
+            process.terminate()
+        else:
+            process.send_signal(STOP_REQUEST_SIGNAL)
+    except ProcessLookupError:  # it ended meanwhile
+        pass
 
 
 class RunnerSignals(StopOnSignals):
-    """SIGINT and SIGTERM for a runner on this machine: no run starts after the first, and every training process
-    stops as ``sb3_vds.train`` does on a signal (with a checkpoint, where its checkout has that), each receiving the
-    signal once: the runner sends it to those that did not receive it with the runner's process group. A second
-    signal is sent on to all of them (``sb3_vds.train`` then aborts at once, keeping its last complete checkpoint).
-    Each run's status line says where the next call resumes it.
+    """SIGINT and SIGTERM for a runner on this machine. After the first, no run starts and every training process
+    is asked to stop (:func:`request_stop`): ``sb3_vds.train`` then stops with a checkpoint, whether or not it also
+    received the signal with the runner's process group (a terminal's Ctrl-C, ``kill -- -<group>``), and a checkout
+    without that ends at once. A second signal kills them (each resumes from its last complete checkpoint). Each
+    run's status line says where the next call resumes it.
     """
 
     def __init__(self) -> None:
         super().__init__()
         self._lock = threading.Lock()
-        #: The live training processes, each with its log and the log's size when it started.
-        self._training: dict[subprocess.Popen[bytes], tuple[str, int]] = {}
+        #: The live training processes.
+        self._training: set[subprocess.Popen[bytes]] = set()
 
     def start(self, command: Sequence[str], log_path: str, **popen_kwargs: Any) -> subprocess.Popen[bytes] | None:
         """Start a training process that writes to ``log_path`` (opened for appending), or None after a signal."""
@@ -97,63 +107,48 @@ class RunnerSignals(StopOnSignals):
             if self.received is not None:
                 return None
             with open(log_path, "ab") as log:
-                offset = log.tell()
                 process = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, **popen_kwargs)
-            self._training[process] = (log_path, offset)
-            return process
+            self._training.add(process)
+        if self.received is not None:  # a signal while it started, which the handler may not have seen it for
+            request_stop(process)
+        return process
 
     def finished(self, process: subprocess.Popen[bytes]) -> None:
         """Forget a process that has ended."""
         with self._lock:
-            self._training.pop(process, None)
+            self._training.discard(process)
 
     def _handle(self, signum: int, frame: FrameType | None) -> None:
         name = signal.Signals(signum).name
-        if self.received is not None:
-            say(f"run_grid: {name} again: sending it to every training process, which ends it at once.")
+        if self.received is None:
+            self.received = signum
+            say(
+                f"run_grid: {name}: no run starts after this; each training process stops with a checkpoint "
+                "(a second signal kills them)."
+            )
             for process in list(self._training):
-                _send(process, signum)
-            return
-        self.received = signum
-        say(
-            f"run_grid: {name}: no run starts after this; each training process stops as on a signal of its own "
-            "(a second signal ends them at once)."
-        )
-        threading.Thread(target=self._send_where_missed, args=(signum,), daemon=True).start()
-
-    def _send_where_missed(self, signum: int) -> None:
-        deadline = time.monotonic() + FORWARD_AFTER
-        pending = None
-        while pending is None or (pending and time.monotonic() < deadline):
-            time.sleep(0.05)
-            with self._lock:
-                pending = {process: place for process, place in self._training.items() if process.poll() is None}
-            pending = {process: place for process, place in pending.items() if not _wrote_stopping_words(*place)}
-        for process in pending:
-            _send(process, signum)
+                request_stop(process)
+        else:
+            say(f"run_grid: {name} again: killing the training processes; each resumes from its last complete checkpoint.")
+            for process in list(self._training):
+                try:
+                    process.kill()
+                except ProcessLookupError:  # it ended meanwhile
+                    pass
 
 
-def _send(process: subprocess.Popen[bytes], signum: int) -> None:
-    try:
-        process.send_signal(signum)
-    except ProcessLookupError:  # it ended meanwhile
-        pass
+def signal_status(run: Run, log_dir: str, returncode: int, received: int | None = None) -> str | None:
+    """The status of a training process that a stop signal ended, else None: ``sb3_vds.train`` exits with 128 + the
+    signal after its checkpoint, a process without handlers dies of it (``returncode < 0``).
 
-
-def _wrote_stopping_words(log_path: str, offset: int) -> bool:
-    with open(log_path, "rb") as log:
-        log.seek(offset)
-        return STOPPING_WORDS.encode() in log.read()
-
-
-def signal_status(run: Run, log_dir: str, returncode: int) -> str | None:
-    """The status of a training process that SIGINT or SIGTERM stopped, else None: ended with 128 + the signal
-    (``sb3_vds.train``, after writing a checkpoint) or killed by it (a checkout without that, ``returncode < 0``)."""
-    for signum in (signal.SIGINT, signal.SIGTERM):
+    :param received: the signal the runner received, if any: the process ended of what the runner sent it then
+        (a stop request, or SIGKILL after a second signal)
+    """
+    stop_signals = [*HANDLED_SIGNALS, *([signal.SIGKILL] if received is not None else [])]
+    for signum in stop_signals:
         if returncode in (128 + signum, -signum):
-            how = "with a checkpoint" if returncode > 0 else "at once (its sb3_vds.train writes no checkpoint on a signal)"
-            name = signal.Signals(signum).name
-            return f"stopped {run.key} by {name} {how}: the next call resumes it from {resume_point(log_dir)}"
+            name = signal.Signals(received if received is not None else signum).name
+            return f"stopped {run.key} by {name}: the next call resumes it from {resume_point(log_dir)}"
     return None
 
 
@@ -424,8 +419,8 @@ def execute(
 
     :param deadline: a ``time.time()`` by which the run must be expected to finish, else it is not started
         (see :func:`estimated_seconds`; a run with no estimate is not started either)
-    :param stop_at: a ``time.time()`` at which the training process is sent SIGTERM (``sb3_vds.train`` stops with a
-        checkpoint; a checkout without that is killed) and the next call resumes it; after it, the run is not started
+    :param stop_at: a ``time.time()`` at which the training process is asked to stop (:func:`request_stop`:
+        ``sb3_vds.train`` stops with a checkpoint) and the next call resumes it; after it, the run is not started
     :param torch_threads: torch's threads in the training process (see :func:`run_command`); a run resumed
         from a checkpoint keeps the threads it was trained with (:func:`kept_threads`)
     :param checkout: the sb3_vds checkout whose ``sb3_vds.train`` trains it (default this one): a grid keeps the
@@ -526,11 +521,11 @@ def _train_and_publish(
     try:
         returncode = process.wait(timeout=None if stop_at is None else max(0.0, stop_at - time.time()))
     except subprocess.TimeoutExpired:
-        # sb3_vds.train stops with a checkpoint on SIGTERM; a checkout without that is killed, which is safe even
+        # sb3_vds.train stops with a checkpoint; a checkout without that dies of the request, which is safe even
         # mid-checkpoint: the next --resume recovers the swap (RunDirectory.recover_checkpoint).
-        process.terminate()
+        request_stop(process)
         try:
-            process.wait(timeout=60)
+            process.wait(timeout=STOP_GRACE)
         except subprocess.TimeoutExpired:
             process.kill()
             process.wait()
@@ -538,7 +533,7 @@ def _train_and_publish(
     finally:
         starter.finished(process)
     if returncode != 0:
-        stopped = signal_status(run, log_dir, returncode)
+        stopped = signal_status(run, log_dir, returncode, starter.received)
         return stopped if stopped is not None else f"FAILED ({returncode}) {run.key}: see {log_dir}/train.log"
     target = result_dir(run, results_dir)
     os.makedirs(target, exist_ok=True)
@@ -716,7 +711,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         type=float,
         default=None,
         metavar="MINUTES",
-        help="end the training processes MINUTES from now with SIGTERM (sb3_vds.train finishes its rollout and "
+        help="ask the training processes to stop MINUTES from now (sb3_vds.train finishes its rollout and "
         "writes a checkpoint), and start no run after that (for a time-limited machine: each resumes from its "
         "checkpoint on the next call, on the same disk)",
     )

@@ -5,6 +5,7 @@ import csv
 import os
 import shutil
 import tempfile
+import time
 
 # SB3's logger makes an empty folder per ``learn()`` (``<tempdir>/SB3-<date>``) unless $SB3_LOGDIR names one (seven
 # from test_ensemble_schedule.py alone). One folder per test process (its subprocesses inherit it), removed at exit.
@@ -27,6 +28,35 @@ TINY_NETS = [*TINY_POLICY, *TINY_ENSEMBLE]
 TINY_ZOO = ["-params", "batch_size:64", "gradient_steps:4"]
 #: How TINY_NETS reads in a method's name.
 TINY_VARIANT = "net-arch=16,n-candidates=32,hidden-sizes=8,batch-size=16"
+
+
+def stopping_child(linger=1.0):
+    """A fake training process (``python -c`` code) that stops on signals as sb3_vds.train does: the real
+    ``StopOnSignals``, loaded alone (the package's import takes seconds), writes "ready" to stderr once its handlers
+    are in place, waits for a stop request (giving up after 60 s with exit 99), finishes "the rollout in progress"
+    (``linger`` seconds) and exits with 128 + the signal."""
+    path = os.path.join(ROOT, "sb3_vds", "tools", "stopping.py")
+    return (
+        "import importlib.util, os, sys, time\n"
+        f"spec = importlib.util.spec_from_file_location('stopping', {path!r})\n"
+        "stopping = importlib.util.module_from_spec(spec); spec.loader.exec_module(stopping)\n"
+        "with stopping.StopOnSignals() as signals:\n"
+        "    os.write(2, b'ready\\n')\n"
+        "    start = time.time()\n"
+        "    while not signals.requested():\n"
+        "        time.sleep(0.01)\n"
+        "        if time.time() - start > 60: sys.exit(99)\n"
+        f"    time.sleep({linger})\n"
+        "sys.exit(128 + signals.received)"
+    )
+
+
+def wait_for_line(path, text, timeout=60.0):
+    """Wait until the file ``path`` holds ``text`` (bytes); AssertionError after ``timeout`` seconds."""
+    deadline = time.time() + timeout
+    while not (os.path.exists(path) and text in open(path, "rb").read()):
+        assert time.time() < deadline, f"{path} holds no {text!r} after {timeout} s"
+        time.sleep(0.02)
 
 
 def read_rows(path):

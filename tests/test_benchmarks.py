@@ -15,7 +15,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from conftest import ROOT, TINY_CLI, TINY_NETS, read_rows, tiny_ddpg_her
+from conftest import ROOT, TINY_CLI, TINY_NETS, read_rows, stopping_child, tiny_ddpg_her, wait_for_line
 
 from benchmarks import report, run_grid
 from benchmarks.grids import GRIDS, Run
@@ -686,58 +686,71 @@ def test_runner_stop_after_ends_a_run_resumably(tmp_path, monkeypatch):
     assert run_grid.execute(run, runs_dir, results_dir, stop_at=time.time()) == f"not started {run.key}: past --stop-after"
 
 
-#: A fake training process that stops on SIGINT/SIGTERM as sb3_vds.train does: it says so (StopOnSignals, loaded
-#: alone: the package's import takes seconds), finishes "the rollout in progress" and exits with 128 + the signal; a
-#: second signal aborts it at once, saying so. It writes "ready" once its handlers are in place.
-_STOPPING_CHILD = (
-    "import importlib.util, os, sys, time; "
-    f"spec = importlib.util.spec_from_file_location('stopping', {os.path.join(ROOT, 'sb3_vds', 'tools', 'stopping.py')!r}); "
-    "stopping = importlib.util.module_from_spec(spec); spec.loader.exec_module(stopping)\n"
-    "with stopping.StopOnSignals() as signals:\n"
-    "    os.write(2, b'ready\\n')\n"
-    "    while not signals.requested(): time.sleep(0.01)\n"
-    "    time.sleep(0.5)\n"
-    "sys.exit(128 + signals.received)"
-)
-#: One that a signal kills, as a checkout without sb3_vds.tools.stopping ends.
+#: A process that a signal kills, as a checkout without sb3_vds.tools.stopping ends.
 _PLAIN_CHILD = "import os, time; os.write(2, b'ready\\n'); time.sleep(60)"
 
 
-def _execute_until_signalled(run, runs_dir, results_dir, monkeypatch, child, group_too):
+def _execute_until_signalled(run, runs_dir, results_dir, monkeypatch, child, group_too=False, times=1):
     """Run ``execute`` in a thread with a fake training process; once it is ready, signal the runner with SIGTERM
-    (and the process too where ``group_too``: a signal to the runner's process group); return the status and log."""
+    ``times`` times (and the process too where ``group_too``: a signal to the runner's process group); return the
+    runner's signals, the status, the seconds from the signal to the status, and the process's log."""
     monkeypatch.setattr(run_grid, "run_command", lambda *args: [sys.executable, "-c", child])
-    monkeypatch.setattr(run_grid, "FORWARD_AFTER", 0.5)
     signals = run_grid.RunnerSignals()
     log_path = os.path.join(runs_dir, run.key, "train.log")
     with ThreadPoolExecutor(1) as pool:
         future = pool.submit(run_grid.execute, run, runs_dir, results_dir, signals=signals)
-        deadline = time.time() + 60
-        while not (os.path.exists(log_path) and b"ready" in open(log_path, "rb").read()):
-            assert time.time() < deadline and not future.done(), future.result() if future.done() else "no start"
-            time.sleep(0.02)
-        if group_too:
-            (process,) = signals._training
-            process.send_signal(signal.SIGTERM)
-        signals._handle(signal.SIGTERM, None)  # what the runner's handler does on the signal
-        status = future.result(timeout=60)
+        wait_for_line(log_path, b"ready")
+        start = time.time()
+        for _ in range(times):
+            if group_too:
+                (process,) = signals._training
+                process.send_signal(signal.SIGTERM)
+            signals._handle(signal.SIGTERM, None)  # what the runner's handler does on the signal
+            time.sleep(0.2)
+        status = future.result(timeout=90)
     with open(log_path) as log:
-        return signals, status, log.read()
+        return signals, status, time.time() - start, log.read()
 
 
 @pytest.mark.parametrize("group_too", [False, True], ids=["runner-alone", "process-group"])
-def test_runner_on_sigterm_stops_each_training_process_once_and_starts_no_run(tmp_path, monkeypatch, group_too):
+def test_runner_on_sigterm_stops_each_training_process_with_a_checkpoint_and_starts_no_run(tmp_path, monkeypatch, group_too):
     runs_dir, results_dir = str(tmp_path / "runs"), str(tmp_path / "results")
     run, other = _tiny_runs()
-    signals, status, log = _execute_until_signalled(run, runs_dir, results_dir, monkeypatch, _STOPPING_CHILD, group_too)
-    # The process received SIGTERM once, from the group or else from the runner: it stopped as after a rollout, not
-    # aborted (a second signal would).
-    assert log.count("stopping after the rollout in progress") == 1 and "again" not in log, log
-    resumes = "the next call resumes it from the start (no checkpoint yet)"
-    assert status == f"stopped {run.key} by SIGTERM with a checkpoint: {resumes}"
+    signals, status, _, log = _execute_until_signalled(run, runs_dir, results_dir, monkeypatch, stopping_child(), group_too)
+    # Asked to stop by the runner (SIGUSR1), whether or not the group's SIGTERM reached it too: it stopped after its
+    # rollout, never aborted (as a second SIGTERM would make it).
+    assert log.count("stopping after the rollout in progress,") == 1 and "aborting" not in log, log
+    assert status == f"stopped {run.key} by SIGTERM: the next call resumes it from the start (no checkpoint yet)"
     assert not run_grid.is_finished(run, results_dir) and not signals._training
     refused = run_grid.execute(other, runs_dir, results_dir, signals=signals)
     assert refused == f"not started {other.key}: the runner received SIGTERM"
+
+
+def test_runner_on_a_second_sigterm_kills_its_training_processes(tmp_path, monkeypatch):
+    runs_dir, results_dir = str(tmp_path / "runs"), str(tmp_path / "results")
+    run = _tiny_runs()[0]
+    # A rollout of a minute: the first signal's stop would take that long, the second ends it at once.
+    _, status, seconds, log = _execute_until_signalled(
+        run, runs_dir, results_dir, monkeypatch, stopping_child(linger=60), times=2
+    )
+    assert seconds < 30 and "stopping after the rollout in progress" in log
+    assert status == f"stopped {run.key} by SIGTERM: the next call resumes it from the start (no checkpoint yet)"
+
+
+def test_runner_on_sigterm_stops_a_process_without_handlers(tmp_path, monkeypatch):
+    runs_dir, results_dir = str(tmp_path / "runs"), str(tmp_path / "results")
+    run = _tiny_runs()[0]
+    _, status, seconds, _ = _execute_until_signalled(run, runs_dir, results_dir, monkeypatch, _PLAIN_CHILD)
+    assert seconds < 30
+    assert status == f"stopped {run.key} by SIGTERM: the next call resumes it from the start (no checkpoint yet)"
+
+
+def test_runner_reports_a_process_killed_without_a_stop_as_failed(tmp_path, monkeypatch):
+    # SIGKILL that the runner did not send (the OOM killer): a failure, not a stop.
+    runs_dir, results_dir = str(tmp_path / "runs"), str(tmp_path / "results")
+    run = _tiny_runs()[0]
+    monkeypatch.setattr(run_grid, "run_command", lambda *args: [sys.executable, "-c", "import os; os.kill(os.getpid(), 9)"])
+    assert run_grid.execute(run, runs_dir, results_dir).startswith(f"FAILED (-9) {run.key}: see ")
 
 
 def test_runner_command_on_sigterm_to_itself_stops_its_runs_and_exits_143(tmp_path, monkeypatch, capfd):
@@ -747,16 +760,14 @@ def test_runner_command_on_sigterm_to_itself_stops_its_runs_and_exits_143(tmp_pa
     monkeypatch.setattr(run_grid, "GRIDS", {"tiny": runs})
     monkeypatch.setattr(run_grid, "execute", functools.partial(run_grid.execute, runs_dir=runs_dir, results_dir=results_dir))
     monkeypatch.setattr(run_grid, "collect", functools.partial(run_grid.collect, results_dir=results_dir))
-    monkeypatch.setattr(run_grid, "run_command", lambda *args: [sys.executable, "-c", _STOPPING_CHILD])
-    monkeypatch.setattr(run_grid, "FORWARD_AFTER", 0.5)
+    monkeypatch.setattr(run_grid, "run_command", lambda *args: [sys.executable, "-c", stopping_child()])
     log_path = os.path.join(runs_dir, runs[0].key, "train.log")
 
     def signal_when_ready():
-        deadline = time.time() + 60
-        while not (os.path.exists(log_path) and b"ready" in open(log_path, "rb").read()):
-            if time.time() > deadline:
-                return  # main() returns without it; the assertions below say why
-            time.sleep(0.02)
+        try:
+            wait_for_line(log_path, b"ready")
+        except AssertionError:
+            return  # main() returns without it (the child gives up): the assertions below say so
         os.kill(os.getpid(), signal.SIGTERM)
 
     previous = signal.getsignal(signal.SIGTERM)
@@ -767,19 +778,9 @@ def test_runner_command_on_sigterm_to_itself_stops_its_runs_and_exits_143(tmp_pa
     out = capfd.readouterr()
     assert "run_grid: SIGTERM: no run starts after this" in out.err
     assert out.out.splitlines()[:2] == [
-        f"stopped {runs[0].key} by SIGTERM with a checkpoint: the next call resumes it from the start (no checkpoint yet)",
+        f"stopped {runs[0].key} by SIGTERM: the next call resumes it from the start (no checkpoint yet)",
         f"not started {runs[1].key}: the runner received SIGTERM",
     ]
-
-
-def test_runner_on_sigterm_says_a_checkout_without_checkpoints_on_signals_stopped_at_once(tmp_path, monkeypatch):
-    runs_dir, results_dir = str(tmp_path / "runs"), str(tmp_path / "results")
-    run = _tiny_runs()[0]
-    _, status, _ = _execute_until_signalled(run, runs_dir, results_dir, monkeypatch, _PLAIN_CHILD, group_too=False)
-    assert status == (
-        f"stopped {run.key} by SIGTERM at once (its sb3_vds.train writes no checkpoint on a signal): the next call "
-        "resumes it from the start (no checkpoint yet)"
-    )
 
 
 def _finishing_command(run, runs_dir, torch_threads=1):

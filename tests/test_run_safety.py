@@ -10,6 +10,7 @@ import json
 import os
 import pickle
 import shutil
+import signal
 import subprocess
 import sys
 import time
@@ -21,7 +22,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
-from conftest import ROOT, TINY_CLI, TINY_NETS, TINY_POLICY, read_rows
+from conftest import ROOT, TINY_CLI, TINY_NETS, TINY_POLICY, read_rows, stopping_child, wait_for_line
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from benchmarks.fault_injection import paused
@@ -236,3 +237,34 @@ def test_a_reward_that_is_not_one_number_names_the_env() -> None:
     env.reset()
     with pytest.raises(ValueError, match=r"MazeA-v0: step\(\) returned a reward that is not one number .* float\(reward\)"):
         env.step(np.zeros((1, 2), dtype=np.float32))
+
+
+@pytest.mark.parametrize(
+    "sent, code, aborted",
+    [
+        # A supervisor's requests (SIGUSR1), however many, and then one SIGTERM: a stop after the rollout.
+        (["SIGUSR1", "SIGUSR1", "SIGUSR1", "SIGTERM"], 128 + signal.SIGUSR1, False),
+        (["SIGTERM", "SIGUSR1", "SIGUSR1"], 128 + signal.SIGTERM, False),
+        # A second SIGTERM aborts, a request between them or not.
+        (["SIGTERM", "SIGUSR1", "SIGTERM"], 128 + signal.SIGTERM, True),
+    ],
+    ids=["requests-then-sigterm", "sigterm-then-requests", "sigterm-twice"],
+)
+def test_a_stop_request_never_aborts_a_run_and_a_second_sigterm_does(
+    sent: list[str], code: int, aborted: bool, tmp_path: Any
+) -> None:
+    log_path = tmp_path / "log"
+    with open(log_path, "wb") as log:
+        process = subprocess.Popen([sys.executable, "-c", stopping_child(linger=3)], stderr=log)
+    try:
+        wait_for_line(str(log_path), b"ready")
+        for name in sent:
+            process.send_signal(getattr(signal, name))
+            time.sleep(0.3)  # handled one by one (signals of one kind that wait together count once)
+        assert process.wait(timeout=60) == code
+    finally:
+        process.kill()
+    text = log_path.read_text()
+    first = sent[0]
+    assert text.count("stopping after the rollout in progress, with a checkpoint") == 1 and text.count(first) >= 1
+    assert ("again: aborting now" in text) == aborted, text

@@ -1,10 +1,14 @@
-"""Stopping a run on SIGINT (Ctrl-C) or SIGTERM (a scheduler's preemption) without losing its work.
+"""Stopping a run on SIGINT (Ctrl-C), SIGTERM (a scheduler's preemption) or SIGUSR1 (a supervisor's request)
+without losing its work.
 
 The first signal asks the run to stop: it finishes the rollout in progress (at most one training cycle: SB3 stores
 a step's transitions, and trains on them, only at the rollout's end), writes a checkpoint at the next rollout
-start, where every checkpoint is written, and exits with 130 (SIGINT) or 143 (SIGTERM) and one line saying how
-to resume. A second signal aborts at once (the last complete checkpoint stays). The processes a run starts
-(subprocess envs, the ensemble's worker) ignore both: the run that owns them stops them.
+start, where every checkpoint is written, and exits with 128 + the signal's number (130 for SIGINT, 143 for SIGTERM,
+138 for SIGUSR1 on Linux) and one line saying how to resume. A second SIGINT or SIGTERM aborts at once (the last
+complete checkpoint stays). SIGUSR1 never aborts, however often and in whatever order with the others it comes: a
+batch scheduler's warning before a time limit (Slurm's ``--signal=USR1@120``) or a process that started the run
+(``benchmarks.run_grid``) can send it without knowing whether the run was signalled already. The processes a run
+starts (subprocess envs, the ensemble's worker) ignore all three: the run that owns them stops them.
 """
 
 from __future__ import annotations
@@ -17,10 +21,13 @@ from typing import Any, TypeVar
 
 _Stop = TypeVar("_Stop", bound="StopOnSignals")
 
-#: The signals a run stops on.
+#: The signals a run stops on, the second of which aborts it.
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
-#: What a run writes to stderr on the first signal: a process that started it (``benchmarks.run_grid``) reads it in
-#: the run's log to know the run received the signal itself, and must not send it again (a second one aborts).
+#: A request to stop that never aborts the run (None where the OS has no SIGUSR1).
+STOP_REQUEST_SIGNAL: signal.Signals | None = getattr(signal, "SIGUSR1", None)
+#: Every signal a run's handlers take, and its helper processes ignore.
+HANDLED_SIGNALS = (*STOP_SIGNALS, *([STOP_REQUEST_SIGNAL] if STOP_REQUEST_SIGNAL is not None else []))
+#: What a run writes to stderr when a signal first asks it to stop.
 STOPPING_WORDS = "stopping after the rollout in progress"
 
 
@@ -37,16 +44,18 @@ class RunStopped(Exception):
 
     @property
     def exit_code(self) -> int:
-        """The shell's code for a process ended by the signal: 130 for SIGINT, 143 for SIGTERM."""
+        """The shell's code for a process ended by the signal: 130 for SIGINT, 143 for SIGTERM (128 + its number)."""
         return 128 + self.signum
 
 
 class StopOnSignals:
-    """Within its ``with`` block, SIGINT and SIGTERM set :attr:`received` instead of ending the process; a second
-    one aborts at once (``os._exit(128 + signal)``). Outside the main thread it installs nothing."""
+    """Within its ``with`` block, SIGINT, SIGTERM and SIGUSR1 set :attr:`received` (the first of them) instead of
+    ending the process; a second SIGINT or SIGTERM aborts at once (``os._exit(128 + signal)``), SIGUSR1 never does.
+    Outside the main thread it installs nothing."""
 
     def __init__(self) -> None:
         self.received: int | None = None
+        self._aborts_next = False
         self._previous: dict[int, Any] = {}
 
     def requested(self) -> bool:
@@ -55,15 +64,20 @@ class StopOnSignals:
 
     def _handle(self, signum: int, frame: FrameType | None) -> None:
         name = signal.Signals(signum).name
-        if self.received is not None:
-            say(f"{name} again: aborting now; --resume continues from the last complete checkpoint.")
-            os._exit(128 + signum)
-        self.received = signum
-        say(f"{name}: {STOPPING_WORDS}, with a checkpoint (a second signal aborts at once).")
+        if signum in STOP_SIGNALS:
+            if self._aborts_next:
+                say(f"{name} again: aborting now; --resume continues from the last complete checkpoint.")
+                os._exit(128 + signum)
+            self._aborts_next = True
+        if self.received is None:
+            self.received = signum
+            say(f"{name}: {STOPPING_WORDS}, with a checkpoint (a second SIGINT or SIGTERM aborts at once).")
+        elif signum in STOP_SIGNALS:
+            say(f"{name}: already {STOPPING_WORDS} (a second SIGINT or SIGTERM aborts at once).")
 
     def __enter__(self: _Stop) -> _Stop:
         if threading.current_thread() is threading.main_thread():
-            for signum in STOP_SIGNALS:
+            for signum in HANDLED_SIGNALS:
                 self._previous[signum] = signal.signal(signum, self._handle)
         return self
 
@@ -74,9 +88,9 @@ class StopOnSignals:
 
 
 def ignore_stop_signals() -> None:
-    """In a process a run starts (a subprocess env, the ensemble's worker): leave SIGINT and SIGTERM to the run,
-    which stops the process itself (a Ctrl-C reaches every process of the terminal's group)."""
-    for signum in STOP_SIGNALS:
+    """In a process a run starts (a subprocess env, the ensemble's worker): leave SIGINT, SIGTERM and SIGUSR1 to the
+    run, which stops the process itself (a Ctrl-C reaches every process of the terminal's group)."""
+    for signum in HANDLED_SIGNALS:
         signal.signal(signum, signal.SIG_IGN)
 
 

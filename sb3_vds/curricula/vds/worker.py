@@ -149,9 +149,9 @@ def _serve(connection: Connection, parent_end: Connection, ensemble: QEnsemble, 
     the pipe (its parent gone)."""
     # The parent's end, copied by the fork: closed, so that the parent's death ends the pipe here.
     parent_end.close()
-    # A Ctrl-C reaches every process of the terminal's group, a scheduler's SIGTERM often too: the parent decides
-    # (it stops this process when it stops), and the fork's copy of its handlers must not run here.
-    for signum in (signal.SIGINT, signal.SIGTERM):
+    # A Ctrl-C reaches every process of the terminal's group, a scheduler's SIGTERM or SIGUSR1 often too: the parent
+    # decides (it stops this process when it stops), and the fork's copy of its handlers must not run here.
+    for signum in (signal.SIGINT, signal.SIGTERM, *([signal.SIGUSR1] if hasattr(signal, "SIGUSR1") else [])):
         signal.signal(signum, signal.SIG_IGN)
     # One thread, as DataLoader's forked workers: the parent's OpenMP threads are not in this process, and a
     # parallel region waiting for them never ends. (The parent's count when it uses one: the same numbers.)
