@@ -224,13 +224,19 @@ def plot_runs(
 
 def save_figure(fig: Any, path: str, dpi: int) -> None:
     """Save the matplotlib figure ``fig`` as ``path`` in one atomic rename (a kill leaves the old file or the new
-    one), in the format its extension names (PNG without one).
+    one), in the format its extension names (matplotlib's ``savefig.format``, PNG, without one); a path that is no
+    regular file (``/dev/stdout``, a pipe) is written in place.
 
     :param fig: the figure
     :param path: the image file
     :param dpi: its resolution
     """
-    image_format = os.path.splitext(path)[1][1:].lower() or "png"
+    import matplotlib
+
+    image_format = os.path.splitext(path)[1][1:].lower() or matplotlib.rcParams["savefig.format"]
+    if os.path.exists(path) and not os.path.isfile(path):
+        fig.savefig(path, dpi=dpi, format=image_format)
+        return
     atomic_write(path, lambda file: fig.savefig(file, dpi=dpi, format=image_format), binary=True)
 
 
