@@ -36,7 +36,7 @@ docs: $(STAMP)
 lint: $(STAMP)
 	$(PY) -m ruff check sb3_vds tests examples benchmarks
 	$(PY) -m ruff format --check sb3_vds tests examples benchmarks
-	$(PY) -m mypy sb3_vds
+	$(PY) -m mypy sb3_vds benchmarks examples
 
 format: $(STAMP)
 	$(PY) -m ruff format sb3_vds tests examples benchmarks docs/conf.py

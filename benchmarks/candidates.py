@@ -50,6 +50,7 @@ def measure(env_id: str, n: int, repeats: int = 5) -> dict[str, object]:
     rng = np.random.default_rng(0)
     vectorised = best_of(lambda: sampler(unwrapped, n, rng), repeats)
     looped = best_of(lambda: looped_goals(unwrapped, n, rng), 2)
+    assert env.spec is not None and env.spec.max_episode_steps is not None, f"{env_id} has no TimeLimit"
     steps = env.spec.max_episode_steps
 
     def episode() -> None:

@@ -166,7 +166,12 @@ def _arm(point: str) -> None:
     head, _, instant = point.partition(":")
     if head in SIGNAL_KINDS:
         signum, times, _ = SIGNAL_KINDS[head]
-        _arm_instant(instant, lambda: [os.kill(os.getpid(), signum) for _ in range(times)])
+
+        def send() -> None:
+            for _ in range(times):
+                os.kill(os.getpid(), signum)
+
+        _arm_instant(instant, send)
     elif head == "oserror":
         code, _, instant = instant.partition(":")
         _arm_instant(f"fsync:{instant}:half", lambda: None, error=getattr(errno, code))

@@ -27,8 +27,8 @@ from benchmarks.grids import DEFAULT_ORDER, GRIDS, Run
 from benchmarks.run_grid import RESULTS_DIR, command_threads, is_finished, measured_cost, read_evaluations, result_dir
 from sb3_vds import __version__
 from sb3_vds.her.presets import CURRICULA
-from sb3_vds.plot import bootstrap_interval, plot_runs
 from sb3_vds.tools.naming import format_method, her_twin, parse_method
+from sb3_vds.tools.plot import bootstrap_interval, plot_runs
 from sb3_vds.tools.run_dir import RENAMED_SUMMARY_KEYS, atomic_write, rename_counters
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -488,8 +488,8 @@ def curriculum_twins(
                     found.append((pair, keys, rank, grid))
                 elif rank > found[same[0]][2]:
                     found[same[0]] = (pair, keys | found[same[0]][1], rank, grid)
-    twins = [(env, base, treatment, grid) for (env, base, treatment), _, _, grid in found]
-    return sorted(twins, key=lambda twin: list(order).index(twin[3]))
+    named = [(env, base, treatment, grid) for (env, base, treatment), _, _, grid in found]
+    return sorted(named, key=lambda twin: list(order).index(twin[3]))
 
 
 def verdicts_section(

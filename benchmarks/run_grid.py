@@ -44,6 +44,7 @@ from packaging.version import Version
 
 from benchmarks.cost import read_rows
 from benchmarks.grids import DEFAULT_ORDER, GRIDS, Run
+from sb3_vds.common.signals import HANDLED_SIGNALS, STOP_REQUEST_SIGNAL
 from sb3_vds.tools.arguments import positive_int
 from sb3_vds.tools.machine import cpu_model
 from sb3_vds.tools.naming import her_twin, method_algo
@@ -55,7 +56,7 @@ from sb3_vds.tools.run_dir import (
     atomic_write,
     atomic_write_json,
 )
-from sb3_vds.tools.stopping import HANDLED_SIGNALS, STOP_REQUEST_SIGNAL, StopOnSignals, say
+from sb3_vds.tools.stopping import StopOnSignals, say
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
@@ -189,7 +190,7 @@ def read_evaluations(run: Run, results_dir: str = RESULTS_DIR) -> list[dict[str,
     """
     directory = result_dir(run, results_dir)
     rows = RunDirectory(directory).read_evaluations()
-    last = run.timesteps
+    last: float = run.timesteps
     if run.timesteps in _trained_budgets(published_summary(run, results_dir) or {}):
         last = next((row["timesteps"] for row in rows if row["timesteps"] >= run.timesteps), run.timesteps)
     return [row for row in rows if row["timesteps"] <= last]

@@ -4,9 +4,11 @@ MazeA, 2 envs, the default configuration (the actor normalises its inputs and up
 the policy trains, so an update that read the live actor instead of the frozen copy would differ).
 """
 
+import json
 import math
 import multiprocessing
 import os
+import signal
 import sys
 from unittest import mock
 
@@ -18,6 +20,7 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.utils import set_random_seed
 
 from sb3_vds import VDSCallback, VecGoalCurriculum
+from sb3_vds.common.signals import HANDLED_SIGNALS
 from sb3_vds.curricula.vds.ensemble import QEnsemble
 from sb3_vds.her.presets import her_kwargs
 
@@ -103,12 +106,16 @@ def test_background_updates_default_to_a_spare_core(monkeypatch):
         VDSCallback(background_updates="yes")
 
 
-def test_a_worker_that_fails_or_dies_stops_training_with_its_cause():
+def test_a_worker_that_fails_or_dies_stops_training_with_its_cause(tmp_path):
     main = os.getpid()
     train_steps = QEnsemble.train_steps
+    handlers = tmp_path / "handlers.json"
 
     def failing(self, batches, n_steps, policy=None):
         if os.getpid() != main:
+            # A Ctrl-C or a scheduler's SIGTERM/SIGUSR1 reaches the process group: the run stops its worker itself.
+            ignored = {signal.Signals(s).name: signal.getsignal(s) == signal.SIG_IGN for s in HANDLED_SIGNALS}
+            handlers.write_text(json.dumps(ignored))
             raise ValueError("no memory for the batch")
         return train_steps(self, batches, n_steps, policy)
 
@@ -116,6 +123,8 @@ def test_a_worker_that_fails_or_dies_stops_training_with_its_cause():
         with pytest.raises(RuntimeError, match=r"(?s)worker process failed during its updates.*ValueError: no memory"):
             _train(True, steps=300)
     assert not multiprocessing.active_children()  # ended by the failure, not left waiting
+    assert json.loads(handlers.read_text()) == {"SIGINT": True, "SIGTERM": True, "SIGUSR1": True}
+    assert signal.getsignal(signal.SIGUSR1) == signal.SIG_DFL  # this process's own handlers untouched
 
     def dying(self, batches, n_steps, policy=None):
         if os.getpid() != main:

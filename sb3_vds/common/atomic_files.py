@@ -56,7 +56,7 @@ def remove_quietly(path: str) -> None:
         pass
 
 
-def atomic_write(path: str, write: Callable[[IO[Any]], None], binary: bool = False) -> None:
+def atomic_write(path: str, write: Callable[[IO[Any]], object], binary: bool = False) -> None:
     """Write ``path`` through ``write(file)`` into a temporary file, fsync it and rename it over ``path``.
 
     :param path: the file to (re)write

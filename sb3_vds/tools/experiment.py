@@ -22,6 +22,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 
 from sb3_vds.common.buffers import grow_replay_buffer
 from sb3_vds.common.random_state import read_random_state, set_random_state
+from sb3_vds.common.signals import ignore_stop_signals
 from sb3_vds.curricula.callback import CurriculumCallback
 from sb3_vds.curricula.registry import make_curriculum_callback, registered_curriculum
 from sb3_vds.curricula.wrapper import VecGoalCurriculum
@@ -44,7 +45,6 @@ from sb3_vds.tools.run_dir import (
     fsync_file,
     rename_counters,
 )
-from sb3_vds.tools.stopping import ignore_stop_signals
 
 
 def _time_limit(max_episode_steps: int | None) -> dict[str, Any]:

@@ -8,7 +8,8 @@ start, where every checkpoint is written, and exits with 128 + the signal's numb
 complete checkpoint stays). SIGUSR1 never aborts, however often and in whatever order with the others it comes: a
 batch scheduler's warning before a time limit (Slurm's ``--signal=USR1@120``) or a process that started the run
 (``benchmarks.run_grid``) can send it without knowing whether the run was signalled already. The processes a run
-starts (subprocess envs, the ensemble's worker) ignore all three: the run that owns them stops them.
+starts (subprocess envs, the ensemble's worker) ignore all three (:func:`sb3_vds.common.signals.ignore_stop_signals`):
+the run that owns them stops them.
 """
 
 from __future__ import annotations
@@ -19,14 +20,10 @@ import threading
 from types import FrameType
 from typing import Any, TypeVar
 
+from sb3_vds.common.signals import HANDLED_SIGNALS, STOP_SIGNALS
+
 _Stop = TypeVar("_Stop", bound="StopOnSignals")
 
-#: The signals a run stops on, the second of which aborts it.
-STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
-#: A request to stop that never aborts the run (None where the OS has no SIGUSR1).
-STOP_REQUEST_SIGNAL: signal.Signals | None = getattr(signal, "SIGUSR1", None)
-#: Every signal a run's handlers take, and its helper processes ignore.
-HANDLED_SIGNALS = (*STOP_SIGNALS, *([STOP_REQUEST_SIGNAL] if STOP_REQUEST_SIGNAL is not None else []))
 #: What a run writes to stderr when a signal first asks it to stop.
 STOPPING_WORDS = "stopping after the rollout in progress"
 
@@ -85,13 +82,6 @@ class StopOnSignals:
         for signum, previous in self._previous.items():
             signal.signal(signum, previous)
         self._previous.clear()
-
-
-def ignore_stop_signals() -> None:
-    """In a process a run starts (a subprocess env, the ensemble's worker): leave SIGINT, SIGTERM and SIGUSR1 to the
-    run, which stops the process itself (a Ctrl-C reaches every process of the terminal's group)."""
-    for signum in HANDLED_SIGNALS:
-        signal.signal(signum, signal.SIG_IGN)
 
 
 def say(line: str) -> None:

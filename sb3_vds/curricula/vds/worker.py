@@ -13,7 +13,6 @@ process contend for its interpreter lock (50k small operations took 0.60 s each 
 from __future__ import annotations
 
 import multiprocessing
-import signal
 import sys
 import time
 import traceback
@@ -24,6 +23,8 @@ from typing import TYPE_CHECKING, Any
 import torch as th
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import DictReplayBufferSamples
+
+from sb3_vds.common.signals import ignore_stop_signals
 
 if TYPE_CHECKING:
     from sb3_vds.curricula.vds.ensemble import QEnsemble
@@ -151,8 +152,7 @@ def _serve(connection: Connection, parent_end: Connection, ensemble: QEnsemble, 
     parent_end.close()
     # A Ctrl-C reaches every process of the terminal's group, a scheduler's SIGTERM or SIGUSR1 often too: the parent
     # decides (it stops this process when it stops), and the fork's copy of its handlers must not run here.
-    for signum in (signal.SIGINT, signal.SIGTERM, *([signal.SIGUSR1] if hasattr(signal, "SIGUSR1") else [])):
-        signal.signal(signum, signal.SIG_IGN)
+    ignore_stop_signals()
     # One thread, as DataLoader's forked workers: the parent's OpenMP threads are not in this process, and a
     # parallel region waiting for them never ends. (The parent's count when it uses one: the same numbers.)
     th.set_num_threads(1)
