@@ -28,13 +28,15 @@ import sys
 import tempfile
 import time
 from collections.abc import Sequence
-from typing import IO, Any
+from typing import Any
 
 from sb3_vds import __version__
 from sb3_vds.her.presets import ALGORITHMS, CURRICULA, ENSEMBLE_PRESETS
 from sb3_vds.tools.arguments import positive_int
-from sb3_vds.tools.machine import cpu_model
-from sb3_vds.tools.run_dir import RunDirectory, atomic_write, rename_counters
+from sb3_vds.tools.machine import cpu_bfloat16, cpu_model
+from sb3_vds.tools.run_dir import RunDirectory, rename_counters
+
+from .result_rows import replace_rows
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
@@ -57,6 +59,7 @@ FIELDS = (
     "repeats",
     "ratio_range",
     "cpu",
+    "cpu_bfloat16",
     "other_running",
     "command",
 )
@@ -112,6 +115,7 @@ def measure(
         "repeats": repeats,
         "ratio_range": f"{min(ratios):.3f}-{max(ratios):.3f}" if repeats > 1 else "",
         "cpu": cpu_model(),
+        "cpu_bfloat16": cpu_bfloat16(),
         # Other processes that competed for the cores, on average over the pairs (e.g. a grid's runs beside them).
         "other_running": round(sum(others) / len(others), 1) if others else "",
         "command": " ".join(["python", "-m", "benchmarks.cost"] + (["--algo", algo] if algo != "ddpg" else [])
@@ -247,16 +251,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     ]
     # A measurement replaces only its own earlier one: the same command, version and CPU. Other versions' and
     # other machines' rows stay (the report's earlier-versions table and each grid's cost read them).
-    measured = {measurement(row) for row in rows}
-    existing = [row for row in earlier if measurement(row) not in measured]
-    os.makedirs(os.path.dirname(os.path.abspath(args.output)), exist_ok=True)
-
-    def write(file: IO[str]) -> None:
-        writer = csv.DictWriter(file, fieldnames=FIELDS)
-        writer.writeheader()
-        writer.writerows([*existing, *rows])
-
-    atomic_write(args.output, write)
+    replace_rows(args.output, FIELDS, rows, key=measurement, old=earlier)
     for row in rows:
         print(json.dumps(row))
     return 0

@@ -31,7 +31,7 @@ from sb3_vds import __version__
 from sb3_vds.curricula.vds.ensemble import QEnsemble
 from sb3_vds.her.presets import ENSEMBLE_DEFAULTS, ENSEMBLE_PRESETS, GRADIENT_STEPS_PER_CYCLE, NET_ARCH
 from sb3_vds.tools.arguments import CommandLineParser, positive_int
-from sb3_vds.tools.machine import cpu_model
+from sb3_vds.tools.machine import cpu_bfloat16, cpu_model
 
 from .cost import measurement, running_processes
 from .result_rows import replace_rows, show_rows
@@ -50,6 +50,7 @@ FIELDS = (
     "cycle_seconds_range",
     "float32_over_this",
     "cpu",
+    "cpu_bfloat16",
     "other_running",
     "command",
 )
@@ -121,6 +122,7 @@ def measure(env_id: str, ensemble_preset: str, repeats: int = 3, seed: int = 0) 
             "cycle_seconds_range": f"{min(times):.3f}-{max(times):.3f}",
             "float32_over_this": round(base / float(np.median(times)), 2),
             "cpu": cpu_model(),
+            "cpu_bfloat16": cpu_bfloat16(),
             # Other runnable processes, on average over the cycles (a grid's runs beside the measurement).
             "other_running": round(sum(others) / len(others), 1) if others else "",
             "command": command,

@@ -754,7 +754,7 @@ def cost_sentences(runs: Sequence[Run], rows: Sequence[dict[str, str]]) -> list[
     }
     cells = []
     for (env, _, preset, _), row in sorted(newest.items()):
-        where = f", {row['cpu']}" if row.get("cpu") else ""
+        where = f", {cpu_name(row)}" if row.get("cpu") else ""
         pairs = f", median of {row['repeats']} pairs, {row['ratio_range']}" if row.get("ratio_range") else ""
         cells.append(
             f"VDS with the `{preset}` ensemble {row['ratio']}x HER's wall-clock on {env} "
@@ -1025,10 +1025,17 @@ def _version_key(version: str) -> Version:
     return Version(version)
 
 
+def cpu_name(row: dict[str, str]) -> str:
+    """A cost or precision row's CPU: its model, with the bfloat16 instructions torch found where the row records
+    them (``cpu_bfloat16``, sb3_vds >= 0.6.0)."""
+    cpu = row.get("cpu") or "not recorded"
+    return f"{cpu} (bfloat16 instructions: {row['cpu_bfloat16']})" if row.get("cpu_bfloat16") else cpu
+
+
 def _measured_where(rows: Sequence[dict[str, str]]) -> str:
     """On which CPU the cost rows were measured, and how many other processes ran beside their pairs (cost.csv of
     sb3_vds >= 0.6 records both)."""
-    cpus = sorted({row.get("cpu") or "not recorded" for row in rows})
+    cpus = sorted({cpu_name(row) for row in rows})
     text = f"measured on {', '.join(cpus)}"
     others = [float(row["other_running"]) for row in rows if row.get("other_running")]
     if others:
@@ -1099,7 +1106,7 @@ def ensemble_precision_section() -> list[str]:
         lines.append(
             f"| {row['sb3_vds']} | {row['env']} | {row['ensemble_preset']} | {row['updates_per_cycle']} x "
             f"{row['rows_per_member']} | {row['actor_precision']} | {row['member_precision']} | {row['cycle_seconds']} "
-            f"({row['cycle_seconds_range']}) | {row['float32_over_this']} | {row['cpu']} | {row['other_running']} |"
+            f"({row['cycle_seconds_range']}) | {row['float32_over_this']} | {cpu_name(row)} | {row['other_running']} |"
         )
     commands = list(dict.fromkeys(row["command"] for row in rows))
     lines += ["", "Commands: " + "; ".join(f"`{command}`" for command in commands), ""]

@@ -303,7 +303,7 @@ def test_cost_benchmark_names_the_algorithm_it_measured(tmp_path, monkeypatch):
     old_fields = [
         {v: k for k, v in cost.RENAMED_COLUMNS.items()}.get(field, field)
         for field in cost.FIELDS
-        if field not in ("cpu", "other_running")
+        if field not in ("cpu", "cpu_bfloat16", "other_running")
     ]
     assert "vds_seconds" in old_fields and "ensemble_update_seconds" in old_fields
     with open(output, "w", newline="") as file:
@@ -327,9 +327,11 @@ def test_cost_benchmark_names_the_algorithm_it_measured(tmp_path, monkeypatch):
     assert rows[1]["curriculum"] == "vds" and rows[1]["sb3_vds"] == report.__version__
     # The CPU it ran on, and the processes beside the pair (Linux says; the old row recorded neither).
     assert rows[1]["cpu"] == cost.cpu_model() != "" and rows[0]["cpu"] == rows[0]["other_running"] == ""
+    assert rows[1]["cpu_bfloat16"] == cost.cpu_bfloat16() != "" and rows[0]["cpu_bfloat16"] == ""
     assert float(rows[1]["other_running"]) >= 0
     where = report._measured_where(rows[:2])
-    assert where.startswith(f"measured on {', '.join(sorted([rows[1]['cpu'], 'not recorded']))}; other processes")
+    measured = f"{rows[1]['cpu']} (bfloat16 instructions: {rows[1]['cpu_bfloat16']})"
+    assert where.startswith(f"measured on {', '.join(sorted([measured, 'not recorded']))}; other processes")
     assert "(1 of 2 rows; the rest did not record it)" in where
     mega = ["--curriculum", "mega", "--env", "MazeA-v0", "--timesteps", "120", "--repeats", "2", "--output", str(output)]
     assert cost.main(mega) == 0
@@ -1065,6 +1067,9 @@ def test_ensemble_precision_benchmark_times_the_four_precisions_side_by_side(tmp
     monkeypatch.setattr(report, "read_result_rows", lambda name: new if name == "ensemble_precision.csv" else [])
     section = "\n".join(report.ensemble_precision_section())
     assert "| MazeB-v0 | tiny | 2 x 4 | bfloat16 | bfloat16 |" in section and f"`{command}`" in section
+    bfloat16 = ensemble_precision.cpu_bfloat16()
+    assert {row["cpu_bfloat16"] for row in new} == {bfloat16} and rows[0]["cpu_bfloat16"] == ""
+    assert f"| {ensemble_precision.cpu_model()} (bfloat16 instructions: {bfloat16}) |" in section
 
 
 def test_shadow_ensembles_train_and_score_as_the_chooser(tmp_path, monkeypatch):

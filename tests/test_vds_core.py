@@ -15,6 +15,7 @@ from sb3_vds.common.buffers import draw_ensemble_batches, grow_replay_buffer, sa
 from sb3_vds.curricula.base import GoalChoice, UniformCurriculum, WeightedCurriculum
 from sb3_vds.curricula.vds.curriculum import DISAGREEMENT_FUNCTIONS, VDSCurriculum
 from sb3_vds.curricula.vds.ensemble import BatchedMLP, QEnsemble, actor_dtype
+from sb3_vds.tools.machine import cpu_bfloat16
 
 
 def tiny():
@@ -319,9 +320,16 @@ def _bfloat16_instructions(monkeypatch, amx, avx512_bf16=False):
 def test_actor_passes_in_bfloat16_where_asked_and_on_cpus_with_bfloat16_instructions(monkeypatch):
     cpu = th.device("cpu")
     assert actor_dtype("float32", cpu) == th.float32 and actor_dtype("bfloat16", cpu) == th.bfloat16
-    for amx, avx512_bf16, expected in ((False, False, th.float32), (True, False, th.bfloat16), (False, True, th.bfloat16)):
+    cases = (
+        (False, False, th.float32, "none"),
+        (True, False, th.bfloat16, "amx_tile"),
+        (False, True, th.bfloat16, "avx512_bf16"),
+        (True, True, th.bfloat16, "amx_tile+avx512_bf16"),
+    )
+    for amx, avx512_bf16, expected, recorded in cases:
         _bfloat16_instructions(monkeypatch, amx, avx512_bf16)
         assert actor_dtype("auto", cpu) == expected
+        assert cpu_bfloat16() == recorded  # what the cost and precision benchmarks' rows record
     assert actor_dtype("auto", th.device("cuda")) == th.float32  # measured on CPUs only
     with pytest.raises(ValueError, match=r"actor_precision='fp16': use one of \['auto', 'float32', 'bfloat16'\]"):
         actor_dtype("fp16", cpu)

@@ -52,18 +52,32 @@ def deterministic_actions(policy: BasePolicy, observations: dict[str, th.Tensor]
 ACTOR_PRECISIONS = ("auto", "float32", "bfloat16")
 
 
+#: The CPU instruction sets with bfloat16 matrix products, by the name of the check torch offers for each.
+BFLOAT16_INSTRUCTIONS = {"amx_tile": "_is_amx_tile_supported", "avx512_bf16": "_is_avx512_bf16_supported"}
+
+
+def bfloat16_instructions(device: th.device) -> list[str]:
+    """The instruction sets of :data:`BFLOAT16_INSTRUCTIONS` that ``device`` has, as torch finds them: AMX tiles
+    (Intel) or AVX512-BF16 (AMD Zen 4 and later, Intel Cooper Lake).
+
+    :param device: the ensemble's device
+    :return: their names; empty for a CPU without them (where bfloat16 is emulated) and for other devices
+    """
+    if device.type != "cpu":
+        return []
+    checks = {name: getattr(th.cpu, check, None) for name, check in BFLOAT16_INSTRUCTIONS.items()}
+    return [name for name, check in checks.items() if check is not None and check()]
+
+
 def fast_bfloat16(device: th.device) -> bool:
-    """Whether ``device`` is a CPU with bfloat16 matrix instructions: AMX tiles (Intel) or AVX512-BF16 (AMD Zen 4
-    and later, Intel Cooper Lake), where bfloat16 products are several times faster than float32's. Elsewhere
-    (e.g. AVX2-only CPUs) bfloat16 is emulated and many times slower.
+    """Whether ``device`` is a CPU with bfloat16 matrix instructions (:func:`bfloat16_instructions`), where
+    bfloat16 products are several times faster than float32's; elsewhere (e.g. AVX2-only CPUs) bfloat16 is
+    emulated.
 
     :param device: the ensemble's device
     :return: True on such a CPU
     """
-    if device.type != "cpu":
-        return False
-    checks = (getattr(th.cpu, name, None) for name in ("_is_amx_tile_supported", "_is_avx512_bf16_supported"))
-    return any(check is not None and check() for check in checks)
+    return bool(bfloat16_instructions(device))
 
 
 def actor_dtype(precision: str, device: th.device) -> th.dtype:
