@@ -34,13 +34,13 @@ docs: $(STAMP)
 	$(PY) -m sphinx -W --keep-going -q -b html docs docs/_build/html
 
 lint: $(STAMP)
-	$(PY) -m ruff check sb3_vds tests examples benchmarks
-	$(PY) -m ruff format --check sb3_vds tests examples benchmarks
+	$(PY) -m ruff check sb3_vds tests examples benchmarks docs/conf.py
+	$(PY) -m ruff format --check sb3_vds tests examples benchmarks docs/conf.py
 	$(PY) -m mypy sb3_vds benchmarks examples
 
 format: $(STAMP)
 	$(PY) -m ruff format sb3_vds tests examples benchmarks docs/conf.py
-	$(PY) -m ruff check --fix sb3_vds tests examples benchmarks
+	$(PY) -m ruff check --fix sb3_vds tests examples benchmarks docs/conf.py
 
 clean:
 	rm -rf $(VENV) build dist *.egg-info .pytest_cache .mypy_cache .ruff_cache docs/_build
