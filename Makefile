@@ -7,6 +7,8 @@ STAMP := $(VENV)/.sb3_vds-installed
 # in setup.cfg stay ranges.
 CONSTRAINTS := constraints.txt
 export OMP_NUM_THREADS ?= 1
+# What `make lint` and `make format` run ruff on.
+LINT_PATHS := sb3_vds tests examples benchmarks docs/conf.py
 
 .PHONY: install demo test docs lint format clean
 
@@ -34,13 +36,13 @@ docs: $(STAMP)
 	$(PY) -m sphinx -W --keep-going -q -b html docs docs/_build/html
 
 lint: $(STAMP)
-	$(PY) -m ruff check sb3_vds tests examples benchmarks docs/conf.py
-	$(PY) -m ruff format --check sb3_vds tests examples benchmarks docs/conf.py
+	$(PY) -m ruff check $(LINT_PATHS)
+	$(PY) -m ruff format --check $(LINT_PATHS)
 	$(PY) -m mypy sb3_vds benchmarks examples
 
 format: $(STAMP)
-	$(PY) -m ruff format sb3_vds tests examples benchmarks docs/conf.py
-	$(PY) -m ruff check --fix sb3_vds tests examples benchmarks docs/conf.py
+	$(PY) -m ruff format $(LINT_PATHS)
+	$(PY) -m ruff check --fix $(LINT_PATHS)
 
 clean:
 	rm -rf $(VENV) build dist *.egg-info .pytest_cache .mypy_cache .ruff_cache docs/_build
