@@ -333,18 +333,15 @@ def test_cost_benchmark_names_the_algorithm_it_measured(tmp_path, monkeypatch):
     measured = f"{rows[1]['cpu']} (bfloat16 instructions: {rows[1]['cpu_bfloat16']})"
     assert where.startswith(f"measured on {', '.join(sorted([measured, 'not recorded']))}; other processes")
     assert "(1 of 2 rows; the rest did not record it)" in where
-    mega = ["--curriculum", "mega", "--env", "MazeA-v0", "--timesteps", "120", "--repeats", "2", "--output", str(output)]
+    mega = ["--curriculum", "mega", "--env", "MazeA-v0", "--timesteps", "120", "--output", str(output)]
     assert cost.main(mega) == 0
     with open(output, newline="") as file:
         rows = list(csv.DictReader(file))
     assert rows[2]["curriculum"] == "mega" and rows[2]["ensemble_preset"] == ""
-    assert rows[2]["command"] == (
-        "python -m benchmarks.cost --curriculum mega --env MazeA-v0 --timesteps 120 --vec-env dummy --repeats 2"
-    )
-    # Two pairs: the row is the pair of the median ratio (the lower of two), with the range of both.
-    low, high = map(float, rows[2]["ratio_range"].split("-"))
-    assert rows[2]["repeats"] == "2" and low <= high and float(rows[2]["ratio"]) == pytest.approx(low, abs=1e-3)
-    assert rows[1]["repeats"] == "1" and rows[1]["ratio_range"] == ""
+    assert rows[2]["command"] == "python -m benchmarks.cost --curriculum mega --env MazeA-v0 --timesteps 120 --vec-env dummy"
+    assert float(rows[2]["curriculum_update_seconds"]) > 0  # MEGA's density refits
+    # (Several pairs: test_cost_benchmark_reports_the_median_pair_of_its_repeats.)
+    assert rows[1]["repeats"] == rows[2]["repeats"] == "1" and rows[1]["ratio_range"] == rows[2]["ratio_range"] == ""
     speed = [
         {"sb3_vds": report.__version__, "env": "MazeB-v0", "timesteps": "100", "method": method, "wall_seconds": "1",
          "steps_per_second": str(value), "relative_to_sb3": "1", "command": "python -m sb3_vds.train"}
@@ -363,7 +360,6 @@ def test_cost_benchmark_names_the_algorithm_it_measured(tmp_path, monkeypatch):
         ["mega", "ddpg"],
     ]
     assert any(line.startswith("| 0.1.0 | vds | ddpg |") for line in lines[earlier:])
-    assert any(f"| {rows[2]['ratio']} (pairs {rows[2]['ratio_range']}, median of 2) |" in line for line in lines)
     assert (
         lines.count(
             "| sb3_vds | env | steps | method | wall-clock s | env steps/s | relative to plain SB3 | relative to sb3_vds HER |"
@@ -371,6 +367,38 @@ def test_cost_benchmark_names_the_algorithm_it_measured(tmp_path, monkeypatch):
         == 1
     )
     assert any(line.endswith("| 114.0 | 1 | 0.950 |") for line in lines)
+
+
+def test_cost_benchmark_reports_the_median_pair_of_its_repeats(tmp_path, monkeypatch):
+    from benchmarks import cost
+
+    # Pairs of known seconds in place of the trained ones (test_cost_benchmark_names_the_algorithm_it_measured
+    # trains real pairs): HER 10 s each; the curriculum runs 15, 12 and 20 s, so ratios 1.5, 1.2 and 2.0.
+    seconds = iter([15.0, 12.0, 20.0, 15.0, 12.0])
+    calls = []
+
+    def pair(env_id, timesteps, ensemble_preset, vec_env, extra, vds_args, algo, curriculum):
+        calls.append((env_id, timesteps, curriculum))
+        vds_seconds = next(seconds)
+        counters = {f"curriculum_{name}_seconds": vds_seconds / 10 for name in ("update", "scoring", "candidates", "set_goal")}
+        return {"wall_seconds": 10.0}, {"wall_seconds": vds_seconds, **counters}, float(len(calls))
+
+    monkeypatch.setattr(cost, "_pair", pair)
+    output = tmp_path / "cost.csv"
+    command = ["--curriculum", "mega", "--env", "MazeB-v0", "--timesteps", "50", "--vec-env", "dummy", "--repeats", "3"]
+    assert cost.main([*command, "--output", str(output)]) == 0
+    assert calls == [("MazeB-v0", 50, "mega")] * 3
+    (row,) = cost.read_rows(str(output))
+    # The median pair's seconds and breakdown, the range of all three, the others beside them on average.
+    assert (row["ratio"], row["curriculum_seconds"], row["her_seconds"]) == ("1.5", "15.0", "10.0")
+    assert row["curriculum_update_seconds"] == row["scoring_seconds"] == "1.5"
+    assert (row["repeats"], row["ratio_range"], row["other_running"]) == ("3", "1.200-2.000", "2.0")
+    assert row["command"] == " ".join(["python", "-m", "benchmarks.cost", *command])
+    # Of two pairs, the lower ratio (12 s): a median pair is one that was measured, never an average of two.
+    two = cost.measure("MazeB-v0", 50, "default", "dummy", curriculum="mega", repeats=2)
+    assert (two["ratio"], two["ratio_range"], two["repeats"]) == (1.2, "1.200-1.500", 2)
+    monkeypatch.setattr(report, "read_result_rows", lambda name: {"cost.csv": [row]}.get(name, []))
+    assert any("| 1.5 (pairs 1.200-2.000, median of 3) |" in line for line in report.cost_section())
 
 
 def test_a_cost_measurement_replaces_only_its_own_version_and_cpu(tmp_path, monkeypatch):

@@ -8,7 +8,7 @@ import pickle
 
 import numpy as np
 import pytest
-from conftest import TINY_CLI, TINY_ENSEMBLE, TINY_NETS, TINY_VARIANT, read_rows
+from conftest import TINY_CLI, TINY_ENSEMBLE, TINY_NETS, TINY_POLICY, TINY_VARIANT, read_rows
 
 from sb3_vds import __version__, plot, train
 from sb3_vds.common.data_files import from_json_data, to_json_data
@@ -154,7 +154,7 @@ def test_summary_names_every_cpu_that_trained_the_run(tmp_path, monkeypatch):
     def train_on(cpu, timesteps, *extra):
         monkeypatch.setattr(experiment, "cpu_model", lambda: cpu)
         args[args.index("--timesteps") + 1] = str(timesteps)
-        assert train.main([*args, *TINY_CLI, *extra]) == 0
+        assert train.main([*args, *TINY_CLI, *TINY_POLICY, *extra]) == 0
         with open(os.path.join(log_dir, "summary.json")) as file:
             return json.load(file)
 
@@ -211,13 +211,13 @@ def test_resumed_run_continues_sb3s_progress_log(tmp_path):
 def test_resumed_uniform_run_does_not_replay_its_goals(tmp_path):
     log_dir = str(tmp_path / "run")
     args = ["--env", "MazeA-v0", "--curriculum", "uniform", "--timesteps", "200", "--eval-freq", "200", "--log-dir", log_dir]
-    assert train.main([*args, *TINY_CLI]) == 0
+    assert train.main([*args, *TINY_CLI, *TINY_POLICY]) == 0
     assert os.path.exists(os.path.join(log_dir, "checkpoint", run_dir.RANDOM_STATE_FILE))
     goals = np.load(os.path.join(log_dir, "checkpoint", run_dir.CHOSEN_GOALS_FILE))
     with open(os.path.join(log_dir, "checkpoint", run_dir.RANDOM_STATE_FILE)) as file:
         state = from_json_data(json.load(file))
     args[args.index("--timesteps") + 1] = "300"
-    assert train.main([*args, *TINY_CLI, "--resume"]) == 0
+    assert train.main([*args, *TINY_CLI, *TINY_POLICY, "--resume"]) == 0
     resumed = np.load(os.path.join(log_dir, "checkpoint", run_dir.CHOSEN_GOALS_FILE))
     # The resumed process's first reset chooses 2 goals: from the checkpoint's stream, not the seed's again. Its 50
     # steps per env end one episode each, at the last step: those goals took no step and are not counted.
@@ -237,7 +237,7 @@ def test_resumed_uniform_run_does_not_replay_its_goals(tmp_path):
 def test_cli_refuses_to_lose_or_mix_runs(tmp_path, capsys):
     log_dir = str(tmp_path / "run")
     args = ["--env", "MazeA-v0", "--curriculum", "uniform", "--timesteps", "100", "--eval-freq", "100", "--log-dir", log_dir]
-    args += TINY_CLI
+    args += [*TINY_CLI, *TINY_POLICY]
 
     def refused(extra, message):
         with pytest.raises(SystemExit):
@@ -254,7 +254,7 @@ def test_cli_refuses_to_lose_or_mix_runs(tmp_path, capsys):
     refused(["--resume", "--algo", "td3"], "trained with --algo ddpg: pass that to continue the run")
     refused(["--resume", "--seed", "1"], "--seed 1 differs")
     refused(["--resume", "--tau", "0.01"], "trained with no --tau")
-    refused(["--resume", "--net-arch", "16"], "--net-arch 16 differs from the checkpoint")
+    refused(["--resume", "--net-arch", "32"], "--net-arch 32 differs from the checkpoint")
     refused(["--resume", "--no-her"], "--no-her differs from the checkpoint")
     # Options that would be ignored, and values that cannot work.
     refused(["--ensemble-size", "5", "--overwrite"], "--ensemble-size: only --curriculum vds has an ensemble to set")
@@ -473,17 +473,17 @@ def test_evaluation_counts_reachable_goals_only():
 def test_resume_in_the_default_directory_keeps_the_checkpoints_n_envs(tmp_path, monkeypatch):
     # The default --log-dir is named from the defaults; a resume there must still take --n-envs from the checkpoint.
     monkeypatch.chdir(tmp_path)
-    args = ["--env", "MazeA-v0", "--algo", "sac", "--curriculum", "uniform", "--eval-freq", "100", *TINY_CLI]
+    args = ["--env", "MazeA-v0", "--algo", "sac", "--curriculum", "uniform", "--eval-freq", "100", *TINY_CLI, *TINY_POLICY]
     assert train.main([*args, "--timesteps", "100", "--n-envs", "2"]) == 0
     assert train.main([*args, "--timesteps", "200", "--resume"]) == 0
-    with open(tmp_path / "runs" / "MazeA-v0_sac+her_s0" / "checkpoint" / "meta.json") as file:
+    with open(tmp_path / "runs" / "MazeA-v0_sac+her[net-arch=16]_s0" / "checkpoint" / "meta.json") as file:
         meta = json.load(file)
     assert meta["timesteps"] == 200 and meta["config"]["n_envs"] == 2
 
 
 def test_resume_keeps_the_runs_evaluation_schedule_unless_told_otherwise(tmp_path):
     log_dir = str(tmp_path / "run")
-    args = ["--env", "MazeA-v0", "--curriculum", "uniform", "--log-dir", log_dir, *TINY_CLI]
+    args = ["--env", "MazeA-v0", "--curriculum", "uniform", "--log-dir", log_dir, *TINY_CLI, *TINY_POLICY]
     assert train.main([*args, "--timesteps", "200", "--eval-freq", "100"]) == 0
     # Left out on resume: the run's --eval-freq 100 (MazeA's default would be 5000), so rows at 300 and 400.
     assert train.main([*args, "--timesteps", "400", "--resume"]) == 0

@@ -11,7 +11,7 @@ from collections.abc import Callable
 from typing import Any
 
 import pytest
-from conftest import TINY_CLI, TINY_NETS, TINY_VARIANT
+from conftest import TINY_CLI, TINY_NETS, TINY_POLICY, TINY_VARIANT
 
 from sb3_vds import train
 from sb3_vds.tools.naming import format_method
@@ -305,7 +305,7 @@ def test_cli_debug_shows_the_traceback(base_run: str, tmp_path: Any, capfd: Any)
 
 def test_cli_says_when_the_budget_is_not_whole_rollouts(tmp_path: Any, capfd: Any) -> None:
     log_dir = str(tmp_path / "run")
-    uniform = ["--env", "MazeA-v0", "--curriculum", "uniform", "--eval-freq", "100", *TINY_CLI]
+    uniform = ["--env", "MazeA-v0", "--curriculum", "uniform", "--eval-freq", "100", *TINY_CLI, *TINY_POLICY]
     assert train.main([*uniform, "--timesteps", "133", "--log-dir", log_dir]) == 0
     err = capfd.readouterr().err
     assert "--timesteps 133: SB3 trains whole rollouts of 100 steps" in err and "the run ends at 200" in err

@@ -16,6 +16,7 @@ from sb3_vds import VecGoalCurriculum
 from sb3_vds.curricula import registry
 from sb3_vds.curricula.base import Curriculum, GoalChoice, Selection
 from sb3_vds.curricula.callback import CurriculumCallback
+from sb3_vds.tools import train
 from sb3_vds.tools.naming import Method, format_method
 
 PAGE = os.path.join(ROOT, "docs", "guide", "writing_a_curriculum.md")
@@ -67,7 +68,7 @@ def test_the_documented_curriculum_chooses_achieved_goals_and_logs_them(achieved
     assert restored.curriculum is loaded.get_env().curriculum
 
 
-def test_the_documented_curriculum_on_the_command_line(tmp_path):
+def test_the_documented_curriculum_on_the_command_line(tmp_path, capsys):
     module = tmp_path / "my_curriculum.py"
     module.write_text(_curriculum_module())
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([ROOT, str(tmp_path)]), "OMP_NUM_THREADS": "1"}
@@ -82,16 +83,14 @@ def test_the_documented_curriculum_on_the_command_line(tmp_path):
     result = subprocess.run([*more, *TINY_CLI, *TINY_POLICY], env=env, capture_output=True, text=True, timeout=600)
     assert result.returncode == 0, result.stderr[-2000:]
     assert [int(row["timesteps"]) for row in read_rows(log_dir / "evaluations.csv")] == [100, 200, 300, 400, 500]
-    # Without the module that registers it, the name is refused with the fix.
-    result = subprocess.run(
-        [sys.executable, "-m", "sb3_vds.train", "--curriculum", "achieved", "--log-dir", str(tmp_path / "other")],
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
-    assert result.returncode == 2 and "--curriculum achieved: unknown curriculum" in result.stderr
-    assert "register_curriculum" in result.stderr
+    # Without the module that registers it, the name is refused with the fix (the CLI's main in this process, which
+    # has not imported my_curriculum: argparse's exit status 2 and message).
+    assert "achieved" not in registry._REGISTRY
+    with pytest.raises(SystemExit) as refusal:
+        train.main(["--curriculum", "achieved", "--log-dir", str(tmp_path / "other")])
+    stderr = capsys.readouterr().err
+    assert refusal.value.code == 2 and "--curriculum achieved: unknown curriculum" in stderr
+    assert "register_curriculum" in stderr
 
 
 class _Nothing(Curriculum):

@@ -3,9 +3,11 @@ not run dirs."""
 
 import os
 import re
+import runpy
 import shutil
 import subprocess
 import sys
+import warnings
 
 import pytest
 from conftest import ROOT, TINY_CLI, TINY_ENSEMBLE, TINY_POLICY, TINY_ZOO
@@ -51,11 +53,37 @@ def test_the_readme_and_the_docs_show_commands():
     assert len([command for page in ["README.md", *DOC_PAGES] for command in _commands(page)]) >= 10
 
 
+def _run_command_here(words, monkeypatch, capsys):
+    """``python WORDS`` run as ``__main__`` in this process (``-m module`` or a script), in the current directory:
+    the same module's or script's code with the same ``sys.argv``. A process of its own would add only its start-up
+    (torch's imports and torch._dynamo's, which every optimizer's creation pulls in: seconds each) to each of the
+    pages' commands; ``python -m sb3_vds.train``, ``rl_zoo3.train`` and the examples still run in processes of their own in
+    test_sb3_goal_envs, test_run_safety, test_zoo and test_examples. Returns the exit status and the captured
+    output."""
+    module = words[1] if words[0] == "-m" else None
+    monkeypatch.setattr(sys, "argv", [module or words[0], *words[2 if module else 1 :]])
+    try:
+        with warnings.catch_warnings():
+            # runpy's notice that the module was imported before (by this or an earlier test): run as __main__ anyway.
+            warnings.filterwarnings("ignore", r".* found in sys.modules after import of package", RuntimeWarning)
+            if module:
+                runpy.run_module(module, run_name="__main__", alter_sys=True)
+            else:
+                runpy.run_path(words[0], run_name="__main__")
+        status = 0
+    except SystemExit as stop:
+        status = 0 if stop.code is None else stop.code
+    return status, capsys.readouterr()
+
+
 @pytest.mark.parametrize("page", [page for page in ["README.md", *DOC_PAGES] if _commands(page)])
-def test_readme_and_docs_commands_run(page, tmp_path):
+def test_readme_and_docs_commands_run(page, tmp_path, monkeypatch, capsys):
     # Page by page (a page's commands may use what its earlier ones wrote), so that pages run in parallel.
+    from sb3_vds.curricula import registry
+
     commands = _commands(page)
-    env = {**os.environ, "PYTHONPATH": ROOT, "OMP_NUM_THREADS": "1"}
+    monkeypatch.chdir(tmp_path)  # each command's runs/, plots/ and logs/ land there
+    monkeypatch.setattr(registry, "_REGISTRY", dict(registry._REGISTRY))  # what a command registers stays in it
     for command in commands:
         words = command.split("#")[0].split()[1:]
         kind = next(key for key in README_TINY if " ".join(words).startswith(key))
@@ -66,12 +94,9 @@ def test_readme_and_docs_commands_run(page, tmp_path):
         tiny = README_TINY[kind]
         if kind == "-m sb3_vds.train" and not {"uniform", "mega", "omega", "achieved"} & set(words):
             tiny = [*tiny, "--heatmap-freq", "200", *TINY_ENSEMBLE]  # small ensembles (a uniform run has none)
-        # The same command with a tiny budget, in tmp_path (its runs/, plots/ and logs/ land there). The
-        # timeout catches a hang; each takes seconds alone but up to minutes beside two benchmark processes.
-        status = subprocess.run(
-            [sys.executable, *words, *tiny], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600
-        )
-        assert status.returncode == 0, (command, status.stdout[-1000:], status.stderr[-2000:])
+        # The same command with a tiny budget.
+        status, output = _run_command_here([*words, *tiny], monkeypatch, capsys)
+        assert status == 0, (command, output.out[-1000:], output.err[-2000:])
     if page == os.path.join("docs", "guide", "cli.md"):
         assert (tmp_path / "plots" / "mazeb.png").exists()
         assert list((tmp_path / "plots" / "mazec_heatmaps").glob("*.png"))

@@ -485,7 +485,18 @@ def test_parking_dense_rewards_need_step_reward_for_mega():
         )
 
 
-def test_parking_by_command_alone(tmp_path):
+def _refused_by_the_cli(argv: list[str], capsys) -> str:
+    """What ``python -m sb3_vds.train ARGV`` prints when it refuses its arguments (exit status 2), run in this
+    process: its standard error."""
+    from sb3_vds.tools import train
+
+    with pytest.raises(SystemExit) as refusal:
+        train.main(argv)
+    assert refusal.value.code == 2
+    return capsys.readouterr().err
+
+
+def test_parking_by_command_alone(tmp_path, capsys):
     command = [
         sys.executable,
         "-m",
@@ -509,10 +520,9 @@ def test_parking_by_command_alone(tmp_path):
         str(tmp_path / "run"),
     ]
     quiet = {**os.environ, "OMP_NUM_THREADS": "1"}
-    missing = subprocess.run(command, capture_output=True, text=True, env=quiet)
-    assert missing.returncode == 2 and "--max-episode-steps T" in missing.stderr
-    dense = subprocess.run([*command, "--max-episode-steps", "50"], capture_output=True, text=True, env=quiet)
-    assert dense.returncode == 2 and "--clip-return false" in dense.stderr
+    # The refusals in this process (the CLI's own main: argparse's exit 2 and message), the runs in their own.
+    assert "--max-episode-steps T" in _refused_by_the_cli(command[3:], capsys)
+    assert "--clip-return false" in _refused_by_the_cli([*command[3:], "--max-episode-steps", "50"], capsys)
     # Trained with SB3's HER example settings (one gradient step per env step: quicker than the default's cycles).
     fixed = [*command, "--max-episode-steps", "50", "--clip-return", "false", "--config", "sb3-her-example"]
     done = subprocess.run(fixed, capture_output=True, text=True, env=quiet)
@@ -520,8 +530,7 @@ def test_parking_by_command_alone(tmp_path):
     run = (tmp_path / "run" / "run.json").read_text()
     assert '"method": "sac+her+vds[sb3-her-example,clip-return=false]"' in run and '"max_episode_steps": 50' in run
     omega = [*fixed, "--curriculum", "omega"]
-    refused = subprocess.run(omega, capture_output=True, text=True, env=quiet)
-    assert refused.returncode == 2 and "Pass MEGACallback(step_reward=r)" in refused.stderr
+    assert "Pass MEGACallback(step_reward=r)" in _refused_by_the_cli(omega[3:], capsys)
     done = subprocess.run([*omega, "--step-reward", "-0.5"], capture_output=True, text=True, env=quiet)
     assert done.returncode == 0, done.stderr
     run = (tmp_path / "run" / "run.json").read_text()
