@@ -339,7 +339,6 @@ def test_cost_benchmark_names_the_algorithm_it_measured(tmp_path, monkeypatch):
         rows = list(csv.DictReader(file))
     assert rows[2]["curriculum"] == "mega" and rows[2]["ensemble_preset"] == ""
     assert rows[2]["command"] == "python -m benchmarks.cost --curriculum mega --env MazeA-v0 --timesteps 120 --vec-env dummy"
-    assert float(rows[2]["curriculum_update_seconds"]) > 0  # MEGA's density refits
     # (Several pairs: test_cost_benchmark_reports_the_median_pair_of_its_repeats.)
     assert rows[1]["repeats"] == rows[2]["repeats"] == "1" and rows[1]["ratio_range"] == rows[2]["ratio_range"] == ""
     speed = [

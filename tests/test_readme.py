@@ -7,7 +7,6 @@ import runpy
 import shutil
 import subprocess
 import sys
-import warnings
 
 import pytest
 from conftest import ROOT, TINY_CLI, TINY_ENSEMBLE, TINY_POLICY, TINY_ZOO
@@ -62,14 +61,15 @@ def _run_command_here(words, monkeypatch, capsys):
     output."""
     module = words[1] if words[0] == "-m" else None
     monkeypatch.setattr(sys, "argv", [module or words[0], *words[2 if module else 1 :]])
+    if module:
+        # As in a fresh process, the module is found by its file: an earlier import's entry (sb3_vds.train's is the
+        # module it forwards to) stays out of runpy's way until the test ends.
+        monkeypatch.delitem(sys.modules, module, raising=False)
     try:
-        with warnings.catch_warnings():
-            # runpy's notice that the module was imported before (by this or an earlier test): run as __main__ anyway.
-            warnings.filterwarnings("ignore", r".* found in sys.modules after import of package", RuntimeWarning)
-            if module:
-                runpy.run_module(module, run_name="__main__", alter_sys=True)
-            else:
-                runpy.run_path(words[0], run_name="__main__")
+        if module:
+            runpy.run_module(module, run_name="__main__", alter_sys=True)
+        else:
+            runpy.run_path(words[0], run_name="__main__")
         status = 0
     except SystemExit as stop:
         status = 0 if stop.code is None else stop.code
