@@ -30,6 +30,19 @@ TINY_ZOO = ["-params", "batch_size:64", "gradient_steps:4"]
 TINY_VARIANT = "net-arch=16,n-candidates=32,hidden-sizes=8,batch-size=16"
 
 
+def cli_refusal(argv, capsys):
+    """What ``python -m sb3_vds.train ARGV`` prints when it refuses its arguments (exit status 2), run in this
+    process (the CLI's own ``main``; a process of its own would add only torch's imports): its standard error."""
+    import pytest
+
+    from sb3_vds.tools import train
+
+    with pytest.raises(SystemExit) as refusal:
+        train.main(argv)
+    assert refusal.value.code == 2
+    return capsys.readouterr().err
+
+
 def stopping_child(linger=1.0):
     """A fake training process (``python -c`` code) that stops on signals as sb3_vds.train does: the real
     ``StopOnSignals``, loaded alone (the package's import takes seconds), writes "ready" to stderr once its handlers

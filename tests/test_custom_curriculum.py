@@ -8,7 +8,7 @@ import sys
 
 import numpy as np
 import pytest
-from conftest import ROOT, TINY_CLI, TINY_POLICY, read_rows, tiny_ddpg_her
+from conftest import ROOT, TINY_CLI, TINY_POLICY, cli_refusal, read_rows, tiny_ddpg_her
 from stable_baselines3 import DDPG
 from stable_baselines3.common.env_util import make_vec_env
 
@@ -16,7 +16,6 @@ from sb3_vds import VecGoalCurriculum
 from sb3_vds.curricula import registry
 from sb3_vds.curricula.base import Curriculum, GoalChoice, Selection
 from sb3_vds.curricula.callback import CurriculumCallback
-from sb3_vds.tools import train
 from sb3_vds.tools.naming import Method, format_method
 
 PAGE = os.path.join(ROOT, "docs", "guide", "writing_a_curriculum.md")
@@ -86,11 +85,8 @@ def test_the_documented_curriculum_on_the_command_line(tmp_path, capsys):
     # Without the module that registers it, the name is refused with the fix (the CLI's main in this process, which
     # has not imported my_curriculum: argparse's exit status 2 and message).
     assert "achieved" not in registry._REGISTRY
-    with pytest.raises(SystemExit) as refusal:
-        train.main(["--curriculum", "achieved", "--log-dir", str(tmp_path / "other")])
-    stderr = capsys.readouterr().err
-    assert refusal.value.code == 2 and "--curriculum achieved: unknown curriculum" in stderr
-    assert "register_curriculum" in stderr
+    stderr = cli_refusal(["--curriculum", "achieved", "--log-dir", str(tmp_path / "other")], capsys)
+    assert "--curriculum achieved: unknown curriculum" in stderr and "register_curriculum" in stderr
 
 
 class _Nothing(Curriculum):

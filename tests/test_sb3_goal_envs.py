@@ -13,7 +13,7 @@ import gymnasium as gym
 import highway_env  # noqa: F401  (registers parking-v0; pinned by the tests extra)
 import numpy as np
 import pytest
-from conftest import TINY_ZOO
+from conftest import TINY_ZOO, cli_refusal
 from gymnasium import spaces
 from stable_baselines3 import SAC, HerReplayBuffer
 from stable_baselines3.common.env_util import make_vec_env
@@ -485,17 +485,6 @@ def test_parking_dense_rewards_need_step_reward_for_mega():
         )
 
 
-def _refused_by_the_cli(argv: list[str], capsys) -> str:
-    """What ``python -m sb3_vds.train ARGV`` prints when it refuses its arguments (exit status 2), run in this
-    process: its standard error."""
-    from sb3_vds.tools import train
-
-    with pytest.raises(SystemExit) as refusal:
-        train.main(argv)
-    assert refusal.value.code == 2
-    return capsys.readouterr().err
-
-
 def test_parking_by_command_alone(tmp_path, capsys):
     command = [
         sys.executable,
@@ -521,8 +510,8 @@ def test_parking_by_command_alone(tmp_path, capsys):
     ]
     quiet = {**os.environ, "OMP_NUM_THREADS": "1"}
     # The refusals in this process (the CLI's own main: argparse's exit 2 and message), the runs in their own.
-    assert "--max-episode-steps T" in _refused_by_the_cli(command[3:], capsys)
-    assert "--clip-return false" in _refused_by_the_cli([*command[3:], "--max-episode-steps", "50"], capsys)
+    assert "--max-episode-steps T" in cli_refusal(command[3:], capsys)
+    assert "--clip-return false" in cli_refusal([*command[3:], "--max-episode-steps", "50"], capsys)
     # Trained with SB3's HER example settings (one gradient step per env step: quicker than the default's cycles).
     fixed = [*command, "--max-episode-steps", "50", "--clip-return", "false", "--config", "sb3-her-example"]
     done = subprocess.run(fixed, capture_output=True, text=True, env=quiet)
@@ -530,7 +519,7 @@ def test_parking_by_command_alone(tmp_path, capsys):
     run = (tmp_path / "run" / "run.json").read_text()
     assert '"method": "sac+her+vds[sb3-her-example,clip-return=false]"' in run and '"max_episode_steps": 50' in run
     omega = [*fixed, "--curriculum", "omega"]
-    assert "Pass MEGACallback(step_reward=r)" in _refused_by_the_cli(omega[3:], capsys)
+    assert "Pass MEGACallback(step_reward=r)" in cli_refusal(omega[3:], capsys)
     done = subprocess.run([*omega, "--step-reward", "-0.5"], capture_output=True, text=True, env=quiet)
     assert done.returncode == 0, done.stderr
     run = (tmp_path / "run" / "run.json").read_text()
