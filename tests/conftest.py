@@ -3,9 +3,13 @@
 import atexit
 import csv
 import os
+import runpy
 import shutil
+import sys
 import tempfile
 import time
+
+import pytest
 
 # SB3's logger makes an empty folder per ``learn()`` (``<tempdir>/SB3-<date>``) unless $SB3_LOGDIR names one (seven
 # from test_ensemble_schedule.py alone). One folder per test process (its subprocesses inherit it), removed at exit.
@@ -30,11 +34,33 @@ TINY_ZOO = ["-params", "batch_size:64", "gradient_steps:4"]
 TINY_VARIANT = "net-arch=16,n-candidates=32,hidden-sizes=8,batch-size=16"
 
 
+def run_as_main(words, monkeypatch, capsys):
+    """``python WORDS`` run as ``__main__`` in this process (``-m module`` or a script), in the current directory:
+    the same module's or script's code with the same ``sys.argv``. A process of its own would add only its start-up
+    (torch's imports and torch._dynamo's, which every optimizer's creation pulls in: seconds each); the docs' commands
+    and the examples' tests run this way, while ``python -m sb3_vds.train``, ``rl_zoo3.train`` and MazeA's and
+    parking's VDS examples still run in processes of their own in test_sb3_goal_envs, test_run_safety, test_zoo and
+    test_examples. Returns the exit status and the captured output."""
+    module = words[1] if words[0] == "-m" else None
+    monkeypatch.setattr(sys, "argv", [module or words[0], *words[2 if module else 1 :]])
+    if module:
+        # As in a fresh process, the module is found by its file: an earlier import's entry (sb3_vds.train's is the
+        # module it forwards to) stays out of runpy's way until the test ends.
+        monkeypatch.delitem(sys.modules, module, raising=False)
+    try:
+        if module:
+            runpy.run_module(module, run_name="__main__", alter_sys=True)
+        else:
+            runpy.run_path(words[0], run_name="__main__")
+        status = 0
+    except SystemExit as stop:
+        status = 0 if stop.code is None else stop.code
+    return status, capsys.readouterr()
+
+
 def cli_refusal(argv, capsys):
     """What ``python -m sb3_vds.train ARGV`` prints when it refuses its arguments (exit status 2), run in this
     process (the CLI's own ``main``; a process of its own would add only torch's imports): its standard error."""
-    import pytest
-
     from sb3_vds.tools import train
 
     with pytest.raises(SystemExit) as refusal:

@@ -4,11 +4,11 @@ import importlib
 import os
 import pathlib
 import re
-import runpy
 import subprocess
 import sys
 
 import pytest
+from conftest import run_as_main
 
 from sb3_vds.her.presets import ENV_DEFAULTS
 
@@ -49,13 +49,13 @@ def _run_example(path: pathlib.Path, args: list[str]) -> str:
 
 
 def _run_example_here(path: pathlib.Path, args: list[str], monkeypatch, capsys) -> str:
-    """The same script run as ``__main__`` in this process: the examples are plain SB3 code behind a ``__main__``
-    guard, and a process of their own would add only its start-up (torch's imports, a few CPU seconds each) to
-    every one of them. MazeA's example and parking's VDS one still run in a process of their own."""
-    monkeypatch.setattr(sys, "argv", [str(path), *args])
+    """The same script run as ``__main__`` in this process (:func:`conftest.run_as_main`, from the repository): the
+    examples are plain SB3 code behind a ``__main__`` guard. MazeA's example and parking's VDS one still run in a
+    process of their own."""
     monkeypatch.chdir(ROOT)
-    runpy.run_path(str(path), run_name="__main__")
-    return capsys.readouterr().out
+    status, output = run_as_main([str(path), *args], monkeypatch, capsys)
+    assert status == 0, output.err[-3000:]
+    return output.out
 
 
 EXAMPLE_ARGS = ["--timesteps", "300", "--seed", "0", "--eval-episodes", "5"]

@@ -3,13 +3,11 @@ not run dirs."""
 
 import os
 import re
-import runpy
 import shutil
 import subprocess
-import sys
 
 import pytest
-from conftest import ROOT, TINY_CLI, TINY_ENSEMBLE, TINY_POLICY, TINY_ZOO
+from conftest import ROOT, TINY_CLI, TINY_ENSEMBLE, TINY_POLICY, TINY_ZOO, run_as_main
 
 
 def _blocks(language, page="README.md"):
@@ -52,30 +50,6 @@ def test_the_readme_and_the_docs_show_commands():
     assert len([command for page in ["README.md", *DOC_PAGES] for command in _commands(page)]) >= 10
 
 
-def _run_command_here(words, monkeypatch, capsys):
-    """``python WORDS`` run as ``__main__`` in this process (``-m module`` or a script), in the current directory:
-    the same module's or script's code with the same ``sys.argv``. A process of its own would add only its start-up
-    (torch's imports and torch._dynamo's, which every optimizer's creation pulls in: seconds each) to each of the
-    pages' commands; ``python -m sb3_vds.train``, ``rl_zoo3.train`` and the examples still run in processes of their own in
-    test_sb3_goal_envs, test_run_safety, test_zoo and test_examples. Returns the exit status and the captured
-    output."""
-    module = words[1] if words[0] == "-m" else None
-    monkeypatch.setattr(sys, "argv", [module or words[0], *words[2 if module else 1 :]])
-    if module:
-        # As in a fresh process, the module is found by its file: an earlier import's entry (sb3_vds.train's is the
-        # module it forwards to) stays out of runpy's way until the test ends.
-        monkeypatch.delitem(sys.modules, module, raising=False)
-    try:
-        if module:
-            runpy.run_module(module, run_name="__main__", alter_sys=True)
-        else:
-            runpy.run_path(words[0], run_name="__main__")
-        status = 0
-    except SystemExit as stop:
-        status = 0 if stop.code is None else stop.code
-    return status, capsys.readouterr()
-
-
 @pytest.mark.parametrize("page", [page for page in ["README.md", *DOC_PAGES] if _commands(page)])
 def test_readme_and_docs_commands_run(page, tmp_path, monkeypatch, capsys):
     # Page by page (a page's commands may use what its earlier ones wrote), so that pages run in parallel.
@@ -95,7 +69,7 @@ def test_readme_and_docs_commands_run(page, tmp_path, monkeypatch, capsys):
         if kind == "-m sb3_vds.train" and not {"uniform", "mega", "omega", "achieved"} & set(words):
             tiny = [*tiny, "--heatmap-freq", "200", *TINY_ENSEMBLE]  # small ensembles (a uniform run has none)
         # The same command with a tiny budget.
-        status, output = _run_command_here([*words, *tiny], monkeypatch, capsys)
+        status, output = run_as_main([*words, *tiny], monkeypatch, capsys)
         assert status == 0, (command, output.out[-1000:], output.err[-2000:])
     if page == os.path.join("docs", "guide", "cli.md"):
         assert (tmp_path / "plots" / "mazeb.png").exists()
